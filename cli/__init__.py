@@ -1,0 +1,1 @@
+"""The `samllm` command line: thin click commands that parse arguments, call the library and print."""

@@ -1,0 +1,61 @@
+"""`samllm` entry point: a click group whose subcommands live one per module in samllm.cli."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import click
+
+from samllm.errors import SamllmError
+
+# name -> "module:attribute"; modules are imported lazily so `samllm convert` never imports torch.
+COMMANDS: dict[str, str] = {
+    "convert": "samllm.cli.convert_cmd:convert",
+    "info": "samllm.cli.info_cmd:info",
+    "schema": "samllm.cli.schema_cmd:schema_cmd",
+}
+
+
+class LazyGroup(click.Group):
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        target = COMMANDS.get(name)
+        if target is None:
+            return None
+        module, attr = target.split(":")
+        return getattr(importlib.import_module(module), attr)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="samllm")
+def cli() -> None:
+    """samllm: convert driving logs into one schema, predict lane changes with an LLM, replay and evaluate.
+
+    Exit codes: 0 success, 1 a quality gate failed, 2 bad usage or bad input (the message names the file,
+    line and column), 130 interrupted.
+    """
+
+
+def main(argv: list[str] | None = None) -> None:
+    try:
+        cli.main(args=argv, prog_name="samllm", standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("interrupted", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(2 if exc.exit_code == 2 else exc.exit_code)
+    except SamllmError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        click.echo("interrupted", err=True)
+        sys.exit(130)
+    sys.exit(0)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,116 @@
+"""Typed CSV reading with errors that name the file, the line and the column.
+
+The fast path is pyarrow's multi-threaded reader with explicit column types. Only when it fails do we
+spend time finding the exact line, so the error path is slow but precise and the happy path is fast.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.csv as pcsv
+
+from samllm.errors import SourceError
+
+_INT_RE = r"^\s*[-+]?\d+\s*$"
+_FLOAT_RE = r"^\s*[-+]?((\d+\.?\d*)|(\.\d+))([eE][-+]?\d+)?\s*$|^\s*[-+]?(nan|NaN|NAN|inf|Inf|INF|infinity|Infinity)\s*$"
+_COL_RE = re.compile(r"In CSV column #(\d+): CSV conversion error to (\w+): invalid value '(.*)'", re.S)
+
+
+def read_typed_csv(path: Path, column_types: dict[str, pa.DataType], optional: set[str] | None = None) -> pa.Table:
+    """Read a CSV file whose header must contain every column of `column_types` (extra columns are ignored).
+
+    Args:
+        path: the CSV file.
+        column_types: column name -> Arrow type; all are required unless listed in `optional`.
+        optional: columns that may be absent.
+
+    Returns:
+        Arrow table with the columns of `column_types` that the file has, typed. Empty cells are errors.
+
+    Raises:
+        SourceError: missing file, empty file, missing column, bad cell (with line and column), ragged line.
+    """
+    optional = optional or set()
+    if not path.is_file():
+        raise SourceError("file not found", path)
+    if path.stat().st_size == 0:
+        raise SourceError("file is empty", path)
+    header = _header(path)
+    missing = [c for c in column_types if c not in header and c not in optional]
+    if missing:
+        raise SourceError(
+            f"missing column(s) {', '.join(missing)} (header has: {', '.join(header)})", path, line=1
+        )
+    present = [c for c in column_types if c in header]
+    try:
+        table = pcsv.read_csv(
+            path,
+            read_options=pcsv.ReadOptions(use_threads=True, block_size=8 << 20),
+            convert_options=pcsv.ConvertOptions(
+                column_types={c: column_types[c] for c in present},
+                include_columns=present,
+                null_values=[],
+                strings_can_be_null=False,
+                quoted_strings_can_be_null=False,
+            ),
+        )
+    except pa.ArrowInvalid as exc:
+        raise _locate(path, header, column_types, str(exc)) from None
+    if table.num_rows == 0:
+        raise SourceError("file has a header but no data rows", path)
+    return table
+
+
+def _header(path: Path) -> list[str]:
+    with open(path, "rb") as fh:
+        first = fh.readline()
+    try:
+        text = first.decode("utf-8-sig").strip("\r\n")
+    except UnicodeDecodeError:
+        raise SourceError("header line is not UTF-8 text", path, line=1) from None
+    names = [h.strip() for h in text.split(",")]
+    if not text or not any(names):
+        raise SourceError("header line is empty", path, line=1)
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise SourceError(f"duplicate column name(s) {', '.join(dup)}", path, line=1)
+    return names
+
+
+def _locate(path: Path, header: list[str], column_types: dict[str, pa.DataType], message: str) -> SourceError:
+    """Turn a pyarrow CSV error into a SourceError with the line and column."""
+    m = _COL_RE.search(message)
+    if m:
+        col = header[int(m.group(1))]
+        target = column_types.get(col)
+        as_text = pcsv.read_csv(
+            path,
+            convert_options=pcsv.ConvertOptions(
+                column_types={col: pa.string()}, include_columns=[col], null_values=[], strings_can_be_null=False
+            ),
+        ).column(col)
+        pattern = _INT_RE if target is not None and pa.types.is_integer(target) else _FLOAT_RE
+        ok = pc.match_substring_regex(as_text, pattern).to_numpy(zero_copy_only=False)
+        bad = np.flatnonzero(~ok)
+        if len(bad):
+            row = int(bad[0])
+            value = as_text[row].as_py()
+            kind = "an integer" if pattern == _INT_RE else "a number"
+            what = "empty cell" if value.strip() == "" else f"{value!r} is not {kind}"
+            return SourceError(what, path, line=row + 2, column=col)
+        return SourceError(f"cannot read column: {message}", path, column=col)
+    if "Expected" in message and "columns" in message:
+        expected = len(header)
+        with open(path, "rb") as fh:
+            for lineno, raw in enumerate(fh, start=1):
+                n = raw.rstrip(b"\r\n").count(b",") + 1
+                if n != expected and raw.strip():
+                    return SourceError(
+                        f"line has {n} fields, the header has {expected} (truncated or ragged line)", path, line=lineno
+                    )
+    return SourceError(f"cannot parse CSV: {message}", path)

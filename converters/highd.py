@@ -1,0 +1,411 @@
+"""highD CSV recordings -> unified Recording.
+
+Conventions (see shared notes and schemas/unified.json): highD's x, y are the upper-left corner of the box in
+an image frame with y pointing down; `width` is the length along x and `height` the width across. The map
+frame keeps x and flips y: x = x_csv + width/2, y = -(y_csv + height/2), vy = -yVelocity, ay = -yAcceleration.
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from samllm import schema
+from samllm.converters.csv_table import read_typed_csv
+from samllm.errors import SourceError
+from samllm.lanes import assign_lane_ids, count_lane_changes, lanes_table, straight_lanes
+from samllm.recording import Recording
+
+SOURCE = "highD"
+F64, I32, I64, I16 = pa.float64(), pa.int32(), pa.int64(), pa.int16()
+
+TRACKS_COLUMNS: dict[str, pa.DataType] = {
+    "frame": I32, "id": I64, "x": F64, "y": F64, "width": F64, "height": F64,
+    "xVelocity": F64, "yVelocity": F64, "xAcceleration": F64, "yAcceleration": F64,
+    "frontSightDistance": F64, "backSightDistance": F64, "dhw": F64, "thw": F64, "ttc": F64,
+    "precedingXVelocity": F64, "precedingId": I64, "followingId": I64,
+    "leftPrecedingId": I64, "leftAlongsideId": I64, "leftFollowingId": I64,
+    "rightPrecedingId": I64, "rightAlongsideId": I64, "rightFollowingId": I64, "laneId": I16,
+}  # fmt: skip
+TRACKS_OPTIONAL = {
+    "frontSightDistance", "backSightDistance", "dhw", "thw", "ttc", "precedingXVelocity", "precedingId",
+    "followingId", "leftPrecedingId", "leftAlongsideId", "leftFollowingId", "rightPrecedingId",
+    "rightAlongsideId", "rightFollowingId", "laneId",
+}  # fmt: skip
+TRACKS_META_COLUMNS: dict[str, pa.DataType] = {
+    "id": I64, "width": F64, "height": F64, "initialFrame": I32, "finalFrame": I32, "numFrames": I32,
+    "class": pa.string(), "drivingDirection": pa.int8(), "numLaneChanges": I16,
+}  # fmt: skip
+RECORDING_META_REQUIRED = ("id", "frameRate", "upperLaneMarkings", "lowerLaneMarkings")
+NEIGHBOUR_COLUMNS = {
+    "precedingId": "preceding_id", "followingId": "following_id",
+    "leftPrecedingId": "left_preceding_id", "leftAlongsideId": "left_alongside_id",
+    "leftFollowingId": "left_following_id", "rightPrecedingId": "right_preceding_id",
+    "rightAlongsideId": "right_alongside_id", "rightFollowingId": "right_following_id",
+}  # fmt: skip
+CLASSES = {"car": "car", "truck": "truck", "bus": "bus", "van": "van", "motorcycle": "motorcycle",
+           "motorbike": "motorcycle", "bicycle": "bicycle", "pedestrian": "pedestrian"}  # fmt: skip
+_PREFIX_RE = re.compile(r"^(\d+)_tracks\.csv$")
+
+
+@dataclass(frozen=True)
+class HighDFiles:
+    """The three CSV files of one highD recording."""
+
+    recording_id: str
+    tracks: Path
+    tracks_meta: Path
+    recording_meta: Path
+
+
+def find_recordings(path: Path, recordings: set[int] | None = None) -> list[HighDFiles]:
+    """highD recordings at `path`: a dataset folder, a recording's file prefix (`data/01`) or one of its files.
+
+    Args:
+        path: folder holding `XX_tracks.csv` files, a prefix `.../XX`, or a file `.../XX_tracks.csv`.
+        recordings: keep only these recording numbers (None keeps all).
+
+    Raises:
+        SourceError: nothing highD-like found, or a requested recording missing.
+    """
+    path = Path(path)
+    if path.is_dir():
+        prefixes = sorted(
+            (p.parent / m.group(1)) for p in path.iterdir() if (m := _PREFIX_RE.match(p.name)) and p.is_file()
+        )
+        if not prefixes:
+            raise SourceError("no highD recording (XX_tracks.csv) in this folder", path)
+    else:
+        m = re.match(r"^(\d+)(_tracks\.csv|_tracksMeta\.csv|_recordingMeta\.csv)?$", path.name)
+        if not m:
+            raise SourceError("not a highD recording: expected a folder, a prefix like 01, or 01_tracks.csv", path)
+        prefixes = [path.parent / m.group(1)]
+    found = [
+        HighDFiles(
+            recording_id=p.name,
+            tracks=p.parent / f"{p.name}_tracks.csv",
+            tracks_meta=p.parent / f"{p.name}_tracksMeta.csv",
+            recording_meta=p.parent / f"{p.name}_recordingMeta.csv",
+        )
+        for p in prefixes
+    ]
+    if recordings is not None:
+        have = {int(f.recording_id) for f in found}
+        missing = sorted(recordings - have)
+        if missing:
+            raise SourceError(f"recording(s) {', '.join(map(str, missing))} not found", path)
+        found = [f for f in found if int(f.recording_id) in recordings]
+    return found
+
+
+def looks_like_highd(path: Path) -> bool:
+    """True when `path` names a highD folder, prefix or file (no content is parsed)."""
+    try:
+        find_recordings(path)
+    except SourceError:
+        return False
+    return True
+
+
+def read_recording(files: HighDFiles) -> Recording:
+    """Read and validate one highD recording, returning it in the unified schema.
+
+    Raises:
+        SourceError: naming the file, line and column of the first problem found.
+    """
+    rid = files.recording_id
+    meta = _read_recording_meta(files.recording_meta)
+    tmeta = read_typed_csv(files.tracks_meta, TRACKS_META_COLUMNS, optional={"numLaneChanges"})
+    raw = read_typed_csv(files.tracks, TRACKS_COLUMNS, optional=TRACKS_OPTIONAL)
+
+    _check_finite(raw, files.tracks)
+    frame = raw.column("frame").to_numpy()
+    ids = raw.column("id").to_numpy()
+    order_id = np.lexsort((frame, ids))
+    _check_contiguous(ids, frame, order_id, files.tracks)
+    agents_info = _check_tracks_meta(tmeta, raw, ids, frame, order_id, files)
+    _check_recording_meta(meta, tmeta, files.recording_meta)
+
+    fps = meta["frameRate"]
+    upper, lower = meta["upperLaneMarkings"], meta["lowerLaneMarkings"]
+
+    # Map frame, vectorised over all rows.
+    xc = raw.column("x").to_numpy() + raw.column("width").to_numpy() / 2.0
+    yc = 0.0 - (raw.column("y").to_numpy() + raw.column("height").to_numpy() / 2.0)
+    vx = raw.column("xVelocity").to_numpy()
+    vy = 0.0 - raw.column("yVelocity").to_numpy()  # 0.0 - v keeps +0.0 (no -0.0 in output)
+    ax = raw.column("xAcceleration").to_numpy()
+    ay = 0.0 - raw.column("yAcceleration").to_numpy()
+    dir_of_agent = agents_info["direction"]
+    row_dir = dir_of_agent[np.searchsorted(agents_info["ids"], ids)]
+    travel = np.where(row_dir == 1, -1.0, 1.0)
+    speed = np.hypot(vx, vy)
+    heading = np.where(speed >= 0.5, np.arctan2(vy, vx), np.where(travel > 0, 0.0, np.pi))
+
+    x_lo = float(np.floor(np.min(raw.column("x").to_numpy())))
+    x_hi = float(np.ceil(np.max(xc + raw.column("width").to_numpy() / 2.0)))
+    lane_rows = straight_lanes(rid, 1, -1, [-v for v in upper], (x_lo, x_hi)) + straight_lanes(
+        rid, 2, +1, [-v for v in lower], (x_lo, x_hi)
+    )
+    lanes = lanes_table(lane_rows)
+    lane_id = assign_lane_ids(xc, yc, row_dir, lanes)
+
+    first_frame = 1  # highD frames start at 1: t = 0 at frame 1, the start of the recording
+    cols: dict[str, pa.Array] = {
+        "recording_id": pa.array(np.full(len(frame), rid, dtype=object), pa.string()),
+        "frame": pa.array(frame, I32),
+        "t": pa.array((frame - first_frame) / fps),
+        "agent_id": pa.array(ids),
+        "x": pa.array(xc), "y": pa.array(yc), "vx": pa.array(vx), "vy": pa.array(vy),
+        "ax": pa.array(ax), "ay": pa.array(ay), "heading": pa.array(heading),
+        "length": raw.column("width").combine_chunks(), "width": raw.column("height").combine_chunks(),
+        "lane_id": pa.array(lane_id, I16, mask=lane_id == 0),
+    }  # fmt: skip
+    names = set(raw.column_names)
+    if "laneId" in names:
+        cols["src_lane_id"] = raw.column("laneId").combine_chunks()
+    # highD writes 0 for headways (and -1 in tracksMeta) when there is no preceding vehicle: store null.
+    no_leader = raw.column("precedingId").to_numpy() == 0 if "precedingId" in names else None
+    for src, dst in (("dhw", "dhw"), ("thw", "thw"), ("ttc", "ttc"), ("precedingXVelocity", "preceding_vx")):
+        if src in names:
+            v = raw.column(src).to_numpy()
+            cols[dst] = pa.array(v, F64, mask=no_leader if no_leader is not None else v == 0)
+    for src, dst in (("frontSightDistance", "front_sight_distance"), ("backSightDistance", "back_sight_distance")):
+        if src in names:
+            cols[dst] = raw.column(src).combine_chunks()
+    for src, dst in NEIGHBOUR_COLUMNS.items():
+        if src in names:
+            v = raw.column(src).to_numpy()
+            cols[dst] = pa.array(v, I64, mask=v == 0)
+
+    order = np.lexsort((ids, frame))
+    tracks = pa.table(cols).take(pa.array(order))
+    tracks = schema.conform("tracks", tracks, str(files.tracks))
+
+    changes = count_lane_changes(ids, frame, lane_id)
+    aid = agents_info["ids"]
+    agents = schema.conform(
+        "agents",
+        pa.table(
+            {
+                "recording_id": pa.array([rid] * len(aid), pa.string()),
+                "agent_id": pa.array(aid),
+                "class": pa.array(agents_info["class"], pa.string()),
+                "length": pa.array(agents_info["length"]),
+                "width": pa.array(agents_info["width"]),
+                "driving_direction": pa.array(dir_of_agent, pa.int8()),
+                "first_frame": pa.array(agents_info["first"], I32),
+                "last_frame": pa.array(agents_info["last"], I32),
+                "num_lane_changes": pa.array([changes[int(a)] for a in aid], I16),
+            }
+        ),
+        str(files.tracks_meta),
+    )
+    speed_limit = meta.get("speedLimit")
+    rec_meta = {
+        "recording_id": rid,
+        "source": SOURCE,
+        "source_path": str(files.tracks.parent),
+        "frame_rate": float(fps),
+        "first_frame": first_frame,
+        "num_frames": int(frame.max()) - first_frame + 1,
+        "duration": (int(frame.max()) - first_frame) / fps,
+        "speed_limit": None if speed_limit is None or speed_limit < 0 else float(speed_limit),
+        "location_id": meta.get("locationId"),
+        "month": meta.get("month"),
+        "weekday": meta.get("weekDay"),
+        "start_time": meta.get("startTime"),
+        "num_agents": len(aid),
+        "lanes_inferred": False,
+        "schema_version": schema.version(),
+    }
+    return Recording(rec_meta, tracks, agents, lanes).validated(str(files.tracks.parent))
+
+
+def _read_recording_meta(path: Path) -> dict:
+    if not path.is_file():
+        raise SourceError("file not found", path)
+    with open(path, newline="", encoding="utf-8-sig") as fh:
+        rows = list(csv.reader(fh))
+    if not rows or not any(c.strip() for c in rows[0]):
+        raise SourceError("file is empty", path)
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in RECORDING_META_REQUIRED if c not in header]
+    if missing:
+        raise SourceError(f"missing column(s) {', '.join(missing)}", path, line=1)
+    data_rows = [r for r in rows[1:] if any(c.strip() for c in r)]
+    if len(data_rows) != 1:
+        raise SourceError(f"expected exactly one data row, found {len(data_rows)}", path)
+    row = data_rows[0]
+    if len(row) != len(header):
+        raise SourceError(f"line has {len(row)} fields, the header has {len(header)}", path, line=2)
+    values = dict(zip(header, (c.strip() for c in row), strict=True))
+    out: dict = {}
+    numeric = {"id": int, "frameRate": float, "locationId": int, "speedLimit": float, "duration": float,
+               "numVehicles": int, "numCars": int, "numTrucks": int}  # fmt: skip
+    for name, kind in numeric.items():
+        if name not in values:
+            continue
+        try:
+            v = kind(float(values[name])) if kind is int else float(values[name])
+        except ValueError:
+            raise SourceError(f"{values[name]!r} is not a number", path, line=2, column=name) from None
+        if not np.isfinite(v):
+            raise SourceError(f"{values[name]!r} is not a finite number", path, line=2, column=name)
+        out[name] = v
+    if out["frameRate"] <= 0:
+        raise SourceError(f"frame rate must be positive, got {out['frameRate']}", path, line=2, column="frameRate")
+    for name in ("month", "weekDay", "startTime"):
+        if values.get(name):
+            out[name] = values[name]
+    for name in ("upperLaneMarkings", "lowerLaneMarkings"):
+        out[name] = _parse_markings(values[name], path, name)
+    return out
+
+
+def _parse_markings(text: str, path: Path, column: str) -> list[float]:
+    parts = [p.strip() for p in text.split(";")]
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise SourceError(
+            f"lane markings must be ';'-separated numbers in metres, got {text!r}", path, line=2, column=column
+        ) from None
+    if len(vals) < 2:
+        raise SourceError(f"need at least two lane markings, got {text!r}", path, line=2, column=column)
+    if not all(np.isfinite(vals)) or not all(b > a for a, b in zip(vals, vals[1:], strict=False)):
+        raise SourceError(f"lane markings must be finite and strictly increasing, got {text!r}", path, line=2, column=column)
+    return vals
+
+
+def _check_finite(raw: pa.Table, path: Path) -> None:
+    for name in raw.column_names:
+        col = raw.column(name)
+        if not pa.types.is_floating(col.type):
+            continue
+        v = col.to_numpy()
+        bad = ~np.isfinite(v)
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise SourceError(f"value {v[row]} is not a finite number", path, line=row + 2, column=name)
+
+
+def _check_contiguous(ids: np.ndarray, frame: np.ndarray, order: np.ndarray, path: Path) -> None:
+    i, f = ids[order], frame[order]
+    same = i[1:] == i[:-1]
+    step = f[1:] - f[:-1]
+    dup = same & (step == 0)
+    if dup.any():
+        k = int(np.argmax(dup)) + 1
+        raise SourceError(
+            f"duplicate row for frame {f[k]} and id {i[k]} (first at line {int(order[k - 1]) + 2})",
+            path, line=int(order[k]) + 2, column="frame",
+        )  # fmt: skip
+    gap = same & (step != 1)
+    if gap.any():
+        k = int(np.argmax(gap)) + 1
+        raise SourceError(
+            f"track {i[k]} jumps from frame {f[k - 1]} to {f[k]}: frames of a track must be contiguous",
+            path, line=int(order[k]) + 2, column="frame",
+        )  # fmt: skip
+
+
+def _check_tracks_meta(
+    tmeta: pa.Table, raw: pa.Table, ids: np.ndarray, frame: np.ndarray, order: np.ndarray, files: HighDFiles
+) -> dict:
+    path = files.tracks_meta
+    mid = tmeta.column("id").to_numpy()
+    if len(np.unique(mid)) != len(mid):
+        u, first, counts = np.unique(mid, return_index=True, return_counts=True)
+        dup = u[counts > 1][0]
+        line = int(np.flatnonzero(mid == dup)[1]) + 2
+        raise SourceError(f"id {dup} appears more than once", path, line=line, column="id")
+    # Per-track aggregates from tracks, vectorised over the id-sorted order.
+    i_sorted, f_sorted = ids[order], frame[order]
+    starts = np.flatnonzero(np.r_[True, i_sorted[1:] != i_sorted[:-1]])
+    uid = i_sorted[starts]
+    counts = np.diff(np.r_[starts, len(i_sorted)])
+    first, last = f_sorted[starts], f_sorted[np.r_[starts[1:], len(i_sorted)] - 1]
+    only_tracks = np.setdiff1d(uid, mid)
+    if len(only_tracks):
+        raise SourceError(f"track {only_tracks[0]} is in {files.tracks.name} but not in this file", path)
+    only_meta = np.setdiff1d(mid, uid)
+    if len(only_meta):
+        line = int(np.flatnonzero(mid == only_meta[0])[0]) + 2
+        raise SourceError(f"id {only_meta[0]} has no rows in {files.tracks.name}", path, line=line, column="id")
+    pos = np.searchsorted(uid, mid)
+    for col, expected in (("numFrames", counts), ("initialFrame", first), ("finalFrame", last)):
+        got = tmeta.column(col).to_numpy()
+        bad = got != expected[pos]
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise SourceError(
+                f"id {mid[k]}: {col} is {got[k]} but {files.tracks.name} has {expected[pos][k]}",
+                path, line=k + 2, column=col,
+            )  # fmt: skip
+    direction = tmeta.column("drivingDirection").to_numpy()
+    bad = (direction != 1) & (direction != 2)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise SourceError(f"drivingDirection must be 1 or 2, got {direction[k]}", path, line=k + 2, column="drivingDirection")
+    # Mean xVelocity per track (direction 1 drives towards -x, direction 2 towards +x).
+    vx_sorted = raw.column("xVelocity").to_numpy()[order]
+    mean_vx = np.add.reduceat(vx_sorted, starts) / counts
+    sign = np.sign(mean_vx[pos])
+    wrong = ((direction == 1) & (sign > 0)) | ((direction == 2) & (sign < 0))
+    if wrong.any():
+        k = int(np.argmax(wrong))
+        raise SourceError(
+            f"id {mid[k]}: drivingDirection {direction[k]} but its mean xVelocity in {files.tracks.name} is "
+            f"{mean_vx[pos][k]:.2f} m/s (direction 1 drives towards -x, 2 towards +x)",
+            path, line=k + 2, column="drivingDirection",
+        )  # fmt: skip
+    raw_class = tmeta.column("class").to_pylist()
+    classes = []
+    for k, c in enumerate(raw_class):
+        norm = CLASSES.get(c.strip().lower())
+        if norm is None:
+            raise SourceError(
+                f"unknown class {c!r} (expected one of Car, Truck, Bus, Van, Motorcycle)", path, line=k + 2, column="class"
+            )
+        classes.append(norm)
+    length_sorted = raw.column("width").to_numpy()[order]
+    width_sorted = raw.column("height").to_numpy()[order]
+    for col, values in (("width", length_sorted), ("height", width_sorted)):
+        got = tmeta.column(col).to_numpy()
+        # highD keeps the box size constant per track; first value of each track stands for it.
+        expected = values[starts][pos]
+        bad = np.abs(got - expected) > 0.01
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise SourceError(
+                f"id {mid[k]}: {col} is {got[k]} but {files.tracks.name} has {expected[k]}", path, line=k + 2, column=col
+            )
+    sort = np.argsort(mid)
+    return {
+        "ids": mid[sort],
+        "direction": direction[sort],
+        "class": [classes[k] for k in sort],
+        "length": tmeta.column("width").to_numpy()[sort],
+        "width": tmeta.column("height").to_numpy()[sort],
+        "first": first[pos][sort],
+        "last": last[pos][sort],
+    }
+
+
+def _check_recording_meta(meta: dict, tmeta: pa.Table, path: Path) -> None:
+    n = tmeta.num_rows
+    if "numVehicles" in meta and meta["numVehicles"] != n:
+        raise SourceError(f"numVehicles is {meta['numVehicles']} but tracksMeta has {n} vehicles", path, line=2, column="numVehicles")
+    classes = pc.utf8_lower(tmeta.column("class")).to_pylist()
+    for col, cls in (("numCars", "car"), ("numTrucks", "truck")):
+        if col in meta:
+            have = sum(1 for c in classes if c.strip() == cls)
+            if meta[col] != have:
+                raise SourceError(f"{col} is {meta[col]} but tracksMeta has {have}", path, line=2, column=col)

@@ -1,0 +1,21 @@
+"""samllm: interpretable lane-change prediction with language models (SAM-LLM).
+
+Data flows one way: converters -> unified schema (samllm.schema, samllm.recording) -> samples ->
+predictors -> replay -> evaluation.
+"""
+
+from pathlib import Path as _Path
+
+# In a source checkout `converters/`, `cli/` and `schemas/` sit beside `samllm/` and are mapped to
+# samllm.converters, samllm.cli and samllm.schemas by pyproject's package-dir. When Python finds this
+# folder through the working directory (running from the repository root), the installed mapping is
+# bypassed, so point the package's search path at the checkout root as well.
+_root = _Path(__file__).resolve().parent.parent
+if (_root / "pyproject.toml").is_file() and (_root / "converters" / "__init__.py").is_file():
+    __path__.append(str(_root))  # noqa: F821 (module attribute of a package)
+
+from samllm.errors import SamllmError, SchemaError, SourceError
+from samllm.recording import Recording
+
+__version__ = "0.1.0"
+__all__ = ["Recording", "SamllmError", "SchemaError", "SourceError", "__version__"]

@@ -1,0 +1,212 @@
+"""The unified schema: loads schemas/unified.json and builds Arrow schemas and MCAP JSON schemas from it.
+
+This is the one place that knows the schema; readers call `conform`/`validate`, writers call
+`arrow_schema`, nothing else names columns on its own.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import cache
+from importlib import resources
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from samllm.errors import SchemaError
+
+SCHEMA_NAME = "samllm-unified"
+TABLES = ("tracks", "agents", "lanes", "recordings")
+
+_ARROW_TYPES: dict[str, pa.DataType] = {
+    "string": pa.string(),
+    "bool": pa.bool_(),
+    "int8": pa.int8(),
+    "int16": pa.int16(),
+    "int32": pa.int32(),
+    "int64": pa.int64(),
+    "float32": pa.float32(),
+    "float64": pa.float64(),
+    "list<float64>": pa.list_(pa.float64()),
+}
+_JSON_TYPES = {
+    "string": "string",
+    "bool": "boolean",
+    "int8": "integer",
+    "int16": "integer",
+    "int32": "integer",
+    "int64": "integer",
+    "float32": "number",
+    "float64": "number",
+}
+
+
+@cache
+def load() -> dict[str, Any]:
+    """The parsed schemas/unified.json."""
+    text = resources.files("samllm.schemas").joinpath("unified.json").read_text(encoding="utf-8")
+    return json.loads(text)
+
+
+def version() -> int:
+    """The schema version this samllm writes."""
+    return int(load()["version"])
+
+
+def fields(table: str, include_optional: bool = True) -> list[dict[str, Any]]:
+    """Field descriptions (name, type, unit, nullable, optional, description) of one table."""
+    try:
+        spec = load()["tables"][table]
+    except KeyError:
+        raise SchemaError(f"unknown table {table!r}; tables are {', '.join(TABLES)}") from None
+    return [f for f in spec["fields"] if include_optional or not f.get("optional")]
+
+
+def field_names(table: str, include_optional: bool = True) -> list[str]:
+    return [f["name"] for f in fields(table, include_optional)]
+
+
+def units(table: str) -> dict[str, str | None]:
+    """Field name -> unit string (None for unit-less fields)."""
+    return {f["name"]: f["unit"] for f in fields(table)}
+
+
+def arrow_type(type_name: str) -> pa.DataType:
+    return _ARROW_TYPES[type_name]
+
+
+def arrow_schema(table: str, columns: list[str] | None = None) -> pa.Schema:
+    """Arrow schema of `table`, restricted to `columns` (in schema order) when given.
+
+    Units and descriptions go into field metadata and, because some tools drop field metadata, also into
+    one file-level key `samllm.units` (JSON: field -> unit).
+    """
+    chosen = [f for f in fields(table) if columns is None or f["name"] in columns]
+    arrow_fields = [
+        pa.field(
+            f["name"],
+            arrow_type(f["type"]),
+            nullable=bool(f["nullable"]),
+            metadata={"unit": f["unit"] or "", "description": f["description"]},
+        )
+        for f in chosen
+    ]
+    meta = {
+        "samllm.schema": SCHEMA_NAME,
+        "samllm.schema_version": str(version()),
+        "samllm.table": table,
+        "samllm.units": json.dumps({f["name"]: f["unit"] for f in chosen}),
+    }
+    return pa.schema(arrow_fields, metadata=meta)
+
+
+def conform(table: str, data: pa.Table, where: str = "") -> pa.Table:
+    """Cast `data` to the schema of `table`: schema column order, exact types, schema metadata.
+
+    Required fields must be present and non-null where the schema says so; optional fields may be
+    absent; a column the schema does not define is an error (nothing else invents columns).
+
+    Raises:
+        SchemaError: naming the table, the field and (with `where`) the file.
+    """
+    ctx = f"{where}: " if where else ""
+    known = {f["name"]: f for f in fields(table)}
+    extra = [c for c in data.column_names if c not in known]
+    if extra:
+        raise SchemaError(f"{ctx}{table}: columns not in the unified schema: {', '.join(extra)}")
+    missing = [f["name"] for f in fields(table, include_optional=False) if f["name"] not in data.column_names]
+    if missing:
+        raise SchemaError(f"{ctx}{table}: missing required field(s): {', '.join(missing)}")
+    present = [name for name in known if name in data.column_names]
+    target = arrow_schema(table, present)
+    arrays = []
+    for fld in target:
+        col = data.column(fld.name)
+        if col.type != fld.type:
+            try:
+                col = col.cast(fld.type, safe=True)
+            except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
+                raise SchemaError(
+                    f"{ctx}{table}.{fld.name}: cannot be read as {fld.type} (found {col.type}): {exc}"
+                ) from None
+        if not fld.nullable and col.null_count:
+            first = pc.index(pc.is_null(col), True).as_py()
+            raise SchemaError(f"{ctx}{table}.{fld.name}: null in a non-nullable field (first at row {first})")
+        arrays.append(col)
+    return pa.Table.from_arrays(arrays, schema=target)
+
+
+def conform_record(table: str, record: dict[str, Any], where: str = "") -> dict[str, Any]:
+    """Validate one row given as a dict (recording.json) against `table`; returns it in schema order."""
+    data = pa.Table.from_pylist([record]) if record else pa.table({})
+    for f in fields(table):
+        if f["name"] in data.column_names and data.column(f["name"]).null_count == len(data):
+            data = data.set_column(
+                data.column_names.index(f["name"]), f["name"], pa.nulls(len(data), arrow_type(f["type"]))
+            )
+    return conform(table, data, where).to_pylist()[0]
+
+
+def json_schema_for_rows(table: str, columns: list[str], title: str, description: str) -> dict[str, Any]:
+    """A JSON schema (draft 2020-12) for an object whose properties are `columns` of `table`."""
+    props: dict[str, Any] = {}
+    for f in fields(table):
+        if f["name"] not in columns:
+            continue
+        jt: Any = _JSON_TYPES.get(f["type"], "string")
+        if f["nullable"]:
+            jt = [jt, "null"]
+        desc = f["description"] + (f" [{f['unit']}]" if f["unit"] else "")
+        props[f["name"]] = {"type": jt, "description": desc}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": props,
+        "required": [c for c in columns],
+    }
+
+
+def markdown() -> str:
+    """The human page schemas/README.md, generated from unified.json (a test keeps them equal)."""
+    s = load()
+    out = [
+        f"# The samllm unified schema, version {s['version']}",
+        "",
+        "Generated from `schemas/unified.json` by `samllm schema --markdown`; edit the JSON, not this page.",
+        "",
+        s["description"],
+        "",
+        "## Frames",
+        "",
+    ]
+    out += [f"- **{name}**: {text}" for name, text in s["frames"].items()]
+    out += ["", "## Time", "", s["time"], "", "## Lanes", "", s["lanes"], ""]
+    out += [
+        "## Layout on disk",
+        "",
+        "`samllm convert INPUT OUTDIR` writes, per recording: `OUTDIR/<recording_id>/tracks.parquet`,",
+        "`agents.parquet`, `lanes.parquet`, `recording.json` and `OUTDIR/<recording_id>.mcap`. Parquet files are",
+        "zstd-compressed and carry the file-level metadata keys `samllm.schema`, `samllm.schema_version`,",
+        "`samllm.table` and `samllm.units` (JSON: field -> unit).",
+        "",
+        "The MCAP file holds the channels `/tracks` (one JSON message per frame: `{timestamp, frame, t, agents: [...]}`",
+        "with one object per agent holding the tracks fields), `/agents` and `/lanes` (one JSON message at t = 0",
+        "with all rows), `/scene` (`foxglove.SceneUpdate` as JSON: a cube and a label per vehicle, lane markings",
+        "as lines, frame `map`), and the metadata record `samllm.recording` (the recordings row, values as JSON",
+        "text). Chunks are zstd-compressed with full message indexes and CRCs.",
+        "",
+    ]
+    for name, spec in s["tables"].items():
+        out += [f"## `{name}` ({spec['file']})", "", spec["description"], ""]
+        out += ["| field | type | unit | nullable | description |", "|---|---|---|---|---|"]
+        for f in spec["fields"]:
+            opt = " (optional)" if f.get("optional") else ""
+            out.append(
+                f"| `{f['name']}`{opt} | {f['type']} | {f['unit'] or ''} | {'yes' if f['nullable'] else 'no'} "
+                f"| {f['description']} |"
+            )
+        out.append("")
+    return "\n".join(out)

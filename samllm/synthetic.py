@@ -1,0 +1,144 @@
+"""A deterministic kinematic highD-format recording generator for tests and benchmarks.
+
+Not a traffic simulator (see `samllm simulate` for SUMO-based recordings): vehicles drive at constant
+speed, some change lane with the classical sinusoidal acceleration profile. Its value is that every number
+is known, so tests can check the converter's geometry exactly, and that it makes highD-sized files fast.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pcsv
+
+UPPER = (8.51, 12.26, 16.01, 19.76)
+LOWER = (23.26, 27.01, 30.76, 34.51)
+TRACKS_HEADER = (
+    "frame,id,x,y,width,height,xVelocity,yVelocity,xAcceleration,yAcceleration,frontSightDistance,"
+    "backSightDistance,dhw,thw,ttc,precedingXVelocity,precedingId,followingId,leftPrecedingId,"
+    "leftAlongsideId,leftFollowingId,rightPrecedingId,rightAlongsideId,rightFollowingId,laneId"
+)
+TRACKS_META_HEADER = (
+    "id,width,height,initialFrame,finalFrame,numFrames,class,drivingDirection,traveledDistance,"
+    "minXVelocity,maxXVelocity,meanXVelocity,minDHW,minTHW,minTTC,numLaneChanges"
+)
+RECORDING_META_HEADER = (
+    "id,frameRate,locationId,speedLimit,month,weekDay,startTime,duration,totalDrivenDistance,"
+    "totalDrivenTime,numVehicles,numCars,numTrucks,upperLaneMarkings,lowerLaneMarkings"
+)
+
+
+def write_synthetic_highd(
+    outdir: Path,
+    recording_id: int = 1,
+    num_vehicles: int = 40,
+    num_frames: int = 2000,
+    frame_rate: float = 25.0,
+    road_length: float = 420.0,
+    lane_change_share: float = 0.3,
+    lane_change_duration: float = 5.0,
+    seed: int = 0,
+) -> Path:
+    """Write `XX_tracks.csv`, `XX_tracksMeta.csv`, `XX_recordingMeta.csv` into `outdir`.
+
+    Vehicles enter at a road end at a random frame, drive at a constant speed (25-40 m/s, trucks 22-25)
+    along their lane's centre, and a share of them makes one lane change (classical SAM, duration
+    `lane_change_duration` s, to an adjacent lane) in the middle of the road. Neighbour columns are 0 (none)
+    and headways 0, as highD writes them when there is no neighbour.
+
+    Returns:
+        The prefix path `outdir/XX` (pass it to `samllm convert`).
+    """
+    rng = np.random.default_rng(seed)
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    rid = f"{recording_id:02d}"
+    dt = 1.0 / frame_rate
+    rows = []
+    metas = []
+    for vid in range(1, num_vehicles + 1):
+        truck = rng.random() < 0.2
+        length = float(np.round(rng.uniform(12, 18) if truck else rng.uniform(3.8, 5.2), 2))
+        width = float(np.round(rng.uniform(2.4, 2.6) if truck else rng.uniform(1.7, 2.1), 2))
+        direction = int(rng.integers(1, 3))
+        speed = float(rng.uniform(22, 25) if truck else rng.uniform(25, 40))
+        marks = np.array(UPPER if direction == 1 else LOWER)
+        n_lanes = len(marks) - 1
+        # Lane index counted from the top of the image (0 = topmost lane of this carriageway).
+        lane = int(rng.integers(0, n_lanes))
+        n = int(np.ceil((road_length + length) / speed * frame_rate)) + 1
+        start = int(rng.integers(1, max(2, num_frames - n)))
+        n = min(n, num_frames - start + 1)
+        t = np.arange(n) * dt
+        sign = -1.0 if direction == 1 else 1.0
+        x_front0 = road_length if direction == 1 else 0.0
+        xc = x_front0 + sign * (speed * t - length / 2)
+        centre = (marks[lane] + marks[lane + 1]) / 2
+        yc = np.full(n, centre)
+        vy = np.zeros(n)
+        ay = np.zeros(n)
+        changes = 0
+        lane_idx = np.full(n, lane)
+        if rng.random() < lane_change_share and n > (lane_change_duration + 2) * frame_rate:
+            target = lane + (1 if lane == 0 else -1 if lane == n_lanes - 1 else int(rng.choice([-1, 1])))
+            w = (marks[target] + marks[target + 1]) / 2 - centre
+            d = lane_change_duration
+            t0 = (n * dt - d) / 2
+            tau = np.clip(t - t0, 0, d)
+            inside = (t > t0) & (t < t0 + d)
+            yc = centre + w * tau / d - w / (2 * np.pi) * np.sin(2 * np.pi * tau / d)
+            vy = np.where(inside, w / d * (1 - np.cos(2 * np.pi * tau / d)), 0.0)
+            ay = np.where(inside, 2 * np.pi * w / d**2 * np.sin(2 * np.pi * tau / d), 0.0)
+            boundary = np.searchsorted(marks, yc, side="right") - 1
+            lane_idx = np.clip(boundary, 0, n_lanes - 1)
+            changes = 1
+        first_lane_id = 2 if direction == 1 else n_lanes + 4  # highD laneId of the top lane of the carriageway
+        lane_id = first_lane_id + lane_idx
+        frames = start + np.arange(n)
+        x_csv = np.round(xc - length / 2, 2)
+        y_csv = np.round(yc - width / 2, 2)
+        vx = np.full(n, sign * speed)
+        zeros = np.zeros(n)
+        rows.append(
+            {
+                "frame": frames, "id": np.full(n, vid), "x": x_csv, "y": y_csv,
+                "width": np.full(n, length), "height": np.full(n, width),
+                "xVelocity": np.round(vx, 2), "yVelocity": np.round(vy, 4),
+                "xAcceleration": zeros, "yAcceleration": np.round(ay, 4),
+                "frontSightDistance": np.round(np.abs((0 if direction == 1 else road_length) - xc), 2),
+                "backSightDistance": np.round(np.abs((road_length if direction == 1 else 0) - xc), 2),
+                "dhw": zeros, "thw": zeros, "ttc": zeros, "precedingXVelocity": zeros,
+                **{k: np.zeros(n, dtype=np.int64) for k in (
+                    "precedingId", "followingId", "leftPrecedingId", "leftAlongsideId", "leftFollowingId",
+                    "rightPrecedingId", "rightAlongsideId", "rightFollowingId")},
+                "laneId": lane_id,
+            }
+        )  # fmt: skip
+        metas.append(
+            (vid, length, width, int(frames[0]), int(frames[-1]), n, "Truck" if truck else "Car", direction,
+             round(speed * t[-1], 2), round(sign * speed, 2), round(sign * speed, 2), round(sign * speed, 2),
+             -1, -1, -1, changes)
+        )  # fmt: skip
+    cols = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
+    _write_csv(outdir / f"{rid}_tracks.csv", TRACKS_HEADER, cols)
+    meta_cols = {name: [m[i] for m in metas] for i, name in enumerate(TRACKS_META_HEADER.split(","))}
+    _write_csv(outdir / f"{rid}_tracksMeta.csv", TRACKS_META_HEADER, meta_cols)
+    n_trucks = sum(1 for m in metas if m[6] == "Truck")
+    rec = [
+        recording_id, frame_rate, 1, -1, "09.2017", "Tue", "08:38", round((num_frames - 1) / frame_rate, 2),
+        round(sum(m[8] for m in metas), 2), round(sum(m[5] for m in metas) / frame_rate, 2), len(metas),
+        len(metas) - n_trucks, n_trucks, ";".join(f"{v:.2f}" for v in UPPER), ";".join(f"{v:.2f}" for v in LOWER),
+    ]  # fmt: skip
+    (outdir / f"{rid}_recordingMeta.csv").write_text(
+        RECORDING_META_HEADER + "\n" + ",".join(str(v) for v in rec) + "\n", encoding="utf-8"
+    )
+    return outdir / rid
+
+
+def _write_csv(path: Path, header: str, columns: dict) -> None:
+    table = pa.table({k: pa.array(np.asarray(v)) for k, v in columns.items()})
+    with open(path, "wb") as fh:
+        fh.write((header + "\n").encode())
+        pcsv.write_csv(table, fh, write_options=pcsv.WriteOptions(include_header=False, quoting_style="none"))

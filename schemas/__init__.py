@@ -1,0 +1,1 @@
+"""Package data: the unified schema (unified.json) and the third-party message schemas samllm writes."""
