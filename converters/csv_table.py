@@ -6,8 +6,10 @@ spend time finding the exact line, so the error path is slow but precise and the
 
 from __future__ import annotations
 
+import gzip
 import re
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 import pyarrow as pa
@@ -66,8 +68,13 @@ def read_typed_csv(path: Path, column_types: dict[str, pa.DataType], optional: s
     return table
 
 
+def open_binary(path: Path) -> IO[bytes]:
+    """Open a CSV file for reading bytes, transparently decompressing `.gz` files."""
+    return gzip.open(path, "rb") if str(path).endswith(".gz") else open(path, "rb")
+
+
 def _header(path: Path) -> list[str]:
-    with open(path, "rb") as fh:
+    with open_binary(path) as fh:
         first = fh.readline()
     try:
         text = first.decode("utf-8-sig").strip("\r\n")
@@ -106,7 +113,7 @@ def _locate(path: Path, header: list[str], column_types: dict[str, pa.DataType],
         return SourceError(f"cannot read column: {message}", path, column=col)
     if "Expected" in message and "columns" in message:
         expected = len(header)
-        with open(path, "rb") as fh:
+        with open_binary(path) as fh:
             for lineno, raw in enumerate(fh, start=1):
                 n = raw.rstrip(b"\r\n").count(b",") + 1
                 if n != expected and raw.strip():

@@ -8,6 +8,7 @@ frame keeps x and flips y: x = x_csv + width/2, y = -(y_csv + height/2), vy = -y
 from __future__ import annotations
 
 import csv
+import io
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +18,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from samllm import schema
-from samllm.converters.csv_table import read_typed_csv
+from samllm.converters.csv_table import open_binary, read_typed_csv
 from samllm.errors import SourceError
 from samllm.lanes import assign_lane_ids, count_lane_changes, lanes_table, straight_lanes
 from samllm.recording import Recording
@@ -51,7 +52,7 @@ NEIGHBOUR_COLUMNS = {
 }  # fmt: skip
 CLASSES = {"car": "car", "truck": "truck", "bus": "bus", "van": "van", "motorcycle": "motorcycle",
            "motorbike": "motorcycle", "bicycle": "bicycle", "pedestrian": "pedestrian"}  # fmt: skip
-_PREFIX_RE = re.compile(r"^(\d+)_tracks\.csv$")
+_PREFIX_RE = re.compile(r"^(\d+)_tracks\.csv(\.gz)?$")
 
 
 @dataclass(frozen=True)
@@ -77,21 +78,21 @@ def find_recordings(path: Path, recordings: set[int] | None = None) -> list[High
     path = Path(path)
     if path.is_dir():
         prefixes = sorted(
-            (p.parent / m.group(1)) for p in path.iterdir() if (m := _PREFIX_RE.match(p.name)) and p.is_file()
+            {(p.parent / m.group(1)) for p in path.iterdir() if (m := _PREFIX_RE.match(p.name)) and p.is_file()}
         )
         if not prefixes:
             raise SourceError("no highD recording (XX_tracks.csv) in this folder", path)
     else:
-        m = re.match(r"^(\d+)(_tracks\.csv|_tracksMeta\.csv|_recordingMeta\.csv)?$", path.name)
+        m = re.match(r"^(\d+)(_tracks|_tracksMeta|_recordingMeta)?(\.csv|\.csv\.gz)?$", path.name)
         if not m:
             raise SourceError("not a highD recording: expected a folder, a prefix like 01, or 01_tracks.csv", path)
         prefixes = [path.parent / m.group(1)]
     found = [
         HighDFiles(
             recording_id=p.name,
-            tracks=p.parent / f"{p.name}_tracks.csv",
-            tracks_meta=p.parent / f"{p.name}_tracksMeta.csv",
-            recording_meta=p.parent / f"{p.name}_recordingMeta.csv",
+            tracks=_csv_path(p, "tracks"),
+            tracks_meta=_csv_path(p, "tracksMeta"),
+            recording_meta=_csv_path(p, "recordingMeta"),
         )
         for p in prefixes
     ]
@@ -102,6 +103,13 @@ def find_recordings(path: Path, recordings: set[int] | None = None) -> list[High
             raise SourceError(f"recording(s) {', '.join(map(str, missing))} not found", path)
         found = [f for f in found if int(f.recording_id) in recordings]
     return found
+
+
+def _csv_path(prefix: Path, kind: str) -> Path:
+    """`XX_<kind>.csv`, or `XX_<kind>.csv.gz` when only the compressed file exists."""
+    plain = prefix.parent / f"{prefix.name}_{kind}.csv"
+    gz = prefix.parent / f"{prefix.name}_{kind}.csv.gz"
+    return gz if gz.is_file() and not plain.is_file() else plain
 
 
 def looks_like_highd(path: Path) -> bool:
@@ -231,8 +239,8 @@ def read_recording(files: HighDFiles) -> Recording:
 def _read_recording_meta(path: Path) -> dict:
     if not path.is_file():
         raise SourceError("file not found", path)
-    with open(path, newline="", encoding="utf-8-sig") as fh:
-        rows = list(csv.reader(fh))
+    with open_binary(path) as fh:
+        rows = list(csv.reader(io.TextIOWrapper(fh, encoding="utf-8-sig", newline="")))
     if not rows or not any(c.strip() for c in rows[0]):
         raise SourceError("file is empty", path)
     header = [h.strip() for h in rows[0]]

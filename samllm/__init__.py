@@ -14,8 +14,8 @@ _root = _Path(__file__).resolve().parent.parent
 if (_root / "pyproject.toml").is_file() and (_root / "converters" / "__init__.py").is_file():
     __path__.append(str(_root))  # noqa: F821 (module attribute of a package)
 
-from samllm.errors import SamllmError, SchemaError, SourceError
-from samllm.recording import Recording
+from samllm.errors import SamllmError, SchemaError, SourceError  # noqa: E402
+from samllm.recording import Recording  # noqa: E402
 
 __version__ = "0.1.0"
 __all__ = ["Recording", "SamllmError", "SchemaError", "SourceError", "__version__"]
