@@ -1,0 +1,128 @@
+"""Self-describing adapter folders: the metadata written next to the LoRA weights, and checked loading."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from samllm.errors import SamllmError
+from samllm.models import LoadedModel, ModelConfig, load_base
+from samllm.models.embedded import file_sha256
+
+META_NAME = "samllm_adapter.json"
+META_VERSION = 1
+WEIGHTS_NAME = "adapter_model.safetensors"
+
+
+def format_version(fmt: str) -> str | None:
+    """The answer-format version declared by samllm.prompts (None when it declares none)."""
+    try:
+        import samllm.prompts as prompts
+    except ImportError:
+        return None
+    for name in ("FORMAT_VERSIONS", "ANSWER_FORMAT_VERSIONS"):
+        table = getattr(prompts, name, None)
+        if isinstance(table, dict) and fmt in table:
+            return str(table[fmt])
+    for name in ("FORMAT_VERSION", "ANSWER_FORMAT_VERSION", "GRAMMAR_VERSION"):
+        if hasattr(prompts, name):
+            return str(getattr(prompts, name))
+    return None
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    tmp = path.with_name("." + path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def read_meta(folder: Path) -> dict:
+    """The metadata of an adapter folder.
+
+    Raises:
+        SamllmError: not an adapter folder written by `samllm finetune`.
+    """
+    folder = Path(folder)
+    meta_path = folder / META_NAME
+    if not meta_path.is_file():
+        raise SamllmError(f"{folder}: not a samllm adapter folder ({META_NAME} missing)")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise SamllmError(f"{meta_path}:{exc.lineno}: invalid JSON ({exc.msg})") from exc
+    for key in ("base_model", "base_model_hash", "format", "config"):
+        if key not in meta:
+            raise SamllmError(f"{meta_path}: field {key!r} missing")
+    if not (folder / WEIGHTS_NAME).is_file():
+        raise SamllmError(f"{folder}: adapter weights {WEIGHTS_NAME} missing")
+    return meta
+
+
+def adapter_sha256(folder: Path) -> str:
+    return "sha256:" + file_sha256(Path(folder) / WEIGHTS_NAME)
+
+
+def check_compatible(meta: dict, folder: Path, base: LoadedModel, expected_format: str | None) -> None:
+    """Raise SamllmError when the adapter does not belong to this base model or answer format."""
+    if base.model_hash != meta["base_model_hash"]:
+        raise SamllmError(
+            f"{folder}: adapter was trained on base model {meta.get('base_model_id', meta['base_model'])} "
+            f"({meta['base_model_hash'][:19]}...), but the loaded base is {base.model_id} "
+            f"({base.model_hash[:19]}...)"
+        )
+    if expected_format is not None and meta["format"] != expected_format:
+        raise SamllmError(
+            f"{folder}: adapter answers in format {meta['format']!r}, but {expected_format!r} was requested"
+        )
+    current = format_version(meta["format"])
+    if current is not None and meta.get("format_version") not in (None, current):
+        raise SamllmError(
+            f"{folder}: adapter was trained on answer format {meta['format']} version "
+            f"{meta['format_version']}, this samllm writes version {current}; retrain the adapter"
+        )
+
+
+def load_adapter(
+    folder: str | Path,
+    *,
+    model: ModelConfig | None = None,
+    base: LoadedModel | None = None,
+    expected_format: str | None = None,
+    merge: bool = False,
+) -> tuple[LoadedModel, dict]:
+    """Load an adapter folder onto its base model, after checking base hash and answer format.
+
+    Args:
+        folder: a folder written by `samllm finetune` (or a checkpoint inside one).
+        model: base model configuration; default: the base recorded in the adapter's metadata, with
+            device/dtype "auto".
+        base: an already loaded base model to reuse (then `model` is ignored).
+        expected_format: raise unless the adapter answers in this format.
+        merge: merge the LoRA weights into the base (faster generation; logits match to ~5e-5).
+
+    Returns:
+        (LoadedModel whose .model is the adapted model in eval mode, metadata dict)
+    """
+    from peft import PeftModel
+
+    folder = Path(folder)
+    meta = read_meta(folder)
+    if base is None:
+        base = load_base(model or ModelConfig(model=meta["base_model"]))
+    check_compatible(meta, folder, base, expected_format)
+    peft_model = PeftModel.from_pretrained(base.model, str(folder), is_trainable=False)
+    adapted = peft_model.merge_and_unload() if merge else peft_model
+    adapted.eval()
+    meta = dict(meta, adapter_path=str(folder.resolve()), adapter_sha256=adapter_sha256(folder))
+    loaded = LoadedModel(
+        model=adapted,
+        tokenizer=base.tokenizer,
+        model_id=base.model_id,
+        model_hash=base.model_hash,
+        folder=base.folder,
+        device=base.device,
+        dtype=base.dtype,
+    )
+    return loaded, meta
