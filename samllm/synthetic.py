@@ -40,10 +40,12 @@ def write_synthetic_highd(
     lane_change_share: float = 0.3,
     lane_change_duration: float = 5.0,
     seed: int = 0,
+    speed_wave: float = 0.6,
 ) -> Path:
     """Write `XX_tracks.csv`, `XX_tracksMeta.csv`, `XX_recordingMeta.csv` into `outdir`.
 
-    Vehicles enter at a road end at a random frame, drive at a constant speed (25-40 m/s, trucks 22-25)
+    Vehicles enter at a road end at a random frame, drive at a mean speed (25-40 m/s, trucks 22-25) with a slow
+    oscillation of up to `speed_wave` m/s
     along their lane's centre, and a share of them makes one lane change (classical SAM, duration
     `lane_change_duration` s, to an adjacent lane) in the middle of the road. Neighbour columns are 0 (none)
     and headways 0, as highD writes them when there is no neighbour.
@@ -74,7 +76,13 @@ def write_synthetic_highd(
         t = np.arange(n) * dt
         sign = -1.0 if direction == 1 else 1.0
         x_front0 = road_length if direction == 1 else 0.0
-        xc = x_front0 + sign * (speed * t - length / 2)
+        # A slow speed oscillation (amplitude `speed_wave` m/s) so velocities and accelerations are not constant.
+        amp, period, phase = speed_wave * rng.random(), rng.uniform(8, 20), rng.uniform(0, 2 * np.pi)
+        omega = 2 * np.pi / period
+        dist = speed * t + amp / omega * (np.cos(phase) - np.cos(omega * t + phase))
+        v_long = speed + amp * np.sin(omega * t + phase)
+        a_long = amp * omega * np.cos(omega * t + phase)
+        xc = x_front0 + sign * (dist - length / 2)
         centre = (marks[lane] + marks[lane + 1]) / 2
         yc = np.full(n, centre)
         vy = np.zeros(n)
@@ -91,22 +99,25 @@ def write_synthetic_highd(
             yc = centre + w * tau / d - w / (2 * np.pi) * np.sin(2 * np.pi * tau / d)
             vy = np.where(inside, w / d * (1 - np.cos(2 * np.pi * tau / d)), 0.0)
             ay = np.where(inside, 2 * np.pi * w / d**2 * np.sin(2 * np.pi * tau / d), 0.0)
-            boundary = np.searchsorted(marks, yc, side="right") - 1
-            lane_idx = np.clip(boundary, 0, n_lanes - 1)
             changes = 1
-        first_lane_id = 2 if direction == 1 else n_lanes + 4  # highD laneId of the top lane of the carriageway
+        first_lane_id = 2 if direction == 1 else n_lanes + 3  # highD laneId of the top lane of the carriageway
         lane_id = first_lane_id + lane_idx
         frames = start + np.arange(n)
         x_csv = np.round(xc - length / 2, 2)
         y_csv = np.round(yc - width / 2, 2)
-        vx = np.full(n, sign * speed)
+        if changes:
+            # Lane of the centre as written (after rounding); a centre exactly on a marking belongs to the lane
+            # above it in the image, as in the converter's rule (the +y side in the map frame).
+            lane_idx = np.clip(np.searchsorted(marks, y_csv + width / 2, side="left") - 1, 0, n_lanes - 1)
+            lane_id = first_lane_id + lane_idx
+        vx = sign * v_long
         zeros = np.zeros(n)
         rows.append(
             {
                 "frame": frames, "id": np.full(n, vid), "x": x_csv, "y": y_csv,
                 "width": np.full(n, length), "height": np.full(n, width),
                 "xVelocity": np.round(vx, 2), "yVelocity": np.round(vy, 4),
-                "xAcceleration": zeros, "yAcceleration": np.round(ay, 4),
+                "xAcceleration": np.round(sign * a_long, 4), "yAcceleration": np.round(ay, 4),
                 "frontSightDistance": np.round(np.abs((0 if direction == 1 else road_length) - xc), 2),
                 "backSightDistance": np.round(np.abs((road_length if direction == 1 else 0) - xc), 2),
                 "dhw": zeros, "thw": zeros, "ttc": zeros, "precedingXVelocity": zeros,
@@ -118,7 +129,7 @@ def write_synthetic_highd(
         )  # fmt: skip
         metas.append(
             (vid, length, width, int(frames[0]), int(frames[-1]), n, "Truck" if truck else "Car", direction,
-             round(speed * t[-1], 2), round(sign * speed, 2), round(sign * speed, 2), round(sign * speed, 2),
+             round(float(dist[-1]), 2), round(float(vx.min()), 2), round(float(vx.max()), 2), round(float(vx.mean()), 2),
              -1, -1, -1, changes)
         )  # fmt: skip
     cols = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}

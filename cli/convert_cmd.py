@@ -1,0 +1,63 @@
+"""`samllm convert INPUT OUTDIR`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+@click.command("convert")
+@click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
+@click.argument("outdir", type=click.Path(path_type=Path, file_okay=False))
+@click.option(
+    "--to", "to", type=click.Choice(["both", "parquet", "mcap"]), default="both", show_default=True,
+    help="Output format(s): a Parquet folder OUTDIR/<id>/, an MCAP file OUTDIR/<id>.mcap, or both.",
+)  # fmt: skip
+@click.option("--recordings", default=None, help="highD dataset folders: recordings to convert, e.g. 1-10,12.")
+@click.option("--no-scene", is_flag=True, help="MCAP without the /scene (foxglove.SceneUpdate) channel.")
+@click.option("--topic", multiple=True, help="ROS bags: topic(s) to read (default: every supported type).")
+@click.option("--lanes", "lanes_file", type=click.Path(path_type=Path, dir_okay=False), default=None,
+              help="ROS bags: road description (JSON/YAML) instead of lanes inferred from the tracks.")  # fmt: skip
+@click.option("--time-source", type=click.Choice(["header", "log"]), default="header", show_default=True,
+              help="ROS bags: take time from message header stamps or from the bag's log time.")  # fmt: skip
+@click.option("--rate", type=float, default=25.0, show_default=True, help="ROS bags: resampling rate (Hz).")
+def convert(input_path: Path, outdir: Path, to: str, recordings: str | None, no_scene: bool,
+            topic: tuple[str, ...], lanes_file: Path | None, time_source: str, rate: float) -> None:  # fmt: skip
+    """Convert a highD recording or dataset folder, or a ROS 1/ROS 2 bag, into the unified schema.
+
+    INPUT is recognised by content: a highD folder, a recording prefix (data/01) or file (01_tracks.csv), a
+    ROS 1 .bag, a ROS 2 bag folder or .mcap. Each recording is written as OUTDIR/<recording_id>/ (tracks,
+    agents, lanes Parquet + recording.json) and/or OUTDIR/<recording_id>.mcap (open it in Foxglove).
+    Outputs appear only when complete; on bad input nothing is written for that recording and the exit
+    code is 2.
+    """
+    from samllm.converters.detect import count_recordings, detect, iter_recordings, parse_recording_list
+    from samllm.store import save_mcap, save_parquet
+
+    wanted = parse_recording_list(recordings)
+    kind = detect(input_path)
+    options = {}
+    if kind == "rosbag":
+        options = {"topic": list(topic) or None, "lanes": lanes_file, "time_source": time_source, "rate": rate}
+    total = count_recordings(input_path, wanted, **options) if kind != "rosbag" else None
+    bar = click.progressbar(length=total, label="converting", file=click.get_text_stream("stderr"),
+                            show_pos=True) if total and total > 1 else None  # fmt: skip
+    done = 0
+    try:
+        for rec in iter_recordings(input_path, wanted, **options):
+            outputs = []
+            if to in ("both", "parquet"):
+                outputs.append(str(save_parquet(rec, outdir / rec.recording_id)) + "/")
+            if to in ("both", "mcap"):
+                outputs.append(str(save_mcap(rec, outdir / f"{rec.recording_id}.mcap", scene=not no_scene)))
+            done += 1
+            if bar is not None:
+                bar.update(1)
+            else:
+                click.echo(f"{rec.recording_id}: {rec.agents.num_rows} agents, {rec.tracks.num_rows} rows -> "
+                           + ", ".join(outputs), err=True)  # fmt: skip
+    finally:
+        if bar is not None:
+            bar.render_finish()
+    click.echo(f"converted {done} recording(s) into {outdir}")

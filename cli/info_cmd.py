@@ -1,0 +1,43 @@
+"""`samllm info PATH`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+
+@click.command("info")
+@click.argument("path", type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@click.option("--check", is_flag=True, help="Also run the consistency validator; exit 1 if it finds problems.")
+def info(path: Path, as_json: bool, check: bool) -> None:
+    """Summarise a raw (highD, ROS bag) or converted (Parquet folder, .mcap) recording: agents by class,
+    frames, duration, lanes, lane changes, and for MCAP files the channels and their message counts."""
+    from samllm.converters.detect import iter_recordings
+    from samllm.info import format_summary, mcap_channels, summarize
+
+    channels = mcap_channels(path) if path.is_file() and path.suffix == ".mcap" else None
+    problems_total = 0
+    out = []
+    for rec in iter_recordings(path):
+        s = summarize(rec)
+        if channels is not None:
+            s["channels"] = channels
+        if check:
+            from samllm.validate import check_recording
+
+            s["problems"] = check_recording(rec)
+            problems_total += len(s["problems"])
+        out.append(s)
+        if not as_json:
+            click.echo(format_summary(s, channels))
+            if check:
+                click.echo("  check       " + ("ok" if not s["problems"] else f"{len(s['problems'])} problem(s)"))
+                for p in s["problems"][:50]:
+                    click.echo(f"    - {p}")
+    if as_json:
+        click.echo(json.dumps(out if len(out) != 1 else out[0], indent=2))
+    if problems_total:
+        raise SystemExit(1)

@@ -1,0 +1,109 @@
+"""Recognise a source by its content and read its recordings: the one face every converter sits behind."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+from samllm.errors import SourceError
+from samllm.recording import Recording
+
+
+def detect(path: Path) -> str:
+    """'highD', 'rosbag' or 'converted' for a path, by content and layout, not by name alone.
+
+    Raises:
+        SourceError: the path does not exist or is no known source.
+    """
+    path = Path(path)
+    from samllm.converters import highd
+    from samllm.store.parquet import looks_like_parquet_recording
+
+    if looks_like_parquet_recording(path) or (path.is_file() and _is_samllm_mcap(path)):
+        return "converted"
+    if highd.looks_like_highd(path):
+        return "highD"
+    try:
+        from samllm.converters import rosbag
+    except ImportError:
+        rosbag = None
+    if rosbag is not None and rosbag.looks_like_rosbag(path):
+        return "rosbag"
+    if not path.exists():
+        raise SourceError("no such file or folder", path)
+    raise SourceError(
+        "not a recognised source: expected a highD folder/prefix (XX_tracks.csv ...), a ROS 1 .bag, a ROS 2 bag "
+        "folder or .mcap, or a converted samllm recording",
+        path,
+    )
+
+
+def _is_samllm_mcap(path: Path) -> bool:
+    if path.suffix != ".mcap":
+        return False
+    from samllm.store.mcap_reader import open_reader
+
+    try:
+        with open(path, "rb") as fh:
+            return any(m.name == "samllm.recording" for m in open_reader(fh).iter_metadata())
+    except Exception:
+        return False
+
+
+def parse_recording_list(text: str | None) -> set[int] | None:
+    """'1-10,12' -> {1..10, 12}; None -> None (all).
+
+    Raises:
+        SourceError: on a malformed list.
+    """
+    if text is None or not text.strip():
+        return None
+    out: set[int] = set()
+    for part in text.split(","):
+        part = part.strip()
+        try:
+            if "-" in part:
+                lo, hi = (int(v) for v in part.split("-", 1))
+                if hi < lo:
+                    raise ValueError
+                out.update(range(lo, hi + 1))
+            else:
+                out.add(int(part))
+        except ValueError:
+            raise SourceError(f"bad recording list {text!r}: use numbers and ranges like 1-10,12") from None
+    return out
+
+
+def count_recordings(path: Path, recordings: set[int] | None = None, **options) -> int:
+    """How many recordings `iter_recordings` will yield (cheap: no data is parsed for highD)."""
+    kind = detect(path)
+    if kind == "highD":
+        from samllm.converters import highd
+
+        return len(highd.find_recordings(path, recordings))
+    return 1 if kind == "converted" else len(list(iter_recordings(path, recordings, **options)))
+
+
+def iter_recordings(path: Path, recordings: set[int] | None = None, **options) -> Iterator[Recording]:
+    """Yield every recording at `path`, converted into the unified schema, one at a time (bounded memory).
+
+    Args:
+        path: source path (see `detect`).
+        recordings: for highD datasets, the recording numbers to keep.
+        options: source-specific options (ROS: topic, lanes, time_source, rate).
+    """
+    kind = detect(path)
+    if kind == "converted":
+        from samllm.store import load_recording
+
+        yield load_recording(path)
+    elif kind == "highD":
+        from samllm.converters import highd
+
+        for files in highd.find_recordings(path, recordings):
+            yield highd.read_recording(files)
+    else:
+        from samllm.converters import rosbag
+
+        result = rosbag.read_bag(path, **options)
+        yield from (result if isinstance(result, list) else [result])

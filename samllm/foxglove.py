@@ -1,0 +1,140 @@
+"""Foxglove well-known schemas (JSON encoding) and builders for the scene drawn from a recording.
+
+Foxglove's JSON encoding writes times as `{"sec", "nsec"}` (protobuf uses seconds/nanos, ROS 2 sec/nanosec;
+a JSON schema does not catch the wrong names, the tests do). Everything is drawn in frame `map`, the display
+frame, so the 3D panel needs no transform.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import cache
+from importlib import resources
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from samllm.store.json_rows import json_values, template
+
+FRAME_ID = "map"
+CLASS_COLOURS = {  # r, g, b, a
+    "car": (0.20, 0.55, 0.95, 0.85),
+    "truck": (0.98, 0.60, 0.15, 0.85),
+    "bus": (0.85, 0.30, 0.85, 0.85),
+    "van": (0.30, 0.80, 0.70, 0.85),
+    "motorcycle": (0.95, 0.25, 0.30, 0.85),
+}
+DEFAULT_COLOUR = (0.6, 0.6, 0.6, 0.85)
+CLASS_HEIGHTS = {"car": 1.5, "truck": 3.6, "bus": 3.2, "van": 2.2, "motorcycle": 1.4}
+DEFAULT_HEIGHT = 1.6
+
+
+@cache
+def schema_text(name: str) -> str:
+    """The JSON schema of a Foxglove message (`SceneUpdate`, `Log`) as shipped in schemas/foxglove/."""
+    return resources.files("samllm.schemas").joinpath("foxglove", f"{name}.json").read_text(encoding="utf-8")
+
+
+def time_json(ns: int) -> str:
+    """Foxglove JSON time `{"sec":..,"nsec":..}` for a time in nanoseconds."""
+    sec, nsec = divmod(int(ns), 1_000_000_000)
+    return f'{{"sec":{sec},"nsec":{nsec}}}'
+
+
+def time_json_column(ns: np.ndarray) -> pa.Array:
+    sec, nsec = np.divmod(ns.astype(np.int64), 1_000_000_000)
+    return template('{"sec":{{s}},"nsec":{{n}}}', s=json_values(pa.array(sec)), n=json_values(pa.array(nsec)))
+
+
+_VEHICLE = (
+    '{"timestamp":{{ts}},"frame_id":"map","id":{{eid}},"lifetime":{"sec":0,"nsec":0},"frame_locked":false,'
+    '"metadata":[{"key":"class","value":{{cls}}},{"key":"lane_id","value":{{lane_s}}}],"arrows":[],'
+    '"cubes":[{"pose":{"position":{"x":{{x}},"y":{{y}},"z":{{hz}}},"orientation":{"x":0,"y":0,"z":{{qz}},'
+    '"w":{{qw}}}},"size":{"x":{{l}},"y":{{w}},"z":{{h}}},"color":{{colour}}}],"spheres":[],"cylinders":[],'
+    '"lines":[],"triangles":[],"texts":[{"pose":{"position":{"x":{{x}},"y":{{y}},"z":{{tz}}},'
+    '"orientation":{"x":0,"y":0,"z":0,"w":1}},"billboard":true,"font_size":14,"scale_invariant":true,'
+    '"color":{"r":1,"g":1,"b":1,"a":1},"text":{{label}}}],"models":[]}'
+)
+
+
+def vehicle_entities(tracks: pa.Table, agent_class: dict[int, str], ns: np.ndarray) -> pa.Array:
+    """One `foxglove.SceneEntity` JSON text per track row: a box sized and yawed like the vehicle, coloured by
+    class, and a label "id L<lane>" above it.
+
+    Args:
+        tracks: rows in the unified `tracks` schema.
+        agent_class: agent id -> class.
+        ns: the row's time in nanoseconds (log time).
+    """
+    agent = tracks.column("agent_id").to_numpy()
+    ids = np.fromiter(agent_class.keys(), dtype=np.int64, count=len(agent_class))
+    classes = list(agent_class.values())
+    order = np.argsort(ids)
+    pos = order[np.searchsorted(ids[order], agent)]
+    cls_names = sorted(set(classes))
+    cls_idx = np.array([cls_names.index(c) for c in classes], dtype=np.int32)[pos]
+    colours = pa.array(
+        ['{{"r":{},"g":{},"b":{},"a":{}}}'.format(*CLASS_COLOURS.get(c, DEFAULT_COLOUR)) for c in cls_names]
+    )
+    heights = np.array([CLASS_HEIGHTS.get(c, DEFAULT_HEIGHT) for c in cls_names])[cls_idx]
+    cls_json = pa.array([json.dumps(c) for c in cls_names])
+    heading = tracks.column("heading").to_numpy()
+    lane = tracks.column("lane_id")
+    lane_text = pc.fill_null(lane.cast(pa.string()), "-")
+    agent_text = pa.array(agent).cast(pa.string())
+    label = pc.binary_join_element_wise(pa.scalar('"'), agent_text, pa.scalar(" L"), lane_text, pa.scalar('"'), "")
+    return template(
+        _VEHICLE,
+        ts=time_json_column(ns),
+        eid=pc.binary_join_element_wise(pa.scalar('"agent/'), agent_text, pa.scalar('"'), ""),
+        cls=pc.take(cls_json, pa.array(cls_idx)),
+        lane_s=pc.binary_join_element_wise(pa.scalar('"'), lane_text, pa.scalar('"'), ""),
+        x=json_values(tracks.column("x"), 3),
+        y=json_values(tracks.column("y"), 3),
+        hz=json_values(pa.array(heights / 2), 3),
+        tz=json_values(pa.array(heights + 1.0), 3),
+        qz=json_values(pa.array(np.sin(heading / 2)), 5),
+        qw=json_values(pa.array(np.cos(heading / 2)), 5),
+        l=json_values(tracks.column("length"), 3),
+        w=json_values(tracks.column("width"), 3),
+        h=json_values(pa.array(heights), 3),
+        colour=pc.take(colours, pa.array(cls_idx)),
+        label=label,
+    )
+
+
+def lane_entity_template(lanes: pa.Table) -> str:
+    """The lane markings as one SceneEntity JSON text with a `{{ts}}` placeholder for its timestamp.
+
+    Solid lines for the outer markings of each carriageway, thinner lines for markings between lanes.
+    """
+    lines = []
+    seen: set[tuple] = set()
+    rows = lanes.to_pylist()
+    outer = {}
+    for r in rows:
+        c = r["carriageway"]
+        outer.setdefault(c, set()).update({r["lane_id"]})
+    for r in rows:
+        n_lanes = max(outer[r["carriageway"]])
+        for side in ("left", "right"):
+            xs, ys = r[f"{side}_marking_x"], r[f"{side}_marking_y"]
+            key = (r["carriageway"], tuple(xs), tuple(ys))
+            if key in seen:
+                continue
+            seen.add(key)
+            is_outer = (side == "right" and r["lane_id"] == 1) or (side == "left" and r["lane_id"] == n_lanes)
+            pts = ",".join(f'{{"x":{x:.3f},"y":{y:.3f},"z":0.02}}' for x, y in zip(xs, ys, strict=True))
+            thickness = 0.25 if is_outer else 0.12
+            lines.append(
+                '{"type":0,"pose":{"position":{"x":0,"y":0,"z":0},"orientation":{"x":0,"y":0,"z":0,"w":1}},'
+                f'"thickness":{thickness},"scale_invariant":false,"points":[{pts}],'
+                '"color":{"r":0.95,"g":0.95,"b":0.95,"a":1},"colors":[],"indices":[]}'
+            )
+    return (
+        '{"timestamp":{{ts}},"frame_id":"map","id":"lanes","lifetime":{"sec":0,"nsec":0},"frame_locked":false,'
+        '"metadata":[],"arrows":[],"cubes":[],"spheres":[],"cylinders":[],"lines":['
+        + ",".join(lines)
+        + '],"triangles":[],"texts":[],"models":[]}'
+    )

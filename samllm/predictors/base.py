@@ -1,0 +1,74 @@
+"""The predictor interface: `Prediction` (one per sample) and the `Predictor` base class.
+
+Every trajectory is in the target frame: origin at the target at the prediction start, x forward
+(direction of travel), +y to the target's left, metres; times in seconds after the prediction start.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+#: Horizon (s) and step (s) of `Prediction.traj_t`: 25 Hz over 4 s, which contains the answer times
+#: of every format (1 s and 0.2 s multiples).
+HORIZON_S = 4.0
+STEP_S = 0.04
+INTENTIONS = ("keep", "left", "right")
+
+
+def traj_times(horizon: float = HORIZON_S, step: float = STEP_S) -> np.ndarray:
+    """0, 0.04, ..., 4.0 s (101 times), rounded so answer times compare exactly."""
+    return np.round(np.arange(0.0, horizon + step / 2, step), 6)
+
+
+@dataclasses.dataclass
+class Prediction:
+    """A predictor's answer for one sample.
+
+    Attributes:
+        sample_id: the sample's id.
+        intention: 0 keep lane, 1 left lane change, 2 right lane change; None when no answer parsed.
+        probs: class probabilities (keep, left, right), or None.
+        representation: "points" (answer points, interpolated) or "sam" (SAM parameters, continuous).
+        sam_params: {"W", "D", "v0", "dvx"} (m, s, m/s, m/s) when representation is "sam".
+        points: (k, 2) answer points (x, y) in m at the format's answer times, when given.
+        traj_t: (n,) s after the prediction start (0 .. 4 s every 0.04 s).
+        traj_xy: (n, 2) m, target frame.
+        thought: the chain-of-thought text; raw_text: the full generated text (LLM only).
+        tokens: generated tokens (0 for non-LLM predictors); latency_s: wall time per sample (s).
+        parse_ok / parse_reason: whether the answer parsed, and why not.
+    """
+
+    sample_id: str
+    intention: int | None
+    probs: list[float] | None
+    representation: str
+    sam_params: dict | None
+    points: np.ndarray | None
+    traj_t: np.ndarray
+    traj_xy: np.ndarray
+    thought: str | None = None
+    raw_text: str | None = None
+    tokens: int = 0
+    latency_s: float = 0.0
+    parse_ok: bool = True
+    parse_reason: str | None = None
+    attempts: int = 1
+
+
+class Predictor(abc.ABC):
+    """Base class: `name`, `describe()` and `predict(samples)`; samples are rows of the samples table."""
+
+    name: str = "base"
+
+    @abc.abstractmethod
+    def predict(self, samples: list[dict]) -> list[Prediction]:
+        """One Prediction per sample, in order."""
+
+    def describe(self) -> dict[str, Any]:
+        """What produced the predictions: predictor name, model id, adapter path/sha256, format, config."""
+        return {"predictor": self.name, "model": None, "adapter": None, "adapter_sha256": None,
+                "format": None, "config": {}}

@@ -1,0 +1,119 @@
+"""Traffic demand of a simulated recording: heterogeneous vehicle types and seeded random arrivals.
+
+Everything random here comes from one `numpy.random.Generator` seeded by the recording's seed, so the
+routes file (and with SUMO's own `--seed` the whole run) is the same for the same seed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from samllm.simulate.config import SimConfig
+from samllm.simulate.network import EDGE_EAST, EDGE_WEST
+
+
+@dataclass(frozen=True)
+class VehicleType:
+    """One SUMO vType (lengths and widths in m, speeds in m/s, accelerations in m/s^2)."""
+
+    id: str
+    truck: bool
+    length: float
+    width: float
+    max_speed: float
+    accel: float
+    decel: float
+    tau: float
+    min_gap: float
+    max_speed_lat: float
+    accel_lat: float
+    min_gap_lat: float
+
+
+def vehicle_types(cfg: SimConfig, rng: np.random.Generator) -> list[VehicleType]:
+    """`cfg.car_types` car and `cfg.truck_types` truck types with sampled dimensions and driver traits.
+
+    Sizes are in highD's range (cars 3.9-5.1 x 1.7-2.05 m, trucks 11-18.5 x 2.45-2.6 m); lateral speeds
+    of 0.7-1.2 m/s and a lateral gap of at least 0.6 m give human-like sublane lane changes (reference
+    notes). Values are rounded to cm so highD's constant box sizes come out exact.
+    """
+    types = []
+    for k in range(cfg.car_types):
+        types.append(VehicleType(
+            id=f"car{k:02d}", truck=False,
+            length=round(rng.uniform(3.9, 5.1), 2), width=round(rng.uniform(1.7, 2.05), 2),
+            max_speed=70.0, accel=round(rng.uniform(1.8, 2.8), 2), decel=round(rng.uniform(3.5, 4.5), 2),
+            tau=round(rng.uniform(0.9, 1.5), 2), min_gap=round(rng.uniform(2.0, 3.0), 2),
+            max_speed_lat=round(rng.uniform(0.7, 1.2), 2), accel_lat=round(rng.uniform(0.6, 1.2), 2),
+            min_gap_lat=round(rng.uniform(0.6, 0.9), 2),
+        ))  # fmt: skip
+    for k in range(cfg.truck_types):
+        types.append(VehicleType(
+            id=f"truck{k:02d}", truck=True,
+            length=round(rng.uniform(11.0, 18.5), 2), width=round(rng.uniform(2.45, 2.6), 2),
+            max_speed=27.0, accel=round(rng.uniform(0.6, 1.1), 2), decel=round(rng.uniform(2.5, 3.5), 2),
+            tau=round(rng.uniform(1.3, 2.0), 2), min_gap=round(rng.uniform(2.5, 3.5), 2),
+            max_speed_lat=round(rng.uniform(0.7, 1.1), 2), accel_lat=round(rng.uniform(0.5, 1.0), 2),
+            min_gap_lat=round(rng.uniform(0.6, 0.9), 2),
+        ))  # fmt: skip
+    return types
+
+
+def write_routes(cfg: SimConfig, workdir: Path) -> tuple[Path, dict[str, VehicleType]]:
+    """Write `workdir/demand.rou.xml`: types, then vehicles in departure order.
+
+    Arrivals per direction are a Poisson process of rate `cfg.flow` per hour over warm-up plus
+    recording; each vehicle draws its type (truck with probability `cfg.truck_share`) and a desired
+    speed: cars a speed factor N(0.9, 0.1) on the limit (clipped to 0.65-1.2), trucks 22-25.5 m/s
+    uniformly (otherwise every truck drives exactly at its limit).
+
+    Returns:
+        The routes file and vehicle id -> its type.
+    """
+    rng = np.random.default_rng([cfg.seed, cfg.recording_id])
+    types = vehicle_types(cfg, rng)
+    cars = [t for t in types if not t.truck]
+    trucks = [t for t in types if t.truck]
+    end = cfg.warmup + cfg.minutes * 60.0
+    vehicles = []
+    for edge in (EDGE_EAST, EDGE_WEST):
+        n = int(end * cfg.flow / 3600.0 * 1.5) + 20
+        departs = np.cumsum(rng.exponential(3600.0 / cfg.flow, n))
+        departs = departs[departs < end]
+        is_truck = rng.random(len(departs)) < cfg.truck_share
+        car_pick = rng.integers(0, len(cars), len(departs))
+        truck_pick = rng.integers(0, len(trucks), len(departs))
+        car_factor = np.clip(rng.normal(0.9, 0.1, len(departs)), 0.65, 1.2)
+        truck_speed = rng.uniform(22.0, 25.5, len(departs))
+        for i, t in enumerate(departs):
+            vtype = trucks[truck_pick[i]] if is_truck[i] else cars[car_pick[i]]
+            factor = truck_speed[i] / cfg.speed_limit if is_truck[i] else car_factor[i]
+            vehicles.append((round(float(t), 2), edge, i, vtype, round(float(factor), 4)))
+    vehicles.sort(key=lambda v: (v[0], v[1], v[2]))
+    lines = ["<routes>"]
+    for t in types:
+        lines.append(
+            f'  <vType id="{t.id}" vClass="{"truck" if t.truck else "passenger"}" length="{t.length}" '
+            f'width="{t.width}" maxSpeed="{t.max_speed}" accel="{t.accel}" decel="{t.decel}" '
+            f'emergencyDecel="{t.decel + 3}" tau="{t.tau}" minGap="{t.min_gap}" carFollowModel="IDM" '
+            f'laneChangeModel="SL2015" latAlignment="center" maxSpeedLat="{t.max_speed_lat}" '
+            f'lcAccelLat="{t.accel_lat}" minGapLat="{t.min_gap_lat}" lcSigma="0.2" lcSpeedGain="0.5" '
+            f'lcKeepRight="0.5" speedDev="0"/>'
+        )
+    lines.append(f'  <route id="r{EDGE_EAST}" edges="{EDGE_EAST}"/>')
+    lines.append(f'  <route id="r{EDGE_WEST}" edges="{EDGE_WEST}"/>')
+    by_id: dict[str, VehicleType] = {}
+    for depart, edge, i, vtype, factor in vehicles:
+        vid = f"{edge}{i}"
+        by_id[vid] = vtype
+        lines.append(
+            f'  <vehicle id="{vid}" type="{vtype.id}" route="r{edge}" depart="{depart:.2f}" '
+            f'departLane="random" departSpeed="max" departPosLat="center" speedFactor="{factor}"/>'
+        )
+    lines.append("</routes>")
+    path = workdir / "demand.rou.xml"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path, by_id

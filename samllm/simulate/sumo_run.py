@@ -1,0 +1,121 @@
+"""Run one SUMO simulation with libsumo and collect the raw states of vehicles near the visible window."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from samllm.errors import SamllmError
+from samllm.simulate.config import SimConfig
+from samllm.simulate.network import EDGE_WEST
+
+# Vehicles whose front is within this distance (m) of the window are kept: enough for the longest truck
+# plus the smoothing margin on both sides of the visible span.
+COLLECT_MARGIN = 40.0
+
+
+@dataclass
+class RawStates:
+    """Per-step vehicle states from SUMO, one entry per (frame, vehicle) near the window.
+
+    Attributes:
+        frame: recording frame (1 = first step after the warm-up).
+        vehicle: index into `vehicle_ids`.
+        x, y: front-bumper centre, SUMO frame (m, y up).
+        angle: SUMO heading (degrees, 0 = north, clockwise).
+        speed: speed along the heading (m/s); accel: its rate (m/s^2).
+        vehicle_ids: SUMO ids in order of first appearance.
+        collisions: number of collisions SUMO reported during the recording.
+    """
+
+    frame: np.ndarray
+    vehicle: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    angle: np.ndarray
+    speed: np.ndarray
+    accel: np.ndarray
+    vehicle_ids: list[str]
+    collisions: int
+
+
+def _import_libsumo():
+    try:
+        # libsumo prints a pyarrow version warning on import; it does not use pyarrow for what we call.
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            import libsumo
+    except ImportError:
+        raise SamllmError("SUMO is not installed: pip install 'samllm[sim]' (eclipse-sumo, libsumo, sumolib)") from None
+    return libsumo
+
+
+def run(cfg: SimConfig, net: Path, routes: Path, workdir: Path) -> RawStates:
+    """Simulate warm-up plus recording and return the states of vehicles near the window.
+
+    SUMO runs single-threaded with `--seed cfg.seed`, the sublane model at 0.5 m resolution and one step
+    per frame, so the same config gives the same states.
+    """
+    libsumo = _import_libsumo()
+    tc = libsumo.constants
+    args = [
+        "sumo", "-n", str(net), "-r", str(routes), "--step-length", f"{cfg.step_length:.6f}",
+        "--lateral-resolution", "0.5", "--seed", str(cfg.seed), "--no-step-log", "true",
+        "--no-warnings", "true", "--collision.action", "warn", "--collision.check-junctions", "false",
+        "--threads", "1", "--error-log", str(workdir / "sumo-errors.txt"),
+    ]  # fmt: skip
+    variables = (tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ACCELERATION)
+    lo = cfg.window_start - COLLECT_MARGIN
+    hi = cfg.window_start + cfg.window + COLLECT_MARGIN
+    warmup_steps = int(round(cfg.warmup / cfg.step_length))
+    index: dict[str, int] = {}
+    cols: dict[str, list] = {k: [] for k in ("frame", "vehicle", "x", "y", "angle", "speed", "accel")}
+    collisions = 0
+    old = os.getcwd()
+    try:
+        os.chdir(workdir)  # SUMO writes nothing else, but keep relative paths inside the work folder
+        libsumo.start(args)
+        for step in range(warmup_steps + cfg.num_frames):
+            libsumo.simulationStep()
+            for vid in libsumo.simulation.getDepartedIDList():
+                libsumo.vehicle.subscribe(vid, variables)
+            if step < warmup_steps:
+                continue
+            frame = step - warmup_steps + 1
+            collisions += libsumo.simulation.getCollidingVehiclesNumber()
+            for vid, res in libsumo.vehicle.getAllSubscriptionResults().items():
+                x, y = res[tc.VAR_POSITION]
+                if not lo <= x <= hi:
+                    continue
+                k = index.get(vid)
+                if k is None:
+                    k = index[vid] = len(index)
+                cols["frame"].append(frame)
+                cols["vehicle"].append(k)
+                cols["x"].append(x)
+                cols["y"].append(y)
+                cols["angle"].append(res[tc.VAR_ANGLE])
+                cols["speed"].append(res[tc.VAR_SPEED])
+                cols["accel"].append(res[tc.VAR_ACCELERATION])
+    except libsumo.TraCIException as exc:
+        raise SamllmError(f"SUMO failed: {exc}") from None
+    finally:
+        with contextlib.suppress(Exception):
+            libsumo.close()
+        os.chdir(old)
+    return RawStates(
+        frame=np.asarray(cols["frame"], dtype=np.int32),
+        vehicle=np.asarray(cols["vehicle"], dtype=np.int64),
+        x=np.asarray(cols["x"]), y=np.asarray(cols["y"]), angle=np.asarray(cols["angle"]),
+        speed=np.asarray(cols["speed"]), accel=np.asarray(cols["accel"]),
+        vehicle_ids=list(index), collisions=int(collisions),
+    )  # fmt: skip
+
+
+def is_westbound(vehicle_id: str) -> bool:
+    """True for vehicles on edge W (highD drivingDirection 1); ids are prefixed with their edge."""
+    return vehicle_id.startswith(EDGE_WEST)

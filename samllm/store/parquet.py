@@ -1,0 +1,75 @@
+"""Parquet folder layout of a recording: tracks.parquet, agents.parquet, lanes.parquet, recording.json."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from samllm import schema
+from samllm.errors import SamllmError, SourceError
+from samllm.recording import Recording
+from samllm.store.atomic import atomic_dir
+
+TABLE_FILES = {"tracks": "tracks.parquet", "agents": "agents.parquet", "lanes": "lanes.parquet"}
+META_FILE = "recording.json"
+EXTRA_FILE = "extra_metadata.json"
+
+
+def save_parquet(rec: Recording, outdir: Path) -> Path:
+    """Write `rec` into the folder `outdir` (replaced atomically as a whole). zstd, units in file metadata."""
+    outdir = Path(outdir)
+    with atomic_dir(outdir) as tmp:
+        for name, fname in TABLE_FILES.items():
+            table: pa.Table = getattr(rec, name)
+            table = table.replace_schema_metadata(schema.arrow_schema(name, table.column_names).metadata)
+            pq.write_table(table, tmp / fname, compression="zstd", row_group_size=256 * 1024)
+        (tmp / META_FILE).write_text(json.dumps(rec.meta, indent=2) + "\n", encoding="utf-8")
+        if rec.extra_metadata:
+            (tmp / EXTRA_FILE).write_text(json.dumps(rec.extra_metadata, indent=2) + "\n", encoding="utf-8")
+    return outdir
+
+
+def looks_like_parquet_recording(path: Path) -> bool:
+    path = Path(path)
+    return path.is_dir() and (path / META_FILE).is_file() and (path / TABLE_FILES["tracks"]).is_file()
+
+
+def read_parquet(folder: Path) -> Recording:
+    """Load a recording folder written by `save_parquet`, validated against the schema.
+
+    Raises:
+        SourceError: a missing or unreadable file, a schema version mismatch or a schema violation.
+    """
+    folder = Path(folder)
+    meta_path = folder / META_FILE
+    if not meta_path.is_file():
+        raise SourceError(f"not a converted recording folder (no {META_FILE})", folder)
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise SourceError(f"invalid JSON: {exc.msg}", meta_path, line=exc.lineno) from None
+    version = meta.get("schema_version")
+    if version != schema.version():
+        raise SourceError(
+            f"written with unified schema v{version}, this samllm reads v{schema.version()}",
+            meta_path, column="schema_version",
+        )  # fmt: skip
+    tables = {}
+    for name, fname in TABLE_FILES.items():
+        p = folder / fname
+        if not p.is_file():
+            raise SourceError("file not found", p)
+        try:
+            tables[name] = pq.read_table(p)
+        except (pa.ArrowInvalid, OSError) as exc:
+            raise SourceError(f"cannot read Parquet file: {exc}", p) from None
+    extra = {}
+    if (folder / EXTRA_FILE).is_file():
+        extra = json.loads((folder / EXTRA_FILE).read_text(encoding="utf-8"))
+    try:
+        return Recording(meta, tables["tracks"], tables["agents"], tables["lanes"], extra).validated(str(folder))
+    except SamllmError as exc:
+        raise SourceError(str(exc), folder) from None

@@ -1,0 +1,22 @@
+"""Shared fixtures: small recordings made by the project (hand-made and kinematic synthetic)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from samllm.synthetic import write_synthetic_highd
+
+
+@pytest.fixture(scope="session")
+def synthetic_prefix(tmp_path_factory) -> Path:
+    """A 40-vehicle, 2,000-frame synthetic highD recording (id 01) with lane changes in both directions."""
+    return write_synthetic_highd(tmp_path_factory.mktemp("synthetic"), num_vehicles=40, num_frames=2000, seed=3)
+
+
+@pytest.fixture(scope="session")
+def synthetic_recording(synthetic_prefix):
+    from samllm.converters.highd import find_recordings, read_recording
+
+    return read_recording(find_recordings(synthetic_prefix)[0])
