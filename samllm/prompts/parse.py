@@ -1,0 +1,169 @@
+"""Strict parser of answer texts (grammar: schemas/answer_grammar.md) and trajectory reconstruction.
+
+The parser never guesses: any departure from the grammar gives `ok=False` with a `reason` naming the
+line and what was expected. Whitespace at the ends of the text and of each line, and inside the point
+list and the parameter list, is free; everything else is exact.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from samllm import sam
+from samllm.prompts.render import FORMATS, INTENTION_LABELS, N_POINTS
+
+_NUM = r"-?\d+(?:\.\d+)?"
+_POINT_RE = re.compile(rf"\(\s*({_NUM})\s*,\s*({_NUM})\s*\)")
+_POINTS_RE = re.compile(rf"^\[\s*(?:\(\s*{_NUM}\s*,\s*{_NUM}\s*\)\s*(?:,\s*\(\s*{_NUM}\s*,\s*{_NUM}\s*\)\s*)*)?\]$")
+_SAM_RE = re.compile(rf"^W=\s*({_NUM})\s*,\s*D=\s*({_NUM})\s*,\s*v0=\s*({_NUM})\s*,\s*dvx=\s*({_NUM})$")
+_INTENTION_RE = re.compile(r'^- Intention: "(\d+): ([^"]*)"$')
+
+
+@dataclass
+class ParsedAnswer:
+    """What an answer text says.
+
+    Attributes:
+        ok: True when the text follows the grammar.
+        reason: why not (None when ok).
+        format: the answer format it was parsed as.
+        intention: 0 keep, 1 left, 2 right (None when not parsed).
+        points: (k, 2) target-frame (x, y) in m at `point_times`, for point answers.
+        point_times: (k,) s after the reference time (1..4 s, or 0.2..4.0 s), for point answers.
+        sam_params: {"W", "D", "v0", "dvx"} (m, s, m/s, m/s) for SAM answers.
+        features / behavior: the two thought lines; thought: the whole thought block.
+    """
+
+    ok: bool
+    reason: str | None = None
+    format: str | None = None
+    intention: int | None = None
+    points: np.ndarray | None = None
+    point_times: np.ndarray | None = None
+    sam_params: dict | None = None
+    thought: str | None = None
+    features: str | None = None
+    behavior: str | None = None
+
+
+def answer_times(n_points: int) -> np.ndarray:
+    """Times (s) of the answer points: 1, 2, 3, 4 for 4 points, 0.2 .. 4.0 for 20."""
+    return np.round(np.arange(1, n_points + 1) * (4.0 / n_points), 6)
+
+
+def _fail(fmt: str, reason: str) -> ParsedAnswer:
+    return ParsedAnswer(ok=False, reason=reason, format=fmt)
+
+
+def _expect(lines: list[str], i: int, prefix: str, what: str) -> tuple[str | None, str | None]:
+    """(rest of line i after `prefix`, None) or (None, reason)."""
+    if i >= len(lines):
+        return None, f"line {i + 1}: expected {what}, the text ends"
+    if not lines[i].startswith(prefix):
+        return None, f"line {i + 1}: expected {what}, found {lines[i][:60]!r}"
+    return lines[i][len(prefix) :], None
+
+
+def parse_answer(text: str, fmt: str, require_thought: bool = True) -> ParsedAnswer:
+    """Parse an assistant answer in format `fmt` ("sam", "lc4" or "lc20").
+
+    Args:
+        text: the generated text (ends trimmed; CRLF accepted).
+        fmt: the answer format expected.
+        require_thought: when False, the text may start at "Final Answer:".
+    """
+    if fmt not in FORMATS:
+        return _fail(fmt, f"unknown format {fmt!r}; formats are {', '.join(FORMATS)}")
+    if text is None or not text.strip():
+        return _fail(fmt, "empty answer")
+    lines = [ln.rstrip() for ln in text.strip().replace("\r\n", "\n").split("\n")]
+    i = 0
+    features = behavior = thought = None
+    if lines[0] == "Thought:" or require_thought:
+        _, err = _expect(lines, 0, "Thought:", "'Thought:'")
+        if err or lines[0] != "Thought:":
+            return _fail(fmt, err or f"line 1: expected exactly 'Thought:', found {lines[0][:60]!r}")
+        features, err = _expect(lines, 1, "- Notable features: ", "'- Notable features: ...'")
+        if err:
+            return _fail(fmt, err)
+        behavior, err = _expect(lines, 2, "- Potential behavior: ", "'- Potential behavior: ...'")
+        if err:
+            return _fail(fmt, err)
+        thought = "\n".join(lines[0:3])
+        i = 3
+    if i >= len(lines) or lines[i] != "Final Answer:":
+        found = lines[i][:60] if i < len(lines) else "the end of the text"
+        return _fail(fmt, f"line {i + 1}: expected 'Final Answer:', found {found!r}")
+    if i + 1 >= len(lines):
+        return _fail(fmt, f"line {i + 2}: expected '- Intention: \"k: label\"', the text ends")
+    m = _INTENTION_RE.match(lines[i + 1])
+    if not m:
+        return _fail(fmt, f"line {i + 2}: expected '- Intention: \"k: label\"', found {lines[i + 1][:60]!r}")
+    intention = int(m.group(1))
+    if intention not in INTENTION_LABELS:
+        return _fail(fmt, f"line {i + 2}: intention {intention} is not 0, 1 or 2")
+    if m.group(2) != INTENTION_LABELS[intention]:
+        return _fail(
+            fmt, f"line {i + 2}: label {m.group(2)!r} does not match intention {intention} "
+            f"({INTENTION_LABELS[intention]!r})",
+        )  # fmt: skip
+    if i + 2 >= len(lines):
+        return _fail(fmt, f"line {i + 3}: expected the trajectory or SAM line, the text ends")
+    body, line_no = lines[i + 2], i + 3
+    if i + 3 < len(lines):
+        return _fail(fmt, f"line {i + 4}: unexpected text after the answer: {lines[i + 3][:60]!r}")
+    out = ParsedAnswer(ok=True, format=fmt, intention=intention, thought=thought, features=features, behavior=behavior)
+    wants_sam = fmt == "sam" and intention in (1, 2)
+    if wants_sam:
+        if not (body.startswith('- SAM: "') and body.endswith('"')):
+            return _fail(fmt, f"line {line_no}: a lane change in format sam needs '- SAM: \"W=.., D=.., v0=.., dvx=..\"', found {body[:60]!r}")
+        sm = _SAM_RE.match(body[len('- SAM: "') : -1].strip())
+        if not sm:
+            return _fail(fmt, f"line {line_no}: SAM parameters must read 'W=<num>, D=<num>, v0=<num>, dvx=<num>', found {body[:80]!r}")
+        params = dict(zip(("W", "D", "v0", "dvx"), (float(g) for g in sm.groups()), strict=True))
+        if params["D"] <= 0:
+            return _fail(fmt, f"line {line_no}: D must be positive, got {params['D']}")
+        out.sam_params = params
+        return out
+    if not (body.startswith('- Trajectory: "') and body.endswith('"')):
+        return _fail(fmt, f"line {line_no}: expected '- Trajectory: \"[(x,y), ...]\"', found {body[:60]!r}")
+    inner = body[len('- Trajectory: "') : -1].strip()
+    if not _POINTS_RE.match(inner):
+        return _fail(fmt, f"line {line_no}: the trajectory must be a list '[(x,y), ...]' of numbers, found {inner[:80]!r}")
+    pts = np.array([[float(a), float(b)] for a, b in _POINT_RE.findall(inner)], dtype=np.float64).reshape(-1, 2)
+    want = N_POINTS[fmt]
+    if len(pts) != want:
+        return _fail(fmt, f"line {line_no}: format {fmt} needs {want} points, found {len(pts)}")
+    out.points = pts
+    out.point_times = answer_times(want)
+    return out
+
+
+def trajectory_at(parsed: ParsedAnswer, times: np.ndarray, vx0: float, model: str = sam.DEFAULT_MODEL) -> np.ndarray:
+    """(n, 2) target-frame (x, y) in m at `times` (s after the reference time).
+
+    SAM answers are evaluated with `samllm.sam` (model `model`, speed vx0 m/s along x at t = 0). Point
+    answers are interpolated linearly from (0, 0) at t = 0 through the points and extrapolated beyond the
+    last one with the last segment's velocity.
+
+    Raises:
+        ValueError: the answer did not parse.
+    """
+    if not parsed.ok:
+        raise ValueError(f"cannot rebuild a trajectory from a malformed answer: {parsed.reason}")
+    times = np.asarray(times, dtype=np.float64)
+    if parsed.sam_params is not None:
+        p = np.array([[parsed.sam_params[k] for k in ("W", "D", "v0", "dvx")]])
+        x, y = sam.evaluate(model, p, times, vx0)
+        return np.column_stack([x[0], y[0]])
+    tk = np.r_[0.0, parsed.point_times]
+    pk = np.vstack([[0.0, 0.0], parsed.points])
+    out = np.column_stack([np.interp(times, tk, pk[:, 0]), np.interp(times, tk, pk[:, 1])])
+    beyond = times > tk[-1]
+    if beyond.any():
+        vel = (pk[-1] - pk[-2]) / (tk[-1] - tk[-2])
+        out[beyond] = pk[-1] + (times[beyond, None] - tk[-1]) * vel
+    return out

@@ -1,0 +1,160 @@
+"""Prompt and answer texts as chat messages (system, user, assistant); grammar in schemas/answer_grammar.md.
+
+A sample row is a dict with the `samples` table's columns (see schemas/unified.json). Every number is
+printed with a fixed number of decimals (DECIMALS), so render -> parse -> render is the identity.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from samllm.errors import SamllmError
+from samllm.prompts.cot import KMH, thought_lines
+from samllm.samples.slots import SLOT_LABELS, SLOTS, slot_column
+
+FORMATS: tuple[str, ...] = ("sam", "lc4", "lc20")
+INTENTION_LABELS: dict[int, str] = {0: "Keep lane", 1: "Left lane change", 2: "Right lane change"}
+DECIMALS = 2
+#: Number of answer points per format when the answer is a point list.
+N_POINTS = {"sam": 4, "lc4": 4, "lc20": 20}
+#: Answer-point columns of the sample row per point count.
+POINT_COLUMNS = {4: ("ans4_x", "ans4_y"), 20: ("ans20_x", "ans20_y")}
+_NUMBER_WORDS = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five", 6: "six", 7: "seven", 8: "eight"}
+_CLASS_NAMES = {"car": "Car", "truck": "Truck", "bus": "Bus", "van": "Van", "motorcycle": "Motorcycle"}
+
+
+def check_format(fmt: str) -> str:
+    if fmt not in FORMATS:
+        raise SamllmError(f"unknown answer format {fmt!r}; formats are {', '.join(FORMATS)}")
+    return fmt
+
+
+def num(v: float) -> str:
+    """A number with DECIMALS decimals; -0.00 is printed as 0.00 so parsing back re-renders identically."""
+    s = f"{float(v):.{DECIMALS}f}"
+    return s[1:] if s.startswith("-") and float(s) == 0 else s
+
+
+def points_text(xs, ys) -> str:
+    """`[(x1,y1), (x2,y2), ...]` (m)."""
+    return "[" + ", ".join(f"({num(x)},{num(y)})" for x, y in zip(xs, ys, strict=True)) + "]"
+
+
+def sam_text(params: dict[str, float]) -> str:
+    """`W=1.85, D=2.50, v0=1.48, dvx=-0.12` (m, s, m/s, m/s)."""
+    return f"W={num(params['W'])}, D={num(params['D'])}, v0={num(params['v0'])}, dvx={num(params['dvx'])}"
+
+
+def system_text(fmt: str) -> str:
+    """The system message for answer format `fmt` (task, coordinates, exact answer format)."""
+    check_format(fmt)
+    n = N_POINTS[fmt]
+    when = "one every second (1, 2, 3, 4 s)" if n == 4 else "one every 0.2 s (0.2, 0.4, ..., 4.0 s)"
+    example = "[(x1,y1), (x2,y2), (x3,y3), (x4,y4)]" if n == 4 else "[(x1,y1), (x2,y2), ..., (x20,y20)]"
+    lines = [
+        "You are an expert driving-prediction model. From the description of a highway scene, predict the "
+        "lane-change intention of the target vehicle and its trajectory over the next 4 seconds.",
+        "Coordinates: x points along the target's direction of travel and y across it, +y to the target's "
+        "left; the target's current position is (0.00,0.00); distances in metres, numbers with two decimals.",
+        "Answer in exactly this format:",
+        "Thought:",
+        "- Notable features: <features separated by '; '>",
+        "- Potential behavior: <behavior>",
+        "Final Answer:",
+        '- Intention: "<0: Keep lane | 1: Left lane change | 2: Right lane change>"',
+    ]
+    if fmt == "sam":
+        lines += [
+            f'- Trajectory: "{example}" (keep lane: {n} points, {when})',
+            '- SAM: "W=<m>, D=<s>, v0=<m/s>, dvx=<m/s>" (lane change, instead of the trajectory: the '
+            "sinusoidal acceleration model of the rest of the lane change from now on: lateral displacement "
+            "W (+ left), duration D, lateral speed v0, longitudinal speed change dvx)",
+        ]
+    else:
+        lines.append(f'- Trajectory: "{example}" ({n} points, {when})')
+    return "\n".join(lines)
+
+
+def user_text(row: dict[str, Any]) -> str:
+    """The scene description of one sample (the user message)."""
+    n_lanes = int(row["num_lanes"])
+    words = _NUMBER_WORDS.get(n_lanes, str(n_lanes))
+    pos = row.get("lane_position") or "unknown"
+    where = "on the only lane" if pos == "only" else f"at the {pos} lane"
+    cls = _CLASS_NAMES.get(row["class"], str(row["class"]).capitalize())
+    hist_t = np.asarray(row["hist_t"], dtype=float)
+    step = hist_t[1] - hist_t[0] if len(hist_t) > 1 else 0.0
+    lines = [
+        f"The target vehicle is driving on a {words}-lane highway, located {where}.",
+        f"Target vehicle: {cls}, length {num(row['length'])} m, width {num(row['width'])} m.",
+        f"Velocity (km/h): vx={num(row['vx'] * KMH)}, vy={num(row['vy'] * KMH)}.",
+        f"Acceleration (m/s^2): ax={num(row['ax'])}, ay={num(row['ay'])}.",
+        f"Past positions over the last {num(-hist_t[0])} s, one every {num(step)} s, the last is now: "
+        + points_text(row["hist_x"], row["hist_y"]),
+    ]
+    nb = []
+    for slot in SLOTS:
+        if row.get(slot_column(slot, "id")) is None:
+            continue
+        ncls = _CLASS_NAMES.get(row[slot_column(slot, "class")], "Vehicle")
+        nb.append(
+            f"- {SLOT_LABELS[slot]}: {ncls}, speed {num(row[slot_column(slot, 'vx')] * KMH)} km/h, "
+            f"distance {num(row[slot_column(slot, 'dx')])} m"
+        )
+    if nb:
+        lines.append("Surrounding vehicles within 200 m (speed along x, distance along x, + ahead):")
+        lines += nb
+    else:
+        lines.append("Surrounding vehicles within 200 m: none.")
+    return "\n".join(lines)
+
+
+def _answer_body(row: dict[str, Any], fmt: str, intention: int) -> str:
+    if fmt == "sam" and intention in (1, 2):
+        params = {k: row[f"sam_{k}"] for k in ("W", "D", "v0", "dvx")}
+        if any(v is None or not np.isfinite(v) for v in params.values()):
+            raise SamllmError(f"sample {row.get('sample_id')}: no fitted SAM parameters for a lane change")
+        return f'- SAM: "{sam_text(params)}"'
+    cx, cy = POINT_COLUMNS[N_POINTS[fmt]]
+    if row.get(cx) is None:
+        raise SamllmError(f"sample {row.get('sample_id')}: no ground-truth answer points ({cx})")
+    return f'- Trajectory: "{points_text(row[cx], row[cy])}"'
+
+
+def answer_text(row: dict[str, Any], fmt: str) -> str:
+    """The assistant message: rule-based thought, then the final answer in format `fmt`.
+
+    Raises:
+        SamllmError: the row has no intention label or lacks the values the format needs.
+    """
+    check_format(fmt)
+    intention = row.get("intention")
+    if intention is None:
+        raise SamllmError(f"sample {row.get('sample_id')}: no intention label (built with with_future=False?)")
+    intention = int(intention)
+    features, behavior = thought_lines(row, intention)
+    return "\n".join(
+        [
+            "Thought:",
+            f"- Notable features: {features}",
+            f"- Potential behavior: {behavior}",
+            "Final Answer:",
+            f'- Intention: "{intention}: {INTENTION_LABELS[intention]}"',
+            _answer_body(row, fmt, intention),
+        ]
+    )
+
+
+def build_prompt_messages(sample_row: dict[str, Any], fmt: str) -> list[dict[str, str]]:
+    """System + user messages (for inference): no ground truth is read."""
+    return [
+        {"role": "system", "content": system_text(fmt)},
+        {"role": "user", "content": user_text(sample_row)},
+    ]
+
+
+def build_messages(sample_row: dict[str, Any], fmt: str) -> list[dict[str, str]]:
+    """System, user and assistant messages (for training)."""
+    return build_prompt_messages(sample_row, fmt) + [{"role": "assistant", "content": answer_text(sample_row, fmt)}]
