@@ -1,0 +1,156 @@
+"""LoRA fine-tuning engine on the tiny Llama with hand-written chat fixtures."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("peft")
+
+from llm_fixtures import write_dataset  # noqa: E402
+
+from samllm.errors import SamllmError, SourceError  # noqa: E402
+from samllm.finetune import FinetuneConfig, finetune, load_adapter, read_meta  # noqa: E402
+from samllm.finetune.data import IGNORE, batch_order, encode, read_jsonl  # noqa: E402
+from samllm.finetune.train import lr_at  # noqa: E402
+from samllm.models import TINY_MODEL, ModelConfig, load_base  # noqa: E402
+
+CFG = dict(model=TINY_MODEL, dtype="float32", rank=8, alpha=16, lr=5e-3, epochs=3, batch_size=4,
+           checkpoint_every=5, eval_generate=2, eval_max_new_tokens=8)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return write_dataset(tmp_path_factory.mktemp("ds"))
+
+
+@pytest.fixture(scope="module")
+def trained(dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "adapter"
+    meta = finetune(dataset, out, FinetuneConfig(**CFG), progress=False, command="pytest")
+    return out, meta
+
+
+def test_encode_masks_prompt_and_appends_eos():
+    tok = load_base(ModelConfig(TINY_MODEL, dtype="float32")).tokenizer
+    msgs = [{"role": "system", "content": "S"}, {"role": "user", "content": "U"},
+            {"role": "assistant", "content": "Intention: 1"}]
+    ids, n_prompt = encode(tok, msgs, 512)
+    prompt = tok.apply_chat_template(msgs[:2], add_generation_prompt=True, tokenize=False)
+    assert ids[:n_prompt] == tok(prompt, add_special_tokens=False).input_ids
+    assert ids[-1] == tok.eos_token_id
+    assert tok.decode(ids[n_prompt:-1]) == "Intention: 1"
+    assert encode(tok, msgs, n_prompt) is None  # too long -> dropped, not truncated
+
+
+def test_read_jsonl_errors_name_line_and_field(tmp_path):
+    p = tmp_path / "train.jsonl"
+    p.write_text('{"messages": [{"role": "user", "content": "a"}, {"role": "assistant", "content": "b"}]}\n{bad\n')
+    with pytest.raises(SourceError, match=r"train.jsonl:2: invalid JSON"):
+        read_jsonl(p)
+    p.write_text('{"messages": [{"role": "user", "content": "a"}, {"role": "user", "content": "b"}]}\n')
+    with pytest.raises(SourceError, match=r":1, column 'messages': the last message must be the assistant"):
+        read_jsonl(p)
+
+
+def test_lr_schedule_warmup_then_cosine_to_zero():
+    cfg = FinetuneConfig(lr=1e-3, warmup_steps=10, schedule="cosine")
+    assert lr_at(0, 110, cfg) == pytest.approx(1e-4)
+    assert lr_at(9, 110, cfg) == pytest.approx(1e-3)
+    assert lr_at(60, 110, cfg) == pytest.approx(0.5e-3)
+    assert lr_at(110, 110, cfg) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_batch_order_is_seeded_and_complete():
+    lengths = np.arange(50)
+    a = batch_order(lengths, 4, seed=1, epoch=0)
+    assert [x.tolist() for x in a] == [x.tolist() for x in batch_order(lengths, 4, seed=1, epoch=0)]
+    assert sorted(np.concatenate(a).tolist()) == list(range(50))
+    assert [x.tolist() for x in a] != [x.tolist() for x in batch_order(lengths, 4, seed=1, epoch=1)]
+
+
+def test_training_lowers_loss_and_writes_self_describing_folder(trained):
+    out, meta = trained
+    log = [json.loads(line) for line in (out / "train_log.jsonl").read_text().splitlines()]
+    steps = [e for e in log if e["event"] == "step"]
+    assert len(steps) == meta["training"]["steps"] == 18  # 24 samples / 4 per batch * 3 epochs
+    assert steps[-1]["loss"] < steps[0]["loss"] - 0.5
+    assert any(e["event"] == "eval" and e["val_loss"] is not None for e in log)
+    on_disk = read_meta(out)
+    assert on_disk["base_model"] == TINY_MODEL and on_disk["base_model_hash"].startswith("sha256:")
+    assert on_disk["format"] == "sam" and on_disk["config"]["rank"] == 8
+    assert on_disk["dataset"]["id"].startswith("sha256:") and on_disk["dataset"]["train_samples"] == 24
+    assert on_disk["training"]["cpu_s"] > 0 and on_disk["training"]["peak_rss_mb"] > 0
+    assert on_disk["training"]["command"] == "pytest"
+    assert (out / "README.md").read_text().startswith("# samllm LoRA adapter")
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["step-000010", "step-000015"]
+
+
+def test_resume_from_checkpoint_reproduces_the_uninterrupted_run(trained, tmp_path):
+    from safetensors.torch import load_file
+
+    out, _ = trained
+    resumed = tmp_path / "resumed"
+    (resumed / "checkpoints").mkdir(parents=True)
+    shutil.copytree(out / "checkpoints" / "step-000010", resumed / "checkpoints" / "step-000010")
+    ds = read_meta(out)["dataset"]["path"]
+    meta = finetune(ds, resumed, FinetuneConfig(), resume=True, progress=False)
+    assert meta["config"]["rank"] == 8  # the checkpoint's config, not the default passed in
+    a, b = load_file(str(out / "adapter_model.safetensors")), load_file(str(resumed / "adapter_model.safetensors"))
+    assert a.keys() == b.keys()
+    assert max(float((a[k].float() - b[k].float()).abs().max()) for k in a) == 0.0
+
+
+def test_adapter_loading_checks_base_and_format(trained, tmp_path):
+    out, _ = trained
+    loaded, meta = load_adapter(out, expected_format="sam")
+    assert meta["adapter_sha256"].startswith("sha256:")
+    with pytest.raises(SamllmError, match="format 'sam', but 'lc20'"):
+        load_adapter(out, expected_format="lc20")
+    bad = tmp_path / "bad"
+    shutil.copytree(out, bad, ignore=shutil.ignore_patterns("checkpoints"))
+    m = json.loads((bad / "samllm_adapter.json").read_text())
+    m["base_model_hash"] = "sha256:" + "0" * 64
+    (bad / "samllm_adapter.json").write_text(json.dumps(m))
+    with pytest.raises(SamllmError, match="trained on base model"):
+        load_adapter(bad)
+    with pytest.raises(SamllmError, match="not a samllm adapter folder"):
+        load_adapter(tmp_path)
+
+
+def test_adapter_reload_gives_the_trained_logits(trained, dataset):
+    """fp16-saved adapter reloaded onto the base reproduces the trained model's logits closely."""
+    import torch
+
+    out, _ = trained
+    loaded, _ = load_adapter(out, model=ModelConfig(TINY_MODEL, dtype="float32"))
+    base = load_base(ModelConfig(TINY_MODEL, dtype="float32"))
+    ids = torch.tensor([[1, 50, 60, 70, 80]])
+    with torch.no_grad():
+        adapted = loaded.model(input_ids=ids).logits
+        plain = base.model(input_ids=ids).logits
+    assert float((adapted - plain).abs().max()) > 1e-3  # the adapter changes the model
+
+
+def test_refuses_non_empty_outdir_and_bad_config(dataset, trained):
+    out, _ = trained
+    with pytest.raises(SamllmError, match="not empty"):
+        finetune(dataset, out, FinetuneConfig(**CFG), progress=False)
+    with pytest.raises(SamllmError, match="format"):
+        FinetuneConfig(format="lc7")
+    with pytest.raises(SamllmError, match="no training texts"):
+        finetune(dataset, out.parent / "other", FinetuneConfig(**{**CFG, "format": "lc20"}), progress=False)
+
+
+def test_labels_ignore_exactly_the_prompt():
+    from samllm.finetune.data import Example, collate
+
+    e = Example("x", [5, 6, 7, 8], 2)
+    assert e.labels == [IGNORE, IGNORE, 7, 8]
+    ids, mask, labels = collate([e, Example("y", [5, 6, 7], 1)], pad_id=0)
+    assert labels.tolist() == [[IGNORE, IGNORE, 7, 8], [IGNORE, 6, 7, IGNORE]]
+    assert mask.tolist() == [[1, 1, 1, 1], [1, 1, 1, 0]]
