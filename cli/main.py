@@ -14,6 +14,8 @@ COMMANDS: dict[str, str] = {
     "convert": "samllm.cli.convert_cmd:convert",
     "info": "samllm.cli.info_cmd:info",
     "schema": "samllm.cli.schema_cmd:schema_cmd",
+    "simulate": "samllm.cli.simulate_cmd:simulate",
+    "stats": "samllm.cli.stats_cmd:stats",
 }
 
 

@@ -16,6 +16,8 @@ def detect(path: Path) -> str:
         SourceError: the path does not exist or is no known source.
     """
     path = Path(path)
+    if not path.exists() and not highd_prefix_exists(path):
+        raise SourceError("no such file or folder", path)
     from samllm.converters import highd
     from samllm.store.parquet import looks_like_parquet_recording
 
@@ -29,13 +31,16 @@ def detect(path: Path) -> str:
         rosbag = None
     if rosbag is not None and rosbag.looks_like_rosbag(path):
         return "rosbag"
-    if not path.exists():
-        raise SourceError("no such file or folder", path)
     raise SourceError(
         "not a recognised source: expected a highD folder/prefix (XX_tracks.csv ...), a ROS 1 .bag, a ROS 2 bag "
         "folder or .mcap, or a converted samllm recording",
         path,
     )
+
+
+def highd_prefix_exists(path: Path) -> bool:
+    """A highD prefix (`data/01`) names no file itself; its `01_tracks.csv` does."""
+    return any(path.parent.glob(f"{path.name}_tracks.csv*")) if path.parent.is_dir() else False
 
 
 def _is_samllm_mcap(path: Path) -> bool:

@@ -165,36 +165,43 @@ def read_recording(files: HighDFiles) -> Recording:
     lane_id = assign_lane_ids(xc, yc, row_dir, lanes)
 
     first_frame = 1  # highD frames start at 1: t = 0 at frame 1, the start of the recording
+    # Output order (frame, agent): reorder numpy columns with one index array rather than an Arrow take of
+    # the whole table (string and nullable columns make that the slowest step of the conversion).
+    order = np.lexsort((ids, frame))
+    fr = frame[order]
+
+    def arr(values: np.ndarray, typ: pa.DataType = F64, mask: np.ndarray | None = None) -> pa.Array:
+        return pa.array(values[order], typ, mask=None if mask is None else mask[order])
+
+    def src(name: str) -> np.ndarray:
+        return raw.column(name).to_numpy()
+
     cols: dict[str, pa.Array] = {
-        "recording_id": pa.array(np.full(len(frame), rid, dtype=object), pa.string()),
-        "frame": pa.array(frame, I32),
-        "t": pa.array((frame - first_frame) / fps),
-        "agent_id": pa.array(ids),
-        "x": pa.array(xc), "y": pa.array(yc), "vx": pa.array(vx), "vy": pa.array(vy),
-        "ax": pa.array(ax), "ay": pa.array(ay), "heading": pa.array(heading),
-        "length": raw.column("width").combine_chunks(), "width": raw.column("height").combine_chunks(),
-        "lane_id": pa.array(lane_id, I16, mask=lane_id == 0),
+        "recording_id": pa.repeat(pa.scalar(rid, pa.string()), len(fr)),
+        "frame": pa.array(fr, I32),
+        "t": pa.array((fr - first_frame) / fps),
+        "agent_id": arr(ids, I64),
+        "x": arr(xc), "y": arr(yc), "vx": arr(vx), "vy": arr(vy), "ax": arr(ax), "ay": arr(ay),
+        "heading": arr(heading), "length": arr(src("width")), "width": arr(src("height")),
+        "lane_id": arr(lane_id, I16, mask=lane_id == 0),
     }  # fmt: skip
     names = set(raw.column_names)
     if "laneId" in names:
-        cols["src_lane_id"] = raw.column("laneId").combine_chunks()
+        cols["src_lane_id"] = arr(src("laneId"), I16)
     # highD writes 0 for headways (and -1 in tracksMeta) when there is no preceding vehicle: store null.
-    no_leader = raw.column("precedingId").to_numpy() == 0 if "precedingId" in names else None
-    for src, dst in (("dhw", "dhw"), ("thw", "thw"), ("ttc", "ttc"), ("precedingXVelocity", "preceding_vx")):
-        if src in names:
-            v = raw.column(src).to_numpy()
-            cols[dst] = pa.array(v, F64, mask=no_leader if no_leader is not None else v == 0)
-    for src, dst in (("frontSightDistance", "front_sight_distance"), ("backSightDistance", "back_sight_distance")):
-        if src in names:
-            cols[dst] = raw.column(src).combine_chunks()
-    for src, dst in NEIGHBOUR_COLUMNS.items():
-        if src in names:
-            v = raw.column(src).to_numpy()
-            cols[dst] = pa.array(v, I64, mask=v == 0)
-
-    order = np.lexsort((ids, frame))
-    tracks = pa.table(cols).take(pa.array(order))
-    tracks = schema.conform("tracks", tracks, str(files.tracks))
+    no_leader = src("precedingId") == 0 if "precedingId" in names else None
+    for name, dst in (("dhw", "dhw"), ("thw", "thw"), ("ttc", "ttc"), ("precedingXVelocity", "preceding_vx")):
+        if name in names:
+            v = src(name)
+            cols[dst] = arr(v, F64, mask=no_leader if no_leader is not None else v == 0)
+    for name, dst in (("frontSightDistance", "front_sight_distance"), ("backSightDistance", "back_sight_distance")):
+        if name in names:
+            cols[dst] = arr(src(name))
+    for name, dst in NEIGHBOUR_COLUMNS.items():
+        if name in names:
+            v = src(name)
+            cols[dst] = arr(v, I64, mask=v == 0)
+    tracks = schema.conform("tracks", pa.table(cols), str(files.tracks))
 
     changes = count_lane_changes(ids, frame, lane_id)
     aid = agents_info["ids"]
@@ -295,13 +302,11 @@ def _parse_markings(text: str, path: Path, column: str) -> list[float]:
 def _check_finite(raw: pa.Table, path: Path) -> None:
     for name in raw.column_names:
         col = raw.column(name)
-        if not pa.types.is_floating(col.type):
+        if not pa.types.is_floating(col.type) or pc.all(pc.is_finite(col)).as_py():
             continue
         v = col.to_numpy()
-        bad = ~np.isfinite(v)
-        if bad.any():
-            row = int(np.argmax(bad))
-            raise SourceError(f"value {v[row]} is not a finite number", path, line=row + 2, column=name)
+        row = int(np.argmax(~np.isfinite(v)))
+        raise SourceError(f"value {v[row]} is not a finite number", path, line=row + 2, column=name)
 
 
 def _check_contiguous(ids: np.ndarray, frame: np.ndarray, order: np.ndarray, path: Path) -> None:
