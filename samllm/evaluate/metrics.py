@@ -1,0 +1,115 @@
+"""Metrics of one predictor's predictions against the ground truth (the paper's Tables 1 and 2).
+
+Definitions (documented in the README):
+- Accuracy of a class: share of the samples whose TRUE intention is that class that were predicted as it
+  (an answer that did not parse counts as wrong). Overall accuracy: share of all samples predicted right.
+- Lateral / longitudinal error at time tau: predicted minus true y / x in the target frame (y across the
+  road, +left; x along it) at tau = 1, 2, 3, 4 s after the prediction start. RMSE per class over the samples of
+  that TRUE class that have a trajectory; Table 1's Lat/Lon pool the four time points.
+- Time per sample: mean wall time per prediction (batch time / batch size for batched predictors).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+CLASSES = ("keep", "left", "right")
+EVAL_TIMES = (1.0, 2.0, 3.0, 4.0)
+
+
+@dataclass
+class EvalSet:
+    """One predictor's predictions aligned with the ground truth, as arrays.
+
+    Attributes:
+        name: predictor label (column header in the tables).
+        true_intention: (n,) 0 keep, 1 left, 2 right.
+        pred_intention: (n,) predicted class, -1 where the answer did not parse.
+        pred_xy: (n, len(times), 2) predicted (x, y) at `times` (target frame, m); NaN where missing.
+        true_xy: (n, len(times), 2) true (x, y) at `times`.
+        latency_s: (n,) wall time per sample (s).
+        tokens: (n,) generated tokens (0 for non-LLM predictors).
+        parse_ok: (n,) whether the answer parsed.
+        sam_params: (n, 4) W, D, v0, dvx where the prediction is SAM-parametric, else NaN.
+        times: evaluation times (s after the prediction start).
+        output_chars: (n,) characters of the final answer text (NaN for non-text predictors).
+        output_numbers: (n,) numbers in the final answer.
+        meta: describe() of the predictor.
+    """
+
+    name: str
+    true_intention: np.ndarray
+    pred_intention: np.ndarray
+    pred_xy: np.ndarray
+    true_xy: np.ndarray
+    latency_s: np.ndarray
+    tokens: np.ndarray
+    parse_ok: np.ndarray
+    sam_params: np.ndarray | None = None
+    times: tuple[float, ...] = EVAL_TIMES
+    output_chars: np.ndarray | None = None
+    output_numbers: np.ndarray | None = None
+    sample_ids: list[str] | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = len(self.true_intention)
+        for name in ("pred_intention", "pred_xy", "true_xy", "latency_s", "tokens", "parse_ok"):
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"EvalSet {self.name}: {name} has {len(getattr(self, name))} rows, expected {n}")
+
+
+def _rmse(err: np.ndarray) -> float | None:
+    err = err[np.isfinite(err)]
+    return float(np.sqrt(np.mean(err**2))) if len(err) else None
+
+
+def evaluate(es: EvalSet) -> dict[str, Any]:
+    """Table 1 and Table 2 figures, confusion matrix, speed and output size of one EvalSet (JSON-ready)."""
+    ti, pi = np.asarray(es.true_intention), np.asarray(es.pred_intention)
+    err = np.asarray(es.pred_xy, dtype=float) - np.asarray(es.true_xy, dtype=float)
+    has_traj = np.isfinite(np.asarray(es.pred_xy, dtype=float)).all(axis=(1, 2))
+    out: dict[str, Any] = {
+        "predictor": es.name,
+        "samples": int(len(ti)),
+        "overall_accuracy": float(np.mean(pi == ti)) if len(ti) else None,
+        "parse_failures": int((~np.asarray(es.parse_ok, dtype=bool)).sum()),
+        "without_trajectory": int((~has_traj).sum()),
+        "classes": {},
+        "times_s": list(es.times),
+    }
+    for c, cname in enumerate(CLASSES):
+        sel = ti == c
+        e = err[sel & has_traj]
+        out["classes"][cname] = {
+            "n": int(sel.sum()),
+            "accuracy": float(np.mean(pi[sel] == c)) if sel.any() else None,
+            "lat_rmse": _rmse(e[:, :, 1]),
+            "lon_rmse": _rmse(e[:, :, 0]),
+            "lat_rmse_at": [_rmse(e[:, k, 1]) for k in range(len(es.times))],
+            "lon_rmse_at": [_rmse(e[:, k, 0]) for k in range(len(es.times))],
+        }
+    conf = np.zeros((3, 4), dtype=int)  # rows: true class; columns: predicted keep/left/right/unparsed
+    for t_c in range(3):
+        for p_c in range(3):
+            conf[t_c, p_c] = int(((ti == t_c) & (pi == p_c)).sum())
+        conf[t_c, 3] = int(((ti == t_c) & ((pi < 0) | (pi > 2))).sum())
+    out["confusion"] = {"rows_true": list(CLASSES), "cols_pred": [*CLASSES, "unparsed"], "counts": conf.tolist()}
+    lat = np.asarray(es.latency_s, dtype=float)
+    out["time_per_sample_ms"] = float(np.mean(lat) * 1000) if len(lat) else None
+    tok = np.asarray(es.tokens, dtype=float)
+    out["tokens_per_sample"] = float(np.mean(tok)) if len(tok) else None
+    if es.output_chars is not None:
+        out["answer_chars_per_sample"] = float(np.nanmean(es.output_chars)) if np.isfinite(es.output_chars).any() else None
+    if es.output_numbers is not None:
+        out["answer_numbers_per_sample"] = (
+            float(np.nanmean(es.output_numbers)) if np.isfinite(es.output_numbers).any() else None
+        )
+    # Lane-change-only lateral RMSE at the last time point: the headline figure of the paper's Table 2.
+    lc = (ti > 0) & has_traj
+    out["lc_lat_rmse_last"] = _rmse(err[lc][:, -1, 1]) if lc.any() else None
+    out["keep_lat_rmse_last"] = out["classes"]["keep"]["lat_rmse_at"][-1]
+    return out

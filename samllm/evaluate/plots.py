@@ -1,0 +1,97 @@
+"""PNG plots of an evaluation: SAM parameter clusters, predicted vs. true trajectories, error vs. horizon.
+
+matplotlib is an optional dependency (extra `plot`); without it `write_plots` says so and returns nothing.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from samllm.evaluate.metrics import CLASSES, EvalSet
+
+COLOURS = {"keep": "#7f7f7f", "left": "#d62728", "right": "#1f77b4"}
+
+
+def _pyplot():
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    return plt
+
+
+def write_plots(sets: list[EvalSet], results: list[dict[str, Any]], outdir: Path, n_examples: int = 6) -> list[Path]:
+    """Write sam_params.png, trajectories.png and error_vs_horizon.png into `outdir`; returns their paths."""
+    plt = _pyplot()
+    if plt is None:
+        return []
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    written = []
+
+    sam_sets = [s for s in sets if s.sam_params is not None and np.isfinite(s.sam_params).any()]
+    if sam_sets:
+        s = sam_sets[0]
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+        for c in (1, 2):
+            sel = (s.pred_intention == c) & np.isfinite(s.sam_params).all(axis=1)
+            p = s.sam_params[sel]
+            name = CLASSES[c]
+            axes[0].scatter(p[:, 1], np.abs(p[:, 0]), s=10, alpha=0.6, c=COLOURS[name], label=f"{name} ({sel.sum()})")
+            axes[1].scatter(np.abs(p[:, 2]), np.abs(p[:, 0]), s=10, alpha=0.6, c=COLOURS[name], label=name)
+        axes[0].set(xlabel="D (s)", ylabel="|W| (m)", title=f"SAM parameters predicted by {s.name}: W vs D")
+        axes[1].set(xlabel="|v0| (m/s)", ylabel="|W| (m)", title="W vs v0")
+        axes[0].legend()
+        fig.tight_layout()
+        written.append(_save(fig, outdir / "sam_params.png", plt))
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for s, r in zip(sets, results, strict=True):
+        lc = [r["classes"][c]["lat_rmse_at"] for c in ("left", "right")]
+        keep = r["classes"]["keep"]["lat_rmse_at"]
+        lc_mean = [np.nanmean([v if v is not None else np.nan for v in vals]) for vals in zip(*lc, strict=True)]
+        (line,) = ax.plot(s.times, lc_mean, marker="o", label=f"{s.name}: lane change")
+        ax.plot(s.times, [v if v is not None else np.nan for v in keep], marker="s", ls="--", color=line.get_color(),
+                label=f"{s.name}: keep")  # fmt: skip
+    ax.set(xlabel="horizon (s)", ylabel="lateral RMSE (m)", title="Lateral error vs. horizon")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    written.append(_save(fig, outdir / "error_vs_horizon.png", plt))
+
+    s = sets[0]
+    lc_idx = np.flatnonzero(s.true_intention > 0)[: n_examples // 2]
+    keep_idx = np.flatnonzero(s.true_intention == 0)[: n_examples - len(lc_idx)]
+    idx = np.r_[lc_idx, keep_idx].astype(int)
+    if len(idx):
+        cols = min(3, len(idx))
+        rows = int(np.ceil(len(idx) / cols))
+        fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False)
+        for ax, i in zip(axes.flat, idx, strict=False):
+            ax.plot(s.true_xy[i, :, 0], s.true_xy[i, :, 1], "o-", color="#1f77b4", label="ground truth")
+            for other in sets:
+                ax.plot(other.pred_xy[i, :, 0], other.pred_xy[i, :, 1], "x--", label=other.name)
+            title = CLASSES[int(s.true_intention[i])]
+            if s.sample_ids:
+                title = f"{s.sample_ids[i]} ({title})"
+            ax.set_title(title, fontsize=8)
+            ax.set(xlabel="x (m)", ylabel="y (m, +left)")
+        for ax in list(axes.flat)[len(idx):]:
+            ax.axis("off")
+        axes.flat[0].legend(fontsize=7)
+        fig.tight_layout()
+        written.append(_save(fig, outdir / "trajectories.png", plt))
+    return written
+
+
+def _save(fig, path: Path, plt) -> Path:
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+    return path

@@ -1,0 +1,74 @@
+"""Markdown tables in the paper's layout, several predictors side by side."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from samllm.evaluate.metrics import CLASSES
+
+LABELS = {"keep": "Keep Lane", "left": "Left LC", "right": "Right LC"}
+
+
+def _f(v: float | None, digits: int = 3, scale: float = 1.0) -> str:
+    return "n/a" if v is None else f"{v * scale:.{digits}f}"
+
+
+def table1(results: list[dict[str, Any]]) -> str:
+    """Table 1: accuracy (%), lateral and longitudinal RMSE (m) per class, overall accuracy, time per sample."""
+    head = "| Method | " + " | ".join(
+        f"{LABELS[c]} ({results[0]['classes'][c]['n']}) Acc | Lat | Lon" for c in CLASSES
+    ) + " | Overall Acc | ms/sample | tokens/sample |"
+    sep = "|---" * (1 + 3 * len(CLASSES) + 3) + "|"
+    rows = [head, sep]
+    for r in results:
+        cells = [r["predictor"]]
+        for c in CLASSES:
+            k = r["classes"][c]
+            cells += [_f(k["accuracy"], 2, 100), _f(k["lat_rmse"]), _f(k["lon_rmse"])]
+        cells += [_f(r["overall_accuracy"], 2, 100), _f(r["time_per_sample_ms"], 1), _f(r["tokens_per_sample"], 1)]
+        rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def table2(results: list[dict[str, Any]]) -> str:
+    """Table 2: lateral and longitudinal RMSE (m) at each time point, per class, predictors side by side."""
+    names = [r["predictor"] for r in results]
+    head = "| Time | Metric | " + " | ".join(f"{LABELS[c]}: {n}" for c in CLASSES for n in names) + " |"
+    sep = "|---" * (2 + len(CLASSES) * len(names)) + "|"
+    rows = [head, sep]
+    for k, tau in enumerate(results[0]["times_s"]):
+        for metric, key in (("Lateral", "lat_rmse_at"), ("Longitudinal", "lon_rmse_at")):
+            cells = [f"{tau:g}s", metric]
+            cells += [_f(r["classes"][c][key][k]) for c in CLASSES for r in results]
+            rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def confusion(result: dict[str, Any]) -> str:
+    c = result["confusion"]
+    rows = ["| true \\ predicted | " + " | ".join(c["cols_pred"]) + " |", "|---" * (1 + len(c["cols_pred"])) + "|"]
+    for name, counts in zip(c["rows_true"], c["counts"], strict=True):
+        rows.append(f"| {name} | " + " | ".join(str(v) for v in counts) + " |")
+    return "\n".join(rows)
+
+
+def output_sizes(results: list[dict[str, Any]]) -> str:
+    rows = ["| Method | tokens/sample | answer chars/sample | answer numbers/sample | parse failures |",
+            "|---|---|---|---|---|"]  # fmt: skip
+    for r in results:
+        rows.append(
+            f"| {r['predictor']} | {_f(r.get('tokens_per_sample'), 1)} | {_f(r.get('answer_chars_per_sample'), 1)} "
+            f"| {_f(r.get('answer_numbers_per_sample'), 1)} | {r['parse_failures']} / {r['samples']} |"
+        )
+    return "\n".join(rows)
+
+
+def markdown_report(results: list[dict[str, Any]], title: str = "samllm evaluation") -> str:
+    """The whole report: Table 1, Table 2, output sizes and a confusion matrix per predictor."""
+    parts = [f"# {title}", "", "## Table 1: intention accuracy (%) and RMSE (m) per class", "", table1(results), "",
+             "Lat/Lon pool the errors at 1, 2, 3 and 4 s; classes are the TRUE intentions.", "",
+             "## Table 2: RMSE (m) per time point", "", table2(results), "", "## Output size", "",
+             output_sizes(results), ""]  # fmt: skip
+    for r in results:
+        parts += [f"## Confusion matrix: {r['predictor']}", "", confusion(r), ""]
+    return "\n".join(parts)

@@ -1,0 +1,74 @@
+"""Evaluation metrics on hand-computed numbers, gates, report layout."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from samllm.errors import SamllmError
+from samllm.evaluate import EvalSet, check_gates, evaluate, markdown_report, parse_gates
+
+
+def make_set(name="p"):
+    # 4 samples: 2 keep, 1 left, 1 right; predicted keep, left(wrong), left, unparsed.
+    true = np.array([0, 0, 1, 2])
+    pred = np.array([0, 1, 1, -1])
+    gt = np.zeros((4, 4, 2))
+    gt[..., 0] = np.arange(1, 5) * 30.0
+    pr = gt.copy()
+    pr[0, :, 1] += [0.1, 0.2, 0.3, 0.4]  # keep sample 0: lateral errors 0.1..0.4
+    pr[1, :, 1] -= [0.3, 0.3, 0.3, 0.3]
+    pr[2, :, 0] += [1.0, 2.0, 2.0, 4.0]  # left: longitudinal errors only
+    pr[3] = np.nan  # unparsed: no trajectory
+    return EvalSet(name, true, pred, pr, gt, latency_s=np.array([0.1, 0.2, 0.3, 0.4]),
+                   tokens=np.array([10, 12, 14, 0]), parse_ok=np.array([True, True, True, False]))  # fmt: skip
+
+
+def test_metrics_match_hand_computation():
+    r = evaluate(make_set())
+    assert r["overall_accuracy"] == pytest.approx(0.5)
+    assert r["classes"]["keep"]["accuracy"] == pytest.approx(0.5)
+    assert r["classes"]["left"]["accuracy"] == 1.0 and r["classes"]["right"]["accuracy"] == 0.0
+    keep = r["classes"]["keep"]
+    assert keep["lat_rmse_at"][0] == pytest.approx(np.sqrt((0.1**2 + 0.3**2) / 2))
+    assert keep["lat_rmse_at"][3] == pytest.approx(np.sqrt((0.4**2 + 0.3**2) / 2))
+    pooled = np.sqrt(np.mean(np.r_[[0.1, 0.2, 0.3, 0.4], [0.3] * 4] ** 2))
+    assert keep["lat_rmse"] == pytest.approx(pooled)
+    assert r["classes"]["left"]["lon_rmse_at"] == pytest.approx([1.0, 2.0, 2.0, 4.0])
+    assert r["classes"]["left"]["lat_rmse"] == 0.0
+    assert r["classes"]["right"]["lat_rmse"] is None  # its only sample has no trajectory
+    assert r["parse_failures"] == 1 and r["without_trajectory"] == 1
+    assert r["confusion"]["counts"] == [[1, 1, 0, 0], [0, 1, 0, 0], [0, 0, 0, 1]]
+    assert r["time_per_sample_ms"] == pytest.approx(250.0)
+    assert r["lc_lat_rmse_last"] == 0.0 and r["keep_lat_rmse_last"] == pytest.approx(np.sqrt(0.125))
+
+
+def test_gates():
+    r = evaluate(make_set())
+    assert parse_gates("acc=0.4,lat4=0.1") == {"acc": 0.4, "lat4": 0.1}
+    assert check_gates(r, {"acc": 0.4, "lat4": 0.1}) == []
+    failed = check_gates(r, {"acc": 0.6, "acc_right": 0.5, "parse": 0.9})
+    assert len(failed) == 3 and "acc = 0.5000, gate >= 0.6" in failed[0]
+    with pytest.raises(SamllmError, match="bad gate 'accuracy=1'"):
+        parse_gates("accuracy=1")
+    with pytest.raises(SamllmError, match="needs a number"):
+        parse_gates("acc=high")
+
+
+def test_markdown_report_has_paper_tables():
+    r1, r2 = evaluate(make_set("llm")), evaluate(make_set("cv"))
+    md = markdown_report([r1, r2])
+    assert "| llm | 50.00 |" in md and "| cv | 50.00 |" in md
+    assert "Keep Lane (2) Acc" in md and "| 4s | Lateral |" in md
+    assert "## Confusion matrix: llm" in md
+
+
+def test_plots_are_written(tmp_path):
+    pytest.importorskip("matplotlib")
+    from samllm.evaluate.plots import write_plots
+
+    s = make_set()
+    s.sam_params = np.array([[np.nan] * 4, [3.7, 5.0, 0.4, 0.1], [3.6, 4.5, 0.5, -0.2], [np.nan] * 4])
+    paths = write_plots([s], [evaluate(s)], tmp_path)
+    assert {p.name for p in paths} == {"sam_params.png", "error_vs_horizon.png", "trajectories.png"}
+    assert all(p.stat().st_size > 5000 and p.read_bytes()[:4] == b"\x89PNG" for p in paths)
