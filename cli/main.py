@@ -16,6 +16,8 @@ COMMANDS: dict[str, str] = {
     "schema": "samllm.cli.schema_cmd:schema_cmd",
     "simulate": "samllm.cli.simulate_cmd:simulate",
     "stats": "samllm.cli.stats_cmd:stats",
+    "finetune": "samllm.cli.finetune_cmd:finetune",
+    "predict": "samllm.cli.predict_cmd:predict",
 }
 
 

@@ -1,0 +1,63 @@
+"""`samllm finetune DATASET OUTDIR`: LoRA fine-tuning on a dataset's texts for one answer format."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+
+import click
+
+
+@click.command("finetune")
+@click.argument("dataset", type=click.Path(exists=True))
+@click.argument("outdir", type=click.Path())
+@click.option("--format", "fmt", type=click.Choice(["sam", "lc4", "lc20"]), default="sam", show_default=True)
+@click.option("--model", default="smollm2-135m-instruct", show_default=True,
+              help="Base model: the embedded default, a Hugging Face id or a local folder.")
+@click.option("--dtype", default="auto", show_default=True, help="auto | float32 | bfloat16 | float16")
+@click.option("--device", default="auto", show_default=True)
+@click.option("--rank", type=int, default=64, show_default=True)
+@click.option("--alpha", type=float, default=16.0, show_default=True)
+@click.option("--dropout", type=float, default=0.05, show_default=True)
+@click.option("--targets", default="q_proj,k_proj,v_proj,o_proj", show_default=True, help="Comma-separated modules.")
+@click.option("--lr", type=float, default=5e-4, show_default=True)
+@click.option("--schedule", type=click.Choice(["cosine", "linear", "constant"]), default="cosine", show_default=True)
+@click.option("--warmup-steps", type=int, default=None, help="Default: 5% of the steps.")
+@click.option("--epochs", type=float, default=1.0, show_default=True)
+@click.option("--batch-size", type=int, default=4, show_default=True)
+@click.option("--grad-accum", type=int, default=1, show_default=True)
+@click.option("--max-length", type=int, default=1024, show_default=True, help="Longer samples are dropped (counted).")
+@click.option("--max-steps", type=int, default=None)
+@click.option("--max-train-samples", type=int, default=None)
+@click.option("--gradient-checkpointing/--no-gradient-checkpointing", default=False, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--threads", type=int, default=None)
+@click.option("--eval-every", type=int, default=None, help="Steps between validations (default: each epoch).")
+@click.option("--eval-samples", type=int, default=64, show_default=True, help="Val samples scored for the loss.")
+@click.option("--eval-generate", type=int, default=8, show_default=True, help="Val samples generated for the parse rate.")
+@click.option("--checkpoint-every", type=int, default=50, show_default=True)
+@click.option("--save-dtype", type=click.Choice(["float16", "bfloat16", "float32"]), default="float16", show_default=True)
+@click.option("--resume", is_flag=True, help="Continue from the newest checkpoint in OUTDIR (its config is used).")
+@click.option("--progress/--no-progress", default=True)
+def finetune(dataset, outdir, fmt, model, dtype, device, rank, alpha, dropout, targets, lr, schedule, warmup_steps,
+             epochs, batch_size, grad_accum, max_length, max_steps, max_train_samples, gradient_checkpointing, seed,
+             threads, eval_every, eval_samples, eval_generate, checkpoint_every, save_dtype, resume, progress):
+    """LoRA-fine-tune a base model on DATASET (a `samllm dataset` folder) and write an adapter to OUTDIR."""
+    from samllm.finetune import FinetuneConfig
+    from samllm.finetune import finetune as run
+
+    cfg = FinetuneConfig(
+        model=model, dtype=dtype, device=device, format=fmt, rank=rank, alpha=alpha, dropout=dropout,
+        targets=tuple(t.strip() for t in targets.split(",") if t.strip()), lr=lr, schedule=schedule,
+        warmup_steps=warmup_steps, epochs=epochs, batch_size=batch_size, grad_accum=grad_accum,
+        max_length=max_length, max_steps=max_steps, max_train_samples=max_train_samples,
+        gradient_checkpointing=gradient_checkpointing, seed=seed, threads=threads, eval_every=eval_every,
+        eval_samples=eval_samples, eval_generate=eval_generate, checkpoint_every=checkpoint_every,
+        save_dtype=save_dtype,
+    )
+    command = "samllm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    meta = run(dataset, outdir, cfg, resume=resume, progress=progress, command=command)
+    t = meta["training"]
+    click.echo(f"adapter written to {outdir}: {t['steps']} steps, final loss {t['final_train_loss']:.4f}, "
+               f"val loss {t['val_loss']}, val parse rate {t['val_parse_rate']}, "
+               f"{t['cpu_hours']:.3f} CPU-h, peak RSS {t['peak_rss_mb']:.0f} MB")

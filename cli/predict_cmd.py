@@ -1,0 +1,43 @@
+"""`samllm predict DATASET --predictor NAME --split test --out P.parquet`."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+
+@click.command("predict")
+@click.argument("dataset", type=click.Path(exists=True))
+@click.option("--predictor", "-p", type=click.Choice(["llm", "cv", "ca", "mlp"]), default="llm", show_default=True)
+@click.option("--split", default="test", show_default=True, help="Samples of this split ('all' for every row).")
+@click.option("--out", "-o", type=click.Path(), required=True, help="Predictions Parquet to write.")
+@click.option("--limit", type=int, default=None, help="Only the first N samples of the split.")
+@click.option("--adapter", default=None, help="llm: adapter folder (default: the shipped one); 'none' = bare base.")
+@click.option("--model", default=None, help="llm: base model id or folder (default: the adapter's).")
+@click.option("--format", "fmt", type=click.Choice(["sam", "lc4", "lc20"]), default=None,
+              help="llm: answer format (default: the adapter's).")
+@click.option("--dtype", default="auto", show_default=True)
+@click.option("--device", default="auto", show_default=True)
+@click.option("--batch-size", type=int, default=8, show_default=True, help="llm: prompts generated together.")
+@click.option("--max-new-tokens", type=int, default=None)
+@click.option("--retries", type=int, default=2, show_default=True, help="llm: sampled retries of unparsable answers.")
+@click.option("--threads", type=int, default=None, help="torch CPU threads.")
+@click.option("--mlp-model", type=click.Path(exists=True), default=None, help="mlp: saved model (default: fit on train).")
+@click.option("--save-mlp", type=click.Path(), default=None, help="mlp: save the fitted model here.")
+@click.option("--seed", type=int, default=0, show_default=True)
+def predict(dataset, predictor, split, out, limit, adapter, model, fmt, dtype, device, batch_size, max_new_tokens,
+            retries, threads, mlp_model, save_mlp, seed):
+    """Predict intention and 4 s trajectory for every sample of a `samllm dataset` folder."""
+    from samllm.predictors.run import run_predict
+
+    opts: dict = {}
+    if predictor == "llm":
+        opts = dict(adapter=adapter, model=model, format=fmt, dtype=dtype, device=device, batch_size=batch_size,
+                    max_new_tokens=max_new_tokens, retries=retries, threads=threads, seed=seed)
+    elif predictor == "mlp":
+        opts = dict(seed=seed)
+        if mlp_model:
+            opts["model_path"] = mlp_model
+    summary = run_predict(dataset, predictor, out, split=split, limit=limit, save_mlp=save_mlp, **opts)
+    click.echo(json.dumps(summary, indent=2))

@@ -1,0 +1,179 @@
+"""The LLM predictor: batched greedy generation with a LoRA adapter, validated answers, intention
+probabilities from the logits.
+
+Validation is a bounded retry: an answer that `samllm.prompts.parse_answer` rejects is regenerated up to
+`retries` times by seeded sampling; the number of attempts and the parse status are recorded in every
+Prediction. When no attempt parses, `parse_ok` is False, the reason is kept, the intention is None and the
+trajectory falls back to constant velocity, so the failure is counted, never hidden.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+
+from samllm.errors import SamllmError
+from samllm.predictors.base import Prediction, Predictor, traj_times
+from samllm.predictors.features import current_state
+
+#: Where the intention digit sits in an answer (the grammar of schemas/answer_grammar.md).
+INTENTION_RE = re.compile(r"Intention\W{0,4}([012])")
+
+
+def default_adapter(fmt: str = "sam") -> Path | None:
+    """The shipped adapter for `fmt`: $SAMLLM_ADAPTERS/<name> or the repository's adapters/<name>."""
+    name = f"smollm2-135m-{fmt}"
+    roots = [Path(os.environ["SAMLLM_ADAPTERS"])] if os.environ.get("SAMLLM_ADAPTERS") else []
+    roots.append(Path(__file__).resolve().parents[2] / "adapters")
+    for root in roots:
+        if (root / name / "samllm_adapter.json").is_file():
+            return root / name
+    return None
+
+
+def intention_probs(tokenizer, gen, text: str, digit_ids: list[int]) -> list[float] | None:
+    """Softmax over the logits of "0"/"1"/"2" at the step where the intention digit was generated."""
+    from samllm.models.generate import token_char_spans
+
+    m = INTENTION_RE.search(text)
+    if m is None or gen.probe_logits.shape[1] != 3:
+        return None
+    pos = m.start(1)
+    for step, (a, b) in enumerate(token_char_spans(tokenizer, gen.token_ids)):
+        if a <= pos < b:
+            if gen.token_ids[step] not in digit_ids:
+                return None  # the digit came merged into a longer token: its alternatives are not 0/1/2
+            z = gen.probe_logits[step].astype(np.float64)
+            p = np.exp(z - z.max())
+            return (p / p.sum()).tolist()
+    return None
+
+
+class LLMPredictor(Predictor):
+    """LoRA-adapted causal LM answering in one of the formats "sam", "lc4", "lc20".
+
+    Args:
+        adapter: adapter folder (default: the shipped adapter for `format`); "none" for the bare base model.
+        model: base model (default: the one recorded in the adapter).
+        format: answer format (default: the adapter's).
+        dtype, device: as in ModelConfig ("auto": CUDA/bf16 when present).
+        batch_size: prompts generated together (left padding, KV cache).
+        max_new_tokens: generation budget per answer (default per format).
+        retries: extra sampled attempts for an answer that does not parse (0 = greedy only).
+        merge: merge the LoRA weights into the base for faster generation.
+        threads: torch CPU threads (None: torch's default).
+    """
+
+    name = "llm"
+
+    def __init__(self, adapter: str | Path | None = None, model: str | None = None, format: str | None = None,
+                 dtype: str = "auto", device: str = "auto", batch_size: int = 8, max_new_tokens: int | None = None,
+                 retries: int = 2, merge: bool = True, threads: int | None = None, seed: int = 0):
+        from samllm.finetune.adapter import load_adapter
+        from samllm.finetune.config import default_max_new_tokens
+        from samllm.models import ModelConfig, load_base
+
+        if threads:
+            import torch
+
+            torch.set_num_threads(threads)
+        if adapter is None:
+            adapter = default_adapter(format or "sam")
+            if adapter is None:
+                raise SamllmError(f"no shipped adapter for format {format or 'sam'!r}; pass --adapter FOLDER "
+                                  "(or 'none' for the bare base model)")
+        self.meta: dict = {}
+        if str(adapter) == "none":
+            if format is None:
+                raise SamllmError("the bare base model needs an explicit answer format")
+            self.loaded = load_base(ModelConfig(model=model or ModelConfig().model, dtype=dtype, device=device))
+        else:
+            mcfg = ModelConfig(model=model, dtype=dtype, device=device) if model else None
+            if mcfg is None:
+                from samllm.finetune.adapter import read_meta
+
+                mcfg = ModelConfig(model=read_meta(Path(adapter))["base_model"], dtype=dtype, device=device)
+            self.loaded, self.meta = load_adapter(adapter, model=mcfg, expected_format=format, merge=merge)
+            format = format or self.meta["format"]
+        self.format = format
+        self.adapter = None if str(adapter) == "none" else Path(adapter)
+        self.batch_size = batch_size
+        self.max_new_tokens = max_new_tokens or default_max_new_tokens(format)
+        self.retries = retries
+        self.seed = seed
+        self.merge = merge
+        tok = self.loaded.tokenizer
+        tok.padding_side = "left"
+        self.digit_ids = [tok.convert_tokens_to_ids(d) for d in "012"]
+        if any(i is None or i == tok.unk_token_id for i in self.digit_ids):
+            self.digit_ids = [tok(d, add_special_tokens=False).input_ids[-1] for d in "012"]
+        self.t = traj_times()
+
+    def describe(self) -> dict:
+        return {
+            "predictor": self.name,
+            "model": self.loaded.model_id,
+            "model_hash": self.loaded.model_hash,
+            "adapter": str(self.adapter) if self.adapter else None,
+            "adapter_sha256": self.meta.get("adapter_sha256"),
+            "format": self.format,
+            "format_version": self.meta.get("format_version"),
+            "config": {"batch_size": self.batch_size, "max_new_tokens": self.max_new_tokens,
+                       "retries": self.retries, "merge": self.merge, "dtype": self.loaded.dtype,
+                       "device": self.loaded.device, "decoding": "greedy, sampled retries (T=0.7, top-p 0.95)"},
+        }
+
+    def predict(self, samples: list[dict]) -> list[Prediction]:
+        from samllm.models.generate import generate
+        from samllm.prompts import build_prompt_messages, parse_answer
+
+        tok = self.loaded.tokenizer
+        prompts = [build_prompt_messages(r, self.format) for r in samples]
+        gens = generate(self.loaded.model, tok, prompts, max_new_tokens=self.max_new_tokens,
+                        batch_size=self.batch_size, probe_ids=self.digit_ids)
+        parsed = [parse_answer(g.text, self.format) for g in gens]
+        latency = [g.latency_s for g in gens]
+        attempts = [1] * len(samples)
+        for k in range(self.retries):
+            bad = [i for i, p in enumerate(parsed) if not p.ok]
+            if not bad:
+                break
+            again = generate(self.loaded.model, tok, [prompts[i] for i in bad], max_new_tokens=self.max_new_tokens,
+                             batch_size=self.batch_size, probe_ids=self.digit_ids, do_sample=True,
+                             seed=self.seed + 1000 * (k + 1))
+            for i, g in zip(bad, again, strict=True):
+                latency[i] += g.latency_s
+                attempts[i] += 1
+                p = parse_answer(g.text, self.format)
+                if p.ok:
+                    gens[i], parsed[i] = g, p
+        return [self._prediction(r, g, p, lat, n) for r, g, p, lat, n in
+                zip(samples, gens, parsed, latency, attempts, strict=True)]
+
+    def _prediction(self, row: dict, gen, parsed, latency: float, attempts: int) -> Prediction:
+        from samllm.prompts import trajectory_at
+
+        vx, vy, _, _ = current_state(row)
+        sid = str(row.get("sample_id"))
+        common = dict(sample_id=sid, thought=parsed.thought, raw_text=gen.text, tokens=len(gen.token_ids),
+                      latency_s=latency, attempts=attempts, traj_t=self.t.copy(),
+                      probs=intention_probs(self.loaded.tokenizer, gen, gen.text, self.digit_ids))
+        if not parsed.ok:
+            xy = np.column_stack([vx * self.t, vy * self.t])  # constant-velocity fallback, flagged below
+            return Prediction(intention=None, representation="points", sam_params=None, points=None, traj_xy=xy,
+                              parse_ok=False, parse_reason=parsed.reason, **common)
+        xy = np.asarray(trajectory_at(parsed, self.t, vx), float).reshape(-1, 2)
+        rep = "sam" if parsed.sam_params is not None else "points"
+        points = None if parsed.points is None else np.asarray(parsed.points, float).reshape(-1, 2)
+        return Prediction(intention=parsed.intention, representation=rep, sam_params=parsed.sam_params,
+                          points=points, traj_xy=xy, parse_ok=True, parse_reason=None, **common)
+
+
+def timed(fn, *args, **kwargs):
+    t0 = time.perf_counter()
+    out = fn(*args, **kwargs)
+    return out, time.perf_counter() - t0

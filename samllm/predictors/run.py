@@ -1,0 +1,87 @@
+"""Running a predictor over a dataset's samples: what `samllm predict` does, as a library call."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from samllm.errors import SamllmError, SourceError
+from samllm.predictors import get_predictor
+from samllm.predictors.base import Prediction
+from samllm.predictors.table import write_predictions
+
+
+def samples_path(dataset: str | Path) -> Path:
+    p = Path(dataset)
+    if p.is_dir():
+        p = p / "samples.parquet"
+    if not p.is_file():
+        raise SourceError("samples table not found (expected a `samllm dataset` folder or samples.parquet)", p)
+    return p
+
+
+def load_samples(dataset: str | Path, split: str | None = "test", limit: int | None = None) -> list[dict]:
+    """Rows of the samples table (dicts), optionally of one split, first `limit` of them.
+
+    Raises:
+        SourceError: no table, or no row in that split.
+    """
+    path = samples_path(dataset)
+    table = pq.read_table(path)
+    if split not in (None, "all"):
+        if "split" not in table.column_names:
+            raise SourceError("samples table has no 'split' column", path, column="split")
+        import pyarrow.compute as pc
+
+        table = table.filter(pc.equal(table["split"], split))
+    if limit is not None:
+        table = table.slice(0, limit)
+    if table.num_rows == 0:
+        raise SourceError(f"no samples in split {split!r}", path, column="split")
+    return table.to_pylist()
+
+
+def summarize(preds: list[Prediction], rows: list[dict]) -> dict:
+    """Counts and means a user wants to see after a run (accuracy when rows carry labels)."""
+    out = {
+        "samples": len(preds),
+        "parse_ok": int(sum(p.parse_ok for p in preds)),
+        "parse_rate": float(np.mean([p.parse_ok for p in preds])) if preds else None,
+        "retried": int(sum(p.attempts > 1 for p in preds)),
+        "tokens_mean": float(np.mean([p.tokens for p in preds])) if preds else None,
+        "latency_ms_mean": 1000 * float(np.mean([p.latency_s for p in preds])) if preds else None,
+    }
+    labels = [r.get("intention") for r in rows]
+    if preds and all(v is not None for v in labels):
+        out["intention_acc"] = float(np.mean([p.intention == int(v) for p, v in zip(preds, labels, strict=True)]))
+    return out
+
+
+def run_predict(dataset: str | Path, predictor: str, out: str | Path, split: str = "test", limit: int | None = None,
+                train_split: str = "train", save_mlp: str | Path | None = None, **opts) -> dict:
+    """Predict every sample of `split` with `predictor`, write the predictions Parquet, return a summary.
+
+    For "mlp" without `model_path`, the model is fitted on the dataset's `train_split` first (seconds).
+    """
+    rows = load_samples(dataset, split, limit)
+    if predictor == "mlp" and "model_path" not in opts:
+        opts["train_samples"] = load_samples(dataset, train_split)
+    try:
+        p = get_predictor(predictor, **opts)
+    except TypeError as exc:  # an option the predictor does not take
+        raise SamllmError(f"predictor {predictor!r}: {exc}") from exc
+    if save_mlp is not None:
+        if predictor != "mlp":
+            raise SamllmError("--save-mlp is only for the mlp predictor")
+        p.save(save_mlp)
+    t0 = time.perf_counter()
+    preds = p.predict(rows)
+    wall = time.perf_counter() - t0
+    write_predictions(out, preds, p.name, p.describe())
+    summary = summarize(preds, rows)
+    summary.update(predictor=p.name, split=split, wall_s=wall, out=str(out),
+                   samples_per_min=60 * len(preds) / wall if wall > 0 else None)
+    return summary
