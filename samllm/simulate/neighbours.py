@@ -17,6 +17,8 @@ NEIGHBOUR_FIELDS = (
     "precedingId", "followingId", "leftPrecedingId", "leftAlongsideId", "leftFollowingId",
     "rightPrecedingId", "rightAlongsideId", "rightFollowingId",
 )  # fmt: skip
+# Boxes closer than this (m) count as touching, not overlapping: positions are sums of cm-rounded values.
+EPS = 1e-6
 _CANDIDATES = 6  # vehicles looked at on each side in the adjacent lane (a long truck overlaps ~4 cars)
 
 
@@ -76,9 +78,9 @@ def neighbours(
             gap_ahead = ds - half[cand] - half  # > 0: wholly ahead
             gap_behind = -ds - half[cand] - half  # > 0: wholly behind
             for kind, mask, score in (
-                ("Preceding", ok & (gap_ahead > 0), gap_ahead),
-                ("Following", ok & (gap_behind > 0), gap_behind),
-                ("Alongside", ok & (gap_ahead <= 0) & (gap_behind <= 0), np.abs(ds)),
+                ("Preceding", ok & (gap_ahead >= -EPS), gap_ahead),
+                ("Following", ok & (gap_behind >= -EPS), gap_behind),
+                ("Alongside", ok & (gap_ahead < -EPS) & (gap_behind < -EPS), np.abs(ds)),
             ):
                 ids, dist = best[kind]
                 better = mask & (score < dist)

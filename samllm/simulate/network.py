@@ -71,7 +71,7 @@ def geometry(cfg: SimConfig) -> Geometry:
 def write_network(cfg: SimConfig, workdir: Path) -> Path:
     """Write the plain-XML road and build `workdir/road.net.xml` with netconvert.
 
-    Trucks are kept out of the leftmost lane (SUMO lane index n-1) of both carriageways.
+    Trucks are kept out of the leftmost lane (SUMO lane index n-1) of 3-lane carriageways.
 
     Raises:
         SamllmError: netconvert is missing or fails.
@@ -84,7 +84,9 @@ def write_network(cfg: SimConfig, workdir: Path) -> Path:
         f'  <node id="w0" x="{length}" y="{yc}"/>\n  <node id="w1" x="0" y="{yc}"/>\n'
         '</nodes>\n'
     )
-    lane_rule = f'    <lane index="{n - 1}" disallow="truck"/>\n'
+    # Germany: trucks keep out of the leftmost lane of 3-lane carriageways; on 2 lanes they may overtake.
+    lane_rule = f'    <lane index="{n - 1}" disallow="truck"/>\n' if n >= 3 else ""
+
     edges = (
         "<edges>\n"
         f'  <edge id="{EDGE_EAST}" from="e0" to="e1" numLanes="{n}" speed="{cfg.speed_limit:.4f}" width="{w}" '

@@ -119,3 +119,8 @@ def run(cfg: SimConfig, net: Path, routes: Path, workdir: Path) -> RawStates:
 def is_westbound(vehicle_id: str) -> bool:
     """True for vehicles on edge W (highD drivingDirection 1); ids are prefixed with their edge."""
     return vehicle_id.startswith(EDGE_WEST)
+
+
+def sumo_version() -> str:
+    """SUMO's version string, e.g. 'SUMO 1.28.0'."""
+    return str(_import_libsumo().getVersion()[1])

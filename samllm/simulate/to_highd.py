@@ -1,0 +1,229 @@
+"""Raw SUMO states -> the three highD tables (tracks, tracksMeta, recordingMeta) as numpy columns.
+
+What is done to SUMO's output, and why:
+- SUMO reports the front-bumper centre; highD the upper-left corner of an axis-aligned box. The body
+  centre is the front minus half a length along the heading, then image x = x - x0, image y = y0 - y.
+- Lateral position is smoothed with a Gaussian of `LATERAL_SMOOTHING` s before yVelocity and
+  yAcceleration are taken from it: SUMO's sublane model moves at a constant lateral speed that starts and
+  stops within one step, and the position jumps ~1 cm when a vehicle crosses a lane boundary; both would
+  otherwise show as one-frame spikes in lateral speed and acceleration.
+- A track is the contiguous span of frames in which the whole box lies inside the visible window.
+- Rows in which two vehicles of the same lane overlap along the road (SUMO's sublane model occasionally
+  lets vehicles share a lane side by side, a negative bumper gap; highD has none) are resolved by ending
+  the later-entering vehicle's track before the first such frame (counted in `shared_lane_cuts`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+
+from samllm.simulate.config import SimConfig
+from samllm.simulate.demand import VehicleType
+from samllm.simulate.neighbours import EPS, neighbours
+from samllm.simulate.network import Geometry
+from samllm.simulate.sumo_run import RawStates, is_westbound
+
+LATERAL_SMOOTHING = 0.2  # s, standard deviation of the Gaussian applied to the lateral position
+
+
+@dataclass
+class HighDTables:
+    """Columns of the three highD files, named and ordered as highD writes them (tracks sorted by id, frame)."""
+
+    tracks: dict[str, np.ndarray]
+    tracks_meta: dict[str, np.ndarray]
+    recording_meta: dict[str, object]
+    shared_lane_cuts: int
+
+
+def _segments(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end (exclusive) indices of runs of equal values in a sorted array."""
+    starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]]) if len(keys) else np.zeros(0, dtype=np.int64)
+    ends = np.r_[starts[1:], len(keys)]
+    return starts, ends
+
+
+def _smooth_per_track(values: np.ndarray, starts: np.ndarray, ends: np.ndarray, sigma_frames: float) -> np.ndarray:
+    out = np.empty_like(values)
+    for a, b in zip(starts, ends, strict=True):  # per vehicle, not per row
+        out[a:b] = gaussian_filter1d(values[a:b], sigma_frames, mode="nearest") if b - a > 1 else values[a:b]
+    return out
+
+
+def _gradient_per_track(values: np.ndarray, starts: np.ndarray, ends: np.ndarray, dt: float) -> np.ndarray:
+    out = np.zeros_like(values)
+    for a, b in zip(starts, ends, strict=True):
+        if b - a > 1:
+            out[a:b] = np.gradient(values[a:b], dt)
+    return out
+
+
+def build(raw: RawStates, types: dict[str, VehicleType], geom: Geometry, cfg: SimConfig) -> HighDTables:
+    """The highD tables of one simulated recording (values rounded to cm as highD writes them)."""
+    dt = cfg.step_length
+    order = np.lexsort((raw.frame, raw.vehicle))
+    veh, frame = raw.vehicle[order], raw.frame[order]
+    vtypes = [types[v] for v in raw.vehicle_ids]
+    length = np.array([t.length for t in vtypes])[veh]
+    width = np.array([t.width for t in vtypes])[veh]
+    direction = np.array([1 if is_westbound(v) else 2 for v in raw.vehicle_ids], dtype=np.int8)[veh]
+    rad = np.radians(raw.angle[order])
+    hx, hy = np.sin(rad), np.cos(rad)  # SUMO angle: clockwise from north
+    xc = raw.x[order] - length / 2 * hx - geom.x0
+    yc_sumo = raw.y[order] - length / 2 * hy
+    starts, ends = _segments(veh)
+    sigma = LATERAL_SMOOTHING / dt
+    y_smooth = _smooth_per_track(yc_sumo, starts, ends, sigma)
+    vy_sumo = _gradient_per_track(y_smooth, starts, ends, dt)
+    ay_sumo = _smooth_per_track(_gradient_per_track(vy_sumo, starts, ends, dt), starts, ends, sigma)
+    vx = raw.speed[order] * hx
+    ax = raw.accel[order] * hx
+
+    # Visible rows: the whole box inside [0, window]; vehicles move forward, so this is one span each.
+    visible = (xc - length / 2 >= 0) & (xc + length / 2 <= geom.window)
+    rows = np.flatnonzero(visible)
+    veh, frame, direction = veh[rows], frame[rows], direction[rows]
+    length, width = length[rows], width[rows]
+    x_csv = _r(xc[rows] - length / 2)
+    y_csv = _r(geom.y0 - y_smooth[rows] - width / 2)
+    y_centre = y_csv + width / 2  # the converter's centre, from the written (rounded) values
+    lane = geom.lane_id(direction, y_centre)
+    x_velocity, y_velocity = _r(vx[rows]), _r(-vy_sumo[rows])
+    x_accel, y_accel = _r(ax[rows]), _r(-ay_sumo[rows])
+
+    keep, cuts = _resolve_shared_lanes(frame, veh, lane, direction, x_csv + length / 2, length)
+    sel = np.flatnonzero(keep)
+    veh, frame, direction, length, width = veh[sel], frame[sel], direction[sel], length[sel], width[sel]
+    x_csv, y_csv, lane = x_csv[sel], y_csv[sel], lane[sel]
+    x_velocity, y_velocity, x_accel, y_accel = x_velocity[sel], y_velocity[sel], x_accel[sel], y_accel[sel]
+
+    # highD ids 1..N in order of first appearance (ties: SUMO id order of first collection).
+    uveh, first_row = np.unique(veh, return_index=True)
+    rank = np.lexsort((uveh, frame[first_row]))
+    new_id = np.empty(len(uveh), dtype=np.int64)
+    new_id[rank] = np.arange(1, len(uveh) + 1)
+    vid = new_id[np.searchsorted(uveh, veh)]
+    order = np.lexsort((frame, vid))
+    cols = {
+        "frame": frame, "id": vid, "x": x_csv, "y": y_csv, "width": length, "height": width,
+        "xVelocity": x_velocity, "yVelocity": y_velocity, "xAcceleration": x_accel, "yAcceleration": y_accel,
+    }  # fmt: skip
+    cols = {k: v[order] for k, v in cols.items()}
+    lane, direction = lane[order], direction[order]
+    x_centre = cols["x"] + cols["width"] / 2
+    nb = neighbours(cols["frame"], cols["id"], lane, direction, x_centre, cols["width"], cols["xVelocity"])
+    front = np.where(direction == 1, x_centre, geom.window - x_centre)
+    tracks = {
+        **cols,
+        "frontSightDistance": _r(front),
+        "backSightDistance": _r(geom.window - front),
+        "dhw": _r(nb["dhw"]), "thw": _r(nb["thw"]), "ttc": _r(nb["ttc"]),
+        "precedingXVelocity": _r(nb["precedingXVelocity"]),
+        **{k: nb[k] for k in nb if k.endswith("Id")},
+        "laneId": lane,
+    }  # fmt: skip
+    meta = _tracks_meta(tracks, direction, vtypes_truck=np.array([t.truck for t in vtypes])[uveh[rank]], dt=dt)
+    rec = _recording_meta(cfg, geom, meta)
+    return HighDTables(tracks, meta, rec, cuts)
+
+
+def _r(v: np.ndarray) -> np.ndarray:
+    """Round to cm as highD does; + 0.0 turns -0.0 into 0.0 so no "-0" is written."""
+    return np.round(v, 2) + 0.0
+
+
+def _resolve_shared_lanes(
+    frame: np.ndarray, veh: np.ndarray, lane: np.ndarray, direction: np.ndarray, x_centre: np.ndarray, length: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """Rows to keep so that no two boxes in the same lane and frame overlap along the road.
+
+    Of two overlapping vehicles, the one that entered the window later loses the rest of its track
+    (from the first overlapping frame on), which keeps every track contiguous.
+    """
+    keep = np.ones(len(frame), dtype=bool)
+    cuts = 0
+    first_frame = {}
+    for _ in range(10):  # a cut can only remove rows, so this settles in one or two rounds
+        idx = np.flatnonzero(keep)
+        group = frame[idx].astype(np.int64) * 64 + lane[idx]
+        s = x_centre[idx] * np.where(direction[idx] == 1, -1.0, 1.0)
+        o = idx[np.lexsort((s, group))]
+        g = frame[o].astype(np.int64) * 64 + lane[o]
+        so = x_centre[o] * np.where(direction[o] == 1, -1.0, 1.0)
+        same = g[1:] == g[:-1]
+        overlap = same & ((so[1:] - length[o[1:]] / 2) < (so[:-1] + length[o[:-1]] / 2) - EPS)
+        if not overlap.any():
+            break
+        if not first_frame:
+            u, fr = np.unique(veh, return_index=True)
+            first_frame = dict(zip(u.tolist(), frame[fr].tolist(), strict=True))
+        cut_at: dict[int, int] = {}
+        for k in np.flatnonzero(overlap):  # a handful of rows per recording
+            a, b = int(veh[o[k]]), int(veh[o[k + 1]])
+            later = a if (first_frame[a], a) > (first_frame[b], b) else b
+            f = int(frame[o[k]])
+            cut_at[later] = min(cut_at.get(later, f), f)
+        for v, f in cut_at.items():
+            keep &= ~((veh == v) & (frame >= f))
+        cuts += len(cut_at)
+    return keep, cuts
+
+
+def _tracks_meta(tracks: dict[str, np.ndarray], direction: np.ndarray, vtypes_truck: np.ndarray, dt: float) -> dict:
+    vid = tracks["id"]
+    starts, ends = _segments(vid)
+    counts = ends - starts
+    last = ends - 1
+    speed = np.abs(tracks["xVelocity"])
+    xc = tracks["x"] + tracks["width"] / 2
+    has_pre = tracks["precedingId"] != 0
+
+    def _min_where(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        v = np.where(mask, values, np.inf)
+        m = np.minimum.reduceat(v, starts)
+        return np.where(np.isfinite(m), m, -1.0)
+
+    lane = tracks["laneId"]
+    change = np.r_[False, (vid[1:] == vid[:-1]) & (lane[1:] != lane[:-1])]
+    return {
+        "id": vid[starts],
+        "width": tracks["width"][starts],
+        "height": tracks["height"][starts],
+        "initialFrame": tracks["frame"][starts],
+        "finalFrame": tracks["frame"][last],
+        "numFrames": counts,
+        "class": np.where(vtypes_truck, "Truck", "Car"),
+        "drivingDirection": direction[starts],
+        "traveledDistance": _r(np.abs(xc[last] - xc[starts])),
+        "minXVelocity": _r(np.minimum.reduceat(speed, starts)),
+        "maxXVelocity": _r(np.maximum.reduceat(speed, starts)),
+        "meanXVelocity": _r(np.add.reduceat(speed, starts) / counts),
+        "minDHW": _r(_min_where(tracks["dhw"], has_pre)),
+        "minTHW": _r(_min_where(tracks["thw"], has_pre & (tracks["thw"] > 0))),
+        "minTTC": _r(_min_where(tracks["ttc"], tracks["ttc"] > 0)),
+        "numLaneChanges": np.add.reduceat(change.astype(np.int64), starts),
+    }
+
+
+def _recording_meta(cfg: SimConfig, geom: Geometry, meta: dict) -> dict:
+    trucks = int(np.sum(meta["class"] == "Truck"))
+    return {
+        "id": cfg.recording_id,
+        "frameRate": cfg.frame_rate,
+        "locationId": 0,  # 0 = simulated (highD's real locations are 1-6)
+        "speedLimit": round(cfg.speed_limit, 2),
+        "month": "",
+        "weekDay": "",
+        "startTime": "",
+        "duration": round(cfg.num_frames / cfg.frame_rate, 2),
+        "totalDrivenDistance": round(float(np.sum(meta["traveledDistance"])), 2),
+        "totalDrivenTime": round(float(np.sum(meta["numFrames"])) / cfg.frame_rate, 2),
+        "numVehicles": len(meta["id"]),
+        "numCars": len(meta["id"]) - trucks,
+        "numTrucks": trucks,
+        "upperLaneMarkings": ";".join(f"{v:.2f}" for v in geom.upper_markings),
+        "lowerLaneMarkings": ";".join(f"{v:.2f}" for v in geom.lower_markings),
+    }
