@@ -18,6 +18,7 @@ COMMANDS: dict[str, str] = {
     "stats": "samllm.cli.stats_cmd:stats",
     "finetune": "samllm.cli.finetune_cmd:finetune",
     "predict": "samllm.cli.predict_cmd:predict",
+    "dataset": "samllm.cli.dataset_cmd:dataset",
 }
 
 

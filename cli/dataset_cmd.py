@@ -1,0 +1,90 @@
+"""`samllm dataset INPUT OUTDIR`: prediction samples, SAM fits and training texts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+def _mix(text: str) -> tuple[int, int, int]:
+    try:
+        parts = tuple(int(v) for v in text.split(":"))
+    except ValueError:
+        parts = ()
+    if len(parts) != 3:
+        raise click.BadParameter(f"expected keep:left:right, e.g. 1836:428:502, got {text!r}")
+    return parts  # type: ignore[return-value]
+
+
+@click.command("dataset")
+@click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
+@click.argument("outdir", type=click.Path(path_type=Path, file_okay=False))
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of keep-lane sampling and the split.")
+@click.option("--split-by", type=click.Choice(["auto", "recording", "agent"]), default="auto", show_default=True,
+              help="auto: by recording with >= 3 recordings, else by vehicle.")  # fmt: skip
+@click.option("--mix", default="1836:428:502", show_default=True, help="keep:left:right proportions.")
+@click.option("--num-keep", type=int, default=None, help="Exact number of keep samples per recording.")
+@click.option("--history", type=float, default=2.0, show_default=True, help="T_input (s).")
+@click.option("--gap", type=float, default=0.0, show_default=True, help="t_h between last observation and prediction (s).")
+@click.option("--horizon", type=float, default=4.0, show_default=True, help="T_p (s).")
+@click.option("--sam-model", default=None, help="SAM variant to fit (default: samllm.sam.DEFAULT_MODEL).")
+@click.option("--fit-report", is_flag=True, help="Fit every SAM variant and compare their errors (stats.json).")
+@click.option("--tokenizer", type=click.Path(path_type=Path, exists=True), default=None,
+              help="tokenizer.json or a Hugging Face tokenizer folder, for token counts of the answers.")  # fmt: skip
+def dataset(input_path: Path, outdir: Path, seed: int, split_by: str, mix: str, num_keep: int | None,
+            history: float, gap: float, horizon: float, sam_model: str | None, fit_report: bool,
+            tokenizer: Path | None) -> None:  # fmt: skip
+    """Build prediction samples from INPUT (highD, ROS bag, converted recordings) into OUTDIR.
+
+    Writes OUTDIR/samples.parquet (one row per sample), OUTDIR/jsonl/<sam|lc4|lc20>/<split>.jsonl (chat
+    messages for training) and OUTDIR/stats.json (counts, drop reasons, output sizes, fit report).
+    """
+    from samllm import sam
+    from samllm.dataset import build_dataset, open_inputs, write_dataset
+    from samllm.dataset import fit_report as make_fit_report
+    from samllm.prompts import FORMATS, size_report
+    from samllm.samples.config import SampleConfig
+
+    cfg = SampleConfig(history_s=history, gap_s=gap, horizon_s=horizon, mix=_mix(mix), num_keep=num_keep,
+                       seed=seed, sam_model=sam_model or sam.DEFAULT_MODEL)  # fmt: skip
+    total, recordings = open_inputs(input_path)
+    err = click.get_text_stream("stderr")
+    with click.progressbar(length=total, label="recordings", file=err, show_pos=True) as bar:
+
+        def progress(it):
+            for rec in it:
+                yield rec
+                bar.update(1)
+
+        table, stats = build_dataset(recordings, cfg, split_by=split_by, progress=progress)
+    if fit_report:
+        stats["fit_report"] = make_fit_report(table)
+    if tokenizer is not None:
+        labels = table.column("intention").to_pylist()
+        answers = {f: table.column(f"answer_{f}").to_pylist() for f in FORMATS}
+        stats["output_size"] = size_report(answers, labels, _load_tokenizer(tokenizer))
+    write_dataset(table, stats, outdir)
+    by = stats["by_intention"]
+    click.echo(f"{stats['samples']} samples (keep {by['keep']}, left {by['left']}, right {by['right']}) from "
+               f"{stats['recordings']} recording(s), split by {stats['split_by']} -> {outdir}")  # fmt: skip
+    if any(stats["dropped"].values()):
+        click.echo("dropped: " + ", ".join(f"{k} {v}" for k, v in stats["dropped"].items() if v))
+    sizes = stats["output_size"]
+    click.echo("lane-change answer numbers: " + ", ".join(f"{f} {sizes[f]['numbers_lane_change'] or 0:.0f}" for f in FORMATS))
+    if fit_report:
+        rep = stats["fit_report"]
+        for m, r in rep["models"].items():
+            click.echo(f"fit {m}: held-out mean RMSE {r['held_out_mean_rmse_m']:.4f} m, "
+                       f"median {r['held_out_median_rmse_m']:.4f} m")  # fmt: skip
+        click.echo(f"best SAM model: {rep['best']}")
+
+
+def _load_tokenizer(path: Path):
+    if path.is_file():
+        from tokenizers import Tokenizer
+
+        return Tokenizer.from_file(str(path))
+    from transformers import AutoTokenizer
+
+    return AutoTokenizer.from_pretrained(str(path))

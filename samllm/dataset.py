@@ -1,0 +1,240 @@
+"""`samllm dataset`: recordings -> samples table (Parquet) + training JSONL per answer format, split by
+recording (or by vehicle when there are too few recordings), plus stats and the SAM fit report."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from samllm import sam, schema
+from samllm.errors import SamllmError, SourceError
+from samllm.prompts import FORMATS, answer_text, build_messages, size_report, thought_lines, user_text
+from samllm.recording import Recording
+from samllm.samples.build import build_recording_samples
+from samllm.samples.config import SampleConfig
+from samllm.store.atomic import atomic_file
+
+SPLITS = ("train", "val", "test")
+DEFAULT_FRACTIONS = (0.8, 0.1, 0.1)
+MIN_RECORDINGS_FOR_RECORDING_SPLIT = 3
+
+
+def open_inputs(path: Path) -> tuple[int, Iterator[Recording]]:
+    """(number of recordings, lazy iterator over them) at `path`: anything `samllm convert` reads (raw
+    highD folder/prefix, ROS bag, converted Parquet folder or .mcap) or a folder of converted recordings
+    (subfolders with recording.json, or .mcap files, as `samllm convert` writes them).
+
+    Raises:
+        SourceError: nothing readable there.
+    """
+    from samllm.converters.detect import count_recordings, iter_recordings
+    from samllm.store import load_recording
+    from samllm.store.parquet import looks_like_parquet_recording
+
+    path = Path(path)
+    if path.is_dir() and not looks_like_parquet_recording(path):
+        subs = sorted(p for p in path.iterdir() if looks_like_parquet_recording(p))
+        if not subs:
+            subs = sorted(p for p in path.iterdir() if p.suffix == ".mcap" and p.is_file())
+        if subs:
+            return len(subs), (load_recording(p) for p in subs)
+    try:
+        return count_recordings(path), iter_recordings(path)
+    except SourceError as exc:
+        raise SourceError(
+            f"{exc.reason}; samllm dataset also reads a folder of converted recordings", exc.path
+        ) from None
+
+
+def _unit_hash(*parts: object) -> float:
+    """A stable number in [0, 1) from the parts (independent of Python's hash seed)."""
+    h = hashlib.blake2b("|".join(map(str, parts)).encode(), digest_size=8).digest()
+    return int.from_bytes(h, "big") / 2**64
+
+
+def assign_splits(
+    table: pa.Table, seed: int = 0, by: str = "auto", fractions: tuple[float, float, float] = DEFAULT_FRACTIONS
+) -> tuple[pa.Table, str]:
+    """Add the `split` column (train/val/test), deterministically from `seed`.
+
+    by="recording": whole recordings go to one split (recordings ordered by a seeded hash, then cut by
+    `fractions`, at least one recording per split). by="agent": each vehicle of each recording goes to
+    one split by a seeded hash. by="auto": recording when there are at least 3 recordings, else agent.
+    Either way one vehicle is never on two sides.
+
+    Returns:
+        (table with split, the `by` actually used)
+    """
+    rids = table.column("recording_id").to_pylist()
+    uniq = sorted(set(rids))
+    if by == "auto":
+        by = "recording" if len(uniq) >= MIN_RECORDINGS_FOR_RECORDING_SPLIT else "agent"
+    cuts = np.cumsum(fractions) / np.sum(fractions)
+    if by == "recording":
+        order = sorted(uniq, key=lambda r: _unit_hash(seed, r))
+        n = len(order)
+        n_val = max(1, int(round(n * (cuts[1] - cuts[0])))) if n >= 3 else 0
+        n_test = max(1, int(round(n * (1 - cuts[1])))) if n >= 3 else 0
+        n_train = n - n_val - n_test
+        which = {r: SPLITS[0] if i < n_train else SPLITS[1] if i < n_train + n_val else SPLITS[2] for i, r in enumerate(order)}
+        split = [which[r] for r in rids]
+    elif by == "agent":
+        agents = table.column("agent_id").to_pylist()
+        split = [SPLITS[int(np.searchsorted(cuts, _unit_hash(seed, r, a), side="right"))] for r, a in zip(rids, agents, strict=True)]
+    else:
+        raise SamllmError(f"split_by must be auto, recording or agent, got {by!r}")
+    return table.append_column("split", pa.array(split, pa.string())), by
+
+
+def add_texts(table: pa.Table) -> pa.Table:
+    """Add `prompt` (user message), `thought` and `answer_<fmt>` for every format."""
+    rows = table.to_pylist()
+    prompt, thought = [], []
+    answers: dict[str, list[str]] = {f: [] for f in FORMATS}
+    for row in rows:
+        prompt.append(user_text(row))
+        feats, behavior = thought_lines(row, int(row["intention"]))
+        thought.append(f"Notable features: {feats}\nPotential behavior: {behavior}")
+        for f in FORMATS:
+            answers[f].append(answer_text(row, f))
+    table = table.append_column("prompt", pa.array(prompt, pa.string()))
+    table = table.append_column("thought", pa.array(thought, pa.string()))
+    for f in FORMATS:
+        table = table.append_column(f"answer_{f}", pa.array(answers[f], pa.string()))
+    return table
+
+
+def fit_report(table: pa.Table, models: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """Fit every SAM model to every lane-change sample and summarise the lateral fit RMSE (m).
+
+    Figures are given for the held-out samples (val + test; all samples when there are none) and for all;
+    `best` is the model with the lowest mean held-out RMSE.
+    """
+    models = models or tuple(sam.MODELS)
+    lc = table.filter(pc.greater(table.column("intention"), 0))
+    out: dict[str, Any] = {"lane_change_samples": lc.num_rows, "models": {}}
+    if lc.num_rows == 0:
+        out["best"] = None
+        return out
+    k = len(lc.column("gt_t")[0].as_py())
+    t = np.asarray(lc.column("gt_t")[0].as_py())
+    gy = pc.list_flatten(lc.column("gt_y")).to_numpy().reshape(-1, k)
+    gx = pc.list_flatten(lc.column("gt_x")).to_numpy().reshape(-1, k)
+    held = np.isin(np.asarray(lc.column("split").to_pylist()), ["val", "test"]) if "split" in lc.column_names else None
+    if held is None or not held.any():
+        held = np.ones(lc.num_rows, dtype=bool)
+    for m in models:
+        res = sam.fit(m, t, gy, gx, lc.column("vx").to_numpy())
+        r = res.rmse
+        out["models"][m] = {
+            "held_out_mean_rmse_m": float(np.mean(r[held])),
+            "held_out_median_rmse_m": float(np.median(r[held])),
+            "held_out_p90_rmse_m": float(np.percentile(r[held], 90)),
+            "all_mean_rmse_m": float(np.mean(r)),
+            "mean_rmse_x_m": float(np.mean(res.rmse_x)),
+            "success_rate": float(np.mean(res.success)),
+            "held_out_samples": int(held.sum()),
+        }
+    out["best"] = min(out["models"], key=lambda m: out["models"][m]["held_out_mean_rmse_m"])
+    return out
+
+
+def build_dataset(
+    recordings: Iterable[Recording],
+    cfg: SampleConfig | None = None,
+    split_by: str = "auto",
+    fractions: tuple[float, float, float] = DEFAULT_FRACTIONS,
+    progress: Callable[[Iterator], Iterator] | None = None,
+    with_fit_report: bool = False,
+) -> tuple[pa.Table, dict[str, Any]]:
+    """Samples of all recordings with splits, texts and SAM fits; returns (table, stats).
+
+    Args:
+        recordings: the recordings, best a lazy iterator (see open_inputs): each is sampled and released.
+        cfg: sampling configuration (its seed also drives the split).
+        split_by, fractions: see assign_splits.
+        progress: wraps the iteration over recordings (e.g. a progress bar).
+        with_fit_report: add the comparison of every SAM model (fit_report) to the stats.
+    """
+    cfg = cfg or SampleConfig()
+    tables, per_rec = [], []
+    it = iter(recordings) if progress is None else progress(iter(recordings))
+    for rec in it:
+        table, st = build_recording_samples(rec, cfg)
+        tables.append(table)
+        per_rec.append(st)
+    if not tables:
+        raise SamllmError("no recordings to build samples from")
+    table = pa.concat_tables(tables, promote_options="default")
+    table = table.sort_by([("recording_id", "ascending"), ("agent_id", "ascending"), ("t_ins", "ascending")])
+    table, used = assign_splits(table, cfg.seed, split_by, fractions)
+    table = add_texts(table)
+    table = schema.conform("samples", table)
+    dropped: Counter = Counter()
+    for st in per_rec:
+        dropped.update(st["dropped"])
+    labels = table.column("intention").to_numpy()
+    splits = np.asarray(table.column("split").to_pylist())
+    stats: dict[str, Any] = {
+        "config": cfg.to_dict(),
+        "sam_model": cfg.sam_model,
+        "split_by": used,
+        "recordings": len(per_rec),
+        "samples": int(table.num_rows),
+        "by_intention": {n: int((labels == i).sum()) for i, n in enumerate(("keep", "left", "right"))},
+        "by_split": {s: {n: int(((labels == i) & (splits == s)).sum()) for i, n in enumerate(("keep", "left", "right"))} for s in SPLITS},
+        "dropped": dict(sorted(dropped.items())),
+        "per_recording": per_rec,
+        "output_size": size_report({f: table.column(f"answer_{f}").to_pylist() for f in FORMATS}, labels.tolist()),
+    }
+    lc_rmse = table.filter(pc.greater(table.column("intention"), 0)).column("sam_rmse").to_numpy()
+    stats["sam_fit"] = {"mean_rmse_m": float(lc_rmse.mean()) if len(lc_rmse) else None,
+                        "max_rmse_m": float(lc_rmse.max()) if len(lc_rmse) else None}  # fmt: skip
+    if with_fit_report:
+        stats["fit_report"] = fit_report(table)
+    return table, stats
+
+
+def jsonl_record(row: dict[str, Any], fmt: str) -> dict[str, Any]:
+    """One training line: ids, label and the chat messages of format `fmt`."""
+    return {
+        "sample_id": row["sample_id"],
+        "recording_id": row["recording_id"],
+        "agent_id": row["agent_id"],
+        "t_ins": row["t_ins"],
+        "intention": row["intention"],
+        "format": fmt,
+        "messages": build_messages(row, fmt),
+    }
+
+
+def write_dataset(table: pa.Table, stats: dict[str, Any], outdir: Path) -> dict[str, Path]:
+    """Write OUTDIR/samples.parquet, OUTDIR/jsonl/<fmt>/{train,val,test}.jsonl and OUTDIR/stats.json,
+    each through a temporary file renamed into place. Returns the paths written."""
+    outdir = Path(outdir)
+    written: dict[str, Path] = {}
+    with atomic_file(outdir / "samples.parquet") as tmp:
+        pq.write_table(table, tmp, compression="zstd")
+    written["samples"] = outdir / "samples.parquet"
+    rows = table.to_pylist()
+    for fmt in FORMATS:
+        for split in SPLITS:
+            path = outdir / "jsonl" / fmt / f"{split}.jsonl"
+            with atomic_file(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+                for row in rows:
+                    if row["split"] == split:
+                        fh.write(json.dumps(jsonl_record(row, fmt), ensure_ascii=False) + "\n")
+            written[f"{fmt}/{split}"] = path
+    with atomic_file(outdir / "stats.json") as tmp:
+        tmp.write_text(json.dumps(stats, indent=2) + "\n", encoding="utf-8")
+    written["stats"] = outdir / "stats.json"
+    return written

@@ -1,0 +1,150 @@
+"""All prediction samples of one recording: lane-change events, seeded keep-lane samples, SAM fits."""
+
+from __future__ import annotations
+
+import zlib
+from collections import Counter
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from samllm import sam
+from samllm.recording import Recording
+from samllm.samples.config import SampleConfig
+from samllm.samples.events import LaneChanges, detect_lane_changes
+from samllm.samples.make import make_samples
+from samllm.samples.tracks import TrackIndex
+
+
+def keep_lane_candidates(index: TrackIndex, cfg: SampleConfig) -> np.ndarray:
+    """Agent-sorted row indices whose whole window (history, gap, horizon) has contiguous frames of the
+    same vehicle on one lane (no lane change, never off-lane)."""
+    fps = index.fps
+    h = int(np.ceil(cfg.history_s * fps - 1e-6))
+    f = int(np.ceil((cfg.gap_s + cfg.horizon_s) * fps - 1e-6))
+    a, fr, lane = index.agent, index.frame, index.lane
+    n = len(a)
+    if n <= h + f:
+        return np.zeros(0, dtype=np.int64)
+    # A "break" at row r: a different vehicle, a frame gap, a lane change or no lane, relative to r - 1.
+    brk = np.ones(n, dtype=np.int64)
+    brk[1:] = ((a[1:] != a[:-1]) | (fr[1:] != fr[:-1] + 1) | (lane[1:] != lane[:-1])).astype(np.int64)
+    brk |= (lane == 0).astype(np.int64)
+    cum = np.cumsum(brk)
+    r = np.arange(h, n - f)
+    # No break strictly after the window's first row up to its last row, and the first row has a lane.
+    ok = (cum[r + f] - cum[r - h] == 0) & (lane[r - h] != 0)
+    return r[ok]
+
+
+def _rng(cfg: SampleConfig, recording_id: str) -> np.random.Generator:
+    return np.random.default_rng([cfg.seed, zlib.crc32(recording_id.encode())])
+
+
+def _overlapping(events: LaneChanges, cfg: SampleConfig) -> np.ndarray:
+    """Events with another lane change of the same vehicle inside their window."""
+    bad = np.zeros(len(events), dtype=bool)
+    lo, hi = cfg.history_s, cfg.gap_s + cfg.horizon_s
+    order = np.lexsort((events.t_ins, events.agent_id))
+    a, t = events.agent_id[order], events.t_ins[order]
+    same = a[1:] == a[:-1]
+    dt = t[1:] - t[:-1]
+    # The later event sits in the earlier one's horizon, and the earlier one in the later one's history.
+    bad_pair = same & ((dt <= hi) | (dt <= lo))
+    bad[order[1:][bad_pair]] = True
+    bad[order[:-1][bad_pair]] = True
+    return bad
+
+
+def fit_sam_columns(table: pa.Table, model: str) -> tuple[pa.Table, np.ndarray]:
+    """Fit SAM `model` to the lane-change rows' ground truth; adds sam_* columns (null for keep rows).
+
+    Returns:
+        (table with sam_model, sam_W, sam_D, sam_v0, sam_dvx, sam_rmse, sam_rmse_x, sam_fit_ok, failed mask)
+    """
+    n = table.num_rows
+    intention = table.column("intention").fill_null(0).to_numpy()
+    lc = np.flatnonzero(intention > 0)
+    params = np.full((n, 4), np.nan)
+    rmse = np.full(n, np.nan)
+    rmse_x = np.full(n, np.nan)
+    ok = np.zeros(n, dtype=bool)
+    if len(lc):
+        sub = table.take(pa.array(lc))
+        k = len(sub.column("gt_t")[0].as_py())
+        gt_t = np.asarray(sub.column("gt_t")[0].as_py())
+        gy = pc.list_flatten(sub.column("gt_y")).to_numpy().reshape(-1, k)
+        gx = pc.list_flatten(sub.column("gt_x")).to_numpy().reshape(-1, k)
+        res = sam.fit(model, gt_t, gy, gx, sub.column("vx").to_numpy())
+        params[lc], rmse[lc], rmse_x[lc], ok[lc] = res.params, res.rmse, res.rmse_x, res.success
+    is_lc = intention > 0
+    mask = ~is_lc
+    cols = {
+        "sam_model": pa.array([model if m else None for m in is_lc], pa.string()),
+        **{f"sam_{name}": pa.array(params[:, i], pa.float64(), mask=mask) for i, name in enumerate(sam.PARAM_NAMES)},
+        "sam_rmse": pa.array(rmse, pa.float64(), mask=mask),
+        "sam_rmse_x": pa.array(rmse_x, pa.float64(), mask=mask),
+        "sam_fit_ok": pa.array(ok, pa.bool_(), mask=mask),
+    }
+    for name, arr in cols.items():
+        table = table.append_column(name, arr)
+    return table, is_lc & ~ok
+
+
+def build_recording_samples(rec: Recording, cfg: SampleConfig | None = None) -> tuple[pa.Table, dict]:
+    """Lane-change and keep-lane samples of one recording, SAM-fitted, with drop-reason counts.
+
+    Returns:
+        (table, stats): the table has the make_samples columns (drop_reason removed, only usable rows)
+        plus the sam_* columns; stats holds counts per intention and per drop reason.
+    """
+    cfg = cfg or SampleConfig()
+    index = TrackIndex(rec)
+    events = detect_lane_changes(index)
+    dropped: Counter = Counter(events.dropped)
+    keep_ev = np.ones(len(events), dtype=bool)
+    if cfg.drop_overlapping and len(events):
+        over = _overlapping(events, cfg)
+        dropped["another_lane_change_in_window"] += int(over.sum())
+        keep_ev &= ~over
+    sel = np.flatnonzero(keep_ev)
+    lc = make_samples(
+        rec, events.agent_id[sel], events.t_ins[sel], True, cfg, intention=events.intention[sel],
+        kind="lane_change", index=index, events=events,
+    )  # fmt: skip
+    reasons = lc.column("drop_reason")
+    dropped.update(f"lane_change:{r}" for r in reasons.drop_null().to_pylist())
+    lc = lc.filter(pc.is_null(reasons))
+    n_lc = lc.num_rows
+    if cfg.num_keep is not None:
+        n_keep = int(cfg.num_keep)
+    else:
+        n_keep = int(round(n_lc * cfg.mix[0] / (cfg.mix[1] + cfg.mix[2])))
+    cand = keep_lane_candidates(index, cfg)
+    rng = _rng(cfg, rec.recording_id)
+    if n_keep > len(cand):
+        dropped["keep:too_few_candidates"] += n_keep - len(cand)
+        n_keep = len(cand)
+    pick = np.sort(rng.choice(cand, size=n_keep, replace=False)) if n_keep else np.zeros(0, dtype=np.int64)
+    keep = make_samples(
+        rec, index.agent[pick], index.time_of(index.frame[pick]), True, cfg,
+        intention=np.zeros(len(pick), dtype=np.int8), kind="keep", index=index, events=events,
+    )  # fmt: skip
+    kr = keep.column("drop_reason")
+    dropped.update(f"keep:{r}" for r in kr.drop_null().to_pylist())
+    keep = keep.filter(pc.is_null(kr))
+    table = pa.concat_tables([lc, keep]).drop_columns(["drop_reason"])
+    table, failed = fit_sam_columns(table, cfg.sam_model)
+    if failed.any():
+        dropped["lane_change:sam_fit_failed"] += int(failed.sum())
+        table = table.filter(pa.array(~failed))
+    labels = table.column("intention").to_numpy()
+    stats = {
+        "recording_id": rec.recording_id,
+        "lane_change_events": len(events),
+        "keep_candidates": int(len(cand)),
+        "samples": {"keep": int((labels == 0).sum()), "left": int((labels == 1).sum()), "right": int((labels == 2).sum())},
+        "dropped": dict(sorted(dropped.items())),
+    }
+    return table, stats

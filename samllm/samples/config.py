@@ -1,0 +1,77 @@
+"""`SampleConfig`: windows, sampling mix and fitting choices of prediction samples (defaults: LC-LLM/SAM-LLM)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from samllm import sam
+from samllm.errors import SamllmError
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    """How samples are cut from a recording.
+
+    Attributes:
+        history_s: T_input, history length before the reference time (s).
+        history_step_s: spacing of history points (s); history_s / history_step_s + 1 points, the last at 0.
+        gap_s: t_h, gap between the last observation (reference time) and the prediction start (s).
+        horizon_s: T_p, prediction length (s).
+        answer_points: number of points of the 4-point answers (evenly spaced over T_p after the gap).
+        answer_points_20: number of points of the 20-point answers.
+        neighbour_range_m: neighbours further than this along x are ignored (m).
+        mix: keep : left : right proportions (the paper's test set by default). All lane-change events
+            are used; the number of keep samples is n_lane_changes * keep / (left + right).
+        num_keep: exact number of keep samples per recording (overrides `mix`).
+        seed: seed of the keep-lane sampling (combined with the recording id).
+        sam_model: SAM variant fitted to lane changes (see samllm.sam.MODELS).
+        drop_overlapping: drop lane-change events with another lane change of the same vehicle inside
+            their window (double lane changes make the SAM fit meaningless).
+    """
+
+    history_s: float = 2.0
+    history_step_s: float = 0.4
+    gap_s: float = 0.0
+    horizon_s: float = 4.0
+    answer_points: int = 4
+    answer_points_20: int = 20
+    neighbour_range_m: float = 200.0
+    mix: tuple[int, int, int] = (1836, 428, 502)
+    num_keep: int | None = None
+    seed: int = 0
+    sam_model: str = sam.DEFAULT_MODEL
+    drop_overlapping: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("history_s", "history_step_s", "horizon_s"):
+            if not getattr(self, name) > 0:
+                raise SamllmError(f"sample config: {name} must be positive, got {getattr(self, name)}")
+        if self.gap_s < 0:
+            raise SamllmError(f"sample config: gap_s must be >= 0, got {self.gap_s}")
+        ratio = self.history_s / self.history_step_s
+        if abs(ratio - round(ratio)) > 1e-6:
+            raise SamllmError("sample config: history_s must be a multiple of history_step_s")
+        if len(self.mix) != 3 or min(self.mix) < 0 or self.mix[1] + self.mix[2] <= 0:
+            raise SamllmError(f"sample config: mix must be three non-negative numbers keep:left:right, got {self.mix}")
+        sam.get_model(self.sam_model)
+
+    def history_times(self) -> np.ndarray:
+        """Offsets (s) of the history points from the reference time: -T_input .. 0."""
+        n = int(round(self.history_s / self.history_step_s))
+        return np.round(np.arange(-n, 1) * self.history_step_s, 9)
+
+    def answer_times(self, n_points: int) -> np.ndarray:
+        """Offsets (s) of n answer points after the reference time: gap + T_p·k/n, k = 1..n."""
+        return np.round(self.gap_s + self.horizon_s * np.arange(1, n_points + 1) / n_points, 9)
+
+    def gt_times(self, frame_rate: float) -> np.ndarray:
+        """Offsets (s) of the full-rate ground truth: gap + k / frame_rate, k = 1 .. T_p·frame_rate."""
+        n = int(round(self.horizon_s * frame_rate))
+        return np.round(self.gap_s + np.arange(1, n + 1) / frame_rate, 9)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["mix"] = list(self.mix)
+        return d
