@@ -1,0 +1,580 @@
+"""ROS bag -> unified Recordings: topic discovery, decoding, frames, resampling, lanes, tables."""
+
+from __future__ import annotations
+
+import json
+import re
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from samllm import schema
+from samllm.converters.rosbag import messages as M
+from samllm.converters.rosbag.resample import resample, track_derivative
+from samllm.converters.rosbag.road import Carriageway, Road, infer_carriageway_markings, read_road, road_heading
+from samllm.converters.rosbag.source import BagSource, Topic
+from samllm.converters.rosbag.transforms import DEFAULT_FIXED_FRAMES, FrameGraph, qmul, rotate, yaw
+from samllm.converters.rosbag.typedefs import DefinitionError, candidates
+from samllm.converters.rosbag.walker import Walker, WalkerError
+from samllm.errors import SourceError
+from samllm.lanes import assign_lane_ids, count_lane_changes, lanes_table, straight_lanes
+from samllm.recording import Recording
+
+BATCH_BYTES = 4 << 20  # raw bytes walked at once per topic: bounds memory, keeps numpy calls few
+MIN_ROAD_ROTATION = np.deg2rad(1.0)  # an inferred road direction closer than this to map x is taken as x
+SLOW = 0.5  # m/s: below it the heading from the velocity is not trusted
+DEFAULT_SIZE = {
+    "car": (4.5, 1.8), "truck": (12.0, 2.5), "bus": (12.0, 2.55), "van": (5.0, 2.0), "motorcycle": (2.2, 0.8),
+    "bicycle": (1.8, 0.6), "pedestrian": (0.5, 0.5), "unknown": (4.5, 1.8),
+}  # fmt: skip
+
+
+class RosbagWarning(UserWarning):
+    """Something in a bag was skipped or repaired; the message names the topic and what was done."""
+
+
+def _warn(text: str) -> None:
+    warnings.warn(text, RosbagWarning, stacklevel=3)
+
+
+@dataclass
+class _TopicState:
+    """Decoding state of one topic: its walker (chosen on the first message), pending raw messages, parts."""
+
+    topic: Topic
+    decoder: Any
+    cands: list[tuple[str, dict]]
+    cdr: bool
+    walker: Walker | None = None
+    pending: list[bytes] = field(default_factory=list)
+    pending_log: list[int] = field(default_factory=list)
+    pending_bytes: int = 0
+    parts: list[dict] = field(default_factory=list)
+    stamps: list[np.ndarray] = field(default_factory=list)
+    bad: int = 0
+    failed: str | None = None
+
+
+def read_bag(
+    path: str | Path,
+    topic: str | Sequence[str] | None = None,
+    lanes: str | Path | None = None,
+    time_source: str = "header",
+    rate: float = 25.0,
+    max_gap: float = 0.5,
+    fixed_frames: Sequence[str] = DEFAULT_FIXED_FRAMES,
+    tf_tolerance: float = 0.2,
+    recording_id: str | None = None,
+) -> list[Recording]:
+    """Convert a ROS 1 or ROS 2 bag into unified Recordings, one per object topic.
+
+    Args:
+        path: a ROS 1 `.bag`, a ROS 2 bag folder (sqlite3 or mcap storage), a `.db3` or a `.mcap` file.
+        topic: topic(s) to convert (object lists or odometry); default: every object-list topic, or when
+            there is none, all odometry topics together (one vehicle per topic).
+        lanes: a road description file (YAML/JSON, see `road.py`); default: lanes inferred from the tracks.
+        time_source: "header" (the messages' header stamps, default) or "log" (the bag's receive time).
+        rate: output frame rate (Hz).
+        max_gap: a track with no state for longer than this (s) is split into two agents.
+        fixed_frames: frame ids taken as fixed (objects in them are used as they are).
+        tf_tolerance: how far (s) a stamp may lie outside the transform samples and still be moved.
+        recording_id: id of the (first) recording; default: the bag's name (plus the topic when several).
+
+    Returns:
+        Validated Recordings (`meta["source"]` "rosbag1"/"rosbag2"; extra_metadata holds the agent id
+        mapping, see the package docstring).
+
+    Raises:
+        SourceError: unreadable/truncated bag, unknown or empty topic, no convertible topic, an object
+            frame that cannot be moved into a fixed frame. Skipped topics and repairs are RosbagWarnings.
+    """
+    path = Path(path)
+    if time_source not in ("header", "log"):
+        raise SourceError(f"time_source must be 'header' or 'log', got {time_source!r}", path)
+    if not rate > 0:
+        raise SourceError(f"rate must be positive, got {rate}", path)
+    if not max_gap > 0:
+        raise SourceError(f"max_gap must be positive, got {max_gap}", path)
+    road = read_road(lanes) if lanes is not None else None
+    with BagSource(path) as src:
+        chosen, ego, tf_topics = _select_topics(src, topic)
+        states = {}
+        for name in chosen + ego + tf_topics:
+            st = _prepare(src, src.topics[name])
+            if st is not None:
+                states[name] = st
+        _decode_all(src, states, time_source == "log")
+    for st in states.values():
+        if st.failed:
+            _warn(f"{path}: topic {st.topic.name} ({st.topic.msgtype}) skipped: {st.failed}")
+        elif st.bad:
+            _warn(f"{path}: topic {st.topic.name}: {st.bad} messages do not match its definition and were skipped")
+    graph = FrameGraph(tuple(fixed_frames), tf_tolerance)
+    for name in tf_topics + ego:
+        st = states.get(name)
+        if st is None or st.failed:
+            continue
+        for part in st.parts:
+            graph.add(part["parent"], part["child"], part["t_ns"], part["pos"], part["quat"], name,
+                      static=name.rstrip("/").endswith("tf_static"), odometry=name in ego)  # fmt: skip
+    graph.finish()
+    groups = _groups(chosen, src.topics)
+    recs = []
+    for gi, names in enumerate(groups):
+        usable = [n for n in names if n in states and not states[n].failed and states[n].parts]
+        if not usable:
+            continue
+        rid = recording_id if (recording_id and gi == 0) else _recording_id(path, names, len(groups), recording_id)
+        recs.append(_build(path, src, [states[n] for n in usable], graph, road, rate, max_gap, time_source, rid))
+    if not recs:
+        tried = ", ".join(f"{n} ({src.topics[n].msgtype})" for n in chosen)
+        raise SourceError(f"no object states could be read from the selected topics: {tried}", path)
+    return recs
+
+
+def _select_topics(src: BagSource, topic: str | Sequence[str] | None) -> tuple[list[str], list[str], list[str]]:
+    """(topics to convert, ego odometry topics, tf topics)."""
+    by_type: dict[str, list[str]] = {}
+    for name, t in sorted(src.topics.items()):
+        by_type.setdefault(t.msgtype, []).append(name)
+    objects = [n for ty in M.OBJECT_TYPES for n in by_type.get(ty, [])]
+    odoms = by_type.get(M.ODOMETRY, [])
+    tfs = by_type.get(M.TF, [])
+    convertible = objects + odoms
+    listing = ", ".join(f"{n} ({src.topics[n].msgtype})" for n in convertible) or "none"
+    if topic is not None:
+        wanted = [topic] if isinstance(topic, str) else list(topic)
+        for name in wanted:
+            if name not in src.topics:
+                raise SourceError(f"topic {name!r} is not in the bag; convertible topics: {listing}", src.path)
+            if name not in convertible:
+                raise SourceError(
+                    f"topic {name!r} has type {src.topics[name].msgtype}, which samllm does not convert; "
+                    f"convertible topics: {listing}", src.path,
+                )  # fmt: skip
+            if src.topics[name].count == 0:
+                raise SourceError(f"topic {name!r} has no messages", src.path)
+        chosen = wanted
+    else:
+        if not convertible:
+            types = ", ".join(sorted({t.msgtype for t in src.topics.values()})) or "no topics"
+            raise SourceError(
+                "no topic of a convertible type (derived_object_msgs/ObjectArray, autoware(_auto)_perception_msgs/"
+                f"TrackedObjects, nav_msgs/Odometry); the bag has {types}", src.path,
+            )  # fmt: skip
+        chosen = objects if objects else odoms
+        for name in [n for n in chosen if src.topics[n].count == 0]:
+            _warn(f"{src.path}: topic {name} ({src.topics[name].msgtype}) has no messages; skipped")
+        chosen = [n for n in chosen if src.topics[n].count > 0]
+        if not chosen:
+            raise SourceError(f"every convertible topic is empty: {listing}", src.path)
+    ego = [n for n in odoms if n not in chosen and src.topics[n].count > 0]
+    return chosen, ego, [n for n in tfs if src.topics[n].count > 0]
+
+
+def _groups(chosen: list[str], topics: dict[str, Topic]) -> list[list[str]]:
+    """Object topics: one recording each; odometry topics: one recording holding them all."""
+    objects = [[n] for n in chosen if topics[n].msgtype in M.OBJECT_TYPES]
+    odoms = [n for n in chosen if topics[n].msgtype == M.ODOMETRY]
+    return objects + ([odoms] if odoms else [])
+
+
+def _recording_id(path: Path, names: list[str], n_groups: int, base: str | None) -> str:
+    stem = base or (path.name[: -len(path.suffix)] if path.is_file() and path.suffix else path.name)
+    if n_groups == 1:
+        return stem
+    slug = re.sub(r"[^A-Za-z0-9]+", "_", names[0] if len(names) == 1 else "odometry").strip("_")
+    return f"{stem}_{slug}"
+
+
+def _prepare(src: BagSource, t: Topic) -> _TopicState | None:
+    dec = M.decoder_for(t.msgtype)
+    if dec is None:
+        return None
+    st = _TopicState(t, dec, [], cdr=not src.ros1)
+    try:
+        st.cands = candidates(t.msgtype, t.fmt, t.definition, t.digest, src.ros1, src.distro)
+    except DefinitionError as exc:
+        st.failed = str(exc)
+    return st
+
+
+def _decode_all(src: BagSource, states: dict[str, _TopicState], use_log: bool) -> None:
+    live = [n for n, st in states.items() if not st.failed]
+    for name, log_ns, raw in src.messages(live):
+        st = states[name]
+        if st.failed:
+            continue
+        st.pending.append(raw)
+        st.pending_log.append(log_ns)
+        st.pending_bytes += len(raw)
+        if st.pending_bytes >= BATCH_BYTES:
+            _flush(st, use_log)
+    for st in states.values():
+        if st.pending and not st.failed:
+            _flush(st, use_log)
+
+
+def _choose_walker(st: _TopicState, first: bytes) -> None:
+    errors = []
+    for label, defs in st.cands:
+        try:
+            w = Walker(defs, st.topic.msgtype, st.decoder.paths, st.cdr)
+            w.walk_batch([first])
+        except WalkerError as exc:
+            errors.append(f"{label}: {exc}")
+            continue
+        st.walker = w
+        return
+    st.failed = "its messages do not match its definition (" + "; ".join(errors) + ")"
+
+
+def _flush(st: _TopicState, use_log: bool) -> None:
+    raws, logs = st.pending, np.asarray(st.pending_log, np.int64)
+    st.pending, st.pending_log, st.pending_bytes = [], [], 0
+    if st.walker is None:
+        _choose_walker(st, raws[0])
+        if st.walker is None:
+            return
+    try:
+        batch = st.walker.walk_batch(raws)
+    except WalkerError:
+        good = []
+        for i, raw in enumerate(raws):
+            try:
+                st.walker.walk_batch([raw])
+                good.append(i)
+            except WalkerError:
+                st.bad += 1
+        if not good:
+            return
+        raws, logs = [raws[i] for i in good], logs[good]
+        batch = st.walker.walk_batch(raws)
+    header = st.decoder.stamps(batch)
+    st.stamps.append(header)
+    t_msg = logs if use_log else header
+    if isinstance(st.decoder, M.TFDecoder):
+        st.parts.append(st.decoder.decode(batch, t_msg, use_log))
+    else:
+        st.parts.append(st.decoder.decode(batch, t_msg))
+
+
+def _check_stamps(path: Path, st: _TopicState, use_log: bool) -> None:
+    if use_log or isinstance(st.decoder, M.TFDecoder):
+        return
+    s = np.concatenate(st.stamps) if st.stamps else np.zeros(0, np.int64)
+    if len(s) and not s.any():
+        raise SourceError(
+            f"topic {st.topic.name}: every header stamp is zero (the sender does not fill them); "
+            "convert with time_source='log' (--time-source log) to use the bag's receive times", path,
+        )  # fmt: skip
+    back = np.diff(s) < 0
+    if back.any():
+        _warn(
+            f"{path}: topic {st.topic.name}: {int(back.sum())} of {len(s)} messages have a header stamp earlier "
+            f"than the message before (largest step back {-np.diff(s).min() / 1e9:.3f} s); states were ordered "
+            "by stamp (use time_source='log' for receive order)"
+        )
+
+
+def _concat(parts: list[dict], name: str) -> np.ndarray:
+    return np.concatenate([p[name] for p in parts])
+
+
+def _build(path: Path, src: BagSource, sts: list[_TopicState], graph: FrameGraph, road: Road | None, rate: float,
+           max_gap: float, time_source: str, rid: str) -> Recording:  # fmt: skip
+    use_log = time_source == "log"
+    for st in sts:
+        _check_stamps(path, st, use_log)
+    odometry = isinstance(sts[0].decoder, M.OdometryDecoder)
+    names = ", ".join(st.topic.name for st in sts)
+    if odometry:
+        cols = _odometry_states(sts)
+    else:
+        cols = _object_states(sts[0])
+    keys: list[str] = cols.pop("keys")
+    frames: list[str] = cols.pop("frames")
+    # Frames: identity for fixed frames, else the transform chain to the topmost fixed frame.
+    n = len(cols["key"])
+    q_chain = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    t_chain = np.zeros((n, 3))
+    moved = np.zeros(n, bool)
+    valid = np.ones(n, bool)
+    targets: dict[str, int] = {}
+    for code in np.unique(cols["frame"]):
+        fname = frames[code]
+        sel = cols["frame"] == code
+        edges, target = graph.chain(fname)
+        if edges is None:
+            if not graph.edges:
+                raise SourceError(
+                    f"missing transform: topic {names} has states in frame {fname!r}, which is not a fixed frame "
+                    f"({', '.join(sorted(graph.fixed))}), and the bag has no /tf and no ego nav_msgs/Odometry "
+                    "to move them into one", path,
+                )  # fmt: skip
+            raise SourceError(
+                f"cannot resolve frame {fname!r} of topic {names}: it is not a fixed frame "
+                f"({', '.join(sorted(graph.fixed))}) and no /tf transform or odometry child_frame_id connects it "
+                f"to one (its transform chain ends at {target!r}); known frames: "
+                f"{', '.join(sorted(set(graph.edges) | {e.parent for e in graph.edges.values()}))}", path,
+            )  # fmt: skip
+        targets[target] = targets.get(target, 0) + int(sel.sum())
+        if not edges:
+            continue
+        q, tr, ok = graph.to_fixed(edges, cols["t_ns"][sel])
+        q_chain[sel], t_chain[sel], valid[sel] = q, tr, ok
+        moved[sel] = True
+        if not ok.any():
+            chain = " -> ".join([fname] + [e.parent for e in edges])
+            raise SourceError(
+                f"missing transform: no transform {chain} within {graph.tolerance_ns / 1e9:g} s of any stamp of "
+                f"topic {names} (transform samples from {edges[0].source} cover "
+                f"{edges[0].t_ns[0] / 1e9:.3f}..{edges[0].t_ns[-1] / 1e9:.3f} s, the objects "
+                f"{cols['t_ns'][sel].min() / 1e9:.3f}..{cols['t_ns'][sel].max() / 1e9:.3f} s)", path,
+            )  # fmt: skip
+    if len(targets) > 1:
+        raise SourceError(f"topic {names} has states in several fixed frames ({', '.join(targets)}); convert "
+                          "them separately or publish the transform between them", path)  # fmt: skip
+    if not valid.all():
+        _warn(f"{path}: topic {names}: {int((~valid).sum())} of {n} states have no transform into "
+              f"{next(iter(targets))} within {graph.tolerance_ns / 1e9:g} s and were dropped")  # fmt: skip
+    finite = np.isfinite(cols["pos"][:, :2]).all(axis=1)
+    if not finite.all():
+        _warn(f"{path}: topic {names}: {int((~finite).sum())} states with non-finite positions were dropped")
+    keep = valid & finite
+    pos = rotate(q_chain, cols["pos"]) + t_chain
+    q = qmul(q_chain, cols["quat"])
+    psi = yaw(q)
+    vel = np.c_[cols["vel"], np.zeros(n)]
+    acc = np.c_[cols["acc"], np.zeros(n)] if cols["acc"] is not None else None
+    if cols["vel_body"]:
+        # Twist in the object's own frame: its orientation in the fixed frame turns it into fixed axes.
+        vel = rotate(q, vel)
+        acc = rotate(q, acc) if acc is not None else None
+    else:
+        vel = rotate(q_chain, vel)
+        acc = rotate(q_chain, acc) if acc is not None else None
+    t0 = int(cols["t_ns"][keep].min()) if keep.any() else 0
+    values = {
+        "x": pos[:, 0], "y": pos[:, 1], "vx": vel[:, 0], "vy": vel[:, 1],
+        "ax": acc[:, 0] if acc is not None else np.zeros(n), "ay": acc[:, 1] if acc is not None else np.zeros(n),
+        "yaw": psi, "yaw_ok": cols["yaw_ok"].astype(float), "sign_unknown": cols["sign_unknown"].astype(float),
+        "length": cols["length"], "width": cols["width"], "cls": cols["cls"].astype(float), "moved": moved.astype(float),
+    }  # fmt: skip
+    values = {k: v[keep] for k, v in values.items()}
+    rs = resample(cols["key"][keep], cols["t_ns"][keep], values, rate, max_gap, t0, angles=("yaw",),
+                  nearest=("yaw_ok", "sign_unknown", "cls", "moved"))  # fmt: skip
+    if rs.duplicates:
+        _warn(f"{path}: topic {names}: {rs.duplicates} states repeat the stamp of an earlier state of the same "
+              "object; the later one was kept")  # fmt: skip
+    if not len(rs.frame):
+        raise SourceError(f"topic {names}: no object state falls on the {rate:g} Hz frame grid", path)
+    return _tables(path, src, rs, keys, rate, road, rid, t0, time_source, names, next(iter(targets)),
+                   [st.topic.msgtype for st in sts], odometry, cols["acc"] is not None)  # fmt: skip
+
+
+def _object_states(st: _TopicState) -> dict:
+    parts = st.parts
+    cols = {k: _concat(parts, k) for k in ("key", "t_ns", "frame", "pos", "quat", "yaw_ok", "sign_unknown",
+                                           "vel", "acc", "length", "width", "cls")}  # fmt: skip
+    cols["keys"] = list(st.decoder.keys)
+    cols["frames"] = list(st.decoder.frames)
+    cols["vel_body"] = st.decoder.vel_body
+    return cols
+
+
+def _odometry_states(sts: list[_TopicState]) -> dict:
+    out: dict[str, list] = {k: [] for k in ("key", "t_ns", "frame", "pos", "quat", "vel")}
+    frames: dict[str, int] = {}
+    for i, st in enumerate(sts):
+        for p in st.parts:
+            m = len(p["t_ns"])
+            out["key"].append(np.full(m, i, np.int64))
+            out["t_ns"].append(p["t_ns"])
+            out["frame"].append(np.array([frames.setdefault(f, len(frames)) for f in p["parent"]], np.int64))
+            for k in ("pos", "quat", "vel"):
+                out[k].append(p[k])
+    cols: dict[str, Any] = {k: np.concatenate(v) for k, v in out.items()}
+    n = len(cols["key"])
+    cols.update(
+        keys=[st.topic.name for st in sts], frames=list(frames), vel_body=True, acc=None,
+        yaw_ok=np.linalg.norm(cols["quat"], axis=1) > 0.5, sign_unknown=np.zeros(n, bool),
+        length=np.full(n, np.nan), width=np.full(n, np.nan), cls=np.full(n, M.CLASSES.index("unknown"), np.int16),
+    )  # fmt: skip
+    return cols
+
+
+def _tables(path: Path, src: BagSource, rs: Any, keys: list[str], rate: float, road: Road | None, rid: str,
+            t0: int, time_source: str, names: str, fixed: str, msgtypes: list[str], odometry: bool,
+            has_acc: bool) -> Recording:  # fmt: skip
+    v = rs.values
+    n_seg = len(rs.seg_key)
+    # Agent ids 1..N in order of first frame, then source id: stable for a given bag.
+    first_frame = np.full(n_seg, np.iinfo(np.int64).max)
+    np.minimum.at(first_frame, rs.seg, rs.frame)
+    present = np.flatnonzero(first_frame < np.iinfo(np.int64).max)
+    key_text = np.array([keys[k] for k in rs.seg_key[present]], dtype=object)
+    order = present[np.lexsort((key_text, first_frame[present]))]
+    agent_of_seg = np.zeros(n_seg, np.int64)
+    agent_of_seg[order] = np.arange(1, len(order) + 1)
+    agent = agent_of_seg[rs.seg]
+    # Rows come sorted by segment then frame: derivatives first, while each agent's rows are together.
+    moved = v["moved"] > 0.5
+    vx, vy, ax, ay = v["vx"], v["vy"], v["ax"], v["ay"]
+    x, y, psi = v["x"], v["y"], v["yaw"]
+    if moved.any():
+        # A twist measured in a moving (ego) frame is ambiguous; velocities come from the moved positions.
+        dvx, dvy = track_derivative(x, agent, rs.frame, rate), track_derivative(y, agent, rs.frame, rate)
+        vx, vy = np.where(moved, dvx, vx), np.where(moved, dvy, vy)
+    derive_acc = moved if has_acc else np.ones(len(x), bool)
+    if derive_acc.any():
+        dax, day = track_derivative(vx, agent, rs.frame, rate), track_derivative(vy, agent, rs.frame, rate)
+        ax, ay = np.where(derive_acc, dax, ax), np.where(derive_acc, day, ay)
+    # Road frame: from the lanes file, or the inferred direction of travel.
+    heading = road.heading if road is not None else road_heading(vx, vy)
+    origin = road.origin if road is not None else (0.0, 0.0)
+    if road is None and abs(heading) < MIN_ROAD_ROTATION:
+        heading = 0.0
+    if heading != 0.0 or origin != (0.0, 0.0):
+        c, s = np.cos(heading), np.sin(heading)
+        x, y = c * (x - origin[0]) + s * (y - origin[1]), -s * (x - origin[0]) + c * (y - origin[1])
+        vx, vy = c * vx + s * vy, -s * vx + c * vy
+        ax, ay = c * ax + s * ay, -s * ax + c * ay
+        psi = psi - heading
+    speed = np.hypot(vx, vy)
+    vel_dir = np.arctan2(vy, vx)
+    flip = (v["sign_unknown"] > 0.5) & (speed > SLOW) & (np.cos(psi - vel_dir) < 0)
+    psi = np.where(flip, psi + np.pi, psi)
+    psi = np.where(v["yaw_ok"] > 0.5, psi, vel_dir)
+    # Carriageway per agent: the sign of its mean velocity along the road (1: towards -x, 2: towards +x).
+    n_ag = len(order)
+    sum_vx = np.bincount(agent, weights=vx, minlength=n_ag + 1)
+    travel = np.where(sum_vx >= 0, 1, -1)
+    slow = (speed < SLOW) & (v["yaw_ok"] <= 0.5)
+    psi = np.where(slow, np.where(travel[agent] > 0, 0.0, np.pi), psi)
+    psi = np.angle(np.exp(1j * psi))
+    psi = np.where(psi <= -np.pi, np.pi, psi)
+    if road is None:
+        cws = []
+        for cid, td in ((1, -1), (2, 1)):
+            ag = np.flatnonzero(travel == td)
+            ag = ag[ag > 0]
+            if len(ag):
+                cws.append(Carriageway(cid, td, infer_carriageway_markings(y[np.isin(agent, ag)])))
+        road = Road(heading, origin, None, cws, inferred=True)
+    agent_cw = np.zeros(n_ag + 1, np.int64)
+    by_dir: dict[int, list[Carriageway]] = {}
+    for cw in road.carriageways:
+        by_dir.setdefault(cw.travel_direction, []).append(cw)
+    med_y = _median_per_agent(y, agent, n_ag)
+    for td, cws in by_dir.items():
+        ag = np.flatnonzero(travel == td)
+        ag = ag[ag > 0]
+        if len(cws) == 1:
+            agent_cw[ag] = cws[0].id
+        else:
+            # Several carriageways in one direction: the one whose markings are nearest the agent.
+            centre = np.array([(min(c.markings) + max(c.markings)) / 2 for c in cws])
+            pick = np.argmin(np.abs(med_y[ag][:, None] - centre[None, :]), axis=1)
+            agent_cw[ag] = np.array([c.id for c in cws])[pick]
+    x_range = road.x_range or (float(np.floor(x.min())), float(np.ceil(x.max())))
+    lane_rows = [r for cw in road.carriageways for r in straight_lanes(rid, cw.id, cw.travel_direction, cw.markings, x_range)]
+    lanes = lanes_table(lane_rows)
+    row_cw = agent_cw[agent]
+    lane_id = assign_lane_ids(x, y, row_cw, lanes)
+    # Sizes: the message's, else a default by class.
+    cls = np.rint(v["cls"]).astype(np.int64)
+    length, width = v["length"].copy(), v["width"].copy()
+    missing = ~np.isfinite(length) | ~np.isfinite(width)
+    if missing.any():
+        dl = np.array([DEFAULT_SIZE[c][0] for c in M.CLASSES])[cls]
+        dw = np.array([DEFAULT_SIZE[c][1] for c in M.CLASSES])[cls]
+        length = np.where(np.isfinite(length), length, dl)
+        width = np.where(np.isfinite(width), width, dw)
+        if not odometry:
+            _warn(f"{path}: topic {names}: {int(missing.sum())} states give no box size; class defaults were used")
+    frame = rs.frame
+    row_order = np.lexsort((agent, frame))
+    cols = {
+        "recording_id": pa.array(np.full(len(frame), rid, dtype=object), pa.string()),
+        "frame": pa.array(frame[row_order], pa.int32()),
+        "t": pa.array(frame[row_order] / rate),
+        "agent_id": pa.array(agent[row_order]),
+        "x": pa.array(x[row_order]), "y": pa.array(y[row_order]), "vx": pa.array(vx[row_order]),
+        "vy": pa.array(vy[row_order]), "ax": pa.array(ax[row_order]), "ay": pa.array(ay[row_order]),
+        "heading": pa.array(psi[row_order]), "length": pa.array(length[row_order]), "width": pa.array(width[row_order]),
+        "lane_id": pa.array(lane_id[row_order], pa.int16(), mask=lane_id[row_order] == 0),
+    }  # fmt: skip
+    tracks = pa.table(cols)
+    ids = np.arange(1, n_ag + 1)
+    changes = count_lane_changes(agent, frame, lane_id)
+    cls_mode = _mode_per_agent(cls, agent, n_ag, len(M.CLASSES))
+    agents = pa.table({
+        "recording_id": pa.array([rid] * n_ag, pa.string()),
+        "agent_id": pa.array(ids, pa.int64()),
+        "class": pa.array([M.CLASSES[c] for c in cls_mode[1:]], pa.string()),
+        "length": pa.array(_median_per_agent(length, agent, n_ag)[1:]),
+        "width": pa.array(_median_per_agent(width, agent, n_ag)[1:]),
+        "driving_direction": pa.array(agent_cw[1:], pa.int8()),
+        "first_frame": pa.array(_reduce(frame, agent, n_ag, np.minimum)[1:], pa.int32()),
+        "last_frame": pa.array(_reduce(frame, agent, n_ag, np.maximum)[1:], pa.int32()),
+        "num_lane_changes": pa.array([changes.get(int(a), 0) for a in ids], pa.int16()),
+    })  # fmt: skip
+    last = int(frame.max())
+    meta = {
+        "recording_id": rid, "source": src.kind, "source_path": str(path), "frame_rate": float(rate),
+        "first_frame": 0, "num_frames": last + 1, "duration": last / rate, "speed_limit": None,
+        "location_id": None, "month": None, "weekday": None, "start_time": None, "num_agents": int(n_ag),
+        "lanes_inferred": bool(road.inferred), "schema_version": schema.version(),
+    }  # fmt: skip
+    seg_index = _segment_index(rs.seg_key)
+    mapping = [[int(agent_of_seg[s]), keys[int(rs.seg_key[s])], int(seg_index[s])] for s in order]
+    extra = {
+        "rosbag.topics": json.dumps(names.split(", ")),
+        "rosbag.msgtypes": json.dumps(msgtypes),
+        "rosbag.time_source": time_source,
+        "rosbag.t0_ns": str(t0),
+        "rosbag.fixed_frame": fixed,
+        "rosbag.velocity": "derived from positions" if moved.any() else "message",
+        "rosbag.agent_ids": json.dumps({"columns": ["agent_id", "source_id", "segment"], "rows": mapping}),
+        "rosbag.road_frame": json.dumps({"heading_rad": heading, "origin": list(origin)}),
+    }
+    return Recording(meta, tracks, agents, lanes, extra).validated(str(path))
+
+
+def _segment_index(seg_key: np.ndarray) -> np.ndarray:
+    """0 for a source's first segment, 1 for its second, ... (segments are sorted by key then time)."""
+    new = np.r_[True, seg_key[1:] != seg_key[:-1]]
+    idx = np.arange(len(seg_key))
+    return idx - np.maximum.accumulate(np.where(new, idx, 0))
+
+
+def _reduce(values: np.ndarray, agent: np.ndarray, n: int, op: Any) -> np.ndarray:
+    init = np.iinfo(np.int64).max if op is np.minimum else np.iinfo(np.int64).min
+    out = np.full(n + 1, init, np.int64)
+    op.at(out, agent, values)
+    return out
+
+
+def _median_per_agent(values: np.ndarray, agent: np.ndarray, n: int) -> np.ndarray:
+    order = np.lexsort((values, agent))
+    a, v = agent[order], values[order]
+    counts = np.bincount(a, minlength=n + 1)
+    starts = np.cumsum(counts) - counts
+    out = np.zeros(n + 1)
+    has = counts > 0
+    lo = starts[has] + (counts[has] - 1) // 2
+    hi = starts[has] + counts[has] // 2
+    out[has] = (v[lo] + v[hi]) / 2
+    return out
+
+
+def _mode_per_agent(codes: np.ndarray, agent: np.ndarray, n: int, k: int) -> np.ndarray:
+    table = np.zeros((n + 1, k), np.int64)
+    np.add.at(table, (agent, codes), 1)
+    return table.argmax(axis=1)

@@ -1,0 +1,120 @@
+"""Resampling object states onto a fixed-rate frame grid, track by track, splitting tracks at gaps.
+
+Frame k is the time t0 + k / rate. A track (all states of one source id) is cut where two consecutive
+states are more than `max_gap_s` apart; each piece (segment) becomes one agent. A segment covers the
+frames between its first and last state (a state within 10 % of a frame period of a frame counts as on
+it); values are interpolated linearly between the two states around each frame, angles along the
+shorter way round, and "nearest" columns (class) take the closer state's value. Vectorised over all
+tracks at once (no per-track Python loop).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SNAP = 0.1  # fraction of a frame period within which a state counts as on a frame
+
+
+@dataclass
+class Resampled:
+    """Output rows (one per segment per frame) and the segments.
+
+    Attributes:
+        seg: segment index of each row; frame: frame index of each row (0 = t0).
+        values: column -> resampled values per row.
+        seg_key: source key of each segment; seg_first_ns: stamp of each segment's first state.
+        duplicates: states dropped because their track had another state with the same stamp.
+    """
+
+    seg: np.ndarray
+    frame: np.ndarray
+    values: dict[str, np.ndarray]
+    seg_key: np.ndarray
+    seg_first_ns: np.ndarray
+    duplicates: int
+
+
+def resample(
+    key: np.ndarray,
+    t_ns: np.ndarray,
+    values: dict[str, np.ndarray],
+    rate: float,
+    max_gap_s: float,
+    t0_ns: int,
+    angles: tuple[str, ...] = (),
+    nearest: tuple[str, ...] = (),
+) -> Resampled:
+    """Resample states (any order) onto the frame grid.
+
+    Args:
+        key: source id of each state (int); t_ns: stamps (ns).
+        values: float columns to interpolate (1-D, one entry per state).
+        rate: frames per second; max_gap_s: longest gap (s) bridged inside one segment.
+        t0_ns: stamp of frame 0.
+        angles: columns interpolated as angles (rad); nearest: columns taken from the nearer state.
+    """
+    order = np.lexsort((t_ns, key))
+    key, t_ns = key[order], t_ns[order]
+    vals = {k: v[order] for k, v in values.items()}
+    # Equal stamps within a track: keep the later one (the later message).
+    dup = np.r_[(key[1:] == key[:-1]) & (t_ns[1:] == t_ns[:-1]), False]
+    if dup.any():
+        key, t_ns = key[~dup], t_ns[~dup]
+        vals = {k: v[~dup] for k, v in vals.items()}
+    n = len(key)
+    if n == 0:
+        empty = np.zeros(0, np.int64)
+        return Resampled(empty, empty, {k: np.zeros(0) for k in vals}, empty, empty, int(dup.sum()))
+    t = (t_ns - t0_ns) / 1e9
+    gap_ns = int(max_gap_s * 1e9)
+    new = np.r_[True, (key[1:] != key[:-1]) | ((t_ns[1:] - t_ns[:-1]) > gap_ns)]
+    seg_of = np.cumsum(new) - 1
+    starts = np.flatnonzero(new)
+    ends = np.r_[starts[1:], n] - 1  # index of each segment's last state
+    k0 = np.ceil(t[starts] * rate - SNAP).astype(np.int64)
+    k1 = np.floor(t[ends] * rate + SNAP).astype(np.int64)
+    nk = np.maximum(k1 - k0 + 1, 0)
+    rows = int(nk.sum())
+    seg = np.repeat(np.arange(len(starts)), nk)
+    frame = np.repeat(k0, nk) + (np.arange(rows) - np.repeat(np.cumsum(nk) - nk, nk))
+    tq = frame / rate
+    # Locate each frame between two states of its segment: search a key that orders by segment, then time.
+    span = float(t.max() - min(t.min(), 0.0)) + 10.0
+    comp = seg_of * span + t
+    i = np.searchsorted(comp, seg * span + tq, side="right") - 1
+    lo, hi = starts[seg], ends[seg]
+    i = np.clip(i, lo, np.maximum(hi - 1, lo))
+    j = np.minimum(i + 1, hi)
+    dt = t[j] - t[i]
+    w = np.where(dt > 0, np.clip((tq - t[i]) / np.where(dt > 0, dt, 1.0), 0.0, 1.0), 0.0)
+    out: dict[str, np.ndarray] = {}
+    for name, v in vals.items():
+        if name in nearest:
+            out[name] = np.where(w < 0.5, v[i], v[j])
+        elif name in angles:
+            d = np.angle(np.exp(1j * (v[j] - v[i])))
+            out[name] = np.angle(np.exp(1j * (v[i] + w * d)))
+        else:
+            out[name] = v[i] + w * (v[j] - v[i])
+    return Resampled(seg, frame, out, key[starts], t_ns[starts], int(dup.sum()))
+
+
+def track_derivative(values: np.ndarray, agent: np.ndarray, frame: np.ndarray, rate: float) -> np.ndarray:
+    """d(values)/dt per agent on the frame grid: central differences inside, one-sided at the ends.
+
+    Rows must be sorted by agent then frame with consecutive frames per agent; a one-row agent gets 0.
+    """
+    n = len(values)
+    out = np.zeros(n)
+    if n < 2:
+        return out
+    same_next = np.r_[agent[1:] == agent[:-1], False]
+    same_prev = np.r_[False, agent[1:] == agent[:-1]]
+    nxt = np.where(same_next, np.r_[values[1:], 0.0], values)
+    prv = np.where(same_prev, np.r_[0.0, values[:-1]], values)
+    steps = same_next.astype(int) + same_prev.astype(int)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.where(steps > 0, (nxt - prv) * rate / np.maximum(steps, 1), 0.0)
+    return out
