@@ -12,14 +12,15 @@ import pyarrow.compute as pc
 from samllm import sam
 from samllm.recording import Recording
 from samllm.samples.config import SampleConfig
-from samllm.samples.events import LaneChanges, detect_lane_changes
+from samllm.samples.events import LaneChanges, detect_lane_changes, first_change_after
 from samllm.samples.make import make_samples
 from samllm.samples.tracks import TrackIndex
 
 
-def keep_lane_candidates(index: TrackIndex, cfg: SampleConfig) -> np.ndarray:
+def keep_lane_candidates(index: TrackIndex, cfg: SampleConfig, events: LaneChanges | None = None) -> np.ndarray:
     """Agent-sorted row indices whose whole window (history, gap, horizon) has contiguous frames of the
-    same vehicle on one lane (no lane change, never off-lane)."""
+    same vehicle on one lane (no lane change, never off-lane), and no lane-change crossing of the vehicle
+    within cfg.keep_margin_s of the window (`events`, detected when None)."""
     fps = index.fps
     h = int(np.ceil(cfg.history_s * fps - 1e-6))
     f = int(np.ceil((cfg.gap_s + cfg.horizon_s) * fps - 1e-6))
@@ -35,7 +36,15 @@ def keep_lane_candidates(index: TrackIndex, cfg: SampleConfig) -> np.ndarray:
     r = np.arange(h, n - f)
     # No break strictly after the window's first row up to its last row, and the first row has a lane.
     ok = (cum[r + f] - cum[r - h] == 0) & (lane[r - h] != 0)
-    return r[ok]
+    r = r[ok]
+    events = events if events is not None else detect_lane_changes(index)
+    if len(events) and cfg.keep_margin_s > 0:
+        t = index.time_of(fr[r])
+        lo = t - cfg.history_s - cfg.keep_margin_s
+        hi = t + cfg.gap_s + cfg.horizon_s + cfg.keep_margin_s
+        near = first_change_after(events, a[r], lo - 1e-6, hi + 1e-6) > 0
+        r = r[~near]
+    return r
 
 
 def _rng(cfg: SampleConfig, recording_id: str) -> np.random.Generator:
@@ -121,7 +130,7 @@ def build_recording_samples(rec: Recording, cfg: SampleConfig | None = None) -> 
         n_keep = int(cfg.num_keep)
     else:
         n_keep = int(round(n_lc * cfg.mix[0] / (cfg.mix[1] + cfg.mix[2])))
-    cand = keep_lane_candidates(index, cfg)
+    cand = keep_lane_candidates(index, cfg, events)
     rng = _rng(cfg, rec.recording_id)
     if n_keep > len(cand):
         dropped["keep:too_few_candidates"] += n_keep - len(cand)

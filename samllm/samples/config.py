@@ -24,6 +24,8 @@ class SampleConfig:
         neighbour_range_m: neighbours further than this along x are ignored (m).
         mix: keep : left : right proportions (the paper's test set by default). All lane-change events
             are used; the number of keep samples is n_lane_changes * keep / (left + right).
+        keep_margin_s: keep-lane windows must also be this far (s) from any lane-change crossing of the
+            vehicle, so a vehicle already drifting towards a crossing just after the horizon is not "keep".
         num_keep: exact number of keep samples per recording (overrides `mix`).
         seed: seed of the keep-lane sampling (combined with the recording id).
         sam_model: SAM variant fitted to lane changes (see samllm.sam.MODELS).
@@ -39,6 +41,7 @@ class SampleConfig:
     answer_points_20: int = 20
     neighbour_range_m: float = 200.0
     mix: tuple[int, int, int] = (1836, 428, 502)
+    keep_margin_s: float = 3.0
     num_keep: int | None = None
     seed: int = 0
     sam_model: str = sam.DEFAULT_MODEL

@@ -87,12 +87,15 @@ def first_change_after(events: LaneChanges, agent_id: np.ndarray, t0: np.ndarray
     """Intention of each vehicle's first lane change with t0 < t_ins <= t1, 0 when there is none."""
     if not len(events):
         return np.zeros(len(agent_id), dtype=np.int8)
-    # One sorted key per event, agent-major then time (times are far below the 1e7 s agent stride).
+    # One sorted key per event, agent-major then time; the stride exceeds every time involved, and keeps
+    # the keys small enough for sub-microsecond resolution.
+    t0, t1 = np.asarray(t0, dtype=np.float64), np.asarray(t1, dtype=np.float64)
     ids = np.unique(events.agent_id)
-    ekey = np.searchsorted(ids, events.agent_id) * 1e7 + events.t_ins
+    stride = float(np.ceil(max(np.abs(events.t_ins).max(), np.abs(t0).max(initial=0), np.abs(t1).max(initial=0)))) * 2 + 2
+    ekey = np.searchsorted(ids, events.agent_id) * stride + events.t_ins
     order = np.argsort(ekey)
     ekey, ea, et, ei = ekey[order], events.agent_id[order], events.t_ins[order], events.intention[order]
     qpos = np.clip(np.searchsorted(ids, agent_id), 0, len(ids) - 1)
-    pos = np.minimum(np.searchsorted(ekey, qpos * 1e7 + np.asarray(t0), side="right"), len(ekey) - 1)
+    pos = np.minimum(np.searchsorted(ekey, qpos * stride + t0, side="right"), len(ekey) - 1)
     has = (ea[pos] == agent_id) & (et[pos] > t0) & (et[pos] <= t1)
     return np.where(has, ei[pos], 0).astype(np.int8)

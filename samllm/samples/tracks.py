@@ -126,7 +126,8 @@ class _LaneGeometry:
             dx = mx[seg + 1] - mx[seg] if len(mx) > 1 else np.ones(sel.sum())
             dy = my[seg + 1] - my[seg] if len(mx) > 1 else np.zeros(sel.sum())
             out[sel] = np.arctan2(d * dy, d * dx)
-        return out
+        # (-pi, pi] like tracks.heading (atan2 of a -0.0 gives -pi for straight roads towards -x).
+        return np.where(out <= -np.pi, out + 2 * np.pi, out)
 
 
 def to_target_frame(x, y, ox, oy, yaw) -> tuple[np.ndarray, np.ndarray]:
