@@ -98,7 +98,7 @@ def user_text(row: dict[str, Any]) -> str:
     for slot in SLOTS:
         if row.get(slot_column(slot, "id")) is None:
             continue
-        ncls = _CLASS_NAMES.get(row[slot_column(slot, "class")], "Vehicle")
+        ncls = _CLASS_NAMES.get(row.get(slot_column(slot, "class")), "Vehicle")
         nb.append(
             f"- {SLOT_LABELS[slot]}: {ncls}, speed {num(row[slot_column(slot, 'vx')] * KMH)} km/h, "
             f"distance {num(row[slot_column(slot, 'dx')])} m"
