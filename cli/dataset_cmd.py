@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import click
@@ -49,7 +50,7 @@ def dataset(input_path: Path, outdir: Path, seed: int, split_by: str, mix: str, 
     cfg = SampleConfig(history_s=history, gap_s=gap, horizon_s=horizon, mix=_mix(mix), num_keep=num_keep,
                        seed=seed, sam_model=sam_model or sam.DEFAULT_MODEL)  # fmt: skip
     total, recordings = open_inputs(input_path)
-    err = click.get_text_stream("stderr")
+    err = sys.stderr
     with click.progressbar(length=total, label="recordings", file=err, show_pos=True) as bar:
 
         def progress(it):
