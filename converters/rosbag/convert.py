@@ -220,25 +220,38 @@ def _decode_all(src: BagSource, states: dict[str, _TopicState], use_log: bool) -
             _flush(st, use_log)
 
 
-def _choose_walker(st: _TopicState, first: bytes) -> None:
-    errors = []
+def _choose_walker(st: _TopicState, first: list[bytes]) -> None:
+    """The candidate definition that walks the most of the topic's first messages exactly."""
+    errors, best, best_ok = [], None, 0
     for label, defs in st.cands:
         try:
             w = Walker(defs, st.topic.msgtype, st.decoder.paths, st.cdr)
-            w.walk_batch([first])
         except WalkerError as exc:
             errors.append(f"{label}: {exc}")
             continue
-        st.walker = w
-        return
-    st.failed = "its messages do not match its definition (" + "; ".join(errors) + ")"
+        ok, err = 0, None
+        for raw in first:
+            try:
+                w.walk_batch([raw])
+                ok += 1
+            except WalkerError as exc:
+                err = err or exc
+        if ok > best_ok:
+            best, best_ok = w, ok
+        if err is not None:
+            errors.append(f"{label}: {err}")
+        if ok == len(first):
+            break
+    if best is None:
+        st.failed = "its messages do not match its definition (" + "; ".join(errors) + ")"
+    st.walker = best
 
 
 def _flush(st: _TopicState, use_log: bool) -> None:
     raws, logs = st.pending, np.asarray(st.pending_log, np.int64)
     st.pending, st.pending_log, st.pending_bytes = [], [], 0
     if st.walker is None:
-        _choose_walker(st, raws[0])
+        _choose_walker(st, raws[:50])
         if st.walker is None:
             return
     try:
@@ -429,11 +442,11 @@ def _tables(path: Path, src: BagSource, rs: Any, keys: list[str], rate: float, r
     x, y, psi = v["x"], v["y"], v["yaw"]
     if moved.any():
         # A twist measured in a moving (ego) frame is ambiguous; velocities come from the moved positions.
-        dvx, dvy = track_derivative(x, agent, rs.frame, rate), track_derivative(y, agent, rs.frame, rate)
+        dvx, dvy = track_derivative(x, agent, rate), track_derivative(y, agent, rate)
         vx, vy = np.where(moved, dvx, vx), np.where(moved, dvy, vy)
     derive_acc = moved if has_acc else np.ones(len(x), bool)
     if derive_acc.any():
-        dax, day = track_derivative(vx, agent, rs.frame, rate), track_derivative(vy, agent, rs.frame, rate)
+        dax, day = track_derivative(vx, agent, rate), track_derivative(vy, agent, rate)
         ax, ay = np.where(derive_acc, dax, ax), np.where(derive_acc, day, ay)
     # Road frame: from the lanes file, or the inferred direction of travel.
     heading = road.heading if road is not None else road_heading(vx, vy)

@@ -101,20 +101,29 @@ def resample(
     return Resampled(seg, frame, out, key[starts], t_ns[starts], int(dup.sum()))
 
 
-def track_derivative(values: np.ndarray, agent: np.ndarray, frame: np.ndarray, rate: float) -> np.ndarray:
-    """d(values)/dt per agent on the frame grid: central differences inside, one-sided at the ends.
+def track_derivative(values: np.ndarray, agent: np.ndarray, rate: float, window_s: float = 0.2) -> np.ndarray:
+    """d(values)/dt per agent on the frame grid, smoothed: a local least-squares slope.
 
-    Rows must be sorted by agent then frame with consecutive frames per agent; a one-row agent gets 0.
+    The slope at each row is fitted through that row's value over the rows within `window_s` either side
+    (fewer at a track's ends), which keeps centimetre rounding of positions from turning into 0.25 m/s of
+    velocity noise at 25 Hz. Rows must be sorted by agent then frame, one row per frame; a one-row agent
+    gets 0.
+
+    Args:
+        values: one value per row; agent: agent of each row; rate: frames per second (Hz).
     """
     n = len(values)
-    out = np.zeros(n)
-    if n < 2:
-        return out
-    same_next = np.r_[agent[1:] == agent[:-1], False]
-    same_prev = np.r_[False, agent[1:] == agent[:-1]]
-    nxt = np.where(same_next, np.r_[values[1:], 0.0], values)
-    prv = np.where(same_prev, np.r_[0.0, values[:-1]], values)
-    steps = same_next.astype(int) + same_prev.astype(int)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.where(steps > 0, (nxt - prv) * rate / np.maximum(steps, 1), 0.0)
-    return out
+    h = max(1, int(round(window_s * rate)))
+    num = np.zeros(n)
+    den = np.zeros(n)
+    for k in range(1, h + 1):
+        if k >= n:
+            break
+        same = agent[k:] == agent[:-k]
+        d = np.where(same, values[k:] - values[:-k], 0.0)
+        # Row i gains (x[i+k] - x[i]) * k from its k-th successor and the same from its k-th predecessor.
+        num[:-k] += d * k
+        num[k:] += d * k
+        den[:-k] += same * k * k
+        den[k:] += same * k * k
+    return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0) * rate

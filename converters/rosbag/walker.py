@@ -332,9 +332,9 @@ class Walker:
                 stop = walk(buf, start, end)
             except (struct.error, IndexError) as exc:
                 raise WalkerError(f"message {k}: shorter than its type {self.msgtype} ({exc})") from None
-            # rmw implementations pad CDR payloads to a multiple of 4 bytes.
+            # rmw implementations may pad a CDR payload to a multiple of 4 bytes; nothing else may be left.
             slack = end - stop
-            if slack < 0 or slack > (7 if self.cdr else 0):
+            if slack != 0 and not (self.cdr and slack < 4 and (end - start) % 4 == 0):
                 raise WalkerError(
                     f"message {k}: {end - start} bytes, but its type {self.msgtype} accounts for "
                     f"{stop - start} (the definition does not match the data)"
