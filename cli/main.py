@@ -19,6 +19,8 @@ COMMANDS: dict[str, str] = {
     "finetune": "samllm.cli.finetune_cmd:finetune",
     "predict": "samllm.cli.predict_cmd:predict",
     "dataset": "samllm.cli.dataset_cmd:dataset",
+    "replay": "samllm.cli.replay_cmd:replay_cmd",
+    "evaluate": "samllm.cli.evaluate_cmd:evaluate_cmd",
 }
 
 

@@ -75,7 +75,10 @@ def write_plots(sets: list[EvalSet], results: list[dict[str, Any]], outdir: Path
         for ax, i in zip(axes.flat, idx, strict=False):
             ax.plot(s.true_xy[i, :, 0], s.true_xy[i, :, 1], "o-", color="#1f77b4", label="ground truth")
             for other in sets:
-                ax.plot(other.pred_xy[i, :, 0], other.pred_xy[i, :, 1], "x--", label=other.name)
+                # Predictors may cover different samples: match them by id.
+                j = _index_of(other, s, i)
+                if j is not None:
+                    ax.plot(other.pred_xy[j, :, 0], other.pred_xy[j, :, 1], "x--", label=other.name)
             title = CLASSES[int(s.true_intention[i])]
             if s.sample_ids:
                 title = f"{s.sample_ids[i]} ({title})"
@@ -87,6 +90,17 @@ def write_plots(sets: list[EvalSet], results: list[dict[str, Any]], outdir: Path
         fig.tight_layout()
         written.append(_save(fig, outdir / "trajectories.png", plt))
     return written
+
+
+def _index_of(other: EvalSet, ref: EvalSet, i: int) -> int | None:
+    if other is ref:
+        return i
+    if other.sample_ids is None or ref.sample_ids is None:
+        return i if i < len(other.true_intention) else None
+    try:
+        return other.sample_ids.index(ref.sample_ids[i])
+    except ValueError:
+        return None
 
 
 def _save(fig, path: Path, plt) -> Path:

@@ -1,0 +1,58 @@
+"""`samllm evaluate PREDICTIONS...`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+
+@click.command("evaluate")
+@click.argument("predictions", nargs=-1, required=True, type=click.Path(path_type=Path, dir_okay=False))
+@click.option("--against", type=click.Path(path_type=Path), default=None,
+              help="Dataset folder (samples.parquet) holding the ground truth of prediction Parquets.")  # fmt: skip
+@click.option("--out", "outdir", type=click.Path(path_type=Path, file_okay=False), default=None,
+              help="Write report.md, report.json and the plots here.")  # fmt: skip
+@click.option("--fail-under", "fail_under", default=None,
+              help="Quality gates, e.g. acc=0.97,lat4=0.40 (exit code 1 if any predictor misses one). Gates: acc, "
+                   "acc_keep, acc_left, acc_right (at least), lat4, lat4_keep (m, at most), parse (at least).")  # fmt: skip
+@click.option("--no-plots", is_flag=True, help="Skip the PNG plots.")
+def evaluate_cmd(predictions: tuple[Path, ...], against: Path | None, outdir: Path | None, fail_under: str | None,
+                 no_plots: bool) -> None:  # fmt: skip
+    """Evaluate replay MCAPs and/or prediction Parquets the way the paper does: Table 1 (accuracy and RMSE
+    per class, time per sample), Table 2 (RMSE at 1-4 s), confusion matrices, output sizes; several
+    predictors side by side."""
+    from samllm.evaluate import check_gates, evaluate, markdown_report, parse_gates
+    from samllm.evaluate.load import load_any
+    from samllm.store.atomic import atomic_file
+
+    gates = parse_gates(fail_under)
+    sets = [load_any(p, against) for p in predictions]
+    names = [s.name for s in sets]
+    for s, p in zip(sets, predictions, strict=True):
+        if names.count(s.name) > 1:
+            s.name = f"{s.name} ({p.stem})"
+    results = [evaluate(s) for s in sets]
+    md = markdown_report(results)
+    click.echo(md)
+    if outdir is not None:
+        outdir.mkdir(parents=True, exist_ok=True)
+        with atomic_file(outdir / "report.md") as tmp:
+            tmp.write_text(md, encoding="utf-8")
+        with atomic_file(outdir / "report.json") as tmp:
+            tmp.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+        if not no_plots:
+            from samllm.evaluate.plots import write_plots
+
+            written = write_plots(sets, results, outdir)
+            if not written:
+                click.echo("plots skipped: matplotlib is not installed (pip install 'samllm[plot]')", err=True)
+        click.echo(f"report written to {outdir}", err=True)
+    failed = [msg for r in results for msg in check_gates(r, gates)]
+    for msg in failed:
+        click.echo(f"GATE FAILED: {msg}", err=True)
+    if failed:
+        raise SystemExit(1)
+    if gates:
+        click.echo(f"all {len(gates)} gate(s) passed for {len(results)} predictor(s)", err=True)

@@ -1,0 +1,56 @@
+"""`samllm replay LOG OUT.mcap --predictor ...`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+@click.command("replay")
+@click.argument("log", type=click.Path(path_type=Path))
+@click.argument("out", type=click.Path(path_type=Path, dir_okay=False))
+@click.option("--predictor", "predictor_name", type=click.Choice(["llm", "cv", "ca", "mlp"]), default="llm",
+              show_default=True, help="Who predicts: the fine-tuned LLM or a baseline.")  # fmt: skip
+@click.option("--adapter", type=click.Path(path_type=Path, file_okay=False), default=None,
+              help="LLM adapter folder (default: the shipped adapter); MLP: model folder.")  # fmt: skip
+@click.option("--mode", type=click.Choice(["events", "stream"]), default="events", show_default=True,
+              help="events: the dataset's lane-change and keep-lane samples; stream: every visible vehicle "
+                   "every --every seconds, from the past only.")  # fmt: skip
+@click.option("--every", type=float, default=0.4, show_default=True, help="Stream mode: seconds between predictions.")
+@click.option("--batch-size", type=int, default=16, show_default=True, help="Samples per predictor call.")
+@click.option("--limit", type=int, default=None, help="Predict only the first N samples (in time).")
+@click.option("--device", default=None, help="LLM: torch device (default: cuda when present, else cpu).")
+@click.option("--dtype", default=None, help="LLM: torch dtype (default: bfloat16 where supported).")
+def replay_cmd(log: Path, out: Path, predictor_name: str, adapter: Path | None, mode: str, every: float,
+               batch_size: int, limit: int | None, device: str | None, dtype: str | None) -> None:  # fmt: skip
+    """Replay a recording through a predictor into OUT.mcap: every input channel plus the predictions
+    (/samllm/prediction), their drawing (/samllm/prediction/scene), the chain of thought
+    (/samllm/reasoning) and running errors (/samllm/metrics). Open it in Foxglove."""
+    from samllm.evaluate import evaluate
+    from samllm.predictors import get_predictor
+    from samllm.replay import replay
+
+    opts = {}
+    if adapter is not None:
+        opts["adapter"] = adapter
+    if predictor_name == "llm":
+        opts.update({k: v for k, v in (("device", device), ("dtype", dtype)) if v is not None})
+    predictor = get_predictor(predictor_name, **opts)
+    with click.progressbar(length=1, label=f"replay ({predictor_name})", file=click.get_text_stream("stderr"),
+                           show_pos=True, show_eta=True) as bar:  # fmt: skip
+        def progress(n: int, total: int) -> None:
+            bar.length = max(total, 1)  # known once the queries are built
+            bar.update(n)
+
+        result = replay(log, out, predictor, mode=mode, every=every, batch_size=batch_size, limit=limit,
+                        progress=progress)  # fmt: skip
+    r = evaluate(result.evalset())
+    rate = result.predictions / result.predict_s if result.predict_s > 0 else float("inf")
+    click.echo(f"{result.predictions} predictions at {result.stamps} stamps -> {out} "
+               f"({rate:.1f} predictions/s, total {result.total_s:.1f} s)")  # fmt: skip
+    if r["samples"]:
+        acc = r["overall_accuracy"]
+        lat = r["lc_lat_rmse_last"]
+        click.echo(f"evaluated {r['samples']}: intention accuracy {acc:.4f}, lane-change lateral RMSE at 4 s "
+                   + ("n/a" if lat is None else f"{lat:.3f} m") + f", parse failures {r['parse_failures']}")  # fmt: skip

@@ -1,0 +1,138 @@
+"""Load predictions for evaluation: from replay MCAP files, or from prediction Parquets joined with the
+dataset's ground truth (`--against DATASET`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from samllm.errors import SourceError
+from samllm.evaluate.metrics import EvalSet
+from samllm.trajectory import EVAL_TIMES, truth_at
+
+
+def _sizes(texts: list[str | None]) -> tuple[np.ndarray, np.ndarray]:
+    from samllm.prompts.sizes import output_size
+
+    chars = np.full(len(texts), np.nan)
+    nums = np.full(len(texts), np.nan)
+    for i, t in enumerate(texts):
+        if t:
+            s = output_size(t)
+            chars[i], nums[i] = s["characters"], s["numbers"]
+    return chars, nums
+
+
+def from_replay(path: Path) -> EvalSet:
+    """The evaluated predictions of a replay MCAP (those whose future the recording holds).
+
+    Raises:
+        SourceError: not a replay file (no /samllm/prediction channel), or a damaged file.
+    """
+    from samllm.store.mcap_reader import open_reader
+
+    path = Path(path)
+    if not path.is_file():
+        raise SourceError("file not found", path)
+    rows, meta = [], {}
+    try:
+        with open(path, "rb") as fh:
+            reader = open_reader(fh)
+            meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            for _s, _c, msg in reader.iter_messages(topics=["/samllm/prediction"]):
+                rows.extend(p for p in json.loads(msg.data)["predictions"] if p.get("eval"))
+    except Exception as exc:
+        raise SourceError(f"cannot read replay MCAP ({type(exc).__name__}: {exc})", path) from None
+    if "samllm.replay" not in meta:
+        raise SourceError("not a samllm replay file (no 'samllm.replay' metadata record)", path)
+    rep = meta["samllm.replay"]
+
+    def arr(key: str) -> np.ndarray:
+        return np.array([[np.nan if v is None else v for v in r["eval"][key]] for r in rows], dtype=float).reshape(
+            len(rows), len(EVAL_TIMES))
+
+    pred_xy = np.stack([arr("pred_x"), arr("pred_y")], axis=-1)
+    true_xy = np.stack([arr("true_x"), arr("true_y")], axis=-1)
+    chars, nums = _sizes([r.get("raw_text") for r in rows])
+    sam = np.array([[r["sam_params"][k] for k in ("W", "D", "v0", "dvx")] if r.get("sam_params") else [np.nan] * 4
+                    for r in rows], dtype=float).reshape(-1, 4)  # fmt: skip
+    return EvalSet(
+        name=rep.get("predictor", path.stem),
+        true_intention=np.array([r["true_intention"] for r in rows], dtype=np.int64),
+        pred_intention=np.array([-1 if r["intention"] is None else r["intention"] for r in rows], dtype=np.int64),
+        pred_xy=pred_xy, true_xy=true_xy,
+        latency_s=np.array([r["latency_ms"] / 1000 for r in rows], dtype=float),
+        tokens=np.array([r["tokens"] for r in rows], dtype=float),
+        parse_ok=np.array([r["parse_ok"] for r in rows], dtype=bool),
+        sam_params=sam, output_chars=chars, output_numbers=nums,
+        sample_ids=[r["sample_id"] for r in rows],
+        meta={k: rep[k] for k in ("predictor", "model", "adapter_sha256", "format", "mode") if k in rep},
+    )  # fmt: skip
+
+
+def load_samples(against: Path) -> pa.Table:
+    """The samples table of a dataset folder (samples.parquet) or file."""
+    against = Path(against)
+    path = against / "samples.parquet" if against.is_dir() else against
+    if not path.is_file():
+        raise SourceError("no samples.parquet (give the dataset folder written by `samllm dataset`)", against)
+    return pq.read_table(path, columns=["sample_id", "intention", "gt_t", "gt_x", "gt_y"])
+
+
+def from_predictions(path: Path, samples: pa.Table) -> EvalSet:
+    """A prediction Parquet (`samllm predict`) joined on sample_id with the dataset's ground truth.
+
+    Raises:
+        SourceError: unreadable file, or prediction sample ids missing from the dataset.
+    """
+    path = Path(path)
+    try:
+        t = pq.read_table(path)
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise SourceError(f"cannot read predictions: {exc}", path) from None
+    for col in ("sample_id", "intention", "traj_t", "traj_x", "traj_y", "latency_s", "tokens", "parse_ok"):
+        if col not in t.column_names:
+            raise SourceError(f"not a predictions table: missing column {col!r}", path)
+    ids = t.column("sample_id").to_pylist()
+    pos = {s: i for i, s in enumerate(samples.column("sample_id").to_pylist())}
+    missing = [s for s in ids if s not in pos]
+    if missing:
+        raise SourceError(f"{len(missing)} prediction(s) not in the dataset given with --against, e.g. {missing[0]!r}", path)
+    truth = samples.take(pa.array([pos[s] for s in ids]))
+    true_xy = truth_at(truth, np.asarray(EVAL_TIMES))
+    pred_xy = np.full_like(true_xy, np.nan)
+    for i, (tt, xx, yy) in enumerate(zip(t.column("traj_t").to_pylist(), t.column("traj_x").to_pylist(),
+                                         t.column("traj_y").to_pylist(), strict=True)):  # fmt: skip
+        if tt:
+            pred_xy[i, :, 0] = np.interp(EVAL_TIMES, tt, xx, left=np.nan, right=np.nan)
+            pred_xy[i, :, 1] = np.interp(EVAL_TIMES, tt, yy, left=np.nan, right=np.nan)
+    texts = t.column("raw_text").to_pylist() if "raw_text" in t.column_names else [None] * t.num_rows
+    chars, nums = _sizes(texts)
+    sam = None
+    if "sam_W" in t.column_names:
+        sam = np.stack([t.column(f"sam_{k}").to_numpy(zero_copy_only=False).astype(float) for k in ("W", "D", "v0", "dvx")], axis=1)
+    name = t.column("predictor")[0].as_py() if "predictor" in t.column_names and t.num_rows else path.stem
+    return EvalSet(
+        name=name,
+        true_intention=truth.column("intention").fill_null(-1).to_numpy().astype(np.int64),
+        pred_intention=t.column("intention").fill_null(-1).to_numpy().astype(np.int64),
+        pred_xy=pred_xy, true_xy=true_xy,
+        latency_s=t.column("latency_s").to_numpy().astype(float),
+        tokens=t.column("tokens").to_numpy().astype(float),
+        parse_ok=t.column("parse_ok").to_numpy(zero_copy_only=False).astype(bool),
+        sam_params=sam, output_chars=chars, output_numbers=nums, sample_ids=ids,
+    )  # fmt: skip
+
+
+def load_any(path: Path, against: Path | None = None) -> EvalSet:
+    """A replay MCAP, or a prediction Parquet (then `against` names the dataset)."""
+    path = Path(path)
+    if path.suffix == ".mcap":
+        return from_replay(path)
+    if against is None:
+        raise SourceError("a prediction Parquet needs --against DATASET (the folder written by samllm dataset)", path)
+    return from_predictions(path, load_samples(against))

@@ -1,0 +1,88 @@
+"""What to predict: the dataset's event samples, or every visible vehicle every N seconds (stream).
+
+Predictor inputs never carry the future: `strip_future` removes every ground-truth column, and stream
+queries are built with `make_samples(..., with_future=False)`, which reads no row after the query time.
+The ground truth is built separately (where the recording holds the future) and only joined to the
+predictions afterwards, for the error figures.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from samllm.recording import Recording
+from samllm.samples.build import build_recording_samples
+from samllm.samples.config import SampleConfig
+from samllm.samples.make import make_samples
+from samllm.samples.tracks import TrackIndex
+
+#: Columns that describe the future (ground truth, labels, fits, answers): never shown to a predictor.
+FUTURE_PREFIXES = ("gt_", "ans4_", "ans20_", "sam_", "answer_")
+FUTURE_COLUMNS = {"intention", "split", "drop_reason"}
+
+
+def strip_future(table: pa.Table) -> pa.Table:
+    """The predictor's view of samples: every column that depends on the future removed."""
+    keep = [c for c in table.column_names if c not in FUTURE_COLUMNS and not c.startswith(FUTURE_PREFIXES)]
+    return table.select(keep)
+
+
+def event_queries(rec: Recording, cfg: SampleConfig | None = None) -> tuple[pa.Table, pa.Table, dict]:
+    """The dataset's samples of `rec` (lane-change insertion points and keep-lane samples).
+
+    Returns:
+        (inputs, truth, stats): inputs without future columns; truth with sample_id, intention and the
+        full-rate ground truth (gt_t, gt_x, gt_y); the sampling stats.
+    """
+    table, stats = build_recording_samples(rec, cfg)
+    truth = table.select(["sample_id", "intention", "gt_t", "gt_x", "gt_y"])
+    return strip_future(table), truth, stats
+
+
+def stream_times(rec: Recording, every: float, cfg: SampleConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(agent_id, t) for every agent at every multiple of `every` seconds at which it is visible with its
+    full history; t on the recording clock (s)."""
+    ag = rec.agents
+    fps = rec.frame_rate
+    f0 = float(rec.meta["first_frame"])
+    t_first = (ag.column("first_frame").to_numpy() - f0) / fps + cfg.history_s
+    t_last = (ag.column("last_frame").to_numpy() - f0) / fps
+    eps = 1e-9
+    k0 = np.ceil(t_first / every - eps).astype(np.int64)
+    k1 = np.floor(t_last / every + eps).astype(np.int64)
+    n = np.clip(k1 - k0 + 1, 0, None)
+    ids = np.repeat(ag.column("agent_id").to_numpy(), n)
+    starts = np.repeat(k0, n)
+    offset = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+    t = np.round((starts + offset) * every, 9)
+    order = np.lexsort((ids, t))
+    return ids[order], t[order]
+
+
+def stream_queries(rec: Recording, every: float = 0.4, cfg: SampleConfig | None = None) -> tuple[pa.Table, pa.Table, dict]:
+    """Online queries: each visible vehicle every `every` s, built from the past only.
+
+    Returns:
+        (inputs, truth, stats): inputs are usable queries (no future read); truth holds the ground truth
+        and the intention for the queries whose future lies inside the recording (others: nulls).
+    """
+    cfg = cfg or SampleConfig()
+    ids, t = stream_times(rec, every, cfg)
+    index = TrackIndex(rec)
+    inputs = make_samples(rec, ids, t, with_future=False, config=cfg, kind="query", index=index)
+    reasons = inputs.column("drop_reason")
+    dropped = pc.value_counts(reasons.drop_null()).to_pylist()
+    ok = pc.is_null(reasons)
+    inputs = inputs.filter(ok)
+    future = make_samples(rec, inputs.column("agent_id").to_numpy(), inputs.column("t_ins").to_numpy(),
+                          with_future=True, config=cfg, kind="query", index=index)  # fmt: skip
+    truth = future.select(["sample_id", "intention", "gt_t", "gt_x", "gt_y"])
+    stats = {
+        "queries": int(len(ids)),
+        "usable": int(inputs.num_rows),
+        "with_ground_truth": int(pc.sum(pc.is_valid(future.column("gt_x"))).as_py() or 0),
+        "dropped": {d["values"]: int(d["counts"]) for d in dropped},
+    }
+    return strip_future(inputs), truth, stats
