@@ -154,3 +154,37 @@ def test_labels_ignore_exactly_the_prompt():
     ids, mask, labels = collate([e, Example("y", [5, 6, 7], 1)], pad_id=0)
     assert labels.tolist() == [[IGNORE, IGNORE, 7, 8], [IGNORE, 6, 7, IGNORE]]
     assert mask.tolist() == [[1, 1, 1, 1], [1, 1, 1, 0]]
+
+
+def test_shared_system_prefix_gives_the_same_loss_and_gradients():
+    """Running the common system prompt once per batch is an exact optimisation, not an approximation."""
+    import torch
+    from llm_fixtures import sample_rows
+    from peft import LoraConfig, get_peft_model
+
+    from samllm.finetune.data import collate, encode_all
+    from samllm.finetune.train import _answer_loss, shared_prefix
+    from samllm.prompts import build_messages
+
+    base = load_base(ModelConfig(TINY_MODEL, dtype="float32"))
+    rows = [{"sample_id": r["sample_id"], "messages": build_messages(r, "sam")} for r in sample_rows(3)]
+    examples, _ = encode_all(base.tokenizer, rows, 4096)
+    prefix = shared_prefix(base.tokenizer, rows, examples)
+    assert prefix is not None and 100 < len(prefix) < min(e.n_prompt for e in examples)
+    torch.manual_seed(0)
+    model = get_peft_model(base.model, LoraConfig(r=4, lora_alpha=8, lora_dropout=0.0, init_lora_weights=False,
+                                                  target_modules=["q_proj", "k_proj", "v_proj", "o_proj"]))
+    ids, mask, labels = collate(examples, base.tokenizer.pad_token_id)
+    results = []
+    for pre in (None, torch.tensor([prefix])):
+        model.zero_grad()
+        loss, n = _answer_loss(model, ids, mask, labels, pre)
+        loss.backward()
+        grads = torch.cat([p.grad.flatten() for p in model.parameters() if p.requires_grad])
+        results.append((float(loss.detach()), n, grads))
+    (l0, n0, g0), (l1, n1, g1) = results
+    assert n0 == n1 and l1 == pytest.approx(l0, rel=1e-5)
+    assert float((g0 - g1).abs().max()) <= 1e-5 * float(g0.abs().max()) * 10
+    other = rows[:1] + [{"sample_id": "z", "messages": [{"role": "system", "content": "other"}, *rows[1]["messages"][1:]]}]
+    ex2, _ = encode_all(base.tokenizer, other, 4096)
+    assert shared_prefix(base.tokenizer, other, ex2) is None

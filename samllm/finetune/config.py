@@ -19,6 +19,8 @@ class FinetuneConfig:
     Lengths are in tokens; `lr` is the peak learning rate after `warmup_steps` (or `warmup_ratio` of
     all optimizer steps when warmup_steps is None); `batch_size` is per micro-batch, the optimizer steps
     every `grad_accum` micro-batches. `max_steps` caps the number of optimizer steps (None: full epochs).
+    `shared_prefix` runs the system prompt, identical in every sample, once per micro-batch (same loss and
+    gradients, less compute; off with gradient checkpointing).
     """
 
     model: str = DEFAULT_MODEL
@@ -42,6 +44,7 @@ class FinetuneConfig:
     max_train_samples: int | None = None
     max_grad_norm: float = 1.0
     gradient_checkpointing: bool = False
+    shared_prefix: bool = True
     seed: int = 0
     threads: int | None = None
     log_every: int = 1

@@ -78,23 +78,52 @@ def lr_at(step: int, total: int, cfg: FinetuneConfig) -> float:
     return cfg.lr * 0.5 * (1.0 + math.cos(math.pi * frac))
 
 
-def _answer_loss(model, ids, mask, labels):
-    """(sum of token NLL over answer tokens, number of answer tokens); the LM head runs on answer
-    positions only, which saves its cost on the (masked) prompt."""
+def _answer_loss(model, ids, mask, labels, prefix=None):
+    """(sum of token NLL over answer tokens, number of answer tokens).
+
+    The LM head runs on answer positions only (saves its cost on the masked prompt). With `prefix` (a
+    (1, P) tensor that starts every row, e.g. the shared system prompt), the prefix goes through the
+    model once and its keys/values are repeated over the batch: the same loss and gradients as running
+    every full row (the gradient through the repeated prefix sums over the rows), at a fraction of the
+    cost when the system prompt is a large share of each sequence.
+    """
     import torch
     import torch.nn.functional as F
 
     inner = model.get_base_model() if hasattr(model, "get_base_model") else model
-    hidden = inner.get_decoder()(input_ids=ids, attention_mask=mask).last_hidden_state
-    target = labels[:, 1:]
+    decoder = inner.get_decoder()
+    if prefix is None:
+        hidden = decoder(input_ids=ids, attention_mask=mask).last_hidden_state
+        target = labels[:, 1:]
+    else:
+        n_prefix, width = prefix.shape[1], ids.shape[1]
+        cache = decoder(input_ids=prefix, use_cache=True).past_key_values
+        cache.batch_repeat_interleave(ids.shape[0])
+        pos = torch.arange(n_prefix, width, device=ids.device).unsqueeze(0).expand(ids.shape[0], -1)
+        hidden = decoder(input_ids=ids[:, n_prefix:], attention_mask=mask, cache=cache, position_ids=pos,
+                         use_cache=False).last_hidden_state
+        target = labels[:, n_prefix + 1 :]
     keep = target != fdata.IGNORE
     h = hidden[:, :-1][keep]
     logits = inner.get_output_embeddings()(h).float()
     loss = F.cross_entropy(logits, target[keep], reduction="sum")
-    return loss, int(keep.sum().item()) if isinstance(keep, torch.Tensor) else 0
+    return loss, int(keep.sum().item())
 
 
-def evaluate_loss(model, examples: list[fdata.Example], pad_id: int, batch_size: int) -> float | None:
+def shared_prefix(tokenizer, rows: list[dict], examples: list[fdata.Example]) -> list[int] | None:
+    """Token ids of the system turn when every example starts with exactly those ids, else None."""
+    if not rows or rows[0]["messages"][0]["role"] != "system":
+        return None
+    text = tokenizer.apply_chat_template(rows[0]["messages"][:1], tokenize=False)
+    ids = tokenizer(text, add_special_tokens=False).input_ids
+    n = len(ids)
+    if n < 8 or any(e.input_ids[:n] != ids or e.n_prompt <= n for e in examples):
+        return None
+    return ids
+
+
+def evaluate_loss(model, examples: list[fdata.Example], pad_id: int, batch_size: int,
+                  prefix: list[int] | None = None) -> float | None:
     """Mean answer-token NLL (nats) over `examples`."""
     import torch
 
@@ -107,7 +136,8 @@ def evaluate_loss(model, examples: list[fdata.Example], pad_id: int, batch_size:
     with torch.no_grad():
         for i in range(0, len(examples), batch_size):
             ids, mask, labels = fdata.collate(examples[i : i + batch_size], pad_id)
-            loss, n = _answer_loss(model, ids.to(device), mask.to(device), labels.to(device))
+            pre = None if prefix is None else torch.tensor([prefix], device=device)
+            loss, n = _answer_loss(model, ids.to(device), mask.to(device), labels.to(device), pre)
             total += float(loss)
             count += n
     model.train(was_training)
@@ -250,6 +280,9 @@ def finetune(
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
 
+    prefix = shared_prefix(tok, train_rows, train) if cfg.shared_prefix and not cfg.gradient_checkpointing else None
+    val_prefix = prefix if prefix is not None and shared_prefix(tok, train_rows, val) == prefix else None
+    prefix_t = None if prefix is None else torch.tensor([prefix], device=base.device)
     lengths = np.array([len(e.input_ids) for e in train])
     per_epoch = math.ceil(len(train) / cfg.batch_size)
     n_micro = int(math.ceil(cfg.epochs * per_epoch))
@@ -304,7 +337,8 @@ def finetune(
             shutil.rmtree(old, ignore_errors=True)
 
     def run_eval(step: int) -> dict:
-        res = {"event": "eval", "step": step, "val_loss": evaluate_loss(model, val, pad_id, cfg.batch_size)}
+        res = {"event": "eval", "step": step,
+               "val_loss": evaluate_loss(model, val, pad_id, cfg.batch_size, val_prefix)}
         if cfg.eval_generate and val_rows:
             res.update(evaluate_parse(model, tok, val_rows[: cfg.eval_generate], cfg.format, max_new,
                                       cfg.batch_size))
@@ -314,7 +348,8 @@ def finetune(
 
     if ckpt is None:
         log({"event": "start", "config": cfg.to_dict(), "train_samples": len(train), "dropped_too_long": dropped,
-             "val_samples": len(val), "total_steps": total, "base_model_hash": base.model_hash, **_versions()})
+             "val_samples": len(val), "total_steps": total,
+             "shared_prefix_tokens": len(prefix) if prefix else 0, "base_model_hash": base.model_hash, **_versions()})
     else:
         log({"event": "resume", "step": start_step, "checkpoint": str(ckpt)})
     device = base.device
@@ -333,7 +368,7 @@ def finetune(
             loss_sum = 0.0
             for b in batches:
                 ids, mask, labels = fdata.collate([train[i] for i in b], pad_id)
-                loss, _ = _answer_loss(model, ids.to(device), mask.to(device), labels.to(device))
+                loss, _ = _answer_loss(model, ids.to(device), mask.to(device), labels.to(device), prefix_t)
                 (loss / n_tok).backward()
                 loss_sum += float(loss.detach())
             gnorm = torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
