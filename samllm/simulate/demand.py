@@ -14,10 +14,10 @@ import numpy as np
 from samllm.simulate.config import SimConfig
 from samllm.simulate.network import EDGE_EAST, EDGE_WEST
 
-# Departure lane shares, SUMO lane index 0 (rightmost) first; measured inside the window of a 15-minute
-# run that started vehicles on uniformly random lanes.
-CAR_LANE_SHARES = {2: [0.5, 0.5], 3: [0.3, 0.4, 0.3]}
-TRUCK_LANE_SHARES = {2: [0.9, 0.1], 3: [0.85, 0.15, 0.0]}
+# Departure lane shares, SUMO lane index 0 (rightmost) first: the shares traffic settles to 2-3 km
+# downstream (measured at the default flow and truck share), so the window sees no net drift.
+CAR_LANE_SHARES = {2: [0.4, 0.6], 3: [0.12, 0.52, 0.36]}
+TRUCK_LANE_SHARES = {2: [0.95, 0.05], 3: [0.97, 0.03, 0.0]}
 
 
 @dataclass(frozen=True)
