@@ -261,24 +261,51 @@ def _sample_recordings() -> list:
         return []
 
 
-@pytest.mark.skipif(not _sample_recordings(), reason="the embedded sample/ recording (highD format with neighbour columns) is not there yet")
-def test_neighbour_slots_agree_with_highd_columns_on_the_sample():
-    files = _sample_recordings()[0]
-    rec = highd.read_recording(files)
+_PAIRS = {"ahead": "preceding_id", "behind": "following_id", "left_front": "left_preceding_id",
+          "left": "left_alongside_id", "left_rear": "left_following_id", "right_front": "right_preceding_id",
+          "right": "right_alongside_id", "right_rear": "right_following_id"}  # fmt: skip
+
+
+def _agreement(rec: Recording, source: dict[str, np.ndarray], n: int = 3000) -> dict[str, float]:
+    """Share of rows (with a neighbour on either side) where our slot id equals the source's column."""
     rng = np.random.default_rng(0)
     tr = rec.tracks
-    pick = rng.choice(tr.num_rows, size=min(3000, tr.num_rows), replace=False)
-    sub = tr.take(pa.array(pick)).filter(pc.is_valid(pc.field("lane_id")))
-    out = make_samples(rec, sub["agent_id"].to_numpy(), sub["t"].to_numpy(), False)
-    pairs = {"ahead": "preceding_id", "behind": "following_id", "left_front": "left_preceding_id",
-             "left": "left_alongside_id", "left_rear": "left_following_id", "right_front": "right_preceding_id",
-             "right": "right_alongside_id", "right_rear": "right_following_id"}  # fmt: skip
-    for slot, col in pairs.items():
-        if col not in sub.column_names:
-            pytest.skip(f"sample has no {col} column")
-        src = sub[col].fill_null(0).to_numpy()
-        ours = out[f"nb_{slot}_id"].fill_null(0).to_numpy()
-        dx = np.abs(out[f"nb_{slot}_dx"].fill_null(0).to_numpy())
-        comparable = dx <= 200  # highD has no 200 m limit
-        agree = np.mean((src == ours)[comparable & ((src > 0) | (ours > 0))]) if (src > 0).any() else 1.0
-        assert agree > 0.95, f"{slot}: {agree:.3f} agreement with {col}"
+    pick = rng.choice(tr.num_rows, size=min(n, tr.num_rows), replace=False)
+    sub = tr.take(pa.array(pick))
+    # highD has no 200 m limit: compare with an unlimited range.
+    out = make_samples(rec, sub["agent_id"].to_numpy(), sub["t"].to_numpy(), False, SampleConfig(neighbour_range_m=1e6))
+    ok = pc.is_null(out["drop_reason"]).to_numpy(zero_copy_only=False)
+    res = {}
+    for slot, col in _PAIRS.items():
+        src = np.nan_to_num(np.asarray(source[col], dtype=float)[pick]).astype(np.int64)[ok]
+        ours = out[f"nb_{slot}_id"].fill_null(0).to_numpy()[ok]
+        both = (src > 0) | (ours > 0)
+        res[slot] = (float(np.mean(src[both] == ours[both])), int(both.sum()))
+    return res
+
+
+def test_neighbour_slots_agree_with_highd_style_columns_computed_independently(synth):
+    from samllm.simulate.neighbours import neighbours
+
+    rec, _ = synth
+    tr = rec.tracks
+    direction = rec.agents["driving_direction"].to_numpy()[np.searchsorted(rec.agents["agent_id"].to_numpy(), tr["agent_id"].to_numpy())]
+    cols = neighbours(tr["frame"].to_numpy(), tr["agent_id"].to_numpy(), tr["src_lane_id"].to_numpy(), direction,
+                      tr["x"].to_numpy(), tr["length"].to_numpy(), tr["vx"].to_numpy())  # fmt: skip
+    names = {"precedingId": "preceding_id", "followingId": "following_id", "leftPrecedingId": "left_preceding_id",
+             "leftAlongsideId": "left_alongside_id", "leftFollowingId": "left_following_id",
+             "rightPrecedingId": "right_preceding_id", "rightAlongsideId": "right_alongside_id",
+             "rightFollowingId": "right_following_id"}  # fmt: skip
+    agree = _agreement(rec, {names[k]: v for k, v in cols.items() if k in names})
+    for slot, (share, n) in agree.items():
+        assert n > 0 and share > 0.99, f"{slot}: {share:.3f} of {n}"
+
+
+@pytest.mark.skipif(not _sample_recordings(), reason="the embedded sample/ recording (highD format with neighbour columns) is not there yet")
+def test_neighbour_slots_agree_with_highd_columns_on_the_sample():
+    rec = highd.read_recording(_sample_recordings()[0])
+    if "preceding_id" not in rec.tracks.column_names:
+        pytest.skip("the sample has no neighbour columns")
+    source = {c: rec.tracks[c].fill_null(0).to_numpy() for c in _PAIRS.values()}
+    for slot, (share, n) in _agreement(rec, source).items():
+        assert share > 0.95, f"{slot}: {share:.3f} agreement with {_PAIRS[slot]} over {n} rows"
