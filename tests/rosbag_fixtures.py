@@ -158,7 +158,7 @@ def write_bag(
         embed: False writes no definitions for the object topic (ROS 2 only), so samllm's are used.
         extra: (topic, msgtype, msgdef text) of further connections with one garbage message each.
         empty_topics: (topic, msgtype key of TOPICS or "odometry") connections without messages.
-        stamp_swap: swap the header stamps of object messages k and k + 1 (non-monotonic stamps).
+        stamp_swap: log object messages k and k + 1 in swapped order (header stamps go back in log order).
 
     Returns:
         The bag path (a file for ROS 1, a folder for ROS 2).
@@ -235,8 +235,9 @@ def write_bag(
     order = np.argsort(frames, kind="stable")
     bounds = np.flatnonzero(np.r_[True, np.diff(frames[order]) != 0, True])
     stamps = [STAMP0_NS + int(round(t_of[order[bounds[i]]] * 1e9)) for i in range(len(bounds) - 1)]
+    logs = [s + LOG_DELAY_NS for s in stamps]
     if stamp_swap is not None:
-        stamps[stamp_swap], stamps[stamp_swap + 1] = stamps[stamp_swap + 1], stamps[stamp_swap]
+        logs[stamp_swap], logs[stamp_swap + 1] = logs[stamp_swap + 1], logs[stamp_swap]
     for i in range(len(bounds) - 1):
         idx = order[bounds[i]:bounds[i + 1]]
         stamp = stamps[i]
@@ -274,8 +275,8 @@ def write_bag(
                     shape=m.T(f"{pkg}/msg/Shape")(type=0, footprint=m.T("geometry_msgs/msg/Polygon")(points=[]),
                                                   dimensions=m.vec(cols["length"][r], cols["width"][r], 1.5))))  # fmt: skip
         msg = m.T(ty)(header=m.header(stamp, obj_frame), objects=objs)
-        w.write(name, STAMP0_NS + int(round(t_of[order[bounds[i]]] * 1e9)) + LOG_DELAY_NS, msg, ty)
-    for name, ty, _ in extra:
+        w.write(name, logs[i], msg, ty)
+    for name, _ty, _ in extra:
         w.write_raw(name, STAMP0_NS, b"\x00\x01\x00\x00garbage!")
     w.close()
     return path

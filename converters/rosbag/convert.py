@@ -16,7 +16,13 @@ import pyarrow as pa
 from samllm import schema
 from samllm.converters.rosbag import messages as M
 from samllm.converters.rosbag.resample import resample, track_derivative
-from samllm.converters.rosbag.road import Carriageway, Road, infer_carriageway_markings, read_road, road_heading
+from samllm.converters.rosbag.road import (
+    Carriageway,
+    Road,
+    infer_carriageway_markings,
+    read_road,
+    road_heading,
+)
 from samllm.converters.rosbag.source import BagSource, Topic
 from samllm.converters.rosbag.transforms import DEFAULT_FIXED_FRAMES, FrameGraph, qmul, rotate, yaw
 from samllm.converters.rosbag.typedefs import DefinitionError, candidates

@@ -170,8 +170,10 @@ class BagSource:
                     yield channel.topic, message.log_time, message.data
                 return
             conns = [c for name in topics for c in self.topics[name].handles]
+            wanted = set(topics)
             for conn, stamp, raw in self._reader.messages(connections=conns):
-                yield conn.topic, stamp, raw
+                if conn.topic in wanted:
+                    yield conn.topic, stamp, raw
         except SourceError:
             raise
         except Exception as exc:

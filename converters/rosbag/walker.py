@@ -334,7 +334,7 @@ class Walker:
                 raise WalkerError(f"message {k}: shorter than its type {self.msgtype} ({exc})") from None
             # rmw implementations may pad a CDR payload to a multiple of 4 bytes; nothing else may be left.
             slack = end - stop
-            if slack != 0 and not (self.cdr and slack < 4 and (end - start) % 4 == 0):
+            if slack != 0 and not (self.cdr and 0 < slack < 4 and (end - start) % 4 == 0):
                 raise WalkerError(
                     f"message {k}: {end - start} bytes, but its type {self.msgtype} accounts for "
                     f"{stop - start} (the definition does not match the data)"
