@@ -4,6 +4,7 @@ strict parser and output-size figures. Grammar: schemas/answer_grammar.md."""
 from samllm.prompts.cot import notable_features, potential_behavior, thought_lines
 from samllm.prompts.parse import ParsedAnswer, answer_times, parse_answer, trajectory_at
 from samllm.prompts.render import (
+    FORMAT_VERSIONS,
     FORMATS,
     INTENTION_LABELS,
     N_POINTS,
@@ -16,7 +17,7 @@ from samllm.prompts.render import (
 from samllm.prompts.sizes import count_tokens, output_size, size_report
 
 __all__ = [
-    "FORMATS", "INTENTION_LABELS", "N_POINTS", "ParsedAnswer", "answer_text", "answer_times", "build_messages",
+    "FORMATS", "FORMAT_VERSIONS", "INTENTION_LABELS", "N_POINTS", "ParsedAnswer", "answer_text", "answer_times", "build_messages",
     "build_prompt_messages", "count_tokens", "notable_features", "output_size", "parse_answer",
     "potential_behavior", "size_report", "system_text", "thought_lines", "trajectory_at", "user_text",
 ]  # fmt: skip

@@ -15,6 +15,8 @@ from samllm.prompts.cot import KMH, thought_lines
 from samllm.samples.slots import SLOT_LABELS, SLOTS, slot_column
 
 FORMATS: tuple[str, ...] = ("sam", "lc4", "lc20")
+#: Bumped whenever a format's prompt or answer text changes (adapters record the version they learned).
+FORMAT_VERSIONS: dict[str, int] = {"sam": 1, "lc4": 1, "lc20": 1}
 INTENTION_LABELS: dict[int, str] = {0: "Keep lane", 1: "Left lane change", 2: "Right lane change"}
 DECIMALS = 2
 #: Number of answer points per format when the answer is a point list.
