@@ -429,3 +429,36 @@ def test_copy_of_bag_folder_keeps_working(tmp_path, rec):
     assert looks_like_rosbag(copy)
     (out,) = _read(copy)
     assert out.recording_id == "renamed.data"
+
+
+def _rotated(rec, angle: float):
+    """`rec` with the whole scene turned by `angle` (rad) about the map origin."""
+    import pyarrow as pa
+
+    t = rec.tracks.to_pandas()
+    c, s = np.cos(angle), np.sin(angle)
+    for a, b in (("x", "y"), ("vx", "vy"), ("ax", "ay")):
+        t[a], t[b] = c * t[a] - s * t[b], s * t[a] + c * t[b]
+    t["heading"] = t["heading"] + angle
+    return type(rec)(rec.meta, pa.Table.from_pandas(t, preserve_index=False), rec.agents, rec.lanes)
+
+
+def test_road_direction_inferred_and_from_lanes_file(tmp_path, rec):
+    path = write_bag(_rotated(rec, np.deg2rad(30.0)), tmp_path / "b.bag", "ros1", "derived", "map")
+    (out,) = _read(path)
+    road = json.loads(out.extra_metadata["rosbag.road_frame"])
+    assert abs(road["heading_rad"] - np.deg2rad(30.0)) < 1e-3
+    j = _joined(rec, out, "derived")  # back in the road frame: the original coordinates
+    assert np.abs(j.x - j.x_b).max() < 0.3 and np.abs(j.y - j.y_b).max() < 0.3
+    assert (j.lane_id == j.lane_id_b).mean() >= 0.99
+    lanes = tmp_path / "road.yaml"
+    lanes.write_text(
+        "road: {heading_deg: 30.0, origin: [0.0, 0.0]}\ncarriageways:\n"
+        f"  - {{id: 1, travel_direction: -1, markings: {[-v for v in UPPER]}}}\n"
+        f"  - {{id: 2, travel_direction: 1, markings: {[-v for v in LOWER]}}}\n",
+        encoding="utf-8",
+    )
+    (exact,) = _read(path, lanes=lanes)
+    j = _joined(rec, exact, "derived")
+    assert np.abs(j.x - j.x_b).max() < 1e-9 and np.abs(j.vy - j.vy_b).max() < 1e-9
+    assert (j.lane_id.fillna(0) == j.lane_id_b.fillna(0)).all()
