@@ -22,9 +22,21 @@ import click
 @click.option("--time-source", type=click.Choice(["header", "log"]), default="header", show_default=True,
               help="ROS bags: take time from message header stamps or from the bag's log time.")  # fmt: skip
 @click.option("--rate", type=float, default=25.0, show_default=True, help="ROS bags: resampling rate (Hz).")
+@click.option("--max-gap", type=float, default=0.5, show_default=True,
+              help="ROS bags: a track with no state for longer than this (s) is split into two agents.")  # fmt: skip
+@click.option("--fixed-frame", multiple=True, help="ROS bags: frame id(s) taken as fixed (default map, world, "
+              "odom, earth, utm); objects in other frames are moved with the ego odometry or /tf.")  # fmt: skip
+@click.option("--tf-tolerance", type=float, default=0.2, show_default=True,
+              help="ROS bags: how far (s) a stamp may lie outside the transforms and still be moved.")  # fmt: skip
+@click.option("--recording-id", default=None, help="ROS bags: id of the (first) recording (default: bag name).")
 def convert(input_path: Path, outdir: Path, to: str, recordings: str | None, no_scene: bool,
-            topic: tuple[str, ...], lanes_file: Path | None, time_source: str, rate: float) -> None:  # fmt: skip
+            topic: tuple[str, ...], lanes_file: Path | None, time_source: str, rate: float, max_gap: float,
+            fixed_frame: tuple[str, ...], tf_tolerance: float, recording_id: str | None) -> None:  # fmt: skip
     """Convert a highD recording or dataset folder, or a ROS 1/ROS 2 bag, into the unified schema.
+
+    \b
+    ROS bags: topics are found by type (derived_object_msgs/ObjectArray, autoware(_auto)_perception_msgs/
+    TrackedObjects, nav_msgs/Odometry); topics that cannot be decoded are skipped with a warning.
 
     INPUT is recognised by content: a highD folder, a recording prefix (data/01) or file (01_tracks.csv), a
     ROS 1 .bag, a ROS 2 bag folder or .mcap. Each recording is written as OUTDIR/<recording_id>/ (tracks,
@@ -39,11 +51,20 @@ def convert(input_path: Path, outdir: Path, to: str, recordings: str | None, no_
     kind = detect(input_path)
     options = {}
     if kind == "rosbag":
-        options = {"topic": list(topic) or None, "lanes": lanes_file, "time_source": time_source, "rate": rate}
+        options = {"topic": list(topic) or None, "lanes": lanes_file, "time_source": time_source, "rate": rate,
+                   "max_gap": max_gap, "tf_tolerance": tf_tolerance, "recording_id": recording_id}  # fmt: skip
+        if fixed_frame:
+            options["fixed_frames"] = tuple(fixed_frame)
     total = count_recordings(input_path, wanted, **options) if kind != "rosbag" else None
     bar = click.progressbar(length=total, label="converting", file=click.get_text_stream("stderr"),
                             show_pos=True) if total and total > 1 else None  # fmt: skip
     done = 0
+    import warnings
+
+    def show_warning(message, category, filename, lineno, file=None, line=None):  # noqa: ARG001
+        click.echo(f"warning: {message}", err=True)
+
+    warnings.showwarning = show_warning
     try:
         for rec in iter_recordings(input_path, wanted, **options):
             outputs = []

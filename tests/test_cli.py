@@ -100,3 +100,21 @@ def test_schema_page_is_generated_from_the_json():
 def test_help(args):
     res = samllm(*args)
     assert res.returncode == 0 and "Usage:" in res.stdout
+
+
+def test_convert_a_ros_bag_by_content(tmp_path):
+    pytest.importorskip("rosbags")
+    from tests.rosbag_fixtures import known_recording, write_bag
+
+    rec = known_recording(tmp_path / "known", num_vehicles=6, num_frames=200)
+    bag = write_bag(rec, tmp_path / "drive.bag", storage="ros1", msgtype="derived")
+    res = samllm("convert", bag, tmp_path / "out")
+    assert res.returncode == 0, res.stderr
+    produced = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert len(produced) == 2 and any(p.endswith(".mcap") for p in produced)
+    info = json.loads(samllm("info", tmp_path / "out" / produced[0], "--json").stdout)
+    assert info["agents"] == rec.agents.num_rows and info["source"] == "rosbag1"
+    garbage = tmp_path / "not_a_bag.bag"
+    garbage.write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 50)
+    res = samllm("convert", garbage, tmp_path / "out2")
+    assert res.returncode == 2 and "not_a_bag.bag" in res.stderr

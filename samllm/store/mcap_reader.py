@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -21,8 +22,53 @@ def open_reader(fh):
     return make_reader(fh, validate_crcs=True)
 
 
-def read_mcap(path: Path) -> Recording:
+_AGENTS_KEY = b'"agents":['
+
+
+def _split_track_frame(data: bytes) -> tuple[dict, bytes, int]:
+    """(frame-level fields, the agent objects as NDJSON lines, number of agents) of one /tracks message.
+
+    Agent objects are flat (numbers and nulls only), so `},{` only ever separates two of them; the frame
+    header is decoded with json. Decoding the agents all at once in Arrow is ~10x faster than json.loads.
+    """
+    i = data.find(_AGENTS_KEY)
+    if i < 0 or not data.endswith(b"]}"):
+        msg = json.loads(data)  # not in our writer's layout: decode it the slow, general way
+        body = b"\n".join(json.dumps(a, separators=(",", ":")).encode() for a in msg["agents"])
+        return msg, body, len(msg["agents"])
+    head = json.loads(data[:i] + b'"agents":[]}')
+    body = data[i + len(_AGENTS_KEY) : -2]
+    if not body:
+        return head, b"", 0
+    return head, body.replace(b"},{", b"}\n{"), body.count(b"},{") + 1
+
+
+def _agent_rows(bodies: list[bytes], agent_schema: pa.Schema, path: Path) -> pa.Table:
+    import io
+
+    import pyarrow.json as pj
+
+    blob = b"\n".join(b for b in bodies if b)
+    if not blob:
+        return agent_schema.empty_table()
+    try:
+        return pj.read_json(
+            io.BytesIO(blob),
+            read_options=pj.ReadOptions(block_size=max(1 << 20, min(len(blob) + 1, 64 << 20))),
+            parse_options=pj.ParseOptions(explicit_schema=agent_schema, unexpected_field_behavior="error"),
+        )
+    except pa.ArrowInvalid as exc:
+        raise SourceError(f"/tracks: agent states do not match the declared columns: {exc}", path) from None
+
+
+def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
     """Load a recording written by `save_mcap`.
+
+    Args:
+        path: the MCAP file.
+        copy_to: optional `copy_to(schema, channel, message)` called for EVERY message of the file, and
+            `copy_to(None, None, metadata_record)` for each metadata record, in the same single pass (replay
+            copies the input channels this way without reading the file twice).
 
     Raises:
         SourceError: not an MCAP file, a CRC mismatch, missing samllm channels/metadata, schema mismatch.
@@ -33,7 +79,11 @@ def read_mcap(path: Path) -> Recording:
     try:
         with open(path, "rb") as fh:
             reader = open_reader(fh)
-            meta_records = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            meta_records = {}
+            for m in reader.iter_metadata():
+                meta_records[m.name] = dict(m.metadata)
+                if copy_to is not None:
+                    copy_to(None, None, m)
             if "samllm.recording" not in meta_records:
                 raise SourceError("not a samllm recording: no 'samllm.recording' metadata record", path)
             sch = meta_records.get("samllm.schema", {})
@@ -44,23 +94,25 @@ def read_mcap(path: Path) -> Recording:
                 )
             columns = json.loads(sch["tracks_columns"])
             agent_cols = [c for c in columns if c not in FRAME_LEVEL]
-            rows: list[dict] = []
+            bodies: list[bytes] = []
             frames: list[int] = []
             counts: list[int] = []
             ts: list[float] = []
             agents_rows = lanes_rows = None
-            for _schema, channel, message in reader.iter_messages(topics=["/tracks", "/agents", "/lanes"]):
-                msg = json.loads(message.data)
+            topics = None if copy_to is not None else ["/tracks", "/agents", "/lanes"]
+            for msg_schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
+                if copy_to is not None:
+                    copy_to(msg_schema, channel, message)
                 if channel.topic == "/tracks":
-                    got = msg["agents"]
-                    rows.extend(got)
-                    frames.append(msg["frame"])
-                    ts.append(msg["t"])
-                    counts.append(len(got))
+                    head, body, n = _split_track_frame(message.data)
+                    bodies.append(body)
+                    frames.append(head["frame"])
+                    ts.append(head["t"])
+                    counts.append(n)
                 elif channel.topic == "/agents":
-                    agents_rows = msg["agents"]
-                else:
-                    lanes_rows = msg["lanes"]
+                    agents_rows = json.loads(message.data)["agents"]
+                elif channel.topic == "/lanes":
+                    lanes_rows = json.loads(message.data)["lanes"]
     except SourceError:
         raise
     except Exception as exc:  # the mcap library raises several unrelated types for damaged files
@@ -68,13 +120,22 @@ def read_mcap(path: Path) -> Recording:
     if agents_rows is None or lanes_rows is None:
         raise SourceError("missing /agents or /lanes channel", path)
     meta = {k: json.loads(v) for k, v in meta_records["samllm.recording"].items()}
+    if len(frames) > 1 and not (np.diff(frames) > 0).all():
+        # Messages were read in file order; a writer may have stored frames out of order.
+        order = np.argsort(frames, kind="stable")
+        bodies, frames = [bodies[i] for i in order], [frames[i] for i in order]
+        counts, ts = [counts[i] for i in order], [ts[i] for i in order]
     n = np.asarray(counts, dtype=np.int64)
-    data = {c: [r.get(c) for r in rows] for c in agent_cols}
-    data["recording_id"] = [meta["recording_id"]] * len(rows)
-    data["frame"] = np.repeat(np.asarray(frames, dtype=np.int32), n)
-    data["t"] = np.repeat(np.asarray(ts, dtype=np.float64), n)
     arrow = schema.arrow_schema("tracks", columns)
-    tracks = pa.Table.from_pydict({c: data[c] for c in arrow.names}, schema=arrow)
+    agent_schema = pa.schema([arrow.field(c) for c in agent_cols])
+    rows = _agent_rows(bodies, agent_schema, path)
+    if rows.num_rows != int(n.sum()):
+        raise SourceError(f"/tracks holds {rows.num_rows} agent states but the frames announce {int(n.sum())}", path)
+    data = {c: rows.column(c) for c in agent_cols}
+    data["recording_id"] = pa.repeat(pa.scalar(meta["recording_id"], pa.string()), rows.num_rows)
+    data["frame"] = pa.array(np.repeat(np.asarray(frames, dtype=np.int32), n))
+    data["t"] = pa.array(np.repeat(np.asarray(ts, dtype=np.float64), n))
+    tracks = pa.Table.from_arrays([data[c] for c in arrow.names], schema=arrow)
     agents = pa.Table.from_pylist(agents_rows, schema=schema.arrow_schema("agents"))
     lanes = pa.Table.from_pylist(lanes_rows, schema=schema.arrow_schema("lanes"))
     extra = {k[len("") :]: v["value"] for k, v in meta_records.items() if k not in ("samllm.recording", "samllm.schema") and "value" in v}
