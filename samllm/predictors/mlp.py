@@ -22,8 +22,11 @@ from samllm.predictors import targets as T
 from samllm.predictors.base import Prediction, Predictor, traj_times
 from samllm.predictors.features import current_state, history_xy
 
-_EXCLUDE_PREFIXES = ("gt_", "sam_", "fit_", "answer", "prompt", "split", "sample_id", "recording_id", "agent_id",
-                     "intention", "t_ins", "t_ref", "frame", "source", "text", "lane_id", "nb_")
+# Identifiers, labels, ground truth, map position (origin_*: where on the road, not how it drives) and the
+# neighbour columns (added separately in slot order) are not features.
+_EXCLUDE_PREFIXES = ("gt_", "sam_", "fit_", "ans", "prompt", "thought", "split", "sample_id", "recording_id",
+                     "agent_id", "intention", "kind", "t_ins", "t_ref", "frame", "source", "text", "lane_id", "nb_",
+                     "origin_", "carriageway", "yaw")
 _CATEGORICAL = {"class": ("car", "truck"), "lane_position": ("leftmost", "middle", "rightmost", "only")}
 _SLOT_FIELDS = ("vx", "dx", "dy", "gap")
 
@@ -36,12 +39,11 @@ def _slot_columns() -> list[str]:
 
 def select_features(rows: list[dict]) -> list[str]:
     """Numeric scalar columns present in the rows, in a stable order (sorted), plus neighbour slots."""
-    names = set()
-    for k, v in rows[0].items():
-        if k.startswith(_EXCLUDE_PREFIXES) or isinstance(v, bool):
-            continue
-        if isinstance(v, int | float | np.integer | np.floating) or v is None:
-            names.add(k)
+    def numeric(v) -> bool:
+        return v is None or (isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool))
+
+    names = {k for k in rows[0] if not k.startswith(_EXCLUDE_PREFIXES) and all(numeric(r.get(k)) for r in rows)
+             and any(r.get(k) is not None for r in rows)}
     try:
         slots = [c for c in _slot_columns() if c in rows[0]]
     except ImportError:
