@@ -188,3 +188,18 @@ def test_shared_system_prefix_gives_the_same_loss_and_gradients():
     other = rows[:1] + [{"sample_id": "z", "messages": [{"role": "system", "content": "other"}, *rows[1]["messages"][1:]]}]
     ex2, _ = encode_all(base.tokenizer, other, 4096)
     assert shared_prefix(base.tokenizer, other, ex2) is None
+
+
+def test_finetune_cli_trains_and_reports_errors(dataset, tmp_path):
+    from samllm.cli.main import main
+
+    out = tmp_path / "cli"
+    with pytest.raises(SystemExit) as exc:
+        main(["finetune", str(dataset), str(out), "--model", TINY_MODEL, "--dtype", "float32", "--rank", "4",
+              "--max-steps", "2", "--eval-generate", "0", "--no-progress"])
+    assert exc.value.code == 0
+    meta = read_meta(out)
+    assert meta["training"]["steps"] == 2 and meta["config"]["rank"] == 4 and meta["config"]["max_steps"] == 2
+    with pytest.raises(SystemExit) as exc:
+        main(["finetune", str(dataset), str(tmp_path / "x"), "--format", "lc4", "--model", TINY_MODEL])
+    assert exc.value.code == 2  # no lc4 texts in this dataset: a clear error, not a traceback
