@@ -14,46 +14,70 @@ import pyarrow as pa
 EVAL_TIMES = (1.0, 2.0, 3.0, 4.0)
 
 
+def lerp_at(src_t: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Linear interpolation of `values` (n, k, ...) sampled at the common times `src_t` (k,) at `times`;
+    NaN outside [src_t[0], src_t[-1]]. One index computation for all rows."""
+    src_t = np.asarray(src_t, dtype=float)
+    times = np.asarray(times, dtype=float)
+    hi = np.clip(np.searchsorted(src_t, times - 1e-9), 1, len(src_t) - 1)
+    lo = hi - 1
+    span = src_t[hi] - src_t[lo]
+    w = np.where(span > 0, (times - src_t[lo]) / np.where(span > 0, span, 1), 0.0)
+    w = w.reshape((1, -1) + (1,) * (values.ndim - 2))
+    out = values[:, lo] * (1 - w) + values[:, hi] * w
+    outside = (times < src_t[0] - 1e-9) | (times > src_t[-1] + 1e-9)
+    out[:, outside] = np.nan
+    return out
+
+
 def stack_at(preds: list, times: np.ndarray) -> np.ndarray:
-    """(n, len(times), 2) positions of `Prediction`s (traj_t, traj_xy) at `times` (target frame), NaN where a predictor gave none."""
+    """(n, len(times), 2) positions of `Prediction`s (traj_t, traj_xy) at `times` (target frame, m); NaN
+    where a predictor gave none. Vectorised when all predictions share their time grid (the usual case)."""
+    times = np.asarray(times, dtype=float)
     out = np.full((len(preds), len(times), 2), np.nan)
-    for i, p in enumerate(preds):
+    if not preds:
+        return out
+    ref = np.asarray(preds[0].traj_t, dtype=float)
+    same = np.array([p.traj_xy is not None and len(p.traj_t) == len(ref) and
+                     (p.traj_t is preds[0].traj_t or np.array_equal(p.traj_t, ref)) for p in preds])  # fmt: skip
+    if same.any() and len(ref) > 1:
+        full = np.stack([np.asarray(preds[i].traj_xy, dtype=float) for i in np.flatnonzero(same)])
+        out[same] = lerp_at(ref, full, times)
+    for i in np.flatnonzero(~same):
+        p = preds[i]
         if p.traj_xy is None or len(p.traj_t) == 0:
             continue
         xy = np.asarray(p.traj_xy, dtype=float)
         tt = np.asarray(p.traj_t, dtype=float)
-        if len(tt) == len(times) and np.allclose(tt, times):
-            out[i] = xy
-        else:
-            out[i, :, 0] = np.interp(times, tt, xy[:, 0], left=np.nan, right=np.nan)
-            out[i, :, 1] = np.interp(times, tt, xy[:, 1], left=np.nan, right=np.nan)
+        out[i, :, 0] = np.interp(times, tt, xy[:, 0], left=np.nan, right=np.nan)
+        out[i, :, 1] = np.interp(times, tt, xy[:, 1], left=np.nan, right=np.nan)
     return out
 
 
 def truth_at(truth: pa.Table, times: np.ndarray) -> np.ndarray:
-    """(n, len(times), 2) true positions at `times` from a table with the full-rate ground truth columns gt_t, gt_x, gt_y (0 at t = 0)."""
+    """(n, len(times), 2) true positions at `times` from a table with the full-rate ground truth columns
+    gt_t, gt_x, gt_y (lists; null where the future is unknown). The target is at the origin at t = 0."""
     n = truth.num_rows
     out = np.full((n, len(times), 2), np.nan)
     gx = truth.column("gt_x")
     valid = gx.is_valid().to_numpy(zero_copy_only=False)
     if not valid.any():
         return out
-    k = len(truth.column("gt_t").drop_null()[0])
     sel = np.flatnonzero(valid)
     take = pa.array(sel)
-    gt_t = np.asarray(truth.column("gt_t").take(take).combine_chunks().flatten()).reshape(-1, k)
+    flat_t = np.asarray(truth.column("gt_t").take(take).combine_chunks().flatten())
+    k = len(flat_t) // len(sel)
+    gt_t = flat_t.reshape(-1, k)
     gt_x = np.asarray(gx.take(take).combine_chunks().flatten()).reshape(-1, k)
     gt_y = np.asarray(truth.column("gt_y").take(take).combine_chunks().flatten()).reshape(-1, k)
-    # The ground truth starts after t = 0, where the target sits at the origin by definition.
-    tt = np.c_[np.zeros(len(sel)), gt_t]
-    xx, yy = np.c_[np.zeros(len(sel)), gt_x], np.c_[np.zeros(len(sel)), gt_y]
-    for j, tau in enumerate(times):
-        idx = np.clip(np.argmax(tt >= tau - 1e-9, axis=1), 1, k)
-        w = (tau - tt[np.arange(len(sel)), idx - 1]) / (tt[np.arange(len(sel)), idx] - tt[np.arange(len(sel)), idx - 1])
-        w = np.clip(w, 0, 1)
-        r = np.arange(len(sel))
-        out[sel, j, 0] = xx[r, idx - 1] + w * (xx[r, idx] - xx[r, idx - 1])
-        out[sel, j, 1] = yy[r, idx - 1] + w * (yy[r, idx] - yy[r, idx - 1])
+    xy = np.stack([np.c_[np.zeros(len(sel)), gt_x], np.c_[np.zeros(len(sel)), gt_y]], axis=-1)
+    if np.array_equal(gt_t, np.broadcast_to(gt_t[0], gt_t.shape)):
+        out[sel] = lerp_at(np.r_[0.0, gt_t[0]], xy, times)
+        return out
+    for j, i in enumerate(sel):  # rows on different time grids (not produced by samllm itself)
+        tt = np.r_[0.0, gt_t[j]]
+        out[i, :, 0] = np.interp(times, tt, xy[j, :, 0], left=np.nan, right=np.nan)
+        out[i, :, 1] = np.interp(times, tt, xy[j, :, 1], left=np.nan, right=np.nan)
     return out
 
 

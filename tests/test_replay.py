@@ -206,3 +206,21 @@ def test_replay_and_evaluate_cli_with_gates(synthetic_prefix, tmp_path):
     assert gate.returncode == 1 and "GATE FAILED: cv: lat4" in gate.stderr
     bad = run_cli("evaluate", tmp_path / "cv.mcap", "--fail-under", "speed=3")
     assert bad.returncode == 2 and "bad gate" in bad.stderr
+
+
+def test_stream_truth_matches_make_samples(synthetic_recording):
+    """The replay's light ground truth equals make_samples(with_future=True) on the same queries."""
+    from samllm.samples.make import make_samples
+
+    inputs, truth, _ = stream_queries(synthetic_recording, every=1.2)
+    full = make_samples(synthetic_recording, inputs.column("agent_id").to_numpy(), inputs.column("t_ins").to_numpy(),
+                        with_future=True)  # fmt: skip
+    assert truth.column("sample_id").equals(full.column("sample_id"))
+    assert truth.column("intention").equals(full.column("intention").cast(pa.int8()))
+    valid = full.column("gt_x").is_valid().to_numpy(zero_copy_only=False)
+    assert valid.sum() > 100
+    assert (truth.column("gt_x").is_valid().to_numpy(zero_copy_only=False) == valid).all()
+    for col in ("gt_x", "gt_y", "gt_t"):
+        a = np.asarray(truth.column(col).filter(pa.array(valid)).combine_chunks().flatten())
+        b = np.asarray(full.column(col).filter(pa.array(valid)).combine_chunks().flatten())
+        assert np.allclose(a, b, atol=1e-9)

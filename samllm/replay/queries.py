@@ -15,8 +15,9 @@ import pyarrow.compute as pc
 from samllm.recording import Recording
 from samllm.samples.build import build_recording_samples
 from samllm.samples.config import SampleConfig
+from samllm.samples.events import detect_lane_changes, first_change_after
 from samllm.samples.make import make_samples
-from samllm.samples.tracks import TrackIndex
+from samllm.samples.tracks import TrackIndex, to_target_frame
 
 #: Columns that describe the future (ground truth, labels, fits, answers): never shown to a predictor.
 FUTURE_PREFIXES = ("gt_", "ans4_", "ans20_", "sam_", "answer_")
@@ -61,6 +62,35 @@ def stream_times(rec: Recording, every: float, cfg: SampleConfig) -> tuple[np.nd
     return ids[order], t[order]
 
 
+def future_truth(index: TrackIndex, inputs: pa.Table, cfg: SampleConfig) -> pa.Table:
+    """Ground truth of queries (sample_id, intention, gt_t, gt_x, gt_y), in each query's own target frame.
+
+    The same definitions as `make_samples(with_future=True)` (full-rate positions over gap + (0, T_p], the
+    intention of the first lane change in that window) without rebuilding the scene: only the future
+    positions are read. Queries whose future leaves the track get nulls.
+    """
+    agent = inputs.column("agent_id").to_numpy()
+    t = inputs.column("t_ins").to_numpy()
+    apos, _known = index.agent_pos(agent)
+    gt_t = cfg.gt_times(index.fps)
+    fut, ok = index.interpolate(apos[:, None], t[:, None] + gt_t[None, :], ("x", "y"))
+    ox, oy = inputs.column("origin_x").to_numpy()[:, None], inputs.column("origin_y").to_numpy()[:, None]
+    fx, fy = to_target_frame(fut["x"], fut["y"], ox, oy, inputs.column("yaw").to_numpy()[:, None])
+    valid = ok.all(axis=1)
+    labels = first_change_after(detect_lane_changes(index), agent, t, t + cfg.gap_s + cfg.horizon_s).astype(np.int64)
+    n, k = len(agent), len(gt_t)
+
+    def lists(values: np.ndarray) -> pa.Array:
+        offsets = pa.array(np.arange(n + 1, dtype=np.int32) * k)
+        return pa.ListArray.from_arrays(offsets, pa.array(values.reshape(-1)), mask=pa.array(~valid))
+
+    return pa.table({
+        "sample_id": inputs.column("sample_id"),
+        "intention": pa.array(labels, pa.int8(), mask=~valid),
+        "gt_t": lists(np.broadcast_to(gt_t, (n, k)).copy()), "gt_x": lists(fx), "gt_y": lists(fy),
+    })  # fmt: skip
+
+
 def stream_queries(rec: Recording, every: float = 0.4, cfg: SampleConfig | None = None) -> tuple[pa.Table, pa.Table, dict]:
     """Online queries: each visible vehicle every `every` s, built from the past only.
 
@@ -76,13 +106,11 @@ def stream_queries(rec: Recording, every: float = 0.4, cfg: SampleConfig | None 
     dropped = pc.value_counts(reasons.drop_null()).to_pylist()
     ok = pc.is_null(reasons)
     inputs = inputs.filter(ok)
-    future = make_samples(rec, inputs.column("agent_id").to_numpy(), inputs.column("t_ins").to_numpy(),
-                          with_future=True, config=cfg, kind="query", index=index)  # fmt: skip
-    truth = future.select(["sample_id", "intention", "gt_t", "gt_x", "gt_y"])
+    truth = future_truth(index, inputs, cfg)
     stats = {
         "queries": int(len(ids)),
         "usable": int(inputs.num_rows),
-        "with_ground_truth": int(pc.sum(pc.is_valid(future.column("gt_x"))).as_py() or 0),
+        "with_ground_truth": int(pc.sum(pc.is_valid(truth.column("gt_x"))).as_py() or 0),
         "dropped": {d["values"]: int(d["counts"]) for d in dropped},
     }
     return strip_future(inputs), truth, stats
