@@ -97,7 +97,8 @@ def _answer_loss(model, ids, mask, labels, prefix=None):
         target = labels[:, 1:]
     else:
         n_prefix, width = prefix.shape[1], ids.shape[1]
-        cache = decoder(input_ids=prefix, use_cache=True).past_key_values
+        out = decoder(input_ids=prefix, use_cache=True)
+        cache = out["cache"] if "cache" in out else out.past_key_values  # renamed in transformers 5.x
         cache.batch_repeat_interleave(ids.shape[0])
         pos = torch.arange(n_prefix, width, device=ids.device).unsqueeze(0).expand(ids.shape[0], -1)
         hidden = decoder(input_ids=ids[:, n_prefix:], attention_mask=mask, cache=cache, position_ids=pos,
