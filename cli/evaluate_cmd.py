@@ -22,17 +22,16 @@ def evaluate_cmd(predictions: tuple[Path, ...], against: Path | None, outdir: Pa
                  no_plots: bool) -> None:  # fmt: skip
     """Evaluate replay MCAPs and/or prediction Parquets the way the paper does: Table 1 (accuracy and RMSE
     per class, time per sample), Table 2 (RMSE at 1-4 s), confusion matrices, output sizes; several
-    predictors side by side."""
+    predictors side by side. Files of the same predictor (e.g. one replay per recording) are pooled."""
     from samllm.evaluate import check_gates, evaluate, markdown_report, parse_gates
     from samllm.evaluate.load import load_any
     from samllm.store.atomic import atomic_file
 
     gates = parse_gates(fail_under)
-    sets = [load_any(p, against) for p in predictions]
-    names = [s.name for s in sets]
-    for s, p in zip(sets, predictions, strict=True):
-        if names.count(s.name) > 1:
-            s.name = f"{s.name} ({p.stem})"
+    from samllm.evaluate.metrics import pool
+
+    # Files of the same predictor (one replay per recording, say) are pooled into one column.
+    sets = pool([load_any(p, against) for p in predictions])
     results = [evaluate(s) for s in sets]
     md = markdown_report(results)
     click.echo(md)

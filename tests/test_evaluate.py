@@ -72,3 +72,14 @@ def test_plots_are_written(tmp_path):
     paths = write_plots([s], [evaluate(s)], tmp_path)
     assert {p.name for p in paths} == {"sam_params.png", "error_vs_horizon.png", "trajectories.png"}
     assert all(p.stat().st_size > 5000 and p.read_bytes()[:4] == b"\x89PNG" for p in paths)
+
+
+def test_pool_merges_files_of_the_same_predictor():
+    from samllm.evaluate.metrics import pool
+
+    a, b, c = make_set("llm"), make_set("llm"), make_set("cv")
+    merged = pool([a, c, b])
+    assert [m.name for m in merged] == ["llm", "cv"]
+    assert len(merged[0].true_intention) == 8 and merged[0].pred_xy.shape == (8, 4, 2)
+    r = evaluate(merged[0])
+    assert r["classes"]["keep"]["n"] == 4 and r["overall_accuracy"] == pytest.approx(0.5)

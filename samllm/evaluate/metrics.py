@@ -113,3 +113,32 @@ def evaluate(es: EvalSet) -> dict[str, Any]:
     out["lc_lat_rmse_last"] = _rmse(err[lc][:, -1, 1]) if lc.any() else None
     out["keep_lat_rmse_last"] = out["classes"]["keep"]["lat_rmse_at"][-1]
     return out
+
+
+def pool(sets: list[EvalSet]) -> list[EvalSet]:
+    """Merge EvalSets of the same predictor (e.g. one replay file per recording) into one, keeping the order
+    in which predictor names first appear."""
+    groups: dict[str, list[EvalSet]] = {}
+    for s in sets:
+        groups.setdefault(s.name, []).append(s)
+    out = []
+    for name, group in groups.items():
+        if len(group) == 1:
+            out.append(group[0])
+            continue
+
+        def cat(attr: str, group: list[EvalSet] = group):
+            vals = [getattr(g, attr) for g in group]
+            if any(v is None for v in vals):
+                return None
+            return np.concatenate([np.asarray(v) for v in vals])
+
+        ids = None if any(g.sample_ids is None for g in group) else [i for g in group for i in g.sample_ids]
+        out.append(EvalSet(
+            name=name, true_intention=cat("true_intention"), pred_intention=cat("pred_intention"),
+            pred_xy=cat("pred_xy"), true_xy=cat("true_xy"), latency_s=cat("latency_s"), tokens=cat("tokens"),
+            parse_ok=cat("parse_ok"), sam_params=cat("sam_params"), times=group[0].times,
+            output_chars=cat("output_chars"), output_numbers=cat("output_numbers"), sample_ids=ids,
+            meta=group[0].meta,
+        ))  # fmt: skip
+    return out
