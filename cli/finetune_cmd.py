@@ -12,6 +12,8 @@ import click
 @click.argument("dataset", type=click.Path(exists=True))
 @click.argument("outdir", type=click.Path())
 @click.option("--format", "fmt", type=click.Choice(["sam", "lc4", "lc20"]), default="sam", show_default=True)
+@click.option("--train-splits", default="train", show_default=True,
+              help="Comma-separated dataset splits to train on (val is always the validation split).")
 @click.option("--model", default="smollm2-135m-instruct", show_default=True,
               help="Base model: the embedded default, a Hugging Face id or a local folder.")
 @click.option("--dtype", default="auto", show_default=True, help="auto | float32 | bfloat16 | float16")
@@ -39,7 +41,7 @@ import click
 @click.option("--save-dtype", type=click.Choice(["float16", "bfloat16", "float32"]), default="float16", show_default=True)
 @click.option("--resume", is_flag=True, help="Continue from the newest checkpoint in OUTDIR (its config is used).")
 @click.option("--progress/--no-progress", default=True)
-def finetune(dataset, outdir, fmt, model, dtype, device, rank, alpha, dropout, targets, lr, schedule, warmup_steps,
+def finetune(dataset, outdir, fmt, train_splits, model, dtype, device, rank, alpha, dropout, targets, lr, schedule, warmup_steps,
              epochs, batch_size, grad_accum, max_length, max_steps, max_train_samples, gradient_checkpointing, seed,
              threads, eval_every, eval_samples, eval_generate, checkpoint_every, save_dtype, resume, progress):
     """LoRA-fine-tune a base model on DATASET (a `samllm dataset` folder) and write an adapter to OUTDIR."""
@@ -47,7 +49,8 @@ def finetune(dataset, outdir, fmt, model, dtype, device, rank, alpha, dropout, t
     from samllm.finetune import finetune as run
 
     cfg = FinetuneConfig(
-        model=model, dtype=dtype, device=device, format=fmt, rank=rank, alpha=alpha, dropout=dropout,
+        model=model, dtype=dtype, device=device, format=fmt,
+        train_splits=tuple(s.strip() for s in train_splits.split(",") if s.strip()), rank=rank, alpha=alpha, dropout=dropout,
         targets=tuple(t.strip() for t in targets.split(",") if t.strip()), lr=lr, schedule=schedule,
         warmup_steps=warmup_steps, epochs=epochs, batch_size=batch_size, grad_accum=grad_accum,
         max_length=max_length, max_steps=max_steps, max_train_samples=max_train_samples,

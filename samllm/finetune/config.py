@@ -20,13 +20,15 @@ class FinetuneConfig:
     all optimizer steps when warmup_steps is None); `batch_size` is per micro-batch, the optimizer steps
     every `grad_accum` micro-batches. `max_steps` caps the number of optimizer steps (None: full epochs).
     `shared_prefix` runs the system prompt, identical in every sample, once per micro-batch (same loss and
-    gradients, less compute; off with gradient checkpointing).
+    gradients, less compute; off with gradient checkpointing). `train_splits` names the dataset splits
+    trained on (e.g. train,test when a separate set of recordings is held out for evaluation).
     """
 
     model: str = DEFAULT_MODEL
     dtype: str = "auto"
     device: str = "auto"
     format: str = "sam"
+    train_splits: tuple[str, ...] = ("train",)
     rank: int = 64
     alpha: float = 16.0
     dropout: float = 0.05
@@ -58,6 +60,7 @@ class FinetuneConfig:
 
     def __post_init__(self) -> None:
         self.targets = tuple(self.targets)
+        self.train_splits = tuple(self.train_splits)
         checks = [
             (self.format in FORMATS, f"format {self.format!r} is not one of {', '.join(FORMATS)}"),
             (self.dtype in DTYPES, f"dtype {self.dtype!r} is not one of {', '.join(DTYPES)}"),
@@ -78,6 +81,7 @@ class FinetuneConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["targets"] = list(self.targets)
+        d["train_splits"] = list(self.train_splits)
         return d
 
     @classmethod

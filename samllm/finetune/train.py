@@ -43,26 +43,28 @@ STATE_NAME = "trainer_state.json"
 class DatasetFiles:
     """The JSONL files of one answer format and a stable id of their content."""
 
-    train: Path
+    train: list[Path]
     val: Path | None
     dataset_id: str
     root: Path
 
 
-def find_dataset(path: str | Path, fmt: str) -> DatasetFiles:
-    """Locate train/val JSONL for `fmt` in a `samllm dataset` output folder (DATASET/jsonl/<fmt>/) or a
-    folder that holds train.jsonl (and optionally val.jsonl) directly.
+def find_dataset(path: str | Path, fmt: str, train_splits: tuple[str, ...] = ("train",)) -> DatasetFiles:
+    """Locate the JSONL texts of `fmt` in a `samllm dataset` output folder (DATASET/jsonl/<fmt>/) or a
+    folder that holds <split>.jsonl directly; `train_splits` are trained on, val.jsonl is validated on.
 
     Raises:
-        SamllmError: no train.jsonl where expected.
+        SamllmError: a training split is missing.
     """
     root = Path(path)
     for cand in (root / "jsonl" / fmt, root):
-        if (cand / "train.jsonl").is_file():
+        if all((cand / f"{s}.jsonl").is_file() for s in train_splits):
+            train = [cand / f"{s}.jsonl" for s in train_splits]
             val = cand / "val.jsonl"
-            files = [cand / "train.jsonl"] + ([val] if val.is_file() else [])
-            return DatasetFiles(cand / "train.jsonl", val if val.is_file() else None, fdata.files_sha256(files), root)
-    raise SamllmError(f"{root}: no training texts for format {fmt!r} (expected {root}/jsonl/{fmt}/train.jsonl)")
+            val = val if val.is_file() and "val" not in train_splits else None
+            return DatasetFiles(train, val, fdata.files_sha256(train + ([val] if val else [])), root)
+    want = ", ".join(f"{s}.jsonl" for s in train_splits)
+    raise SamllmError(f"{root}: no training texts for format {fmt!r} (expected {want} in {root}/jsonl/{fmt}/)")
 
 
 def lr_at(step: int, total: int, cfg: FinetuneConfig) -> float:
@@ -254,8 +256,8 @@ def finetune(
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
 
-    files = find_dataset(dataset, cfg.format)
-    train_rows = fdata.read_jsonl(files.train)
+    files = find_dataset(dataset, cfg.format, cfg.train_splits)
+    train_rows = [row for f in files.train for row in fdata.read_jsonl(f)]
     val_rows = fdata.read_jsonl(files.val) if files.val else []
     if cfg.max_train_samples is not None:
         train_rows = train_rows[: cfg.max_train_samples]
@@ -267,7 +269,7 @@ def finetune(
     train, dropped = fdata.encode_all(tok, train_rows, cfg.max_length)
     val, val_dropped = fdata.encode_all(tok, val_rows[: cfg.eval_samples], cfg.max_length)
     if not train:
-        raise SamllmError(f"{files.train}: every sample is longer than max_length={cfg.max_length} tokens")
+        raise SamllmError(f"{files.train[0]}: every sample is longer than max_length={cfg.max_length} tokens")
 
     lora = LoraConfig(r=cfg.rank, lora_alpha=cfg.alpha, lora_dropout=cfg.dropout,
                       target_modules=list(cfg.targets), task_type="CAUSAL_LM", bias="none")
@@ -408,7 +410,7 @@ def finetune(
         "dataset": {
             "id": files.dataset_id,
             "path": str(files.root),
-            "train_file": str(files.train),
+            "train_files": [str(f) for f in files.train],
             "val_file": str(files.val) if files.val else None,
             "train_samples": len(train),
             "dropped_too_long": dropped,
