@@ -17,7 +17,7 @@ import click
 @click.option("--flow", type=float, default=2400.0, show_default=True, help="Vehicles per hour per direction.")
 @click.option("--truck-share", type=float, default=0.2, show_default=True, help="Share of trucks (0-1).")
 @click.option("--window", type=float, default=420.0, show_default=True, help="Visible stretch (m), centred on the road.")
-@click.option("--road-length", type=float, default=4000.0, show_default=True, help="Simulated road length (m).")
+@click.option("--road-length", type=float, default=3000.0, show_default=True, help="Simulated road length (m).")
 @click.option("--warmup", type=float, default=300.0, show_default=True, help="Simulated seconds before frame 1.")
 @click.option("--gzip", "compress", is_flag=True, help="Write XX_*.csv.gz instead of XX_*.csv.")
 @click.option("--keep-workdir", type=click.Path(path_type=Path, file_okay=False), default=None,

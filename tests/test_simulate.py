@@ -29,7 +29,7 @@ SAMPLE = Path(__file__).resolve().parent.parent / "sample"
 def test_geometry_markings_and_lane_ids():
     g3 = geometry(SimConfig())
     assert g3.upper_markings == (8.5, 12.25, 16.0, 19.75) and g3.lower_markings == (22.75, 26.5, 30.25, 34.0)
-    assert g3.x0 == 1790.0  # the 420 m window in the middle of the 4 km road
+    assert g3.x0 == 1290.0  # the 420 m window in the middle of the 3 km road
     d = np.array([1, 1, 1, 1, 2, 2, 2, 2])
     y = np.array([10.0, 12.25, 12.26, 19.0, 24.0, 26.5, 30.0, 33.9])
     assert g3.lane_id(d, y).tolist() == [2, 2, 3, 4, 6, 6, 7, 8]  # on a marking: the lane above

@@ -29,7 +29,7 @@ class SimConfig:
     flow: float = 2400.0
     truck_share: float = 0.2
     window: float = 420.0
-    road_length: float = 4000.0
+    road_length: float = 3000.0
     speed_limit: float = 130.0 * KMH
     warmup: float = 300.0
     frame_rate: float = 25.0

@@ -14,11 +14,6 @@ import numpy as np
 from samllm.simulate.config import SimConfig
 from samllm.simulate.network import EDGE_EAST, EDGE_WEST
 
-# Departure lane shares, SUMO lane index 0 (rightmost) first: the shares traffic settles to 2-3 km
-# downstream (measured at the default flow and truck share), so the window sees no net drift.
-CAR_LANE_SHARES = {2: [0.4, 0.6], 3: [0.12, 0.52, 0.36]}
-TRUCK_LANE_SHARES = {2: [0.95, 0.05], 3: [0.97, 0.03, 0.0]}
-
 
 @dataclass(frozen=True)
 class VehicleType:
@@ -71,11 +66,11 @@ def write_routes(cfg: SimConfig, workdir: Path) -> tuple[Path, dict[str, Vehicle
     """Write `workdir/demand.rou.xml`: types, then vehicles in departure order.
 
     Arrivals per direction are a Poisson process of rate `cfg.flow` per hour over warm-up plus
-    recording; each vehicle draws its type (truck with probability `cfg.truck_share`), a desired speed
-    (cars a speed factor N(1.0, 0.1) on the limit, clipped to 0.7-1.3; trucks 22-25.5 m/s uniformly,
-    otherwise every truck drives exactly at its limit) and a departure lane with the lane shares the
-    traffic settles to inside the window (`CAR_LANE_SHARES`, `TRUCK_LANE_SHARES`), so that left and
-    right changes are not dominated by vehicles leaving their random starting lanes.
+    recording; each vehicle draws its type (truck with probability `cfg.truck_share`) and a desired
+    speed (cars a speed factor N(0.9, 0.1) on the limit, clipped to 0.65-1.2; trucks 22-25.5 m/s
+    uniformly, otherwise every truck drives exactly at its limit), and enters on a random allowed lane.
+    (Entering on the lane shares measured downstream was tried: it did not balance left and right
+    changes in the window and gave fewer of them.)
 
     Returns:
         The routes file and vehicle id -> its type.
@@ -93,15 +88,12 @@ def write_routes(cfg: SimConfig, workdir: Path) -> tuple[Path, dict[str, Vehicle
         is_truck = rng.random(len(departs)) < cfg.truck_share
         car_pick = rng.integers(0, len(cars), len(departs))
         truck_pick = rng.integers(0, len(trucks), len(departs))
-        car_factor = np.clip(rng.normal(1.0, 0.1, len(departs)), 0.7, 1.3)
+        car_factor = np.clip(rng.normal(0.9, 0.1, len(departs)), 0.65, 1.2)
         truck_speed = rng.uniform(22.0, 25.5, len(departs))
-        car_lane = rng.choice(cfg.lanes, len(departs), p=CAR_LANE_SHARES[cfg.lanes])
-        truck_lane = rng.choice(cfg.lanes, len(departs), p=TRUCK_LANE_SHARES[cfg.lanes])
         for i, t in enumerate(departs):
             vtype = trucks[truck_pick[i]] if is_truck[i] else cars[car_pick[i]]
             factor = truck_speed[i] / cfg.speed_limit if is_truck[i] else car_factor[i]
-            lane = int(truck_lane[i] if is_truck[i] else car_lane[i])
-            vehicles.append((round(float(t), 2), edge, i, vtype, round(float(factor), 4), lane))
+            vehicles.append((round(float(t), 2), edge, i, vtype, round(float(factor), 4)))
     vehicles.sort(key=lambda v: (v[0], v[1], v[2]))
     lines = ["<routes>"]
     for t in types:
@@ -116,12 +108,12 @@ def write_routes(cfg: SimConfig, workdir: Path) -> tuple[Path, dict[str, Vehicle
     lines.append(f'  <route id="r{EDGE_EAST}" edges="{EDGE_EAST}"/>')
     lines.append(f'  <route id="r{EDGE_WEST}" edges="{EDGE_WEST}"/>')
     by_id: dict[str, VehicleType] = {}
-    for depart, edge, i, vtype, factor, lane in vehicles:
+    for depart, edge, i, vtype, factor in vehicles:
         vid = f"{edge}{i}"
         by_id[vid] = vtype
         lines.append(
             f'  <vehicle id="{vid}" type="{vtype.id}" route="r{edge}" depart="{depart:.2f}" '
-            f'departLane="{lane}" departSpeed="max" departPosLat="center" speedFactor="{factor}"/>'
+            f'departLane="random" departSpeed="max" departPosLat="center" speedFactor="{factor}"/>'
         )
     lines.append("</routes>")
     path = workdir / "demand.rou.xml"
