@@ -110,6 +110,15 @@ def edit(path, old, new, count=1):
     path.write_text(text.replace(old, new, count))
 
 
+def set_cell(path, line_index, column_index, value):
+    """Replace one cell of a CSV file (line_index 0 is the header)."""
+    lines = path.read_text().splitlines()
+    cells = lines[line_index].split(",")
+    cells[column_index] = value
+    lines[line_index] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+
+
 def expect_error(prefix, *fragments, line=None, column=None, file_suffix=None):
     with pytest.raises(SourceError) as info:
         read(prefix)
@@ -137,43 +146,23 @@ def test_missing_or_renamed_column(tiny):
 
 
 def test_non_numeric_cell(tiny):
-    p = tiny.parent / "07_tracks.csv"
-    lines = p.read_text().splitlines()
-    cells = lines[3].split(",")
-    cells[6] = "fast"  # xVelocity of the third data row = line 4
-    lines[3] = ",".join(cells)
-    p.write_text("\n".join(lines) + "\n")
+    set_cell(tiny.parent / "07_tracks.csv", 3, 6, "fast")
     expect_error(tiny, "'fast' is not a number", line=4, column="xVelocity")
 
 
 def test_non_integer_id(tiny):
-    p = tiny.parent / "07_tracks.csv"
-    lines = p.read_text().splitlines()
-    cells = lines[7].split(",")
-    cells[1] = "2.5"
-    lines[7] = ",".join(cells)
-    p.write_text("\n".join(lines) + "\n")
+    set_cell(tiny.parent / "07_tracks.csv", 7, 1, "2.5")
     expect_error(tiny, "'2.5' is not an integer", line=8, column="id")
 
 
 def test_empty_cell(tiny):
-    p = tiny.parent / "07_tracks.csv"
-    lines = p.read_text().splitlines()
-    cells = lines[2].split(",")
-    cells[3] = ""
-    lines[2] = ",".join(cells)
-    p.write_text("\n".join(lines) + "\n")
+    set_cell(tiny.parent / "07_tracks.csv", 2, 3, "")
     expect_error(tiny, "empty cell", line=3, column="y")
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
 def test_nan_and_inf(tiny, value):
-    p = tiny.parent / "07_tracks.csv"
-    lines = p.read_text().splitlines()
-    cells = lines[5].split(",")
-    cells[2] = value
-    lines[5] = ",".join(cells)
-    p.write_text("\n".join(lines) + "\n")
+    set_cell(tiny.parent / "07_tracks.csv", 5, 2, value)
     expect_error(tiny, "not a finite number", line=6, column="x")
 
 
