@@ -13,7 +13,7 @@ import click
 @click.option("--predictor", "predictor_name", type=click.Choice(["llm", "cv", "ca", "mlp"]), default="llm",
               show_default=True, help="Who predicts: the fine-tuned LLM or a baseline.")  # fmt: skip
 @click.option("--adapter", type=click.Path(path_type=Path, file_okay=False), default=None,
-              help="LLM adapter folder (default: the shipped adapter); MLP: model folder.")  # fmt: skip
+              help="LLM: adapter folder (default: the shipped adapter); mlp: the trained model folder.")  # fmt: skip
 @click.option("--mode", type=click.Choice(["events", "stream"]), default="events", show_default=True,
               help="events: the dataset's lane-change and keep-lane samples; stream: every visible vehicle "
                    "every --every seconds, from the past only.")  # fmt: skip
@@ -31,11 +31,15 @@ def replay_cmd(log: Path, out: Path, predictor_name: str, adapter: Path | None, 
     from samllm.predictors import get_predictor
     from samllm.replay import replay
 
-    opts = {}
-    if adapter is not None:
-        opts["adapter"] = adapter
+    opts: dict = {}
     if predictor_name == "llm":
+        if adapter is not None:
+            opts["adapter"] = adapter
         opts.update({k: v for k, v in (("device", device), ("dtype", dtype)) if v is not None})
+    elif predictor_name == "mlp":
+        if adapter is None:
+            raise click.UsageError("--predictor mlp needs --adapter MODEL_DIR (written by samllm predict/finetune)")
+        opts["model_path"] = adapter
     predictor = get_predictor(predictor_name, **opts)
     with click.progressbar(length=1, label=f"replay ({predictor_name})", file=click.get_text_stream("stderr"),
                            show_pos=True, show_eta=True) as bar:  # fmt: skip
