@@ -195,3 +195,14 @@ def test_simulation_is_deterministic_by_seed(tmp_path):
     rec = read_recording(find_recordings(a.prefix)[0])
     assert rec.agents.num_rows == a.num_vehicles > 20 and a.collisions == 0
     assert check_highd(a.prefix) == []
+
+
+def test_a_vehicle_that_vanishes_and_returns_keeps_its_first_span():
+    cfg = SimConfig(minutes=0.2, warmup=0, seed=1)
+    raw, types = _raw(cfg)
+    keep = ~((raw.vehicle == 0) & (raw.frame >= 100) & (raw.frame < 110))  # E0 gone for 10 frames (a teleport)
+    for name in ("frame", "vehicle", "x", "y", "angle", "speed", "accel"):
+        setattr(raw, name, getattr(raw, name)[keep])
+    tables = build(raw, types, geometry(cfg), cfg)
+    e0 = tables.tracks["id"] == 2
+    assert tables.tracks["frame"][e0][-1] == 99 and tables.tracks_meta["finalFrame"][1] == 99

@@ -41,11 +41,16 @@ def _row_with(rec: Recording, col: str) -> int:
     return int(np.flatnonzero(~np.asarray(rec.tracks.column(col).is_null()))[100])
 
 
-def test_sample_and_synthetic_are_clean(rec, tmp_path):
+def test_sample_is_clean(rec):
     assert check_recording(rec) == []
     assert check_highd(SAMPLE) == []
-    write_synthetic_highd(tmp_path, num_vehicles=30, num_frames=1500, seed=2)
-    assert check_highd(tmp_path) == []
+
+
+def test_synthetic_vehicles_driving_through_each_other_are_caught(tmp_path):
+    # The kinematic generator ignores other vehicles: faster ones pass through slower ones in one lane.
+    write_synthetic_highd(tmp_path, num_vehicles=60, num_frames=1500, seed=2)
+    bad = check_highd(tmp_path)
+    assert bad and all("pair(s) of boxes overlap on one lane" in p for p in bad)
 
 
 def test_neighbour_without_row_in_frame(rec):

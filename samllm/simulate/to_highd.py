@@ -85,6 +85,11 @@ def build(raw: RawStates, types: dict[str, VehicleType], geom: Geometry, cfg: Si
     # Visible rows: the whole box inside [0, window]; vehicles move forward, so this is one span each.
     visible = (xc - length / 2 >= 0) & (xc + length / 2 <= geom.window)
     rows = np.flatnonzero(visible)
+    # Guard against SUMO teleports: keep only each vehicle's first contiguous visible span.
+    brk = np.r_[False, (veh[rows][1:] == veh[rows][:-1]) & (np.diff(frame[rows]) != 1)]
+    new_veh = np.r_[True, veh[rows][1:] != veh[rows][:-1]]
+    span = np.cumsum(brk) - np.maximum.accumulate(np.where(new_veh, np.cumsum(brk), 0))
+    rows = rows[span == 0]
     veh, frame, direction = veh[rows], frame[rows], direction[rows]
     length, width = length[rows], width[rows]
     x_csv = _r(xc[rows] - length / 2)
