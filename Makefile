@@ -40,7 +40,7 @@ demo: venv
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) tests/js/node_modules
 
-# Simulated corpus (not committed): 10 recordings of 15 minutes, seeds 1001-1010, ~20 CPU-minutes.
+# Simulated corpus (not committed): 10 recordings of 15 minutes, seeds 1001-1010, ~17 CPU-minutes.
 .PHONY: data
 data: venv
 	$(PY) -m pip install -q -e '.[sim]'
