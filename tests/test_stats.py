@@ -164,3 +164,20 @@ def test_cli_stats_on_synthetic_highd(tmp_path):
     assert s["complete"]["displacement_m"]["median"] == pytest.approx(3.75, abs=0.02)
     res = CliRunner().invoke(cli, ["stats", str(tmp_path / "nothing")])
     assert res.exit_code != 0
+
+
+def test_same_figures_raw_and_converted(tmp_path):
+    """Raw highD-format files and their converted Parquet folders give identical statistics."""
+    from pathlib import Path
+
+    from samllm.cli.main import cli
+    from samllm.converters.highd import find_recordings, read_recording
+    from samllm.store import save_parquet
+
+    sample = Path(__file__).resolve().parent.parent / "sample"
+    raw = read_recording(find_recordings(sample, {1})[0])
+    save_parquet(raw, tmp_path / "conv" / "01")
+    runner = CliRunner()
+    a = json.loads(runner.invoke(cli, ["stats", str(sample), "--recordings", "1", "--json"]).output)
+    b = json.loads(runner.invoke(cli, ["stats", str(tmp_path / "conv"), "--json"]).output)  # folder of folders
+    assert a == b and a["lane_changes"]["total"] == 52
