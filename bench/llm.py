@@ -54,6 +54,24 @@ def batch1_latency(adapter: Path, dataset: Path, n: int, threads: int | None) ->
     return {"samples": len(rows), "ms_per_sample": 1000 * wall / len(rows), "tokens_per_s": tokens / wall}
 
 
+def subset(dataset: Path, k: int, dest: Path) -> Path:
+    """A dataset folder holding only the first k samples of each intention (all splits)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(dataset / "samples.parquet" if dataset.is_dir() else dataset)
+    intent = table.column("intention").to_pylist()
+    seen = {0: 0, 1: 0, 2: 0}
+    keep = []
+    for i, c in enumerate(intent):
+        if seen[c] < k:
+            seen[c] += 1
+            keep.append(i)
+    dest.mkdir(parents=True, exist_ok=True)
+    pq.write_table(table.take(pa.array(keep)), dest / "samples.parquet")
+    return dest
+
+
 def verdict(ok: bool | None) -> str:
     return "n/a" if ok is None else ("met" if ok else "MISSED")
 
@@ -65,12 +83,16 @@ def main() -> None:
     ap.add_argument("--adapter", type=Path, required=True, help="SAM-LLM adapter")
     ap.add_argument("--lc20-adapter", type=Path, default=None, help="LC-LLM 20-point adapter on the same backbone")
     ap.add_argument("--limit", type=int, default=None, help="first N test samples only")
+    ap.add_argument("--max-per-class", type=int, default=None,
+                    help="at most K samples of each true intention (first in table order), to bound LLM time")
     ap.add_argument("--speed-limit", type=int, default=48, help="samples of the token/time comparison")
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--out", type=Path, default=Path("bench-out/llm"))
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.max_per_class:
+        args.test_dataset = subset(args.test_dataset, args.max_per_class, args.out / "testset")
 
     res: dict = {"machine": "see bench/RESULTS.md", "date": time.strftime("%Y-%m-%d"), "runs": {}}
     for name, pred, opts in (("cv", "cv", {}), ("ca", "ca", {}), ("mlp", "mlp", {"seed": 0})):
