@@ -15,12 +15,19 @@ import click
 def info(path: Path, as_json: bool, check: bool) -> None:
     """Summarise a raw (highD, ROS bag) or converted (Parquet folder, .mcap) recording: agents by class,
     frames, duration, lanes, lane changes, and for MCAP files the channels and their message counts."""
-    from samllm.converters.detect import iter_recordings
+    from samllm.converters.detect import detect, iter_recordings
     from samllm.info import format_summary, mcap_channels, summarize
 
     channels = mcap_channels(path) if path.is_file() and path.suffix == ".mcap" else None
     problems_total = 0
     out = []
+    raw_problems: list[str] | None = None
+    if check and detect(path) == "highD":
+        from samllm.validate import check_highd
+
+        # Raw highD: also compare tracksMeta's numLaneChanges with the laneId changes (the converter
+        # recomputes the count, so only the raw check sees a wrong one).
+        raw_problems = check_highd(path)
     for rec in iter_recordings(path):
         s = summarize(rec)
         if channels is not None:
@@ -28,7 +35,10 @@ def info(path: Path, as_json: bool, check: bool) -> None:
         if check:
             from samllm.validate import check_recording
 
-            s["problems"] = check_recording(rec)
+            if raw_problems is not None:
+                s["problems"] = [p for p in raw_problems if p.startswith(f"{rec.recording_id}: ")]
+            else:
+                s["problems"] = check_recording(rec)
             problems_total += len(s["problems"])
         out.append(s)
         if not as_json:

@@ -118,3 +118,16 @@ def test_convert_a_ros_bag_by_content(tmp_path):
     garbage.write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 50)
     res = samllm("convert", garbage, tmp_path / "out2")
     assert res.returncode == 2 and "not_a_bag.bag" in res.stderr
+
+
+def test_info_check_on_the_sample_and_a_planted_error(tmp_path):
+    res = samllm("info", ROOT / "sample", "--check")
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert res.stdout.count("check       ok") == 2
+    prefix = write_tiny(tmp_path / "raw")
+    meta = prefix.parent / "07_tracksMeta.csv"
+    meta.write_text(meta.read_text().replace("1,4.0,2.0,1,5,5,Car,1,4.8,-30.0,-30.0,-30.0,25.0,1.2,9.5,0",
+                                             "1,4.0,2.0,1,5,5,Car,1,4.8,-30.0,-30.0,-30.0,25.0,1.2,9.5,2"))  # fmt: skip
+    res = samllm("info", prefix, "--check")
+    assert res.returncode == 1
+    assert "numLaneChanges disagrees with laneId changes" in res.stdout and "id 1: 2 vs 0" in res.stdout
