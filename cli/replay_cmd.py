@@ -19,7 +19,7 @@ import click
                    "every --every seconds, from the past only.")  # fmt: skip
 @click.option("--every", type=float, default=0.4, show_default=True, help="Stream mode: seconds between predictions.")
 @click.option("--batch-size", type=int, default=16, show_default=True, help="Samples per predictor call.")
-@click.option("--limit", type=int, default=None, help="Predict only the first N samples (in time).")
+@click.option("--limit", type=int, default=None, help="Predict only N samples, evenly spaced in time (the same ones for every predictor).")
 @click.option("--device", default=None, help="LLM: torch device (default: cuda when present, else cpu).")
 @click.option("--dtype", default=None, help="LLM: torch dtype (default: bfloat16 where supported).")
 def replay_cmd(log: Path, out: Path, predictor_name: str, adapter: Path | None, mode: str, every: float,

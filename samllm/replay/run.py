@@ -108,7 +108,8 @@ def replay(
         mode: "events" (the dataset's samples) or "stream" (each visible vehicle every `every` s, past only).
         batch_size: samples per predictor call.
         cfg: sample windows (SampleConfig defaults).
-        limit: predict at most this many samples (the first ones in time), for quick looks and CI.
+        limit: predict at most this many samples, evenly spaced over the time-sorted queries (a quick look,
+            CI); the same limit picks the same samples for every predictor.
         progress: called as progress(done_since_last_call, total) after each batch.
     """
     from mcap.writer import CompressionType, IndexType, Writer
@@ -126,8 +127,9 @@ def replay(
         rec = _load_into(log, writer)
         inputs, truth, stats = event_queries(rec, cfg) if mode == "events" else stream_queries(rec, every, cfg)
         order = np.lexsort((inputs.column("agent_id").to_numpy(), inputs.column("t_ins").to_numpy()))
-        if limit is not None:
-            order = order[:limit]
+        if limit is not None and limit < len(order):
+            # Evenly spaced over time (events keep their class mix; a stream keeps its time coverage).
+            order = order[np.unique(np.linspace(0, len(order) - 1, max(limit, 1)).round().astype(np.int64))]
         inputs, truth = inputs.take(pa.array(order)), truth.take(pa.array(order))
         rows = inputs.to_pylist()
         t_pred = time.perf_counter()
