@@ -80,6 +80,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--test-dataset", type=Path, required=True, help="dataset of held-out recordings (all rows used)")
     ap.add_argument("--train-dataset", type=Path, required=True, help="dataset whose train split fits the mlp")
+    ap.add_argument("--train-splits", default="train,test", help="splits of --train-dataset the mlp is fitted on "
+                    "(the same the adapter was trained on)")
     ap.add_argument("--adapter", type=Path, required=True, help="SAM-LLM adapter")
     ap.add_argument("--lc20-adapter", type=Path, default=None, help="LC-LLM 20-point adapter on the same backbone")
     ap.add_argument("--limit", type=int, default=None, help="first N test samples only")
@@ -99,7 +101,8 @@ def main() -> None:
         if name == "mlp":
             from samllm.predictors.run import load_samples
 
-            opts["train_samples"] = load_samples(args.train_dataset, "train")
+            opts["train_samples"] = [r for r in load_samples(args.train_dataset, None)
+                                     if r["split"] in args.train_splits.split(",")]
         res["runs"][name] = run(name, pred, args.test_dataset, args.out, args.limit, **opts)
     res["runs"]["sam-llm"] = run("sam-llm", "llm", args.test_dataset, args.out, args.limit, adapter=args.adapter,
                                  batch_size=args.batch_size, threads=args.threads)
