@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 BIN := $(VENV)/bin
 DEMO_OUT ?= demo-out
 
-.PHONY: demo test lint venv js clean
+.PHONY: demo test lint venv js clean ci-eval
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,10 +32,16 @@ lint: venv
 test: venv js
 	$(BIN)/ruff check . && $(BIN)/pytest -q
 
+# The main job on the embedded sample: convert -> dataset -> replay (shipped adapter + baselines) -> evaluate.
+# DEMO_LIMIT=N predicts only N samples per recording (evenly spaced, the same for every predictor).
+DEMO_LIMIT ?=
 demo: venv
 	rm -rf $(DEMO_OUT)
-	$(BIN)/samllm convert sample $(DEMO_OUT)/converted
-	$(BIN)/samllm info $(DEMO_OUT)/converted
+	SAMLLM=$(BIN)/samllm scripts/demo.sh $(DEMO_OUT) $(DEMO_LIMIT)
+
+# CI's batch evaluation: a small slice of the sample through the shipped adapter and the baselines, gated.
+ci-eval: venv
+	SAMLLM=$(BIN)/samllm scripts/ci-eval.sh ci-eval-out
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) tests/js/node_modules
