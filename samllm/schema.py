@@ -17,7 +17,6 @@ import pyarrow.compute as pc
 from samllm.errors import SchemaError
 
 SCHEMA_NAME = "samllm-unified"
-TABLES = ("tracks", "agents", "lanes", "recordings")
 
 _ARROW_TYPES: dict[str, pa.DataType] = {
     "string": pa.string(),
@@ -59,7 +58,7 @@ def fields(table: str, include_optional: bool = True) -> list[dict[str, Any]]:
     try:
         spec = load()["tables"][table]
     except KeyError:
-        raise SchemaError(f"unknown table {table!r}; tables are {', '.join(TABLES)}") from None
+        raise SchemaError(f"unknown table {table!r}; tables are {', '.join(load()['tables'])}") from None
     return [f for f in spec["fields"] if include_optional or not f.get("optional")]
 
 
