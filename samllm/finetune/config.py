@@ -22,6 +22,9 @@ class FinetuneConfig:
     `shared_prefix` runs the system prompt, identical in every sample, once per micro-batch (same loss and
     gradients, less compute; off with gradient checkpointing). `train_splits` names the dataset splits
     trained on (e.g. train,test when a separate set of recordings is held out for evaluation).
+    `lc_oversample` repeats every lane-change sample (intention 1 or 2) that many times per epoch, against
+    the keep-lane majority. `init_adapter` warm-starts the LoRA weights from an adapter folder (a second
+    training stage); the folder's base model and format must match.
     """
 
     model: str = DEFAULT_MODEL
@@ -47,6 +50,8 @@ class FinetuneConfig:
     max_grad_norm: float = 1.0
     gradient_checkpointing: bool = False
     shared_prefix: bool = True
+    lc_oversample: int = 1
+    init_adapter: str | None = None
     seed: int = 0
     threads: int | None = None
     log_every: int = 1
@@ -73,6 +78,7 @@ class FinetuneConfig:
             (self.max_length >= 16, "max_length must be >= 16 tokens"),
             (0 <= self.dropout < 1, "dropout must be in [0, 1)"),
             (len(self.targets) > 0, "targets must name at least one module"),
+            (self.lc_oversample >= 1, "lc_oversample must be >= 1"),
         ]
         for ok, msg in checks:
             if not ok:

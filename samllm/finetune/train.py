@@ -261,6 +261,8 @@ def finetune(
     val_rows = fdata.read_jsonl(files.val) if files.val else []
     if cfg.max_train_samples is not None:
         train_rows = train_rows[: cfg.max_train_samples]
+    if cfg.lc_oversample > 1:
+        train_rows = [r for r in train_rows for _ in range(cfg.lc_oversample if r.get("intention") in (1, 2) else 1)]
 
     torch.manual_seed(cfg.seed)
     base = load_base(ModelConfig(model=cfg.model, dtype=cfg.dtype, device=cfg.device))
@@ -278,6 +280,14 @@ def finetune(
         model = get_peft_model(base.model, lora)
     except ValueError as exc:  # peft: "Target modules ... not found in the base model"
         raise SamllmError(f"LoRA targets {list(cfg.targets)}: {exc}") from exc
+    init_meta = None
+    if cfg.init_adapter and ckpt is None:
+        from samllm.finetune.adapter import check_compatible, read_meta
+
+        init_meta = read_meta(Path(cfg.init_adapter))
+        check_compatible(init_meta, Path(cfg.init_adapter), base, cfg.format)
+        state_init = load_file(str(Path(cfg.init_adapter) / WEIGHTS_NAME))
+        set_peft_model_state_dict(model, {k: v.float() for k, v in state_init.items()})
     if cfg.gradient_checkpointing:
         model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
     params = [p for p in model.parameters() if p.requires_grad]
@@ -418,6 +428,9 @@ def finetune(
             "val_dropped_too_long": val_dropped,
         },
         "config": cfg.to_dict(),
+        "init_adapter": None if init_meta is None else {
+            "path": cfg.init_adapter, "adapter_sha256": init_meta.get("adapter_sha256"),
+            "training": init_meta.get("training"), "config": init_meta.get("config")},
         "training": {
             "steps": total,
             "epochs": total * cfg.grad_accum / per_epoch,
