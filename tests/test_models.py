@@ -114,3 +114,29 @@ def test_real_default_model_trains_one_step_and_generates(tmp_path):
         opt.step()
         opt.zero_grad()
     assert np.isfinite(losses).all() and losses[1] < losses[0]
+
+
+def test_cached_default_survives_a_reinstall_but_not_a_new_file(monkeypatch, tmp_path):
+    """A touched GGUF (same bytes) reuses the cached conversion; different bytes trigger a new one."""
+    import json
+    import os
+
+    from samllm.models import embedded
+
+    gguf = tmp_path / "pkg" / embedded.GGUF_NAME
+    gguf.parent.mkdir()
+    gguf.write_bytes(b"weights v1")
+    monkeypatch.setattr(embedded, "gguf_path", lambda: gguf)
+    monkeypatch.setenv("SAMLLM_CACHE", str(tmp_path / "cache"))
+    dest = embedded.cached_folder()
+    dest.mkdir(parents=True)
+    st = gguf.stat()
+    record = {"gguf_sha256": embedded.file_sha256(gguf), "gguf_size": st.st_size, "gguf_mtime_ns": st.st_mtime_ns,
+              "conversion_version": embedded.CONVERSION_VERSION}
+    (dest / "samllm_base.json").write_text(json.dumps(record))
+    os.utime(gguf, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    assert embedded.ensure_cached() == (dest, record["gguf_sha256"])
+    assert json.loads((dest / "samllm_base.json").read_text())["gguf_mtime_ns"] == st.st_mtime_ns + 10**9
+    gguf.write_bytes(b"weights v2")  # same size, new content: must not be trusted
+    with pytest.raises(Exception):  # noqa: B017 - the fake GGUF cannot be converted; what matters is it tries
+        embedded.ensure_cached()

@@ -74,12 +74,17 @@ def ensure_cached(progress: bool = False) -> tuple[Path, str]:
             record = json.loads(record_path.read_text())
         except (OSError, json.JSONDecodeError):
             record = {}
-        if (
-            record.get("conversion_version") == CONVERSION_VERSION
-            and record.get("gguf_size") == stat.st_size
-            and record.get("gguf_mtime_ns") == stat.st_mtime_ns
-        ):
-            return dest, record["gguf_sha256"]
+        if record.get("conversion_version") == CONVERSION_VERSION and record.get("gguf_size") == stat.st_size:
+            if record.get("gguf_mtime_ns") == stat.st_mtime_ns:
+                return dest, record["gguf_sha256"]
+            # A reinstall of the package touches the file; only a different content needs a new conversion.
+            if file_sha256(src) == record.get("gguf_sha256"):
+                record["gguf_mtime_ns"] = stat.st_mtime_ns
+                try:
+                    record_path.write_text(json.dumps(record, indent=2) + "\n")
+                except OSError:
+                    pass
+                return dest, record["gguf_sha256"]
 
     import torch
     from transformers import AutoModelForCausalLM, AutoTokenizer
