@@ -24,7 +24,7 @@ class FinetuneConfig:
     trained on (e.g. train,test when a separate set of recordings is held out for evaluation).
     `lc_oversample` repeats every lane-change sample (intention 1 or 2) that many times per epoch, against
     the keep-lane majority. `init_adapter` warm-starts the LoRA weights from an adapter folder (a second
-    training stage); the folder's base model and format must match.
+    training stage); its base model must match (its answer format may differ).
     """
 
     model: str = DEFAULT_MODEL

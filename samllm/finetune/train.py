@@ -285,7 +285,8 @@ def finetune(
         from samllm.finetune.adapter import check_compatible, read_meta
 
         init_meta = read_meta(Path(cfg.init_adapter))
-        check_compatible(init_meta, Path(cfg.init_adapter), base, cfg.format)
+        # Same base model required; another answer format is allowed (it shares the prompt-reading skills).
+        check_compatible(init_meta, Path(cfg.init_adapter), base, None)
         state_init = load_file(str(Path(cfg.init_adapter) / WEIGHTS_NAME))
         set_peft_model_state_dict(model, {k: v.float() for k, v in state_init.items()})
     if cfg.gradient_checkpointing:
