@@ -477,6 +477,11 @@ def model_card(meta: dict) -> str:
         f"{c['grad_accum']}, lr {c['lr']} ({c['schedule']}), seed {c['seed']}, {t['dtype']} on {t['device']}",
         f"- Cost: {t['wall_s'] / 3600:.2f} h wall, {t['cpu_hours']:.2f} CPU-hours, peak RSS {t['peak_rss_mb']:.0f} MB, "
         f"{t['threads']} threads",
+        *([f"- Warm-started from `{meta['init_adapter']['path']}` ({meta['init_adapter']['training']['steps']} steps, "
+            f"{meta['init_adapter']['training']['cpu_hours']:.2f} CPU-hours, peak RSS "
+            f"{meta['init_adapter']['training']['peak_rss_mb']:.0f} MB); total "
+            f"{t['cpu_hours'] + meta['init_adapter']['training']['cpu_hours']:.2f} CPU-hours"]
+          if meta.get("init_adapter") else []),
         f"- Final train loss {t['final_train_loss']}; val loss {t['val_loss']}; val parse rate "
         f"{t['val_parse_rate']}; val intention accuracy {t['val_intention_acc']}",
         "",
