@@ -54,6 +54,23 @@ def batch1_latency(adapter: Path, dataset: Path, n: int, threads: int | None) ->
     return {"samples": len(rows), "ms_per_sample": 1000 * wall / len(rows), "tokens_per_s": tokens / wall}
 
 
+def reference_tokens(dataset: Path) -> dict:
+    """Mean tokens (default model's tokenizer, + EOS) of the reference answers of each format on the test
+    samples: what a perfectly trained model of each format would generate."""
+    import pyarrow.parquet as pq
+    from transformers import AutoTokenizer
+
+    from samllm.models.embedded import ensure_cached
+
+    tok = AutoTokenizer.from_pretrained(str(ensure_cached()[0]))
+    table = pq.read_table(dataset / "samples.parquet" if dataset.is_dir() else dataset)
+    out = {}
+    for fmt in ("sam", "lc4", "lc20"):
+        texts = table.column(f"answer_{fmt}").to_pylist()
+        out[fmt] = sum(len(tok(t, add_special_tokens=False).input_ids) + 1 for t in texts) / len(texts)
+    return out
+
+
 def subset(dataset: Path, k: int, dest: Path) -> Path:
     """A dataset folder holding only the first k samples of each intention (all splits)."""
     import pyarrow as pa
@@ -112,9 +129,17 @@ def main() -> None:
                                               adapter=args.adapter, batch_size=args.batch_size, threads=args.threads)
         res["runs"]["lc20-llm"] = run("lc20-llm", "llm", args.test_dataset, args.out, lim, adapter=args.lc20_adapter,
                                       batch_size=args.batch_size, threads=args.threads)
+    res["reference_tokens"] = reference_tokens(args.test_dataset)
     res["batch1"] = batch1_latency(args.adapter, args.test_dataset, 4, args.threads)
     meta = json.loads((args.adapter / "samllm_adapter.json").read_text())
     res["training"] = {k: meta["training"].get(k) for k in ("steps", "epochs", "cpu_hours", "wall_s", "peak_rss_mb")}
+    if meta.get("init_adapter"):  # a warm-started second stage: the shipped adapter's cost includes stage 1
+        first = meta["init_adapter"]["training"]
+        res["training"] = {"steps": res["training"]["steps"] + first["steps"],
+                           "epochs": res["training"]["epochs"] + first["epochs"],
+                           "cpu_hours": res["training"]["cpu_hours"] + first["cpu_hours"],
+                           "wall_s": res["training"]["wall_s"] + first["wall_s"],
+                           "peak_rss_mb": max(res["training"]["peak_rss_mb"], first["peak_rss_mb"])}
     (args.out / "results.json").write_text(json.dumps(res, indent=2, default=float))
     report(res)
 
@@ -162,11 +187,14 @@ def report(res: dict) -> None:
               f"{verdict(tr <= TARGETS['tokens_ratio'])}")
         print(f"  time SAM/LC20 {s_ev['time_per_sample_ms']:.0f}/{l_ev['time_per_sample_ms']:.0f} ms = {ti:.2f} <= 0.60: "
               f"{verdict(ti <= TARGETS['time_ratio'])} (paper 747/1628 ms = 0.46)")
+    rt = res["reference_tokens"]
+    print(f"  reference answers (ground-truth texts, same tokenizer): sam {rt['sam']:.1f}, lc4 {rt['lc4']:.1f}, "
+          f"lc20 {rt['lc20']:.1f} tokens; sam/lc20 = {rt['sam'] / rt['lc20']:.2f}")
     b1 = res["batch1"]
     print(f"\nbatch-1 latency {b1['ms_per_sample']:.0f} ms/sample ({b1['tokens_per_s']:.1f} tok/s); "
           f"batched throughput {runs['sam-llm'][0]['samples_per_min']:.1f} samples/min")
     t = res["training"]
-    print(f"training of the adapter: {t['steps']} steps, {t['cpu_hours']:.2f} CPU-h, {t['wall_s'] / 3600:.2f} h wall, "
+    print(f"training of the adapter (all stages): {t['steps']} steps, {t['cpu_hours']:.2f} CPU-h, {t['wall_s'] / 3600:.2f} h wall, "
           f"peak RSS {t['peak_rss_mb']:.0f} MB")
 
 
