@@ -33,8 +33,9 @@ test: venv js
 	$(BIN)/ruff check . && $(BIN)/pytest -q
 
 # The main job on the embedded sample: convert -> dataset -> replay (shipped adapter + baselines) -> evaluate.
-# DEMO_LIMIT=N predicts only N samples per recording (evenly spaced, the same for every predictor).
-DEMO_LIMIT ?=
+# DEMO_LIMIT=N predicts N samples per recording (evenly spaced, the same for every predictor; the LLM on
+# 2 CPU cores takes seconds per sample). DEMO_LIMIT= (empty) predicts them all.
+DEMO_LIMIT ?= 40
 demo: venv
 	rm -rf $(DEMO_OUT)
 	SAMLLM=$(BIN)/samllm scripts/demo.sh $(DEMO_OUT) $(DEMO_LIMIT)
