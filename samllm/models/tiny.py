@@ -6,12 +6,10 @@ Same module names as real Llama models (q/k/v/o_proj), so the same LoRA configur
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 from samllm.models.embedded import cache_root
+from samllm.store.atomic import atomic_dir
 
 TINY_VERSION = 1
 CHATML_TEMPLATE = (
@@ -96,15 +94,7 @@ def ensure_tiny_folder(seed: int = 0) -> Path:
     tokenizer = build_tokenizer()
     model = build_model(tokenizer, seed)
     model.generation_config.pad_token_id = tokenizer.pad_token_id
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".tiny-", dir=dest.parent))
-    try:
+    with atomic_dir(dest) as tmp:
         model.save_pretrained(tmp)
         tokenizer.save_pretrained(tmp)
-        if dest.exists():
-            shutil.rmtree(dest)
-        os.replace(tmp, dest)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return dest
