@@ -177,3 +177,30 @@ def test_shipped_adapter_predicts_a_lane_change():
     assert pred.parse_ok, pred.parse_reason
     assert pred.tokens > 20 and pred.thought.startswith("Thought:")
     assert len(pred.traj_t) == 101 and np.isfinite(pred.traj_xy).all()
+
+
+def test_shipped_adapters_are_package_data(tmp_path, monkeypatch):
+    """Every file of a shipped adapter matches pyproject's package-data globs (so a wheel carries it), the
+    default is found through the package, and $SAMLLM_ADAPTERS takes precedence."""
+    import fnmatch
+    import tomllib
+    from pathlib import Path
+
+    from samllm.predictors.llm import default_adapter
+
+    root = Path(__file__).resolve().parents[1]
+    globs = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"][
+        "samllm.adapters"]
+    files = [p.relative_to(root / "adapters").as_posix() for p in (root / "adapters").rglob("*")
+             if p.is_file() and "__pycache__" not in p.parts and p.suffix != ".py"]
+    assert any(f.endswith("adapter_model.safetensors") for f in files)
+    missed = [f for f in files if not any(fnmatch.fnmatch(f, g) and f.count("/") == g.count("/") for g in globs)]
+    assert not missed, f"not in the wheel: {missed}"
+    found = default_adapter("sam")
+    assert found is not None and (found / "samllm_adapter.json").is_file()
+    assert default_adapter("no-such-format") is None
+    other = tmp_path / "smollm2-135m-sam"
+    other.mkdir()
+    (other / "samllm_adapter.json").write_text("{}")
+    monkeypatch.setenv("SAMLLM_ADAPTERS", str(tmp_path))
+    assert default_adapter("sam") == other

@@ -25,10 +25,13 @@ INTENTION_RE = re.compile(r"Intention\W{0,4}([012])")
 
 
 def default_adapter(fmt: str = "sam") -> Path | None:
-    """The shipped adapter for `fmt`: $SAMLLM_ADAPTERS/<name> or the repository's adapters/<name>."""
+    """The shipped adapter for `fmt`: $SAMLLM_ADAPTERS/<name>, else the installed package data
+    `samllm.adapters/<name>` (the repository's adapters/ in a source checkout)."""
+    from importlib.resources import files
+
     name = f"smollm2-135m-{fmt}"
     roots = [Path(os.environ["SAMLLM_ADAPTERS"])] if os.environ.get("SAMLLM_ADAPTERS") else []
-    roots.append(Path(__file__).resolve().parents[2] / "adapters")
+    roots.append(Path(str(files("samllm.adapters"))))
     for root in roots:
         if (root / name / "samllm_adapter.json").is_file():
             return root / name
