@@ -64,12 +64,15 @@ def generate(
     temperature: float = 0.7,
     top_p: float = 0.95,
     seed: int = 0,
+    constraint=None,
 ) -> list[Generation]:
     """Generate an answer for each prompt (a list of chat messages: system + user).
 
     Prompts are sorted by length and batched (left padding) to limit padding; results come back in the
     input order. Greedy by default; `do_sample` draws with `temperature`/`top_p` from a generator seeded
-    with `seed` (used for bounded retries of unparsable answers).
+    with `seed` (used for bounded retries of unparsable answers). `constraint` (for example
+    `samllm.models.constraints.PointCount`) adds its logits processor after the probes, so probes see the
+    model's own logits.
     """
     import torch
 
@@ -90,9 +93,10 @@ def generate(
             ids[j, width - len(seq) :] = torch.tensor(seq)
             mask[j, width - len(seq) :] = 1
         store: list[np.ndarray] = []
-        kwargs = {}
-        if probe_ids:
-            kwargs["logits_processor"] = [_probe_processor(list(probe_ids), store)]
+        processors = [_probe_processor(list(probe_ids), store)] if probe_ids else []
+        if constraint is not None:
+            processors.append(constraint.processor(width))
+        kwargs = {"logits_processor": processors} if processors else {}
         if do_sample:
             torch.manual_seed(seed + start)
             kwargs.update(do_sample=True, temperature=temperature, top_p=top_p, top_k=0)

@@ -17,8 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from samllm.errors import SamllmError
+from samllm.models.constraints import PointCount
 from samllm.predictors.base import Prediction, Predictor, traj_times
 from samllm.predictors.features import current_state
+from samllm.prompts import N_POINTS
 
 #: Where the intention digit sits in an answer (the grammar of schemas/answer_grammar.md).
 INTENTION_RE = re.compile(r"Intention\W{0,4}([012])")
@@ -69,13 +71,15 @@ class LLMPredictor(Predictor):
         retries: extra sampled attempts for an answer that does not parse (0 = greedy only).
         merge: merge the LoRA weights into the base for faster generation.
         threads: torch CPU threads (None: torch's default).
+        constrain: force exactly the format's number of trajectory points (samllm.models.constraints).
     """
 
     name = "llm"
 
     def __init__(self, adapter: str | Path | None = None, model: str | None = None, format: str | None = None,
                  dtype: str = "auto", device: str = "auto", batch_size: int = 8, max_new_tokens: int | None = None,
-                 retries: int = 2, merge: bool = True, threads: int | None = None, seed: int = 0):
+                 retries: int = 2, merge: bool = True, threads: int | None = None, seed: int = 0,
+                 constrain: bool = True):
         from samllm.finetune.adapter import load_adapter
         from samllm.finetune.config import default_max_new_tokens
         from samllm.models import ModelConfig, load_base
@@ -115,6 +119,7 @@ class LLMPredictor(Predictor):
         if any(i is None or i == tok.unk_token_id for i in self.digit_ids):
             self.digit_ids = [tok(d, add_special_tokens=False).input_ids[-1] for d in "012"]
         self.t = traj_times()
+        self.constraint = PointCount(tok, N_POINTS[format]) if constrain else None
 
     def describe(self) -> dict:
         return {
@@ -127,7 +132,8 @@ class LLMPredictor(Predictor):
             "format_version": self.meta.get("format_version"),
             "config": {"batch_size": self.batch_size, "max_new_tokens": self.max_new_tokens,
                        "retries": self.retries, "merge": self.merge, "dtype": self.loaded.dtype,
-                       "device": self.loaded.device, "decoding": "greedy, sampled retries (T=0.7, top-p 0.95)"},
+                       "device": self.loaded.device, "decoding": "greedy, sampled retries (T=0.7, top-p 0.95)",
+                       "point_count_constraint": self.constraint is not None},
         }
 
     def predict(self, samples: list[dict]) -> list[Prediction]:
@@ -137,7 +143,7 @@ class LLMPredictor(Predictor):
         tok = self.loaded.tokenizer
         prompts = [build_prompt_messages(r, self.format) for r in samples]
         gens = generate(self.loaded.model, tok, prompts, max_new_tokens=self.max_new_tokens,
-                        batch_size=self.batch_size, probe_ids=self.digit_ids)
+                        batch_size=self.batch_size, probe_ids=self.digit_ids, constraint=self.constraint)
         parsed = [parse_answer(g.text, self.format) for g in gens]
         latency = [g.latency_s for g in gens]
         attempts = [1] * len(samples)
@@ -147,7 +153,7 @@ class LLMPredictor(Predictor):
                 break
             again = generate(self.loaded.model, tok, [prompts[i] for i in bad], max_new_tokens=self.max_new_tokens,
                              batch_size=self.batch_size, probe_ids=self.digit_ids, do_sample=True,
-                             seed=self.seed + 1000 * (k + 1))
+                             constraint=self.constraint, seed=self.seed + 1000 * (k + 1))
             for i, g in zip(bad, again, strict=True):
                 latency[i] += g.latency_s
                 attempts[i] += 1
