@@ -158,8 +158,12 @@ def evaluate_parse(model, tokenizer, rows: list[dict], fmt: str, max_new_tokens:
     was_training = model.training
     model.eval()
     tokenizer.padding_side = "left"
+    from samllm.models.constraints import PointCount
+    from samllm.prompts import N_POINTS
+
+    # decoded as the llm predictor decodes (point-count constraint), so the parse rate is the one it will see
     gens = generate(model, tokenizer, [r["messages"][:-1] for r in rows], max_new_tokens=max_new_tokens,
-                    batch_size=batch_size)
+                    batch_size=batch_size, constraint=PointCount(tokenizer, N_POINTS[fmt]))
     model.train(was_training)
     parsed = [parse_answer(g.text, fmt) for g in gens]
     ok = [p.ok for p in parsed]
