@@ -22,19 +22,22 @@ import click
 @click.option("--batch-size", type=int, default=8, show_default=True, help="llm: prompts generated together.")
 @click.option("--max-new-tokens", type=int, default=None)
 @click.option("--retries", type=int, default=2, show_default=True, help="llm: sampled retries of unparsable answers.")
+@click.option("--constrain/--no-constrain", default=True, show_default=True,
+              help="llm: force exactly the format's number of trajectory points while decoding.")
 @click.option("--threads", type=int, default=None, help="torch CPU threads.")
 @click.option("--mlp-model", type=click.Path(exists=True), default=None, help="mlp: saved model (default: fit on train).")
 @click.option("--save-mlp", type=click.Path(), default=None, help="mlp: save the fitted model here.")
 @click.option("--seed", type=int, default=0, show_default=True)
 def predict(dataset, predictor, split, out, limit, adapter, model, fmt, dtype, device, batch_size, max_new_tokens,
-            retries, threads, mlp_model, save_mlp, seed):
+            retries, constrain, threads, mlp_model, save_mlp, seed):
     """Predict intention and 4 s trajectory for every sample of a `samllm dataset` folder."""
     from samllm.predictors.run import run_predict
 
     opts: dict = {}
     if predictor == "llm":
         opts = dict(adapter=adapter, model=model, format=fmt, dtype=dtype, device=device, batch_size=batch_size,
-                    max_new_tokens=max_new_tokens, retries=retries, threads=threads, seed=seed)
+                    max_new_tokens=max_new_tokens, retries=retries, threads=threads, seed=seed,
+                    constrain=constrain)
     elif predictor == "mlp":
         opts = dict(seed=seed)
         if mlp_model:
