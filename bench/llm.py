@@ -125,21 +125,17 @@ def main() -> None:
                                  batch_size=args.batch_size, threads=args.threads)
     if args.lc20_adapter:
         lim = min(args.speed_limit, args.limit or args.speed_limit)
+        # one greedy pass each (no sampled retries), so time and tokens measure the answer format itself
         res["runs"]["sam-llm-speedset"] = run("sam-llm-speedset", "llm", args.test_dataset, args.out, lim,
-                                              adapter=args.adapter, batch_size=args.batch_size, threads=args.threads)
+                                              adapter=args.adapter, batch_size=args.batch_size, threads=args.threads,
+                                              retries=0)
         res["runs"]["lc20-llm"] = run("lc20-llm", "llm", args.test_dataset, args.out, lim, adapter=args.lc20_adapter,
-                                      batch_size=args.batch_size, threads=args.threads)
+                                      batch_size=args.batch_size, threads=args.threads, retries=0)
     res["reference_tokens"] = reference_tokens(args.test_dataset)
     res["batch1"] = batch1_latency(args.adapter, args.test_dataset, 4, args.threads)
-    meta = json.loads((args.adapter / "samllm_adapter.json").read_text())
-    res["training"] = {k: meta["training"].get(k) for k in ("steps", "epochs", "cpu_hours", "wall_s", "peak_rss_mb")}
-    if meta.get("init_adapter"):  # a warm-started second stage: the shipped adapter's cost includes stage 1
-        first = meta["init_adapter"]["training"]
-        res["training"] = {"steps": res["training"]["steps"] + first["steps"],
-                           "epochs": res["training"]["epochs"] + first["epochs"],
-                           "cpu_hours": res["training"]["cpu_hours"] + first["cpu_hours"],
-                           "wall_s": res["training"]["wall_s"] + first["wall_s"],
-                           "peak_rss_mb": max(res["training"]["peak_rss_mb"], first["peak_rss_mb"])}
+    from samllm.finetune.adapter import read_meta, training_total
+
+    res["training"] = training_total(read_meta(args.adapter))  # all stages of a warm-started adapter
     (args.out / "results.json").write_text(json.dumps(res, indent=2, default=float))
     report(res)
 
@@ -194,7 +190,7 @@ def report(res: dict) -> None:
     print(f"\nbatch-1 latency {b1['ms_per_sample']:.0f} ms/sample ({b1['tokens_per_s']:.1f} tok/s); "
           f"batched throughput {runs['sam-llm'][0]['samples_per_min']:.1f} samples/min")
     t = res["training"]
-    print(f"training of the adapter (all stages): {t['steps']} steps, {t['cpu_hours']:.2f} CPU-h, {t['wall_s'] / 3600:.2f} h wall, "
+    print(f"training of the adapter ({t['stages']} stages): {t['steps']} steps, {t['cpu_hours']:.2f} CPU-h, {t['wall_s'] / 3600:.2f} h wall, "
           f"peak RSS {t['peak_rss_mb']:.0f} MB")
 
 

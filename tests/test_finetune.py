@@ -203,3 +203,25 @@ def test_finetune_cli_trains_and_reports_errors(dataset, tmp_path):
     with pytest.raises(SystemExit) as exc:
         main(["finetune", str(dataset), str(tmp_path / "x"), "--format", "lc4", "--model", TINY_MODEL])
     assert exc.value.code == 2  # no lc4 texts in this dataset: a clear error, not a traceback
+
+
+def test_warm_started_stages_keep_the_whole_lineage(dataset, trained, tmp_path):
+    """Stage 3 warm-started from stage 2 warm-started from stage 1: the metadata nests all three, the totals
+    are their sums, and the model card lists each stage."""
+    from samllm.finetune.adapter import read_meta, training_stages, training_total
+
+    out1, meta1 = trained
+    s2 = finetune(dataset, tmp_path / "s2", FinetuneConfig(**{**CFG, "init_adapter": str(out1)}), progress=False)
+    s3 = finetune(dataset, tmp_path / "s3", FinetuneConfig(**{**CFG, "init_adapter": str(tmp_path / "s2")}),
+                  progress=False)
+    assert read_meta(tmp_path / "s3") == s3
+    stages = training_stages(s3)
+    assert [st["finished"] for st in stages] == [meta1["training"]["finished"], s2["training"]["finished"],
+                                                 s3["training"]["finished"]]
+    tot = training_total(s3)
+    assert tot["stages"] == 3 and tot["steps"] == 3 * meta1["training"]["steps"]
+    assert tot["cpu_hours"] == pytest.approx(sum(st["cpu_hours"] for st in stages))
+    assert tot["peak_rss_mb"] == max(st["peak_rss_mb"] for st in stages)
+    card = (tmp_path / "s3" / "README.md").read_text()
+    assert "stage 3:" in card and f"total {tot['cpu_hours']:.2f} CPU-hours" in card
+    assert training_total(meta1)["stages"] == 1

@@ -60,6 +60,26 @@ def read_meta(folder: Path) -> dict:
     return meta
 
 
+def training_stages(meta: dict) -> list[dict]:
+    """The training records of every stage that produced an adapter, first stage first (a warm-started
+    adapter's metadata nests the metadata of the adapter it started from under "init_adapter")."""
+    stages = []
+    node: dict | None = meta
+    while node:
+        if node.get("training"):
+            stages.append(node["training"])
+        node = node.get("init_adapter")
+    return stages[::-1]
+
+
+def training_total(meta: dict) -> dict:
+    """Steps, epochs, CPU-hours and wall time summed over all stages; peak RSS the largest of any stage."""
+    st = training_stages(meta)
+    return {"stages": len(st), "steps": sum(s["steps"] for s in st), "epochs": sum(s["epochs"] for s in st),
+            "cpu_hours": sum(s["cpu_hours"] for s in st), "wall_s": sum(s["wall_s"] for s in st),
+            "peak_rss_mb": max(s["peak_rss_mb"] for s in st)}
+
+
 def adapter_sha256(folder: Path) -> str:
     return "sha256:" + file_sha256(Path(folder) / WEIGHTS_NAME)
 

@@ -29,6 +29,8 @@ from samllm.finetune.adapter import (
     WEIGHTS_NAME,
     adapter_sha256,
     format_version,
+    training_stages,
+    training_total,
     write_json_atomic,
 )
 from samllm.finetune.config import FinetuneConfig, default_max_new_tokens
@@ -435,7 +437,8 @@ def finetune(
         "config": cfg.to_dict(),
         "init_adapter": None if init_meta is None else {
             "path": cfg.init_adapter, "adapter_sha256": init_meta.get("adapter_sha256"),
-            "training": init_meta.get("training"), "config": init_meta.get("config")},
+            "training": init_meta.get("training"), "config": init_meta.get("config"),
+            "init_adapter": init_meta.get("init_adapter")},  # the whole lineage, for the total cost
         "training": {
             "steps": total,
             "epochs": total * cfg.grad_accum / per_epoch,
@@ -481,10 +484,10 @@ def model_card(meta: dict) -> str:
         f"{c['grad_accum']}, lr {c['lr']} ({c['schedule']}), seed {c['seed']}, {t['dtype']} on {t['device']}",
         f"- Cost: {t['wall_s'] / 3600:.2f} h wall, {t['cpu_hours']:.2f} CPU-hours, peak RSS {t['peak_rss_mb']:.0f} MB, "
         f"{t['threads']} threads",
-        *([f"- Warm-started from `{meta['init_adapter']['path']}` ({meta['init_adapter']['training']['steps']} steps, "
-            f"{meta['init_adapter']['training']['cpu_hours']:.2f} CPU-hours, peak RSS "
-            f"{meta['init_adapter']['training']['peak_rss_mb']:.0f} MB); total "
-            f"{t['cpu_hours'] + meta['init_adapter']['training']['cpu_hours']:.2f} CPU-hours"]
+        *([f"- Warm-started from `{meta['init_adapter']['path']}`: "
+            + "; ".join(f"stage {i + 1}: {st['steps']} steps, {st['cpu_hours']:.2f} CPU-hours, peak RSS "
+                        f"{st['peak_rss_mb']:.0f} MB" for i, st in enumerate(training_stages(meta)))
+            + f"; total {training_total(meta)['cpu_hours']:.2f} CPU-hours"]
           if meta.get("init_adapter") else []),
         f"- Final train loss {t['final_train_loss']}; val loss {t['val_loss']}; val parse rate "
         f"{t['val_parse_rate']}; val intention accuracy {t['val_intention_acc']}",
