@@ -42,5 +42,12 @@ def predict(dataset, predictor, split, out, limit, adapter, model, fmt, dtype, d
         opts = dict(seed=seed)
         if mlp_model:
             opts["model_path"] = mlp_model
-    summary = run_predict(dataset, predictor, out, split=split, limit=limit, save_mlp=save_mlp, **opts)
+    err = click.get_text_stream("stderr")
+    with click.progressbar(length=1, label=f"predict ({predictor})", file=err, show_pos=True) as bar:
+        def progress(done: int, total: int) -> None:
+            bar.length = total
+            bar.update(done - bar.pos)
+
+        summary = run_predict(dataset, predictor, out, split=split, limit=limit, save_mlp=save_mlp,
+                              on_progress=progress, **opts)
     click.echo(json.dumps(summary, indent=2))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -61,10 +62,12 @@ def summarize(preds: list[Prediction], rows: list[dict]) -> dict:
 
 
 def run_predict(dataset: str | Path, predictor: str, out: str | Path, split: str = "test", limit: int | None = None,
-                train_split: str = "train", save_mlp: str | Path | None = None, **opts) -> dict:
+                train_split: str = "train", save_mlp: str | Path | None = None,
+                on_progress: Callable[[int, int], None] | None = None, chunk: int = 64, **opts) -> dict:
     """Predict every sample of `split` with `predictor`, write the predictions Parquet, return a summary.
 
     For "mlp" without `model_path`, the model is fitted on the dataset's `train_split` first (seconds).
+    Samples go to the predictor `chunk` at a time; `on_progress(done, total)` is called after each chunk.
     """
     rows = load_samples(dataset, split, limit)
     if predictor == "mlp" and "model_path" not in opts:
@@ -78,7 +81,11 @@ def run_predict(dataset: str | Path, predictor: str, out: str | Path, split: str
             raise SamllmError("--save-mlp is only for the mlp predictor")
         p.save(save_mlp)
     t0 = time.perf_counter()
-    preds = p.predict(rows)
+    preds: list[Prediction] = []
+    for start in range(0, len(rows), chunk):
+        preds.extend(p.predict(rows[start : start + chunk]))
+        if on_progress is not None:
+            on_progress(len(preds), len(rows))
     wall = time.perf_counter() - t0
     write_predictions(out, preds, p.name, p.describe())
     summary = summarize(preds, rows)
