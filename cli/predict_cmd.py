@@ -31,6 +31,7 @@ import click
 def predict(dataset, predictor, split, out, limit, adapter, model, fmt, dtype, device, batch_size, max_new_tokens,
             retries, constrain, threads, mlp_model, save_mlp, seed):
     """Predict intention and 4 s trajectory for every sample of a `samllm dataset` folder."""
+    from samllm.cli.progress import counting_bar
     from samllm.predictors.run import run_predict
 
     opts: dict = {}
@@ -42,12 +43,7 @@ def predict(dataset, predictor, split, out, limit, adapter, model, fmt, dtype, d
         opts = dict(seed=seed)
         if mlp_model:
             opts["model_path"] = mlp_model
-    err = click.get_text_stream("stderr")
-    with click.progressbar(length=1, label=f"predict ({predictor})", file=err, show_pos=True) as bar:
-        def progress(done: int, total: int) -> None:
-            bar.length = total
-            bar.update(done - bar.pos)
-
+    with counting_bar(f"predict ({predictor})") as progress:
         summary = run_predict(dataset, predictor, out, split=split, limit=limit, save_mlp=save_mlp,
                               on_progress=progress, **opts)
     click.echo(json.dumps(summary, indent=2))

@@ -27,6 +27,7 @@ def replay_cmd(log: Path, out: Path, predictor_name: str, adapter: Path | None, 
     """Replay a recording through a predictor into OUT.mcap: every input channel plus the predictions
     (/samllm/prediction), their drawing (/samllm/prediction/scene), the chain of thought
     (/samllm/reasoning) and running errors (/samllm/metrics). Open it in Foxglove."""
+    from samllm.cli.progress import counting_bar
     from samllm.evaluate import evaluate
     from samllm.predictors import get_predictor
     from samllm.replay import replay
@@ -41,12 +42,7 @@ def replay_cmd(log: Path, out: Path, predictor_name: str, adapter: Path | None, 
             raise click.UsageError("--predictor mlp needs --adapter MODEL_DIR (written by samllm predict/finetune)")
         opts["model_path"] = adapter
     predictor = get_predictor(predictor_name, **opts)
-    with click.progressbar(length=1, label=f"replay ({predictor_name})", file=click.get_text_stream("stderr"),
-                           show_pos=True, show_eta=True) as bar:  # fmt: skip
-        def progress(n: int, total: int) -> None:
-            bar.length = max(total, 1)  # known once the queries are built
-            bar.update(n)
-
+    with counting_bar(f"replay ({predictor_name})", eta=True) as progress:
         result = replay(log, out, predictor, mode=mode, every=every, batch_size=batch_size, limit=limit,
                         progress=progress)  # fmt: skip
     r = evaluate(result.evalset())

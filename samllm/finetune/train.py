@@ -35,6 +35,7 @@ from samllm.finetune.adapter import (
 )
 from samllm.finetune.config import FinetuneConfig, default_max_new_tokens
 from samllm.models import ModelConfig, load_base
+from samllm.models.constraints import PointCount
 from samllm.models.generate import generate
 
 LOG_NAME = "train_log.jsonl"
@@ -154,15 +155,12 @@ def evaluate_parse(model, tokenizer, rows: list[dict], fmt: str, max_new_tokens:
     if not rows:
         return {}
     try:
-        from samllm.prompts import parse_answer
+        from samllm.prompts import N_POINTS, parse_answer
     except ImportError:
         return {"parse_rate": None, "note": "samllm.prompts not available"}
     was_training = model.training
     model.eval()
     tokenizer.padding_side = "left"
-    from samllm.models.constraints import PointCount
-    from samllm.prompts import N_POINTS
-
     # decoded as the llm predictor decodes (point-count constraint), so the parse rate is the one it will see
     gens = generate(model, tokenizer, [r["messages"][:-1] for r in rows], max_new_tokens=max_new_tokens,
                     batch_size=batch_size, constraint=PointCount(tokenizer, N_POINTS[fmt]))

@@ -31,11 +31,11 @@ class PointCount:
         self.pieces = tokenizer.batch_decode([[i] for i in range(n)], skip_special_tokens=True)
         good_close = {i for i, p in enumerate(self.pieces) if ")" in p and CLOSE.startswith(p[p.index(")") + 1 :])
                       and p.count(")") == 1}
-        bad_close = [i for i, p in enumerate(self.pieces) if ")" in p and i not in good_close]
+        bad_close = {i for i, p in enumerate(self.pieces) if ")" in p} - good_close
         bracket = {i for i, p in enumerate(self.pieces) if "]" in p}
         self.no_early_close = torch.tensor(sorted(bracket), dtype=torch.long)
         # inside the K-th point: ")" may come only with (a prefix of) the closing `]"`
-        self.last_point = torch.tensor(sorted(set(bad_close) | (bracket - good_close)), dtype=torch.long)
+        self.last_point = torch.tensor(sorted(bad_close | (bracket - good_close)), dtype=torch.long)
         self._forced: dict[str, int] = {}
         self.tokenizer = tokenizer
 

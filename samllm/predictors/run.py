@@ -67,7 +67,8 @@ def run_predict(dataset: str | Path, predictor: str, out: str | Path, split: str
     """Predict every sample of `split` with `predictor`, write the predictions Parquet, return a summary.
 
     For "mlp" without `model_path`, the model is fitted on the dataset's `train_split` first (seconds).
-    Samples go to the predictor `chunk` at a time; `on_progress(done, total)` is called after each chunk.
+    Samples go to the predictor `chunk` at a time; `on_progress(n_done, total)` is called after each chunk
+    with the samples it predicted (the convention of `samllm.replay.replay`'s progress).
     """
     rows = load_samples(dataset, split, limit)
     if predictor == "mlp" and "model_path" not in opts:
@@ -83,9 +84,10 @@ def run_predict(dataset: str | Path, predictor: str, out: str | Path, split: str
     t0 = time.perf_counter()
     preds: list[Prediction] = []
     for start in range(0, len(rows), chunk):
-        preds.extend(p.predict(rows[start : start + chunk]))
+        batch = p.predict(rows[start : start + chunk])
+        preds.extend(batch)
         if on_progress is not None:
-            on_progress(len(preds), len(rows))
+            on_progress(len(batch), len(rows))
     wall = time.perf_counter() - t0
     write_predictions(out, preds, p.name, p.describe())
     summary = summarize(preds, rows)
