@@ -47,7 +47,7 @@ def convert(input_path: Path, outdir: Path, to: str, recordings: str | None, no_
     code is 2.
     """
     from samllm.converters.detect import count_recordings, detect, iter_recordings, parse_recording_list
-    from samllm.store import save_mcap, save_parquet
+    from samllm.store.outputs import save_recording
     from samllm.store.paths import child, input_paths, refuse_overlap
 
     wanted = parse_recording_list(recordings)
@@ -71,14 +71,12 @@ def convert(input_path: Path, outdir: Path, to: str, recordings: str | None, no_
     try:
         inputs = input_paths(input_path)
         for rec in iter_recordings(input_path, wanted, **options):
-            outputs = []
             folder, mcap = child(outdir, rec.recording_id), child(outdir, f"{rec.recording_id}.mcap")
             for p in (folder, mcap):
                 refuse_overlap(p, inputs)
-            if to in ("both", "parquet"):
-                outputs.append(str(save_parquet(rec, folder)) + "/")
-            if to in ("both", "mcap"):
-                outputs.append(str(save_mcap(rec, mcap, scene=not no_scene)))
+            written = save_recording(rec, folder if to in ("both", "parquet") else None,
+                                     mcap if to in ("both", "mcap") else None, scene=not no_scene)  # fmt: skip
+            outputs = [f"{p}/" if p == folder else str(p) for p in written]
             done += 1
             if bar is not None:
                 bar.update(1)

@@ -95,12 +95,25 @@ def save_mcap(
     Returns:
         `path`.
     """
-    from mcap.writer import CompressionType, IndexType, Writer
-
     path = Path(path)
     if path.is_dir():
         raise SamllmError(f"{path} is a folder; an MCAP file cannot replace it")
-    with atomic_file(path) as tmp, open(tmp, "wb") as fh:
+    with atomic_file(path) as tmp:
+        write_mcap_file(rec, tmp, scene=scene, progress=progress, extra=extra)
+    return path
+
+
+def write_mcap_file(
+    rec: Recording,
+    path: Path,
+    scene: bool = True,
+    progress: Callable[[int], None] | None = None,
+    extra: Callable[..., None] | None = None,
+) -> None:
+    """Write the MCAP of `rec` to the (temporary) file `path`, as `save_mcap` describes; not atomic itself."""
+    from mcap.writer import CompressionType, IndexType, Writer
+
+    with open(path, "wb") as fh:
         writer = Writer(
             fh,
             chunk_size=CHUNK_SIZE,
@@ -116,7 +129,6 @@ def save_mcap(
         if extra is not None:
             extra(writer)
         writer.finish()
-    return path
 
 
 def register_json_channel(writer, topic: str, schema_name: str, schema_json: str | dict) -> int:

@@ -23,16 +23,24 @@ def save_parquet(rec: Recording, outdir: Path) -> Path:
     outdir = Path(outdir)
     from samllm.store.paths import refuse_foreign
 
-    refuse_foreign(outdir, {*TABLE_FILES.values(), META_FILE, EXTRA_FILE})
+    refuse_foreign(outdir, OUR_FILES)
     with atomic_dir(outdir) as tmp:
-        for name, fname in TABLE_FILES.items():
-            table: pa.Table = getattr(rec, name)
-            table = table.replace_schema_metadata(schema.arrow_schema(name, table.column_names).metadata)
-            pq.write_table(table, tmp / fname, compression="zstd", row_group_size=256 * 1024)
-        (tmp / META_FILE).write_text(json.dumps(rec.meta, indent=2) + "\n", encoding="utf-8")
-        if rec.extra_metadata:
-            (tmp / EXTRA_FILE).write_text(json.dumps(rec.extra_metadata, indent=2) + "\n", encoding="utf-8")
+        write_parquet_files(rec, tmp)
     return outdir
+
+
+OUR_FILES = frozenset({*TABLE_FILES.values(), META_FILE, EXTRA_FILE})
+
+
+def write_parquet_files(rec: Recording, folder: Path) -> None:
+    """Write the files of `rec` into the existing (temporary) `folder`; callers make it appear atomically."""
+    for name, fname in TABLE_FILES.items():
+        table: pa.Table = getattr(rec, name)
+        table = table.replace_schema_metadata(schema.arrow_schema(name, table.column_names).metadata)
+        pq.write_table(table, folder / fname, compression="zstd", row_group_size=256 * 1024)
+    (folder / META_FILE).write_text(json.dumps(rec.meta, indent=2) + "\n", encoding="utf-8")
+    if rec.extra_metadata:
+        (folder / EXTRA_FILE).write_text(json.dumps(rec.extra_metadata, indent=2) + "\n", encoding="utf-8")
 
 
 def looks_like_parquet_recording(path: Path) -> bool:

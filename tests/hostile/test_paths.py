@@ -78,3 +78,35 @@ def test_user_files_in_an_output_folder_are_never_deleted(synthetic_recording, t
     (out / "01.mcap").rmdir()
     assert run("convert", str(src), str(out)) == 0
     assert run("convert", str(src), str(out)) == 0  # replacing its own earlier output is fine
+
+
+def test_a_failing_mcap_leaves_the_previous_pair_not_a_new_folder_beside_an_old_mcap(
+    synthetic_recording, tmp_path, capsys, monkeypatch
+):
+    import samllm.store.mcap_writer as mcap_writer
+
+    src = save_parquet(synthetic_recording, tmp_path / "in" / "01")
+    out = tmp_path / "out"
+    assert run("convert", str(src), str(out)) == 0
+    before = tree_hash(out)
+    # A second conversion of a different recording into the same OUTDIR fails while writing the MCAP.
+    meta = json.loads((src / "recording.json").read_text())
+    (src / "recording.json").write_text(json.dumps(dict(meta, weekday="Wed")))
+
+    def boom(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(mcap_writer, "write_recording_channels", boom)
+    assert run("convert", str(src), str(out)) == 2
+    assert "no space left on device" in capsys.readouterr().err
+    assert tree_hash(out) == before  # the old folder and MCAP, unchanged, and no temporaries
+    assert sorted(p.name for p in out.iterdir()) == ["01", "01.mcap"]
+
+
+def test_outdir_mcap_being_a_folder_is_refused_before_anything_is_written(synthetic_recording, tmp_path, capsys):
+    src = save_parquet(synthetic_recording, tmp_path / "in" / "01")
+    out = tmp_path / "out"
+    (out / "01.mcap").mkdir(parents=True)
+    assert run("convert", str(src), str(out)) == 2
+    assert "is a folder" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["01.mcap"]

@@ -1,0 +1,45 @@
+"""A converted recording's outputs (Parquet folder and MCAP file) written as one result."""
+
+from __future__ import annotations
+
+from contextlib import ExitStack
+from pathlib import Path
+
+from samllm.errors import SamllmError
+from samllm.recording import Recording
+from samllm.store.atomic import atomic_dir, atomic_file
+from samllm.store.mcap_writer import write_mcap_file
+from samllm.store.parquet import OUR_FILES, write_parquet_files
+from samllm.store.paths import refuse_foreign
+
+
+def save_recording(rec: Recording, folder: Path | None, mcap: Path | None, scene: bool = True) -> list[Path]:
+    """Write `rec` as the Parquet folder `folder` and/or the MCAP file `mcap`, together.
+
+    Both are written under temporary names first and renamed only when both are complete, so a failure or
+    an interrupt while writing either leaves the previous pair (or nothing), never a new folder beside an old
+    or missing MCAP. The two renames at the end are the only window, and each is atomic on its own.
+
+    Returns:
+        the paths written, folder first.
+
+    Raises:
+        SamllmError: `folder` holds files samllm did not write, or `mcap` is a folder.
+    """
+    if folder is not None:
+        refuse_foreign(Path(folder), OUR_FILES)
+    if mcap is not None and Path(mcap).is_dir():
+        raise SamllmError(f"{mcap} is a folder; an MCAP file cannot replace it")
+    written: list[Path] = []
+    # The MCAP context is entered last, so it is committed first and the folder (the larger rename) second;
+    # if the MCAP fails, neither context commits.
+    with ExitStack() as stack:
+        tmp_folder = stack.enter_context(atomic_dir(Path(folder))) if folder is not None else None
+        tmp_mcap = stack.enter_context(atomic_file(Path(mcap))) if mcap is not None else None
+        if tmp_folder is not None:
+            write_parquet_files(rec, tmp_folder)
+            written.append(Path(folder))
+        if tmp_mcap is not None:
+            write_mcap_file(rec, tmp_mcap, scene=scene)
+            written.append(Path(mcap))
+    return written
