@@ -60,10 +60,10 @@ def mcap_profile(path: Path) -> str | None:
 
 def _mcap_schema_encodings(path: Path) -> set[str]:
     try:
-        from mcap.reader import make_reader
+        from samllm.store.mcap_reader import open_reader
 
         with open(path, "rb") as fh:
-            summary = make_reader(fh).get_summary()
+            summary = open_reader(fh).get_summary()
         return {s.encoding for s in summary.schemas.values()} if summary else set()
     except Exception:  # a damaged MCAP file is not recognised as a bag by its schemas
         return set()

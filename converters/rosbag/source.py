@@ -121,11 +121,11 @@ class BagSource:
             t.handles.append(conn)
 
     def _open_mcap(self, p: Path) -> None:
-        from mcap.reader import make_reader
+        from samllm.store.mcap_reader import open_reader
 
         self._fh = open(p, "rb")  # noqa: SIM115 (closed in close())
         try:
-            self._mcap = make_reader(self._fh, validate_crcs=True)
+            self._mcap = open_reader(self._fh)
             summary = self._mcap.get_summary()
         except Exception as exc:
             self.close()

@@ -33,6 +33,7 @@ def from_replay(path: Path) -> EvalSet:
     Raises:
         SourceError: not a replay file (no /samllm/prediction channel), or a damaged file.
     """
+    from samllm.store.mcap_limits import budget
     from samllm.store.mcap_reader import open_reader
 
     path = Path(path)
@@ -40,11 +41,13 @@ def from_replay(path: Path) -> EvalSet:
         raise SourceError("file not found", path)
     rows, meta = [], {}
     try:
-        with open(path, "rb") as fh:
+        with budget(path), open(path, "rb") as fh:
             reader = open_reader(fh)
             meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
             for _s, _c, msg in reader.iter_messages(topics=["/samllm/prediction"]):
                 rows.extend(p for p in json.loads(msg.data)["predictions"] if p.get("eval"))
+    except SourceError:
+        raise
     except Exception as exc:
         raise SourceError(f"cannot read replay MCAP ({type(exc).__name__}: {exc})", path) from None
     if "samllm.replay" not in meta:

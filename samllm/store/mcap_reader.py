@@ -16,9 +16,13 @@ from samllm.store.mcap_writer import FRAME_LEVEL
 
 
 def open_reader(fh):
-    """An MCAP reader that checks chunk CRCs (the Python reader returns corrupted data silently otherwise)."""
+    """An MCAP reader that checks chunk CRCs (the Python reader returns corrupted data silently otherwise) and
+    decompresses chunks within the limit of `samllm.store.mcap_limits`."""
     from mcap.reader import make_reader
 
+    from samllm.store import mcap_limits
+
+    mcap_limits.install()
     return make_reader(fh, validate_crcs=True)
 
 
@@ -76,8 +80,10 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
     path = Path(path)
     if not path.is_file():
         raise SourceError("file not found", path)
+    from samllm.store.mcap_limits import budget
+
     try:
-        with open(path, "rb") as fh:
+        with budget(path), open(path, "rb") as fh:
             reader = open_reader(fh)
             meta_records = {}
             for m in reader.iter_metadata():
@@ -93,7 +99,10 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
                     f"written with unified schema v{version}, this samllm reads "
                     + ", ".join(f"v{v}" for v in schema.readable_versions()), path
                 )
-            columns = json.loads(sch["tracks_columns"])
+            columns = _decode_metadata({"tracks_columns": sch.get("tracks_columns", "null")}, "samllm.schema",
+                                       path)["tracks_columns"]  # fmt: skip
+            if not isinstance(columns, list) or not all(isinstance(c, str) for c in columns):
+                raise SourceError("metadata 'samllm.schema' field 'tracks_columns' is not a list of names", path)
             agent_cols = [c for c in columns if c not in FRAME_LEVEL]
             bodies: list[bytes] = []
             frames: list[int] = []
@@ -120,12 +129,45 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
         raise SourceError(f"cannot read MCAP file ({type(exc).__name__}: {exc})", path) from None
     if agents_rows is None or lanes_rows is None:
         raise SourceError("missing /agents or /lanes channel", path)
-    meta = {k: json.loads(v) for k, v in meta_records["samllm.recording"].items()}
+    meta = _decode_metadata(meta_records["samllm.recording"], "samllm.recording", path)
+    try:
+        schema.check_recording_id(meta.get("recording_id"))
+    except schema.SchemaError as exc:
+        raise SourceError(f"metadata 'samllm.recording': {exc}", path) from None
     if len(frames) > 1 and not (np.diff(frames) > 0).all():
         # Messages were read in file order; a writer may have stored frames out of order.
         order = np.argsort(frames, kind="stable")
         bodies, frames = [bodies[i] for i in order], [frames[i] for i in order]
         counts, ts = [counts[i] for i in order], [ts[i] for i in order]
+    try:
+        tracks, agents, lanes = _tables(columns, agent_cols, bodies, frames, counts, ts, meta, agents_rows,
+                                        lanes_rows, path)  # fmt: skip
+    except SourceError:
+        raise
+    except (pa.ArrowException, TypeError, ValueError, KeyError, AttributeError) as exc:
+        # A crafted file can hold rows of the wrong shape or type in /agents, /lanes or /tracks.
+        raise SourceError(f"channel contents do not match the unified schema ({type(exc).__name__}: {exc})",
+                          path) from None  # fmt: skip
+    extra = {k: v["value"] for k, v in meta_records.items() if k not in ("samllm.recording", "samllm.schema") and "value" in v}
+    try:
+        return Recording(meta, tracks, agents, lanes, extra).validated()
+    except Exception as exc:
+        raise SourceError(str(exc), path) from None
+
+
+def _decode_metadata(record: dict[str, str], name: str, path: Path) -> dict:
+    """The JSON-encoded values of a samllm metadata record; a value that is not JSON names its field."""
+    out = {}
+    for key, value in record.items():
+        try:
+            out[key] = json.loads(value)
+        except (json.JSONDecodeError, TypeError):
+            raise SourceError(f"metadata {name!r} field {key!r} is not JSON: {value[:80]!r}", path) from None
+    return out
+
+
+def _tables(columns, agent_cols, bodies, frames, counts, ts, meta, agents_rows, lanes_rows, path):
+    """The tracks, agents and lanes tables of the decoded channels."""
     n = np.asarray(counts, dtype=np.int64)
     arrow = schema.arrow_schema("tracks", columns)
     agent_schema = pa.schema([arrow.field(c) for c in agent_cols])
@@ -139,8 +181,4 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
     tracks = pa.Table.from_arrays([data[c] for c in arrow.names], schema=arrow)
     agents = pa.Table.from_pylist(agents_rows, schema=schema.arrow_schema("agents"))
     lanes = pa.Table.from_pylist(lanes_rows, schema=schema.arrow_schema("lanes"))
-    extra = {k[len("") :]: v["value"] for k, v in meta_records.items() if k not in ("samllm.recording", "samllm.schema") and "value" in v}
-    try:
-        return Recording(meta, tracks, agents, lanes, extra).validated(str(path))
-    except Exception as exc:
-        raise SourceError(str(exc), path) from None
+    return tracks, agents, lanes

@@ -47,7 +47,7 @@ def main() -> None:
     inputs = work / "in"
     cases = generate(inputs, read_recording(find_recordings(prefix)[0]))
     escapes = [work / "out" / "a" / "escaped", work / "out" / "a" / "escaped.mcap", Path("/tmp/samllm-escaped"), Path("/tmp/samllm-escaped.mcap")]
-    env = dict(os.environ, SAMLLM_MAX_DECOMPRESSED_BYTES="1000000")
+    env = dict(os.environ, SAMLLM_MAX_DECOMPRESSED_BYTES=str(64 << 20))
     if args.samllm_path:
         env["PYTHONPATH"] = args.samllm_path
     res = dict.fromkeys(("runs", "exit0", "exit2", "other", "tracebacks", "leftovers", "escapes", "hangs"), 0)

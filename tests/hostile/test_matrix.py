@@ -37,14 +37,15 @@ def tree(root: Path) -> dict[str, str]:
 
 CASES = ["header-spaces", "header-huge", "cr-only", "x-1e308", "framerate-0", "meta-not-utf8", "meta-huge-field",
          "id-mismatch", "gzip-bomb", "mcap-truncated", "mcap-empty", "mcap-magic", "rid-escape", "rid-absolute",
-         "rid-not-string", "conv-framerate-0", "conv-bad-json"]  # fmt: skip
+         "rid-not-string", "conv-framerate-0", "conv-bad-json", "frame-0", "frame-negative", "mcap-meta-not-json",
+         "mcap-meta-rid-list", "mcap-meta-rid-escape", "mcap-schema-not-json", "mcap-zstd-bomb", "mcap-lz4-liar"]  # fmt: skip
 
 
 @pytest.mark.parametrize("case", CASES)
 @pytest.mark.parametrize("command", sorted(COMMANDS))
 def test_every_command_on_every_hostile_input(inputs, tmp_path, capsys, monkeypatch, case, command):
     root, cases = inputs
-    monkeypatch.setenv("SAMLLM_MAX_DECOMPRESSED_BYTES", "1000000")
+    monkeypatch.setenv("SAMLLM_MAX_DECOMPRESSED_BYTES", str(64 << 20))  # genuine inputs inflate to ~21 MB
     inp = cases[case]
     out = tmp_path / "out"
     out.mkdir()
