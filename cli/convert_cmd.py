@@ -46,7 +46,10 @@ def convert(input_path: Path, outdir: Path, to: str, recordings: str | None, no_
     Outputs appear only when complete; on bad input nothing is written for that recording and the exit
     code is 2.
     """
+    import logging
+
     from samllm.converters.detect import count_recordings, detect, iter_recordings, parse_recording_list
+    from samllm.progress import progress_bar
     from samllm.store.outputs import save_recording
     from samllm.store.paths import child, input_paths, refuse_overlap
 
@@ -59,15 +62,9 @@ def convert(input_path: Path, outdir: Path, to: str, recordings: str | None, no_
         if fixed_frame:
             options["fixed_frames"] = tuple(fixed_frame)
     total = count_recordings(input_path, wanted, **options) if kind != "rosbag" else None
-    bar = click.progressbar(length=total, label="converting", file=click.get_text_stream("stderr"),
-                            show_pos=True) if total and total > 1 else None  # fmt: skip
+    log = logging.getLogger("samllm.convert")
     done = 0
-    import warnings
-
-    def show_warning(message, category, filename, lineno, file=None, line=None):  # noqa: ARG001
-        click.echo(f"warning: {message}", err=True)
-
-    warnings.showwarning = show_warning
+    bar = progress_bar("convert", total=total, unit="recording") if total and total > 1 else None
     try:
         inputs = input_paths(input_path)
         for rec in iter_recordings(input_path, wanted, **options):
@@ -78,12 +75,12 @@ def convert(input_path: Path, outdir: Path, to: str, recordings: str | None, no_
                                      mcap if to in ("both", "mcap") else None, scene=not no_scene)  # fmt: skip
             outputs = [f"{p}/" if p == folder else str(p) for p in written]
             done += 1
+            # One line per recording on every kind of stderr (a bar alone says nothing in a CI log).
+            log.info(f"{rec.recording_id}: {rec.agents.num_rows} agents, {rec.tracks.num_rows} rows -> "
+                     + ", ".join(outputs))  # fmt: skip
             if bar is not None:
                 bar.update(1)
-            else:
-                click.echo(f"{rec.recording_id}: {rec.agents.num_rows} agents, {rec.tracks.num_rows} rows -> "
-                           + ", ".join(outputs), err=True)  # fmt: skip
     finally:
         if bar is not None:
-            bar.render_finish()
+            bar.close()
     click.echo(f"converted {done} recording(s) into {outdir}")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import click
@@ -59,21 +58,18 @@ def dataset(input_path: Path, outdir: Path, seed: int, split_by: str, mix: str, 
     from samllm import sam
     from samllm.dataset import build_dataset, open_inputs, write_dataset
     from samllm.dataset import fit_report as make_fit_report
+    from samllm.progress import iterate
     from samllm.prompts import FORMATS, size_report
     from samllm.samples.config import SampleConfig
 
     cfg = SampleConfig(history_s=history, gap_s=gap, horizon_s=horizon, mix=_mix(mix), num_keep=num_keep,
                        seed=seed, sam_model=sam_model or sam.DEFAULT_MODEL, lc_offsets=_offsets(lc_offsets))  # fmt: skip
     total, recordings = open_inputs(input_path)
-    err = sys.stderr
-    with click.progressbar(length=total, label="recordings", file=err, show_pos=True) as bar:
 
-        def progress(it):
-            for rec in it:
-                yield rec
-                bar.update(1)
+    def progress(it):
+        return iterate(it, "dataset", total=total, unit="recording")
 
-        table, stats = build_dataset(recordings, cfg, split_by=split_by, progress=progress, prompt_style=prompt_style)
+    table, stats = build_dataset(recordings, cfg, split_by=split_by, progress=progress, prompt_style=prompt_style)
     from samllm.dataset import simulation_summary
 
     sim = simulation_summary(input_path)

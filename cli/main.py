@@ -39,14 +39,24 @@ class LazyGroup(click.Group):
         return getattr(importlib.import_module(module), attr)
 
 
-@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(package_name="samllm")
-def cli() -> None:
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]},
+             epilog="Example: samllm demo demo-out --limit 4  (the main job on the embedded sample)")  # fmt: skip
+@click.version_option(package_name="samllm", help="Print the version and exit.")
+@click.option("-v", "--verbose", count=True,
+              help="More messages: -v debug lines, -vv also transformers' and torch's logs and warnings.")  # fmt: skip
+@click.option("-q", "--quiet", count=True, help="Fewer messages: -q hides progress and notes, -qq warnings too.")
+def cli(verbose: int = 0, quiet: int = 0) -> None:
     """samllm: convert driving logs into one schema, predict lane changes with an LLM, replay and evaluate.
 
     Exit codes: 0 success, 1 a quality gate failed, 2 bad usage or bad input (the message names the file,
     line and column), 130 interrupted.
+
+    Progress goes to stderr: a bar on a terminal, otherwise (CI logs, pipes) one line every
+    $SAMLLM_PROGRESS_INTERVAL seconds (default 15) with done/total, rate and ETA.
     """
+    from samllm import log
+
+    log.configure(verbose - quiet)
 
 
 def os_error_text(exc: OSError) -> str:

@@ -47,7 +47,7 @@ def predict(dataset, predictor, split, out, limit, adapter, model, fmt, dtype, d
         opts = dict(seed=seed)
         if mlp_model:
             opts["model_path"] = mlp_model
-    with counting_bar(f"predict ({predictor})") as progress:
+    with counting_bar(f"predict ({predictor})", unit="prediction") as progress:
         summary = run_predict(dataset, predictor, out, split=split, limit=limit, save_mlp=save_mlp,
                               on_progress=progress, **opts)
     click.echo(json.dumps(summary, indent=2))

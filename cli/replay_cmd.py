@@ -32,7 +32,7 @@ def replay_cmd(log: Path, out: Path, predictor_name: str, adapter: Path | None, 
     """Replay a recording through a predictor into OUT.mcap: every input channel plus the predictions
     (/samllm/prediction), their drawing (/samllm/prediction/scene), the chain of thought
     (/samllm/reasoning) and running errors (/samllm/metrics). Open it in Foxglove."""
-    from samllm.cli.progress import counting_bar
+    from samllm.cli.progress import counting_bar, rate_text
     from samllm.evaluate import evaluate
     from samllm.predictors import get_predictor
     from samllm.replay import replay
@@ -47,13 +47,12 @@ def replay_cmd(log: Path, out: Path, predictor_name: str, adapter: Path | None, 
             raise click.UsageError("--predictor mlp needs --mlp-model FILE (samllm predict --predictor mlp --save-mlp FILE)")
         opts["model_path"] = mlp_model
     predictor = get_predictor(predictor_name, **opts)
-    with counting_bar(f"replay ({predictor_name})", eta=True) as progress:
+    with counting_bar(f"replay ({predictor_name})", unit="prediction") as progress:
         result = replay(log, out, predictor, mode=mode, every=every, batch_size=batch_size, limit=limit,
                         progress=progress)  # fmt: skip
     r = evaluate(result.evalset())
-    rate = result.predictions / result.predict_s if result.predict_s > 0 else float("inf")
     click.echo(f"{result.predictions} predictions at {result.stamps} stamps -> {out} "
-               f"({rate:.1f} predictions/s, total {result.total_s:.1f} s)")  # fmt: skip
+               f"({rate_text(result.predictions, result.predict_s)}, total {result.total_s:.1f} s)")  # fmt: skip
     if r["samples"]:
         acc = r["overall_accuracy"]
         lat = r["lc_lat_rmse_last"]

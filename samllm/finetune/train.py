@@ -14,7 +14,6 @@ import os
 import platform
 import resource
 import shutil
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -239,7 +238,8 @@ def finetune(
     import torch
     from peft import LoraConfig, get_peft_model, set_peft_model_state_dict
     from safetensors.torch import load_file
-    from tqdm import tqdm
+
+    from samllm.progress import is_quiet, progress_bar
 
     outdir = Path(outdir)
     cfg = cfg or FinetuneConfig()
@@ -373,8 +373,8 @@ def finetune(
         log({"event": "resume", "step": start_step, "checkpoint": str(ckpt)})
     device = base.device
     model.train()
-    bar = tqdm(total=total, initial=start_step, disable=not progress, file=sys.stderr, unit="step",
-               desc=f"finetune {cfg.format}")
+    bar = progress_bar(f"finetune {cfg.format}", total=total, unit="step", initial=start_step,
+                       disable=not progress or is_quiet())  # fmt: skip
     last_loss = None
     last_eval: dict = {}
     try:
