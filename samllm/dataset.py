@@ -22,6 +22,7 @@ from samllm.prompts import FORMATS, answer_text, build_messages, size_report, th
 from samllm.recording import Recording
 from samllm.samples.build import build_recording_samples
 from samllm.samples.config import SampleConfig
+from samllm.timegrid import TimeGrid
 
 SPLITS = ("train", "val", "test")
 #: What a dataset folder holds (write_dataset replaces the folder as a whole).
@@ -97,8 +98,10 @@ def assign_splits(
     return table.append_column("split", pa.array(split, pa.string())), by
 
 
-def add_texts(table: pa.Table, prompt_style: str = "samllm", lenient: bool = False) -> pa.Table:
-    """Add `prompt` (user message in `prompt_style`), `thought` and `answer_<fmt>` for every format.
+def add_texts(table: pa.Table, prompt_style: str = "samllm", lenient: bool = False,
+              grid: TimeGrid | None = None) -> pa.Table:  # fmt: skip
+    """Add `prompt` (user message in `prompt_style`), `thought` and `answer_<fmt>` for every format, the
+    answers written for the samples' time grid `grid` (default: samllm.timegrid.DEFAULT).
 
     With `lenient`, a row that lacks what a format needs (imported scenes: no 20-point truth, a failed SAM
     fit) gets a null answer in that format; otherwise that is an error (samllm's own samples have all).
@@ -112,7 +115,7 @@ def add_texts(table: pa.Table, prompt_style: str = "samllm", lenient: bool = Fal
         thought.append(f"Notable features: {feats}\nPotential behavior: {behavior}")
         for f in FORMATS:
             try:
-                answers[f].append(answer_text(row, f))
+                answers[f].append(answer_text(row, f, grid))
             except SamllmError:
                 if not lenient:
                     raise
@@ -190,7 +193,7 @@ def build_dataset(
     table = pa.concat_tables(tables, promote_options="default")
     table = table.sort_by([("recording_id", "ascending"), ("agent_id", "ascending"), ("t_ins", "ascending")])
     table, used = assign_splits(table, cfg.seed, split_by, fractions)
-    table = add_texts(table, prompt_style)
+    table = add_texts(table, prompt_style, grid=cfg.grid)
     table = schema.conform("samples", table)
     dropped: Counter = Counter()
     for st in per_rec:
@@ -199,6 +202,7 @@ def build_dataset(
     splits = np.asarray(table.column("split").to_pylist())
     stats: dict[str, Any] = {
         "config": cfg.to_dict(),
+        "time_grid": cfg.grid.to_dict(),
         "sam_model": cfg.sam_model,
         "prompt_style": prompt_style,
         "split_by": used,
@@ -218,8 +222,9 @@ def build_dataset(
     return table, stats
 
 
-def jsonl_record(row: dict[str, Any], fmt: str, prompt_style: str = "samllm") -> dict[str, Any]:
-    """One training line: ids, label, prompt style and the chat messages of format `fmt`."""
+def jsonl_record(row: dict[str, Any], fmt: str, prompt_style: str = "samllm",
+                 grid: TimeGrid | None = None) -> dict[str, Any]:  # fmt: skip
+    """One training line: ids, label, prompt style and the chat messages of format `fmt` on `grid`."""
     return {
         "sample_id": row["sample_id"],
         "recording_id": row["recording_id"],
@@ -228,7 +233,7 @@ def jsonl_record(row: dict[str, Any], fmt: str, prompt_style: str = "samllm") ->
         "intention": row["intention"],
         "format": fmt,
         "prompt_style": prompt_style,
-        "messages": build_messages(row, fmt, prompt_style),
+        "messages": build_messages(row, fmt, prompt_style, grid),
     }
 
 
@@ -244,6 +249,7 @@ def write_dataset(table: pa.Table, stats: dict[str, Any], outdir: Path) -> dict[
     from samllm.store.paths import refuse_foreign
 
     prompt_style = stats.get("prompt_style", "samllm")
+    grid = TimeGrid.from_dict(stats.get("time_grid"), "stats time_grid")
     outdir = Path(outdir)
     refuse_foreign(outdir, DATASET_FILES)
     rows = table.to_pylist()
@@ -255,7 +261,7 @@ def write_dataset(table: pa.Table, stats: dict[str, Any], outdir: Path) -> dict[
                 with open(tmp / "jsonl" / fmt / f"{split}.jsonl", "w", encoding="utf-8") as fh:
                     for row in rows:
                         if row["split"] == split and row.get(f"answer_{fmt}") is not None:
-                            fh.write(json.dumps(jsonl_record(row, fmt, prompt_style), ensure_ascii=False) + "\n")
+                            fh.write(json.dumps(jsonl_record(row, fmt, prompt_style, grid), ensure_ascii=False) + "\n")
         (tmp / "stats.json").write_text(json.dumps(stats, indent=2) + "\n", encoding="utf-8")
     written = {"samples": outdir / "samples.parquet", "stats": outdir / "stats.json"}
     written.update({f"{fmt}/{split}": outdir / "jsonl" / fmt / f"{split}.jsonl" for fmt in FORMATS for split in SPLITS})

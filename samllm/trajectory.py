@@ -10,8 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pyarrow as pa
 
+from samllm.timegrid import DEFAULT as DEFAULT_GRID
+
 #: The paper's evaluation times (s after the prediction start).
-EVAL_TIMES = (1.0, 2.0, 3.0, 4.0)
+#: The paper's evaluation times (s) on the default grid (samllm.timegrid).
+EVAL_TIMES = tuple(float(v) for v in DEFAULT_GRID.eval_times())
 
 
 def lerp_at(src_t: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.ndarray:

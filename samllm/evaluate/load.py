@@ -12,7 +12,8 @@ import pyarrow.parquet as pq
 
 from samllm.errors import SourceError
 from samllm.evaluate.metrics import EvalSet
-from samllm.trajectory import EVAL_TIMES, truth_at
+from samllm.timegrid import TimeGrid
+from samllm.trajectory import truth_at
 
 
 def _sizes(texts: list[str | None]) -> tuple[np.ndarray, np.ndarray]:
@@ -62,9 +63,13 @@ def from_replay(path: Path) -> EvalSet:
 def _replay_set(path: Path, rows: list, rep: dict) -> EvalSet:
     """The EvalSet of a replay's prediction rows (raises KeyError/TypeError/ValueError on foreign rows)."""
 
+    grid = TimeGrid.from_dict(json.loads(rep["sample_config"]) if "sample_config" in rep else None,
+                              "samllm.replay sample_config")  # fmt: skip
+    times = grid.eval_times()
+
     def arr(key: str) -> np.ndarray:
         return np.array([[np.nan if v is None else v for v in r["eval"][key]] for r in rows], dtype=float).reshape(
-            len(rows), len(EVAL_TIMES))
+            len(rows), len(times))
 
     pred_xy = np.stack([arr("pred_x"), arr("pred_y")], axis=-1)
     true_xy = np.stack([arr("true_x"), arr("true_y")], axis=-1)
@@ -80,7 +85,7 @@ def _replay_set(path: Path, rows: list, rep: dict) -> EvalSet:
         tokens=np.array([r["tokens"] for r in rows], dtype=float),
         parse_ok=np.array([r["parse_ok"] for r in rows], dtype=bool),
         sam_params=sam, output_chars=chars, output_numbers=nums,
-        sample_ids=[r["sample_id"] for r in rows],
+        sample_ids=[r["sample_id"] for r in rows], times=tuple(float(v) for v in times),
         meta={k: rep[k] for k in ("predictor", "model", "adapter_sha256", "format", "mode") if k in rep},
     )  # fmt: skip
 
@@ -97,7 +102,7 @@ def load_samples(against: Path) -> pa.Table:
         raise SourceError(f"not a samples table written by `samllm dataset` ({str(exc)[:200]})", path) from None
 
 
-def from_predictions(path: Path, samples: pa.Table) -> EvalSet:
+def from_predictions(path: Path, samples: pa.Table, grid: TimeGrid | None = None) -> EvalSet:
     """A prediction Parquet (`samllm predict`) joined on sample_id with the dataset's ground truth.
 
     Raises:
@@ -117,13 +122,14 @@ def from_predictions(path: Path, samples: pa.Table) -> EvalSet:
     if missing:
         raise SourceError(f"{len(missing)} prediction(s) not in the dataset given with --against, e.g. {missing[0]!r}", path)
     truth = samples.take(pa.array([pos[s] for s in ids]))
-    true_xy = truth_at(truth, np.asarray(EVAL_TIMES))
+    eval_t = (grid or TimeGrid()).eval_times()
+    true_xy = truth_at(truth, eval_t)
     pred_xy = np.full_like(true_xy, np.nan)
     for i, (tt, xx, yy) in enumerate(zip(t.column("traj_t").to_pylist(), t.column("traj_x").to_pylist(),
                                          t.column("traj_y").to_pylist(), strict=True)):  # fmt: skip
         if tt:
-            pred_xy[i, :, 0] = np.interp(EVAL_TIMES, tt, xx, left=np.nan, right=np.nan)
-            pred_xy[i, :, 1] = np.interp(EVAL_TIMES, tt, yy, left=np.nan, right=np.nan)
+            pred_xy[i, :, 0] = np.interp(eval_t, tt, xx, left=np.nan, right=np.nan)
+            pred_xy[i, :, 1] = np.interp(eval_t, tt, yy, left=np.nan, right=np.nan)
     texts = t.column("raw_text").to_pylist() if "raw_text" in t.column_names else [None] * t.num_rows
     chars, nums = _sizes(texts)
     sam = None
@@ -139,6 +145,7 @@ def from_predictions(path: Path, samples: pa.Table) -> EvalSet:
         tokens=t.column("tokens").to_numpy().astype(float),
         parse_ok=t.column("parse_ok").to_numpy(zero_copy_only=False).astype(bool),
         sam_params=sam, output_chars=chars, output_numbers=nums, sample_ids=ids,
+        times=tuple(float(v) for v in eval_t),
     )  # fmt: skip
 
 
@@ -149,4 +156,6 @@ def load_any(path: Path, against: Path | None = None) -> EvalSet:
         return from_replay(path)
     if against is None:
         raise SourceError("a prediction Parquet needs --against DATASET (the folder written by samllm dataset)", path)
-    return from_predictions(path, load_samples(against))
+    from samllm.predictors.run import dataset_grid
+
+    return from_predictions(path, load_samples(against), dataset_grid(against))

@@ -18,9 +18,11 @@ from typing import Any
 import numpy as np
 
 from samllm.errors import SamllmError
+from samllm.timegrid import DEFAULT as DEFAULT_GRID
 
 CLASSES = ("keep", "left", "right")
-EVAL_TIMES = (1.0, 2.0, 3.0, 4.0)
+#: The paper's evaluation times (s) on the default grid (samllm.timegrid).
+EVAL_TIMES = tuple(float(v) for v in DEFAULT_GRID.eval_times())
 
 
 @dataclass
@@ -133,6 +135,10 @@ def pool(sets: list[EvalSet]) -> list[EvalSet]:
     names = [k[0] for k in groups]
     out = []
     for (name, sha, fmt), group in groups.items():
+        if len({tuple(g.times) for g in group}) > 1:
+            raise SamllmError(f"{name}: the files were evaluated at different times "
+                              f"({'; '.join(sorted({', '.join(f'{v:g}' for v in g.times) + ' s' for g in group}))}): "
+                              "samples cut on different time grids cannot be pooled")  # fmt: skip
         if names.count(name) > 1:
             name = f"{name} ({(sha or 'no adapter').removeprefix('sha256:')[:8]}{', ' + fmt if fmt else ''})"
         ids = None if any(g.sample_ids is None for g in group) else [i for g in group for i in g.sample_ids]

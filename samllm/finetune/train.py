@@ -27,6 +27,8 @@ from samllm.finetune.adapter import (
     META_VERSION,
     WEIGHTS_NAME,
     adapter_sha256,
+    card_grid,
+    card_sam_model,
     format_version,
     training_stages,
     training_total,
@@ -416,6 +418,7 @@ def finetune(
     for name in os.listdir(tmp):
         os.replace(tmp / name, outdir / name)
     tmp.rmdir()
+    settings = _dataset_settings(files.root)
     meta = {
         "samllm_adapter_version": META_VERSION,
         "base_model": cfg.model,
@@ -433,8 +436,11 @@ def finetune(
             "dropped_too_long": dropped,
             "val_samples_scored": len(val),
             "val_dropped_too_long": val_dropped,
-            **_dataset_settings(files.root),
+            **settings,
         },
+        # How the answers it learned are decoded: their times and the SAM variant of their parameters.
+        "time_grid": card_grid({"dataset": settings}).to_dict(),
+        "sam_model": card_sam_model({"dataset": settings}),
         "config": cfg.to_dict(),
         "init_adapter": None if init_meta is None else {
             "path": cfg.init_adapter, "adapter_sha256": init_meta.get("adapter_sha256"),
@@ -521,6 +527,9 @@ def _dataset_settings(root: Path) -> dict:
     out: dict = {}
     if isinstance(stats.get("config"), dict):
         out["sample_config"] = stats["config"]
+    for key in ("time_grid", "sam_model"):
+        if stats.get(key) is not None:
+            out[key] = stats[key]
     if isinstance(stats.get("simulation"), str):
         out["simulation"] = stats["simulation"]
     return out

@@ -12,6 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from samllm.timegrid import DEFAULT as DEFAULT_GRID
+from samllm.timegrid import TimeGrid, check_same
+
 #: Horizon (s) and step (s) of `Prediction.traj_t`: 25 Hz over 4 s, which contains the answer times
 #: of every format (1 s and 0.2 s multiples).
 HORIZON_S = 4.0
@@ -60,9 +63,28 @@ class Prediction:
 
 
 class Predictor(abc.ABC):
-    """Base class: `name`, `describe()` and `predict(samples)`; samples are rows of the samples table."""
+    """Base class: `name`, `describe()` and `predict(samples)`; samples are rows of the samples table.
+
+    `grid` is the time grid of the samples being predicted (trajectory and answer times follow it);
+    `trained_grid` is the one a learned model's answers are for (None: the predictor adapts to any grid,
+    as the kinematic ones do). `use_grid` switches to the samples' grid and refuses one other than the
+    trained grid, so an answer is never decoded at times it was not written for.
+    """
 
     name: str = "base"
+    grid: TimeGrid = DEFAULT_GRID
+    trained_grid: TimeGrid | None = None
+
+    def use_grid(self, grid: TimeGrid) -> None:
+        """Predict samples cut on `grid`.
+
+        Raises:
+            SamllmError: the predictor was trained on another grid.
+        """
+        if self.trained_grid is not None:
+            check_same(self.trained_grid, grid, f"predictor {self.name}")
+        self.grid = grid
+        self.t = grid.traj_times()
 
     @abc.abstractmethod
     def predict(self, samples: list[dict]) -> list[Prediction]:

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from samllm.predictors.base import HORIZON_S, Prediction, Predictor, traj_times
+from samllm.predictors.base import Prediction, Predictor, traj_times
 from samllm.predictors.features import current_state
 
 
@@ -56,7 +56,7 @@ class KinematicPredictor(Predictor):
         x = vx[:, None] * t + 0.5 * ax[:, None] * t**2
         y = vy[:, None] * t + 0.5 * ay[:, None] * t**2
         per = (time.perf_counter() - t0) / max(1, len(samples))
-        answer_idx = np.searchsorted(self.t, np.arange(1.0, HORIZON_S + 0.5))
+        answer_idx = np.abs(self.t[:, None] - self.grid.eval_times()[None, :]).argmin(axis=0)
         out = []
         for i, row in enumerate(samples):
             xy = np.column_stack([x[i], y[i]])

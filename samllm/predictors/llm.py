@@ -18,7 +18,7 @@ import numpy as np
 
 from samllm.errors import SamllmError
 from samllm.models.constraints import PointCount
-from samllm.predictors.base import Prediction, Predictor, traj_times
+from samllm.predictors.base import Prediction, Predictor
 from samllm.predictors.features import current_state
 from samllm.prompts import N_POINTS
 
@@ -126,7 +126,15 @@ class LLMPredictor(Predictor):
         self.digit_ids = [tok.convert_tokens_to_ids(d) for d in "012"]
         if any(i is None or i == tok.unk_token_id for i in self.digit_ids):
             self.digit_ids = [tok(d, add_special_tokens=False).input_ids[-1] for d in "012"]
-        self.t = traj_times()
+        from samllm import sam
+        from samllm.finetune.adapter import card_grid, card_sam_model
+
+        # An adapter's answers are decoded on the grid and with the SAM variant of its training samples;
+        # the bare base model adapts to the samples' grid (its system prompt states the grid).
+        self.trained_grid = card_grid(self.meta) if self.meta else None
+        self.grid = self.trained_grid or self.grid
+        self.sam_model = card_sam_model(self.meta) if self.meta else sam.DEFAULT_MODEL
+        self.t = self.grid.traj_times()
         self.constraint = PointCount(tok, N_POINTS[format]) if constrain else None
 
     def describe(self) -> dict:
@@ -139,6 +147,8 @@ class LLMPredictor(Predictor):
             "format": self.format,
             "format_version": self.meta.get("format_version"),
             "prompt_style": self.prompt_style,
+            "time_grid": self.grid.to_dict(),
+            "sam_model": self.sam_model,
             "config": {"batch_size": self.batch_size, "max_new_tokens": self.max_new_tokens,
                        "retries": self.retries, "merge": self.merge, "dtype": self.loaded.dtype,
                        "device": self.loaded.device, "decoding": "greedy, sampled retries (T=0.7, top-p 0.95)",
@@ -150,10 +160,10 @@ class LLMPredictor(Predictor):
         from samllm.prompts import build_prompt_messages, parse_answer
 
         tok = self.loaded.tokenizer
-        prompts = [build_prompt_messages(r, self.format, self.prompt_style) for r in samples]
+        prompts = [build_prompt_messages(r, self.format, self.prompt_style, self.grid) for r in samples]
         gens = generate(self.loaded.model, tok, prompts, max_new_tokens=self.max_new_tokens,
                         batch_size=self.batch_size, probe_ids=self.digit_ids, constraint=self.constraint)
-        parsed = [parse_answer(g.text, self.format) for g in gens]
+        parsed = [parse_answer(g.text, self.format, grid=self.grid) for g in gens]
         latency = [g.latency_s for g in gens]
         attempts = [1] * len(samples)
         for k in range(self.retries):
@@ -166,7 +176,7 @@ class LLMPredictor(Predictor):
             for i, g in zip(bad, again, strict=True):
                 latency[i] += g.latency_s
                 attempts[i] += 1
-                p = parse_answer(g.text, self.format)
+                p = parse_answer(g.text, self.format, grid=self.grid)
                 if p.ok:
                     gens[i], parsed[i] = g, p
         return [self._prediction(r, g, p, lat, n) for r, g, p, lat, n in
@@ -185,7 +195,7 @@ class LLMPredictor(Predictor):
             xy = np.column_stack([vx * self.t, vy * self.t])  # constant-velocity fallback, flagged below
             return Prediction(intention=None, representation="points", sam_params=None, points=None, traj_xy=xy,
                               parse_ok=False, parse_reason=parsed.reason, **common)
-        xy = np.asarray(trajectory_at(parsed, self.t, vx), float).reshape(-1, 2)
+        xy = np.asarray(trajectory_at(parsed, self.t, vx, model=self.sam_model), float).reshape(-1, 2)
         rep = "sam" if parsed.sam_params is not None else "points"
         points = absolute_points(parsed, vx)
         return Prediction(intention=parsed.intention, representation=rep, sam_params=parsed.sam_params,

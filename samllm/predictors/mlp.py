@@ -78,6 +78,8 @@ class MLPPredictor(Predictor):
                  weight_decay: float = 1e-4, seed: int = 0, sam_model: str | None = None):
         from samllm import sam
 
+        # Trained on answer points at the default grid's times (samllm.predictors.targets).
+        self.trained_grid = self.grid
         self.t = traj_times()
         self.cfg = {"hidden": list(hidden), "epochs": epochs, "lr": lr, "weight_decay": weight_decay, "seed": seed,
                     "sam_model": sam_model or sam.DEFAULT_MODEL}

@@ -13,6 +13,7 @@ from samllm.errors import SamllmError, SourceError
 from samllm.predictors import get_predictor
 from samllm.predictors.base import Prediction
 from samllm.predictors.table import write_predictions
+from samllm.timegrid import TimeGrid
 
 
 def samples_path(dataset: str | Path) -> Path:
@@ -22,6 +23,27 @@ def samples_path(dataset: str | Path) -> Path:
     if not p.is_file():
         raise SourceError("samples table not found (expected a `samllm dataset` folder or samples.parquet)", p)
     return p
+
+
+def dataset_grid(dataset: str | Path) -> TimeGrid:
+    """The time grid a dataset's samples were cut on (its stats.json; the default when it has none).
+
+    Raises:
+        SourceError: stats.json exists but is not readable JSON.
+    """
+    import json
+
+    p = Path(dataset)
+    stats_path = (p if p.is_dir() else p.parent) / "stats.json"
+    if not stats_path.is_file():
+        return TimeGrid()
+    try:
+        stats = json.loads(stats_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise SourceError(f"not readable JSON ({exc})", stats_path) from None
+    if not isinstance(stats, dict):
+        raise SourceError("not a samllm dataset stats file", stats_path)
+    return TimeGrid.from_dict(stats.get("time_grid") or stats.get("config"), str(stats_path))
 
 
 def load_samples(dataset: str | Path, split: str | None = "test", limit: int | None = None) -> list[dict]:
@@ -77,6 +99,7 @@ def run_predict(dataset: str | Path, predictor: str, out: str | Path, split: str
         p = get_predictor(predictor, **opts)
     except TypeError as exc:  # an option the predictor does not take
         raise SamllmError(f"predictor {predictor!r}: {exc}") from exc
+    p.use_grid(dataset_grid(dataset))
     if save_mlp is not None:
         if predictor != "mlp":
             raise SamllmError("--save-mlp is only for the mlp predictor")

@@ -14,6 +14,8 @@ import numpy as np
 
 from samllm import sam
 from samllm.prompts.render import CV_OFFSET_FORMATS, FORMATS, INTENTION_LABELS, N_POINTS, SAM_FORMATS
+from samllm.timegrid import DEFAULT as DEFAULT_GRID
+from samllm.timegrid import TimeGrid
 
 _NUM = r"-?\d+(?:\.\d+)?"
 _POINT_RE = re.compile(rf"\(\s*({_NUM})\s*,\s*({_NUM})\s*\)")
@@ -32,7 +34,8 @@ class ParsedAnswer:
         format: the answer format it was parsed as.
         intention: 0 keep, 1 left, 2 right (None when not parsed).
         points: (k, 2) target-frame (x, y) in m at `point_times`, for point answers.
-        point_times: (k,) s after the reference time (1..4 s, or 0.2..4.0 s), for point answers.
+        point_times: (k,) s after the reference time (the grid's answer times: 1..4 s, or 0.2..4.0 s by
+            default), for point answers.
         sam_params: {"W", "D", "v0", "dvx"} (m, s, m/s, m/s) for SAM answers.
         features / behavior: the two thought lines; thought: the whole thought block.
     """
@@ -49,9 +52,10 @@ class ParsedAnswer:
     behavior: str | None = None
 
 
-def answer_times(n_points: int) -> np.ndarray:
-    """Times (s) of the answer points: 1, 2, 3, 4 for 4 points, 0.2 .. 4.0 for 20."""
-    return np.round(np.arange(1, n_points + 1) * (4.0 / n_points), 6)
+def answer_times(n_points: int, grid: TimeGrid | None = None) -> np.ndarray:
+    """Times (s after the reference time) of the answer points on `grid` (default: 1, 2, 3, 4 for 4 points,
+    0.2 .. 4.0 for 20)."""
+    return (grid or DEFAULT_GRID).answer_times(n_points)
 
 
 def _fail(fmt: str, reason: str) -> ParsedAnswer:
@@ -67,13 +71,14 @@ def _expect(lines: list[str], i: int, prefix: str, what: str) -> tuple[str | Non
     return lines[i][len(prefix) :], None
 
 
-def parse_answer(text: str, fmt: str, require_thought: bool = True) -> ParsedAnswer:
+def parse_answer(text: str, fmt: str, require_thought: bool = True, grid: TimeGrid | None = None) -> ParsedAnswer:
     """Parse an assistant answer in format `fmt` (one of FORMATS).
 
     Args:
         text: the generated text (ends trimmed; CRLF accepted).
         fmt: the answer format expected.
         require_thought: when False, the text may start at "Final Answer:".
+        grid: the time grid the answer was written for (its points lie at grid.answer_times); default 4 s.
     """
     if fmt not in FORMATS:
         return _fail(fmt, f"unknown format {fmt!r}; formats are {', '.join(FORMATS)}")
@@ -138,7 +143,7 @@ def parse_answer(text: str, fmt: str, require_thought: bool = True) -> ParsedAns
     if len(pts) != want:
         return _fail(fmt, f"line {line_no}: format {fmt} needs {want} points, found {len(pts)}")
     out.points = pts
-    out.point_times = answer_times(want)
+    out.point_times = answer_times(want, grid)
     return out
 
 

@@ -13,6 +13,8 @@ import numpy as np
 from samllm.errors import SamllmError
 from samllm.prompts.cot import KMH, thought_lines
 from samllm.samples.slots import SLOT_LABELS, SLOTS, slot_column, slot_present
+from samllm.timegrid import DEFAULT as DEFAULT_GRID
+from samllm.timegrid import TimeGrid
 
 FORMATS: tuple[str, ...] = ("sam", "lc4", "lc20", "sam_cv")
 #: How the scene (user message) is worded: samllm's own text, or LC-LLM's released data's (prompts.lcllm).
@@ -56,15 +58,37 @@ def sam_text(params: dict[str, float]) -> str:
     return f"W={num(params['W'])}, D={num(params['D'])}, v0={num(params['v0'])}, dvx={num(params['dvx'])}"
 
 
-def system_text(fmt: str) -> str:
-    """The system message for answer format `fmt` (task, coordinates, exact answer format)."""
+def _num_s(v: float) -> str:
+    return f"{v:.1f}" if abs(v * 10 - round(v * 10)) < 1e-6 and v != round(v) else f"{v:g}"
+
+
+def _answer_times_text(grid: TimeGrid, n: int) -> str:
+    """'one every second (1, 2, 3, 4 s)' / 'one every 0.2 s (0.2, 0.4, ..., 4.0 s)' on the default grid."""
+    times = grid.answer_times(n)
+    step = grid.horizon_s / n
+    every = "second" if abs(step - 1) < 1e-9 else f"{step:g} s"
+    if grid.gap_s == 0 and step * 10 == round(step * 10) and step < 1:
+        shown = [f"{v:.1f}" for v in (times[0], times[1])] + ["...", f"{times[-1]:.1f}"]
+    elif n > 4:
+        shown = [_num_s(times[0]), _num_s(times[1]), "...", _num_s(times[-1])]
+    else:
+        shown = [_num_s(v) for v in times]
+    return f"one every {every} ({', '.join(shown)} s)"
+
+
+def system_text(fmt: str, grid: TimeGrid | None = None) -> str:
+    """The system message for answer format `fmt` on the time grid `grid` (task, coordinates, exact answer
+    format). The default grid gives the text the shipped adapters learned."""
     check_format(fmt)
+    grid = grid or DEFAULT_GRID
     n = N_POINTS[fmt]
-    when = "one every second (1, 2, 3, 4 s)" if n == 4 else "one every 0.2 s (0.2, 0.4, ..., 4.0 s)"
+    when = _answer_times_text(grid, n)
+    span = (f"over the next {grid.horizon_s:g} seconds" if grid.gap_s == 0 else
+            f"from {grid.gap_s:g} s to {grid.end_s:g} s after now")  # fmt: skip
     example = "[(x1,y1), (x2,y2), (x3,y3), (x4,y4)]" if n == 4 else "[(x1,y1), (x2,y2), ..., (x20,y20)]"
     lines = [
         "You are an expert driving-prediction model. From the description of a highway scene, predict the "
-        "lane-change intention of the target vehicle and its trajectory over the next 4 seconds.",
+        f"lane-change intention of the target vehicle and its trajectory {span}.",
         "Coordinates: x points along the target's direction of travel and y across it, +y to the target's "
         "left; the target's current position is (0.00,0.00); distances in metres, numbers with two decimals.",
         "Answer in exactly this format:",
@@ -139,7 +163,7 @@ def user_text(row: dict[str, Any], style: str = "samllm") -> str:
     return "\n".join(lines)
 
 
-def _answer_body(row: dict[str, Any], fmt: str, intention: int) -> str:
+def _answer_body(row: dict[str, Any], fmt: str, intention: int, grid: TimeGrid | None = None) -> str:
     if fmt in SAM_FORMATS and intention in (1, 2):
         params = {k: row[f"sam_{k}"] for k in ("W", "D", "v0", "dvx")}
         if any(v is None or not np.isfinite(v) for v in params.values()):
@@ -150,20 +174,20 @@ def _answer_body(row: dict[str, Any], fmt: str, intention: int) -> str:
         raise SamllmError(f"sample {row.get('sample_id')}: no ground-truth answer points ({cx})")
     xs = np.asarray(row[cx], dtype=float)
     if fmt in CV_OFFSET_FORMATS:
-        xs = xs - float(row["vx"]) * answer_point_times(row, len(xs))
+        xs = xs - float(row["vx"]) * answer_point_times(row, len(xs), grid)
     return f'- Trajectory: "{points_text(xs, row[cy])}"'
 
 
-def answer_point_times(row: dict[str, Any], n_points: int) -> np.ndarray:
+def answer_point_times(row: dict[str, Any], n_points: int, grid: TimeGrid | None = None) -> np.ndarray:
     """Times (s after the reference time) of a row's n answer points: the truth's own grid when the row
-    holds one of that length (gt_t), else 4 s * k / n."""
+    holds one of that length (gt_t), else the time grid's answer times."""
     gt_t = row.get("gt_t")
     if gt_t is not None and len(gt_t) == n_points:
         return np.asarray(gt_t, dtype=float)
-    return np.arange(1, n_points + 1) * (4.0 / n_points)
+    return (grid or DEFAULT_GRID).answer_times(n_points)
 
 
-def answer_text(row: dict[str, Any], fmt: str) -> str:
+def answer_text(row: dict[str, Any], fmt: str, grid: TimeGrid | None = None) -> str:
     """The assistant message: rule-based thought, then the final answer in format `fmt`.
 
     Raises:
@@ -182,22 +206,25 @@ def answer_text(row: dict[str, Any], fmt: str) -> str:
             f"- Potential behavior: {behavior}",
             "Final Answer:",
             f'- Intention: "{intention}: {INTENTION_LABELS[intention]}"',
-            _answer_body(row, fmt, intention),
+            _answer_body(row, fmt, intention, grid),
         ]
     )
 
 
-def build_prompt_messages(sample_row: dict[str, Any], fmt: str, style: str = "samllm") -> list[dict[str, str]]:
+def build_prompt_messages(sample_row: dict[str, Any], fmt: str, style: str = "samllm",
+                          grid: TimeGrid | None = None) -> list[dict[str, str]]:  # fmt: skip
     """System + user messages (for inference): no ground truth is read. The system message is samllm's
-    for the answer format `fmt` in either prompt style (it defines the answer the model writes)."""
+    for the answer format `fmt` on the samples' time grid `grid` in either prompt style (it defines the
+    answer the model writes)."""
     return [
-        {"role": "system", "content": system_text(fmt)},
+        {"role": "system", "content": system_text(fmt, grid)},
         {"role": "user", "content": user_text(sample_row, style)},
     ]
 
 
-def build_messages(sample_row: dict[str, Any], fmt: str, style: str = "samllm") -> list[dict[str, str]]:
+def build_messages(sample_row: dict[str, Any], fmt: str, style: str = "samllm",
+                   grid: TimeGrid | None = None) -> list[dict[str, str]]:  # fmt: skip
     """System, user and assistant messages (for training)."""
-    return build_prompt_messages(sample_row, fmt, style) + [
-        {"role": "assistant", "content": answer_text(sample_row, fmt)}
+    return build_prompt_messages(sample_row, fmt, style, grid) + [
+        {"role": "assistant", "content": answer_text(sample_row, fmt, grid)}
     ]

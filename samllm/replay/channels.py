@@ -16,9 +16,6 @@ import pyarrow.compute as pc
 
 from samllm import foxglove
 from samllm.store.json_rows import json_values, template
-from samllm.trajectory import EVAL_TIMES
-
-EVAL_TIMES_TEXT = EVAL_TIMES
 
 INTENTION_LABELS = ("keep", "left", "right")
 # Predicted path colours by intention (keep white-grey, left red, right blue), unparsed magenta.
@@ -102,7 +99,7 @@ def prediction_texts(recording_id: str, sample_ids: pa.ChunkedArray, agent: np.n
     has_truth = np.isfinite(tx).all(axis=1) & np.isfinite(ty).all(axis=1)
     ev = al["evaluated"]
     t_text = pa.scalar("[" + ",".join(json.dumps(float(v)) for v in path_t) + "]")
-    e_text = pa.scalar("[" + ",".join(json.dumps(float(v)) for v in EVAL_TIMES_TEXT) + "]")
+    e_text = pa.scalar("[" + ",".join(json.dumps(float(v)) for v in al["eval_t"]) + "]")
     # Answer points may differ in number between rows (4 or 20) or be absent.
     pts_rows = [np.asarray(p.points, dtype=float).reshape(-1, 2) if p.points is not None else np.zeros((0, 2)) for p in preds]
     counts = np.array([len(r) for r in pts_rows], dtype=np.int32)

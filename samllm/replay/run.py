@@ -21,7 +21,7 @@ from samllm.replay.queries import event_queries, stream_queries
 from samllm.samples.config import SampleConfig
 from samllm.store.atomic import atomic_file
 from samllm.store.mcap_writer import CHUNK_SIZE, register_json_channel, write_recording_channels
-from samllm.trajectory import EVAL_TIMES, stack_at, to_map, truth_at
+from samllm.trajectory import stack_at, to_map, truth_at
 
 PATH_STEP_S = 0.2  # map-frame trajectories in the output every 0.2 s
 
@@ -129,7 +129,12 @@ def replay(
         raise SamllmError(f"unknown replay mode {mode!r}: use events or stream")
     if mode == "stream" and not every > 0:
         raise SamllmError(f"--every must be positive, got {every}")
-    cfg = cfg or SampleConfig()
+    if cfg is None:
+        # An adapter's own grid (and SAM variant) by default, so its answers are decoded at their times.
+        grid = predictor.trained_grid
+        cfg = SampleConfig() if grid is None else SampleConfig(
+            **grid.to_dict(), sam_model=getattr(predictor, "sam_model", SampleConfig.sam_model))  # fmt: skip
+    predictor.use_grid(cfg.grid)
     with atomic_file(Path(out)) as tmp, open(tmp, "wb") as fh:
         writer = Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, index_types=IndexType.ALL,
                         enable_crcs=True, enable_data_crcs=True)  # fmt: skip
@@ -142,6 +147,8 @@ def replay(
             order = order[np.unique(np.linspace(0, len(order) - 1, max(limit, 1)).round().astype(np.int64))]
         inputs, truth = inputs.take(pa.array(order)), truth.take(pa.array(order))
         rows = inputs.to_pylist()
+        if progress is not None:
+            progress(0, len(rows))  # the total before the first (possibly minutes-long) batch
         t_pred = time.perf_counter()
         preds: list[Prediction] = []
         for i in range(0, len(rows), batch_size):
@@ -156,7 +163,7 @@ def replay(
         desc = predictor.describe()
         if inputs.column("sample_id").to_pylist() != truth.column("sample_id").to_pylist():
             raise SamllmError("internal: ground truth is not aligned with the queries")
-        aligned = _align(inputs, truth, preds)
+        aligned = _align(inputs, truth, preds, cfg.grid.eval_times())
         _write_predictions(writer, rec, inputs, truth, preds, aligned, desc, mode, every, cfg, stats)
         writer.finish()
     e = aligned["evaluated"]
@@ -174,9 +181,9 @@ def replay(
                         arrays, desc)  # fmt: skip
 
 
-def _align(inputs: pa.Table, truth: pa.Table, preds: list[Prediction]) -> dict[str, np.ndarray]:
-    """Predictions and truth at the evaluation times (target frame), labels, SAM parameters."""
-    times = np.asarray(EVAL_TIMES)
+def _align(inputs: pa.Table, truth: pa.Table, preds: list[Prediction], times: np.ndarray) -> dict[str, np.ndarray]:
+    """Predictions and truth at the evaluation times `times` (s; target frame), labels, SAM parameters."""
+    times = np.asarray(times, dtype=float)
     pred_eval = stack_at(preds, times)
     true_eval = truth_at(truth, times)
     intent_true = truth.column("intention").fill_null(-1).to_numpy().astype(np.int64)
@@ -185,7 +192,7 @@ def _align(inputs: pa.Table, truth: pa.Table, preds: list[Prediction]) -> dict[s
                     for p in preds], dtype=float).reshape(-1, 4)  # fmt: skip
     return {
         "pred_eval": pred_eval, "true_eval": true_eval, "intent_true": intent_true, "intent_pred": intent_pred,
-        "evaluated": np.isfinite(true_eval).all(axis=(1, 2)) & (intent_true >= 0), "sam": sam,
+        "evaluated": np.isfinite(true_eval).all(axis=(1, 2)) & (intent_true >= 0), "sam": sam, "eval_t": times,
     }  # fmt: skip
 
 

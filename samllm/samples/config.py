@@ -8,6 +8,7 @@ import numpy as np
 
 from samllm import sam
 from samllm.errors import SamllmError
+from samllm.timegrid import TimeGrid
 
 
 @dataclass(frozen=True)
@@ -53,14 +54,10 @@ class SampleConfig:
     lc_offsets: tuple[float, ...] = (0.0,)
 
     def __post_init__(self) -> None:
-        for name in ("history_s", "history_step_s", "horizon_s"):
-            if not getattr(self, name) > 0:
-                raise SamllmError(f"sample config: {name} must be positive, got {getattr(self, name)}")
-        if self.gap_s < 0:
-            raise SamllmError(f"sample config: gap_s must be >= 0, got {self.gap_s}")
-        ratio = self.history_s / self.history_step_s
-        if abs(ratio - round(ratio)) > 1e-6:
-            raise SamllmError("sample config: history_s must be a multiple of history_step_s")
+        try:
+            TimeGrid(self.history_s, self.history_step_s, self.gap_s, self.horizon_s)
+        except SamllmError as exc:
+            raise SamllmError(str(exc).replace("time grid:", "sample config:")) from None
         if len(self.mix) != 3 or min(self.mix) < 0 or self.mix[1] + self.mix[2] <= 0:
             raise SamllmError(f"sample config: mix must be three non-negative numbers keep:left:right, got {self.mix}")
         sam.get_model(self.sam_model)
@@ -69,19 +66,22 @@ class SampleConfig:
         if not offs or len(set(offs)) != len(offs) or not all(0 <= v < self.horizon_s for v in offs):
             raise SamllmError(f"sample config: lc_offsets must be distinct times in [0, horizon_s) s, got {self.lc_offsets}")
 
+    @property
+    def grid(self) -> TimeGrid:
+        """The sample times (history, gap, horizon) as one TimeGrid."""
+        return TimeGrid(self.history_s, self.history_step_s, self.gap_s, self.horizon_s)
+
     def history_times(self) -> np.ndarray:
         """Offsets (s) of the history points from the reference time: -T_input .. 0."""
-        n = int(round(self.history_s / self.history_step_s))
-        return np.round(np.arange(-n, 1) * self.history_step_s, 9)
+        return self.grid.history_times()
 
     def answer_times(self, n_points: int) -> np.ndarray:
         """Offsets (s) of n answer points after the reference time: gap + T_p·k/n, k = 1..n."""
-        return np.round(self.gap_s + self.horizon_s * np.arange(1, n_points + 1) / n_points, 9)
+        return self.grid.answer_times(n_points)
 
     def gt_times(self, frame_rate: float) -> np.ndarray:
         """Offsets (s) of the full-rate ground truth: gap + k / frame_rate, k = 1 .. T_p·frame_rate."""
-        n = int(round(self.horizon_s * frame_rate))
-        return np.round(self.gap_s + np.arange(1, n + 1) / frame_rate, 9)
+        return self.grid.gt_times(frame_rate)
 
     def to_dict(self) -> dict:
         d = asdict(self)
