@@ -32,13 +32,14 @@ lint: venv
 test: venv js
 	$(BIN)/ruff check . && $(BIN)/pytest -q
 
-# The main job on the embedded sample: convert -> dataset -> replay (shipped adapter + baselines) -> evaluate.
-# DEMO_LIMIT=N predicts N samples per recording (evenly spaced, the same for every predictor; the LLM on
-# 2 CPU cores takes seconds per sample). DEMO_LIMIT= (empty) predicts them all.
+# The main job on the embedded sample: convert -> dataset -> replay (shipped adapter + baselines) -> evaluate,
+# i.e. `samllm demo` (which an installed wheel runs as well). DEMO_LIMIT=N predicts N samples per recording
+# (evenly spaced, the same for every predictor; the LLM on 2 CPU cores takes seconds per sample).
+# DEMO_LIMIT= (empty) predicts them all.
 DEMO_LIMIT ?= 40
 demo: venv
 	rm -rf $(DEMO_OUT)
-	SAMLLM=$(BIN)/samllm scripts/demo.sh $(DEMO_OUT) $(DEMO_LIMIT)
+	$(BIN)/samllm demo $(DEMO_OUT) --limit $(if $(DEMO_LIMIT),$(DEMO_LIMIT),0)
 
 # CI's batch evaluation: a small slice of the sample through the shipped adapter and the baselines, gated.
 ci-eval: venv

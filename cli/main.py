@@ -13,6 +13,7 @@ from samllm.errors import SamllmError
 # name -> "module:attribute"; modules are imported lazily so `samllm convert` never imports torch.
 COMMANDS: dict[str, str] = {
     "convert": "samllm.cli.convert_cmd:convert",
+    "demo": "samllm.cli.demo_cmd:demo",
     "info": "samllm.cli.info_cmd:info",
     "schema": "samllm.cli.schema_cmd:schema_cmd",
     "simulate": "samllm.cli.simulate_cmd:simulate",

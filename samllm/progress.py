@@ -89,6 +89,7 @@ class Progress(tqdm):
         self._log_mode = log_mode
         self._stop = threading.Event()
         self._ticker: threading.Thread | None = None
+        self._t_done: float | None = None
         super().__init__(*args, **kwargs)
         if log_mode and interval > 0 and not self.disable:
             # A batch can take minutes: print a line every `interval` s even when nothing was updated.
@@ -102,8 +103,19 @@ class Progress(tqdm):
             total = d.get("total")
             d["percentage_text"] = f"({100 * d['n'] / total:.0f} %) " if total else ""
             n = d["n"] - d.get("initial", 0)
-            d["rate_text"] = rate_text(n, d["elapsed"], self.unit) if n > 0 else f"? {self.unit}s/s"
+            # The rate of the work done, up to its last step (not diluted by the time spent after it).
+            busy = (self._t_done - self.start_t) if self._t_done is not None else d["elapsed"]
+            d["rate_text"] = rate_text(n, busy, self.unit) if n > 0 else f"? {self.unit}s/s"
         return d
+
+    def update(self, n: float | None = 1) -> bool | None:
+        if n and not self.disable:
+            self._t_done = self._time()
+        return super().update(n)
+
+    def reset(self, total: float | None = None) -> None:
+        self._t_done = None
+        super().reset(total=total)
 
     def _tick(self, interval: float) -> None:
         wait = interval
@@ -157,9 +169,13 @@ def counting_bar(desc: str, unit: str = "it", file: IO[str] | None = None) -> It
     try:
 
         def progress(n: int, total: int) -> None:
-            if bar.total != total:
+            if bar.total is None and bar.n == 0:
+                # The work is listed: rate and ETA count from here, not from loading a model or a file.
+                bar.reset(total=max(int(total), 0))
+            elif bar.total != total:
                 bar.total = max(int(total), 0)
-            bar.update(n)
+            if n:
+                bar.update(n)
 
         yield progress
     finally:

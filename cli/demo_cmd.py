@@ -1,0 +1,107 @@
+"""`samllm demo [OUTDIR] [--limit N]`: the main job on the embedded sample, as `make demo` runs it."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+import click
+
+from samllm.cli.types import count
+
+#: What the demo writes into OUTDIR; a rerun replaces exactly these, and refuses a folder holding others.
+OWN = ("converted", "dataset", "replay", "eval", "demo.json")
+PREDICTORS = ("llm", "cv", "ca")
+
+
+def _run(args: list[str]) -> None:
+    """One `samllm ...` step, in this process (the same parsing, messages and errors as on the shell)."""
+    from samllm.cli.main import cli
+
+    # The nested run configures logging again: hand it the outer -v/-q.
+    root = click.get_current_context().find_root().params
+    level = int(root.get("verbose") or 0) - int(root.get("quiet") or 0)
+    flags = ["-v"] * level if level > 0 else ["-q"] * -level
+    click.echo(click.style("$ samllm " + " ".join(args), bold=True), err=True)
+    cli.main(args=[*flags, *args], prog_name="samllm", standalone_mode=False)
+
+
+@click.command("demo", epilog="""\b
+Examples:
+  samllm demo                        # demo-out/, 40 samples per recording (about 5 minutes on 2 cores)
+  samllm demo /tmp/d --limit 2       # a quick look: 2 samples per recording and predictor
+  samllm demo --predictor cv --predictor ca --limit 0   # only the baselines, every sample
+""")  # fmt: skip
+@click.argument("outdir", type=click.Path(path_type=Path, file_okay=False), default="demo-out", required=False)
+@click.option("--limit", type=count(0), default=40, show_default=True,
+              help="Samples predicted per recording and predictor, evenly spaced in time (the same ones for every "
+                   "predictor); 0 predicts them all (the LLM takes seconds per sample on a CPU).")  # fmt: skip
+@click.option("--predictor", "predictors", type=click.Choice(PREDICTORS), multiple=True,
+              help="Predictor(s) to replay (repeatable; default: llm, cv and ca).")  # fmt: skip
+@click.option("--source", type=click.Path(path_type=Path, exists=True), default=None,
+              help="highD folder to run on instead of the embedded sample (any `samllm convert` input).")
+@click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG plots of evaluate.")
+def demo(outdir: Path, limit: int, predictors: tuple[str, ...], source: Path | None, plots: bool) -> None:
+    """Run the main job on the embedded sample (two simulated 6-minute highD-format recordings):
+    convert (Parquet + MCAP, checked) -> dataset -> replay of every recording through the shipped LLM
+    adapter and the constant-velocity / constant-acceleration baselines -> evaluate (the paper's tables).
+
+    Leaves OUTDIR/converted/, OUTDIR/dataset/, OUTDIR/replay/<id>_<predictor>.mcap (open them in Foxglove
+    with `samllm layout`), OUTDIR/eval/ (report.md, report.json, plots) and OUTDIR/demo.json (what ran,
+    how long). A rerun replaces these; an OUTDIR holding other files is refused (exit 2).
+    """
+    from samllm.embedded_sample import sample_dir
+    from samllm.store.paths import refuse_foreign
+
+    src = Path(source) if source is not None else sample_dir()
+    chosen = tuple(dict.fromkeys(predictors)) or PREDICTORS
+    if "llm" in chosen:
+        from importlib.util import find_spec
+
+        if find_spec("torch") is None or find_spec("transformers") is None:  # importing torch takes seconds
+            raise click.UsageError("the llm predictor needs the llm extra: pip install 'samllm[llm]' "
+                                   "(or run only the baselines: --predictor cv --predictor ca)") from None  # fmt: skip
+    refuse_foreign(outdir, OWN)
+    for name in OWN:
+        p = outdir / name
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+    outdir.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    steps: list[dict] = []
+
+    def step(title: str, args: list[str]) -> None:
+        t = time.perf_counter()
+        _run(args)
+        steps.append({"step": title, "command": "samllm " + " ".join(args), "wall_s": round(time.perf_counter() - t, 3)})
+
+    conv = outdir / "converted"
+    click.echo(f"== 1. convert {src} into the unified schema", err=True)
+    step("convert", ["convert", str(src), str(conv)])
+    mcaps = sorted(conv.glob("*.mcap"))
+    for m in mcaps:
+        step("check", ["info", str(m), "--check"])
+    click.echo("== 2. prediction samples and training texts", err=True)
+    step("dataset", ["dataset", str(conv), str(outdir / "dataset")])
+    click.echo("== 3. replay every recording through " + ", ".join(chosen), err=True)
+    lim = ["--limit", str(limit)] if limit > 0 else []
+    replays: dict[str, list[str]] = {p: [] for p in chosen}
+    for m in mcaps:
+        for p in chosen:
+            out = outdir / "replay" / f"{m.stem}_{p}.mcap"
+            step("replay", ["replay", str(m), str(out), "--predictor", p, *lim])
+            replays[p].append(str(out))
+    click.echo("== 4. evaluate (the paper's tables)", err=True)
+    files = [f for p in chosen for f in replays[p]]
+    step("evaluate", ["evaluate", *files, "--out", str(outdir / "eval"), *([] if plots else ["--no-plots"])])
+    summary = {
+        "source": str(src), "limit": limit or None, "predictors": list(chosen), "steps": steps,
+        "wall_s": round(time.perf_counter() - started, 3), "replays": replays, "report": str(outdir / "eval" / "report.json"),
+    }  # fmt: skip
+    (outdir / "demo.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    click.echo(f"done in {summary['wall_s']:.0f} s: annotated MCAPs in {outdir / 'replay'}/ (open them in Foxglove; "
+               f"`samllm layout > samllm.json` for the panels), report and plots in {outdir / 'eval'}/", err=True)  # fmt: skip
