@@ -11,7 +11,8 @@ from samllm.cli.types import BATCH, SEED, THREADS, count
 
 @click.command("predict")
 @click.argument("dataset", type=click.Path(exists=True))
-@click.option("--predictor", "-p", type=click.Choice(["llm", "cv", "ca", "mlp"]), default="llm", show_default=True)
+@click.option("--predictor", "-p", type=click.Choice(["llm", "cv", "ca", "mlp"]), default="llm", show_default=True,
+              help="Who predicts: the fine-tuned LLM, constant velocity, constant acceleration or the MLP baseline.")
 @click.option("--split", default="test", show_default=True, help="Samples of this split ('all' for every row).")
 @click.option("--out", "-o", type=click.Path(), required=True, help="Predictions Parquet to write.")
 @click.option("--limit", type=count(1), default=None, help="Only the first N samples of the split.")
@@ -19,10 +20,13 @@ from samllm.cli.types import BATCH, SEED, THREADS, count
 @click.option("--model", default=None, help="llm: base model id or folder (default: the adapter's).")
 @click.option("--format", "fmt", type=click.Choice(["sam", "lc4", "lc20", "sam_cv"]), default=None,
               help="llm: answer format (default: the adapter's).")
-@click.option("--dtype", default="auto", show_default=True)
-@click.option("--device", default="auto", show_default=True)
+@click.option("--dtype", default="auto", show_default=True,
+              help="llm: torch dtype, auto | float32 | bfloat16 | float16 (auto: bfloat16 where supported).")
+@click.option("--device", default="auto", show_default=True,
+              help="llm: torch device, auto (cuda when present, else cpu) | cpu | cuda | cuda:N | mps.")
 @click.option("--batch-size", type=BATCH, default=8, show_default=True, help="llm: prompts generated together.")
-@click.option("--max-new-tokens", type=count(1, 8192), default=None)
+@click.option("--max-new-tokens", type=count(1, 8192), default=None,
+              help="llm: generation budget per answer in tokens (default: set per answer format).")
 @click.option("--retries", type=count(0, 20), default=2, show_default=True, help="llm: sampled retries of unparsable answers.")
 @click.option("--constrain/--no-constrain", default=True, show_default=True,
               help="llm: force exactly the format's number of trajectory points while decoding.")
@@ -31,7 +35,8 @@ from samllm.cli.types import BATCH, SEED, THREADS, count
               help="llm: wording of the scene (default: the adapter's; another is refused).")
 @click.option("--mlp-model", type=click.Path(exists=True), default=None, help="mlp: saved model (default: fit on train).")
 @click.option("--save-mlp", type=click.Path(), default=None, help="mlp: save the fitted model here.")
-@click.option("--seed", type=SEED, default=0, show_default=True)
+@click.option("--seed", type=SEED, default=0, show_default=True,
+              help="Seed of sampled LLM retries and of the MLP's fit.")
 def predict(dataset, predictor, split, out, limit, adapter, model, fmt, dtype, device, batch_size, max_new_tokens,
             retries, constrain, threads, prompt_style, mlp_model, save_mlp, seed):
     """Predict intention and 4 s trajectory for every sample of a `samllm dataset` folder."""
