@@ -18,8 +18,10 @@ import click
               help="Quality gates, e.g. acc=0.97,lat4=0.40 (exit code 1 if any predictor misses one). Gates: acc, "
                    "acc_keep, acc_left, acc_right (at least), lat4, lat4_keep (m, at most), parse (at least).")  # fmt: skip
 @click.option("--no-plots", is_flag=True, help="Skip the PNG plots.")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the results as JSON on stdout (one object per predictor, as report.json) instead of tables.")  # fmt: skip
 def evaluate_cmd(predictions: tuple[Path, ...], against: Path | None, outdir: Path | None, fail_under: str | None,
-                 no_plots: bool) -> None:  # fmt: skip
+                 no_plots: bool, as_json: bool = False) -> None:  # fmt: skip
     """Evaluate replay MCAPs and/or prediction Parquets the way the paper does: Table 1 (accuracy and RMSE
     per class, time per sample), Table 2 (RMSE at 1-4 s), confusion matrices, output sizes; several
     predictors side by side. Files of the same predictor (e.g. one replay per recording) are pooled."""
@@ -41,7 +43,7 @@ def evaluate_cmd(predictions: tuple[Path, ...], against: Path | None, outdir: Pa
     sets = pool([load_any(p, against) for p in predictions])
     results = [evaluate(s) for s in sets]
     md = markdown_report(results)
-    click.echo(md)
+    click.echo(json.dumps(results, indent=2) if as_json else md)
     if outdir is not None:
         outdir.mkdir(parents=True, exist_ok=True)
         with atomic_file(outdir / "report.md") as tmp:

@@ -26,9 +26,12 @@ from samllm.cli.types import BATCH, between, count
 @click.option("--limit", type=count(1), default=None, help="Predict only N samples, evenly spaced in time (the same ones for every predictor).")
 @click.option("--device", default=None, help="LLM: torch device (default: cuda when present, else cpu).")
 @click.option("--dtype", default=None, help="LLM: torch dtype (default: bfloat16 where supported).")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print a JSON summary on stdout (counts, timings, predictor, the evaluation) instead of text.")  # fmt: skip
 def replay_cmd(log: Path, out: Path, predictor_name: str, adapter: Path | None, mlp_model: Path | None, mode: str,
                every: float,
-               batch_size: int, limit: int | None, device: str | None, dtype: str | None) -> None:  # fmt: skip
+               batch_size: int, limit: int | None, device: str | None, dtype: str | None,
+               as_json: bool = False) -> None:  # fmt: skip
     """Replay a recording through a predictor into OUT.mcap: every input channel plus the predictions
     (/samllm/prediction), their drawing (/samllm/prediction/scene), the chain of thought
     (/samllm/reasoning) and running errors (/samllm/metrics). Open it in Foxglove."""
@@ -51,6 +54,18 @@ def replay_cmd(log: Path, out: Path, predictor_name: str, adapter: Path | None, 
         result = replay(log, out, predictor, mode=mode, every=every, batch_size=batch_size, limit=limit,
                         progress=progress)  # fmt: skip
     r = evaluate(result.evalset())
+    if as_json:
+        import json
+
+        summary = {
+            "log": str(log), "out": str(out), "predictor": predictor_name, "mode": result.mode,
+            "predictions": result.predictions, "stamps": result.stamps, "predict_s": result.predict_s,
+            "total_s": result.total_s,
+            "s_per_prediction": result.predict_s / result.predictions if result.predictions else None,
+            "describe": result.describe, "queries": result.stats, "evaluation": r,
+        }  # fmt: skip
+        click.echo(json.dumps(summary, indent=2, default=str))
+        return
     click.echo(f"{result.predictions} predictions at {result.stamps} stamps -> {out} "
                f"({rate_text(result.predictions, result.predict_s)}, total {result.total_s:.1f} s)")  # fmt: skip
     if r["samples"]:

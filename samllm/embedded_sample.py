@@ -14,16 +14,9 @@ def sample_dir() -> Path:
     Raises:
         SourceError: neither the installed package data nor a source checkout's `sample/` is there.
     """
-    try:
-        from importlib.resources import files
-
-        folder = Path(str(files("samllm.sample")))
+    here = Path(__file__).resolve().parent
+    # Installed (wheel): package data in samllm/sample/. A source checkout (editable install): ../sample/.
+    for folder in (here / "sample", here.parent / "sample"):
         if (folder / "01_tracks.csv.gz").is_file():
             return folder
-    except (ModuleNotFoundError, TypeError):
-        pass
-    # An editable install made before sample/ became package data maps no `samllm.sample`: the checkout's.
-    folder = Path(__file__).resolve().parent.parent / "sample"
-    if (folder / "01_tracks.csv.gz").is_file():
-        return folder
-    raise SourceError("the embedded sample is not installed (reinstall samllm: pip install samllm)", folder)
+    raise SourceError("the embedded sample is not installed (reinstall samllm: pip install samllm)", here / "sample")
