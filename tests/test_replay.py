@@ -224,3 +224,33 @@ def test_stream_truth_matches_make_samples(synthetic_recording):
         a = np.asarray(truth.column(col).filter(pa.array(valid)).combine_chunks().flatten())
         b = np.asarray(full.column(col).filter(pa.array(valid)).combine_chunks().flatten())
         assert np.allclose(a, b, atol=1e-9)
+
+
+def file_order_log_times(path) -> list[int]:
+    """Log times of every message in the order they lie in the file (chunks opened in sequence), as a
+    streaming reader sees them."""
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    with open(path, "rb") as fh:
+        return [r.log_time for r in StreamReader(fh).records if isinstance(r, Message)]
+
+
+@pytest.mark.parametrize("source", ["mcap", "highd"])
+@pytest.mark.parametrize("mode", ["events", "stream"])
+def test_replay_writes_messages_in_log_time_order(synthetic_recording, synthetic_prefix, tmp_path, source, mode):
+    src = save_mcap(synthetic_recording, tmp_path / "in.mcap") if source == "mcap" else synthetic_prefix
+    out = tmp_path / "out.mcap"
+    res = replay(src, out, get_predictor("cv"), mode=mode, every=0.8)
+    times = file_order_log_times(out)
+    assert res.predictions > 0 and len(times) > 2 * len(synthetic_recording.tracks.column("frame").unique())
+    assert all(a <= b for a, b in zip(times, times[1:])), "log times decrease in file order"
+    # Every input message is still there, unchanged in number.
+    counts = read_all(out)[1]
+    assert len(counts["/tracks"]) == len(synthetic_recording.tracks.column("frame").unique())
+
+
+@pytest.mark.skipif(node_reader_available() is not None, reason=str(node_reader_available()))
+def test_replay_file_order_is_log_time_order_for_the_typescript_stream_reader(replayed):
+    _, out, _, _ = replayed
+    assert read_with_node(out, keep=1)["fileOrdered"]

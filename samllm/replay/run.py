@@ -79,22 +79,94 @@ class _Copier:
         self.writer.add_message(cid, msg.log_time, msg.data, msg.publish_time, msg.sequence)
 
 
-def _load_into(log: Path, writer) -> Recording:
-    """The recording to replay; its channels go into `writer` (copied unchanged from a samllm MCAP in the
-    same pass that reads it, or written from the converted tables)."""
-    from samllm.converters.detect import detect, iter_recordings
+class _TimeMerge:
+    """A writer face that keeps the output in log-time order: the replay's own messages are held back
+    (`add_message` before `start_input`) and written as the copied input reaches their log time, so a
+    prediction at time t follows the input's messages at t. (Appending them after the whole recording
+    made `mcap doctor --strict-message-order` fail and forced a streaming reader to buffer the file.)"""
+
+    def __init__(self, writer):
+        self.writer = writer
+        self.pending: list[tuple[int, int, int, bytes, int, int]] = []
+        self.holding = True
+        self.next = 0
+
+    def register_schema(self, *args, **kwargs) -> int:
+        return self.writer.register_schema(*args, **kwargs)
+
+    def register_channel(self, *args, **kwargs) -> int:
+        return self.writer.register_channel(*args, **kwargs)
+
+    def add_metadata(self, *args, **kwargs) -> None:
+        self.writer.add_metadata(*args, **kwargs)
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        if self.holding:
+            self.pending.append((log_time, len(self.pending), channel_id, data, publish_time, sequence))
+            return
+        self._write_before(log_time)
+        self.writer.add_message(channel_id, log_time, data, publish_time, sequence)
+
+    def start_input(self) -> None:
+        """From now on messages are the input's: written at once, after the held ones that precede them."""
+        self.pending.sort()
+        self.holding = False
+
+    def _write_before(self, log_time: int) -> None:
+        while self.next < len(self.pending) and self.pending[self.next][0] < log_time:
+            t, _, cid, data, pub, seq = self.pending[self.next]
+            self.writer.add_message(cid, t, data, pub, seq)
+            self.next += 1
+
+    def flush(self) -> None:
+        """Write the held messages later than every input message."""
+        self._write_before(np.iinfo(np.int64).max)
+
+
+def _is_converted_mcap(log: Path) -> bool:
+    from samllm.converters.detect import detect
+
+    return detect(log) == "converted" and log.is_file()
+
+
+def _load(log: Path) -> Recording:
+    """The recording to replay (a samllm MCAP, a Parquet folder or a raw recording converted on the fly)."""
+    from samllm.converters.detect import iter_recordings
 
     log = Path(log)
-    if detect(log) == "converted" and log.is_file():
+    if _is_converted_mcap(log):
         from samllm.store.mcap_reader import read_mcap
 
-        return read_mcap(log, copy_to=_Copier(writer))
+        return read_mcap(log)
     recs = iter_recordings(log)
     rec = next(recs)
     if next(recs, None) is not None:
         raise SourceError("holds several recordings; replay one at a time (name its prefix, e.g. data/01)", log)
-    write_recording_channels(writer, rec)
     return rec
+
+
+def _copy_input(log: Path, rec: Recording, writer) -> None:
+    """The input's channels into `writer`: copied unchanged, in log-time order, from a samllm MCAP (a
+    second, raw pass: no decoding), or written from the tables."""
+    log = Path(log)
+    if not _is_converted_mcap(log):
+        write_recording_channels(writer, rec)
+        return
+    from samllm.store.mcap_limits import budget
+    from samllm.store.mcap_reader import open_reader
+
+    copier = _Copier(writer)
+    try:
+        with budget(log), open(log, "rb") as fh:
+            reader = open_reader(fh)
+            for m in reader.iter_metadata():
+                copier(None, None, m)
+            for sch, chan, msg in reader.iter_messages(log_time_order=True):
+                copier(sch, chan, msg)
+    except SourceError:
+        raise
+    except Exception as exc:  # the file was read once already; it changed or is damaged after its tables
+        raise SourceError(f"cannot copy the input's messages ({type(exc).__name__}: {exc})", log) from None
 
 
 def replay(
@@ -135,11 +207,8 @@ def replay(
         cfg = SampleConfig() if grid is None else SampleConfig(
             **grid.to_dict(), sam_model=getattr(predictor, "sam_model", SampleConfig.sam_model))  # fmt: skip
     predictor.use_grid(cfg.grid)
-    with atomic_file(Path(out)) as tmp, open(tmp, "wb") as fh:
-        writer = Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, index_types=IndexType.ALL,
-                        enable_crcs=True, enable_data_crcs=True)  # fmt: skip
-        writer.start(profile="", library=f"samllm {__version__}")
-        rec = _load_into(log, writer)
+    with atomic_file(Path(out)) as tmp:
+        rec = _load(log)
         inputs, truth, stats = event_queries(rec, cfg) if mode == "events" else stream_queries(rec, every, cfg)
         order = np.lexsort((inputs.column("agent_id").to_numpy(), inputs.column("t_ins").to_numpy()))
         if limit is not None and limit < len(order):
@@ -164,8 +233,16 @@ def replay(
         if inputs.column("sample_id").to_pylist() != truth.column("sample_id").to_pylist():
             raise SamllmError("internal: ground truth is not aligned with the queries")
         aligned = _align(inputs, truth, preds, cfg.grid.eval_times())
-        _write_predictions(writer, rec, inputs, truth, preds, aligned, desc, mode, every, cfg, stats)
-        writer.finish()
+        with open(tmp, "wb") as fh:
+            writer = Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
+                            index_types=IndexType.ALL, enable_crcs=True, enable_data_crcs=True)  # fmt: skip
+            writer.start(profile="", library=f"samllm {__version__}")
+            merge = _TimeMerge(writer)
+            _write_predictions(merge, rec, inputs, truth, preds, aligned, desc, mode, every, cfg, stats)
+            merge.start_input()
+            _copy_input(log, rec, merge)
+            merge.flush()
+            writer.finish()
     e = aligned["evaluated"]
     arrays = {
         "true_intention": aligned["intent_true"][e], "pred_intention": aligned["intent_pred"][e],

@@ -120,16 +120,21 @@ def generate(folder: Path, recording) -> dict[str, Path]:
     for name, blob in (("mcap-truncated", data[: len(data) // 2]), ("mcap-empty", b""), ("mcap-magic", b"XXXX" + data[4:])):
         (folder / f"{name}.mcap").write_bytes(blob)
         out[name] = folder / f"{name}.mcap"
+    # Metadata says schema v1 (the recordings tables are the same in v2), so releases before v2 read the
+    # crafted files too and the before/after table compares like with like.
+    v1 = _mcap_metadata(good, folder / "good-v1.mcap", "samllm.schema", lambda m: dict(m, version="1"))
+    _mcap_metadata(v1, v1, "samllm.recording", lambda m: dict(m, schema_version="1"))
     for name, record, change in (
         ("mcap-meta-not-json", "samllm.recording", lambda m: dict(m, frame_rate="25 Hz")),
         ("mcap-meta-rid-list", "samllm.recording", lambda m: dict(m, recording_id='["01"]')),
         ("mcap-meta-rid-escape", "samllm.recording", lambda m: dict(m, recording_id='"../../escaped"')),
         ("mcap-schema-not-json", "samllm.schema", lambda m: dict(m, tracks_columns="[frame")),
     ):
-        out[name] = _mcap_metadata(good, folder / f"{name}.mcap", record, change)
-    out["mcap-zstd-bomb"] = mcap_bomb(good, folder / "mcap-zstd-bomb.mcap", "zstd", inflate=80 << 20)
-    out["mcap-lz4-liar"] = mcap_bomb(good, folder / "mcap-lz4-liar.mcap", "lz4", inflate=1 << 20, declare=1000)
+        out[name] = _mcap_metadata(v1, folder / f"{name}.mcap", record, change)
+    out["mcap-zstd-bomb"] = mcap_bomb(v1, folder / "mcap-zstd-bomb.mcap", "zstd", inflate=80 << 20)
+    out["mcap-lz4-liar"] = mcap_bomb(v1, folder / "mcap-lz4-liar.mcap", "lz4", inflate=1 << 20, declare=1000)
     good.unlink()
+    v1.unlink()
 
     def converted(name: str, change) -> None:
         conv = save_parquet(recording, folder / name / "01")

@@ -4,7 +4,7 @@
 // Usage: node read_mcap.js FILE [N]
 "use strict";
 const fs = require("node:fs/promises");
-const { McapIndexedReader } = require("@mcap/core");
+const { McapIndexedReader, McapStreamReader } = require("@mcap/core");
 const { FileHandleReadable } = require("@mcap/nodejs");
 const fzstd = require("fzstd");
 
@@ -40,9 +40,22 @@ async function main() {
       messages[topic].push({ logTime: msg.logTime.toString(), publishTime: msg.publishTime.toString(), data: decoded });
     }
   }
+  // File order (not the index's log-time order): records as they lie in the file, chunks decompressed.
+  const stream = new McapStreamReader({
+    decompressHandlers: { zstd: (buf, size) => fzstd.decompress(buf, new Uint8Array(Number(size))) },
+  });
+  stream.append(new Uint8Array(await fs.readFile(file)));
+  let fileOrdered = true;
+  let lastFile = -1n;
+  for (let rec; (rec = stream.nextRecord()) !== undefined;) {
+    if (rec.type === "Message") {
+      if (rec.logTime < lastFile) fileOrdered = false;
+      lastFile = rec.logTime;
+    }
+  }
   const stats = reader.statistics;
   console.log(JSON.stringify({
-    library: reader.header.library, profile: reader.header.profile, channels, metadata, counts, messages, ordered,
+    library: reader.header.library, profile: reader.header.profile, channels, metadata, counts, messages, ordered, fileOrdered,
     statistics: stats ? {
       messageCount: stats.messageCount.toString(),
       channelMessageCounts: Object.fromEntries([...stats.channelMessageCounts].map(([k, v]) => [k, v.toString()])),
