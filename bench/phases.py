@@ -24,7 +24,9 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-CLASSES = ("keep", "left", "right")
+from samllm.vocab import INTENTION_NAMES
+
+CLASSES = INTENTION_NAMES
 
 
 def pick(dataset: Path, per_class: int, dest: Path) -> Path:

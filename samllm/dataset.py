@@ -23,6 +23,7 @@ from samllm.recording import Recording
 from samllm.samples.build import build_recording_samples
 from samllm.samples.config import SampleConfig
 from samllm.timegrid import TimeGrid
+from samllm.vocab import INTENTION_NAMES
 
 SPLITS = ("train", "val", "test")
 #: What a dataset folder holds (write_dataset replaces the folder as a whole).
@@ -208,8 +209,8 @@ def build_dataset(
         "split_by": used,
         "recordings": len(per_rec),
         "samples": int(table.num_rows),
-        "by_intention": {n: int((labels == i).sum()) for i, n in enumerate(("keep", "left", "right"))},
-        "by_split": {s: {n: int(((labels == i) & (splits == s)).sum()) for i, n in enumerate(("keep", "left", "right"))} for s in SPLITS},
+        "by_intention": {n: int((labels == i).sum()) for i, n in enumerate(INTENTION_NAMES)},
+        "by_split": {s: {n: int(((labels == i) & (splits == s)).sum()) for i, n in enumerate(INTENTION_NAMES)} for s in SPLITS},
         "dropped": dict(sorted(dropped.items())),
         "per_recording": per_rec,
         "output_size": size_report({f: table.column(f"answer_{f}").to_pylist() for f in FORMATS}, labels.tolist()),
@@ -316,7 +317,7 @@ def import_lcllm(
     table = schema.conform("samples", add_texts(table, prompt_style, lenient=True), str(path))
     labels = table.column("intention").to_numpy()
     splits = np.asarray(table.column("split").to_pylist())
-    names = ("keep", "left", "right")
+    names = INTENTION_NAMES
     stats: dict[str, Any] = {
         "source": {"format": "lcllm", "file": str(path), "scenes": len(scenes.rows) + len(errors)},
         "sam_model": model,

@@ -30,8 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from samllm.errors import SamllmError
+from samllm.vocab import SAM_PARAMS
 
-PARAM_NAMES = ("W", "D", "v0", "dvx")
+PARAM_NAMES = SAM_PARAMS  # samllm.vocab
 #: Default box bounds (lower, upper) per parameter; W and v0 are signed (+ = to the driver's left).
 DEFAULT_BOUNDS = np.array([[-8.0, 0.5, -4.0, -15.0], [8.0, 10.0, 4.0, 15.0]])
 #: The model `samllm dataset` fits by default; chosen by the fit report (see README "SAM fitting").

@@ -14,6 +14,7 @@ from samllm.errors import SourceError
 from samllm.evaluate.metrics import EvalSet
 from samllm.timegrid import TimeGrid
 from samllm.trajectory import truth_at
+from samllm.vocab import SAM_PARAMS
 
 
 def _sizes(texts: list[str | None]) -> tuple[np.ndarray, np.ndarray]:
@@ -74,7 +75,7 @@ def _replay_set(path: Path, rows: list, rep: dict) -> EvalSet:
     pred_xy = np.stack([arr("pred_x"), arr("pred_y")], axis=-1)
     true_xy = np.stack([arr("true_x"), arr("true_y")], axis=-1)
     chars, nums = _sizes([r.get("raw_text") for r in rows])
-    sam = np.array([[r["sam_params"][k] for k in ("W", "D", "v0", "dvx")] if r.get("sam_params") else [np.nan] * 4
+    sam = np.array([[r["sam_params"][k] for k in SAM_PARAMS] if r.get("sam_params") else [np.nan] * 4
                     for r in rows], dtype=float).reshape(-1, 4)  # fmt: skip
     return EvalSet(
         name=rep.get("predictor", path.stem),
@@ -134,7 +135,7 @@ def from_predictions(path: Path, samples: pa.Table, grid: TimeGrid | None = None
     chars, nums = _sizes(texts)
     sam = None
     if "sam_W" in t.column_names:
-        sam = np.stack([t.column(f"sam_{k}").to_numpy(zero_copy_only=False).astype(float) for k in ("W", "D", "v0", "dvx")], axis=1)
+        sam = np.stack([t.column(f"sam_{k}").to_numpy(zero_copy_only=False).astype(float) for k in SAM_PARAMS], axis=1)
     name = t.column("predictor")[0].as_py() if "predictor" in t.column_names and t.num_rows else path.stem
     return EvalSet(
         name=name,

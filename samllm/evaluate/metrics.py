@@ -19,8 +19,9 @@ import numpy as np
 
 from samllm.errors import SamllmError
 from samllm.timegrid import DEFAULT as DEFAULT_GRID
+from samllm.vocab import INTENTION_NAMES
 
-CLASSES = ("keep", "left", "right")
+CLASSES = INTENTION_NAMES
 #: The paper's evaluation times (s) on the default grid (samllm.timegrid).
 EVAL_TIMES = tuple(float(v) for v in DEFAULT_GRID.eval_times())
 

@@ -14,12 +14,13 @@ import numpy as np
 
 from samllm.timegrid import DEFAULT as DEFAULT_GRID
 from samllm.timegrid import TimeGrid, check_same
+from samllm.vocab import INTENTION_NAMES
 
 #: Horizon (s) and step (s) of `Prediction.traj_t`: 25 Hz over 4 s, which contains the answer times
 #: of every format (1 s and 0.2 s multiples).
 HORIZON_S = 4.0
 STEP_S = 0.04
-INTENTIONS = ("keep", "left", "right")
+INTENTIONS = INTENTION_NAMES
 
 
 def traj_times(horizon: float = HORIZON_S, step: float = STEP_S) -> np.ndarray:

@@ -21,6 +21,7 @@ from samllm.errors import SamllmError
 from samllm.predictors import targets as T
 from samllm.predictors.base import Prediction, Predictor, traj_times
 from samllm.predictors.features import current_state, history_xy
+from samllm.vocab import SAM_PARAMS
 
 # Identifiers, labels, ground truth, map position (origin_*: where on the road, not how it drives) and the
 # neighbour columns (added separately in slot order) are not features.
@@ -243,7 +244,7 @@ class MLPPredictor(Predictor):
             else:
                 xy = np.column_stack([sx[i], sy[i]])
                 rep, points = "sam", None
-                params = dict(zip(("W", "D", "v0", "dvx"), map(float, sp[i]), strict=True))
+                params = dict(zip(SAM_PARAMS, map(float, sp[i]), strict=True))
             preds.append(Prediction(sample_id=str(row.get("sample_id", i)), intention=int(intent[i]),
                                     probs=probs[i].tolist(), representation=rep, sam_params=params, points=points,
                                     traj_t=self.t.copy(), traj_xy=xy, latency_s=per))

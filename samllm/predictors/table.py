@@ -11,6 +11,7 @@ import pyarrow.parquet as pq
 
 from samllm import schema
 from samllm.predictors.base import Prediction
+from samllm.vocab import SAM_PARAMS
 
 META_KEY = b"samllm.predictor"
 
@@ -30,7 +31,7 @@ def predictions_table(preds: list[Prediction], predictor: str, describe: dict | 
         "probs": pa.array([None if p.probs is None else list(map(float, p.probs)) for p in preds],
                           pa.list_(pa.float64())),
         "representation": [p.representation for p in preds],
-        **{f"sam_{k}": pa.array([sam(p, k) for p in preds], pa.float64()) for k in ("W", "D", "v0", "dvx")},
+        **{f"sam_{k}": pa.array([sam(p, k) for p in preds], pa.float64()) for k in SAM_PARAMS},
         "points_x": pa.array([pts(p, 0) for p in preds], pa.list_(pa.float64())),
         "points_y": pa.array([pts(p, 1) for p in preds], pa.list_(pa.float64())),
         "traj_t": [np.asarray(p.traj_t, float).tolist() for p in preds],
@@ -67,7 +68,7 @@ def read_predictions(path: str | Path) -> tuple[list[Prediction], dict]:
     desc = json.loads((table.schema.metadata or {}).get(META_KEY, b"{}"))
     out = []
     for r in table.to_pylist():
-        sam_params = None if r["sam_W"] is None else {k: r[f"sam_{k}"] for k in ("W", "D", "v0", "dvx")}
+        sam_params = None if r["sam_W"] is None else {k: r[f"sam_{k}"] for k in SAM_PARAMS}
         points = None if r["points_x"] is None else np.column_stack([r["points_x"], r["points_y"]])
         out.append(Prediction(
             sample_id=r["sample_id"], intention=r["intention"], probs=r["probs"], representation=r["representation"],

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from samllm.errors import SamllmError
+from samllm.vocab import SAM_PARAMS
 
-SAM_KEYS = ("W", "D", "v0", "dvx")
+SAM_KEYS = SAM_PARAMS
 
 
 def answer_points(rows: list[dict], n: int = 4) -> np.ndarray:

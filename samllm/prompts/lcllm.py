@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from samllm.samples.slots import slot_column, slot_present
+from samllm.vocab import LABELS
 
 KMH = 3.6
 #: Slot names as LC-LLM's text spells them, in its order (the importer also accepts ALIASES).
@@ -33,7 +34,7 @@ SLOT_SIGN: dict[str, int] = {
 }  # fmt: skip
 LANE_WORDS: dict[int, str] = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five", 6: "six"}
 CLASS_WORDS: dict[str, str] = {"car": "Car", "truck": "Truck"}
-INTENTION_LABELS: dict[int, str] = {0: "Keep lane", 1: "Left lane change", 2: "Right lane change"}
+INTENTION_LABELS: dict[int, str] = LABELS
 
 SYSTEM_TEXT = (
     "Role: You are an expert driving prediction model of an autonomous driving system, that can predict the "

@@ -16,6 +16,7 @@ from samllm import sam
 from samllm.prompts.render import CV_OFFSET_FORMATS, FORMATS, INTENTION_LABELS, N_POINTS, SAM_FORMATS
 from samllm.timegrid import DEFAULT as DEFAULT_GRID
 from samllm.timegrid import TimeGrid
+from samllm.vocab import SAM_PARAMS
 
 _NUM = r"-?\d+(?:\.\d+)?"
 _POINT_RE = re.compile(rf"\(\s*({_NUM})\s*,\s*({_NUM})\s*\)")
@@ -128,7 +129,7 @@ def parse_answer(text: str, fmt: str, require_thought: bool = True, grid: TimeGr
         sm = _SAM_RE.match(body[len('- SAM: "') : -1].strip())
         if not sm:
             return _fail(fmt, f"line {line_no}: SAM parameters must read 'W=<num>, D=<num>, v0=<num>, dvx=<num>', found {body[:80]!r}")
-        params = dict(zip(("W", "D", "v0", "dvx"), (float(g) for g in sm.groups()), strict=True))
+        params = dict(zip(SAM_PARAMS, (float(g) for g in sm.groups()), strict=True))
         if params["D"] <= 0:
             return _fail(fmt, f"line {line_no}: D must be positive, got {params['D']}")
         out.sam_params = params
@@ -172,7 +173,7 @@ def trajectory_at(parsed: ParsedAnswer, times: np.ndarray, vx0: float, model: st
         raise ValueError(f"cannot rebuild a trajectory from a malformed answer: {parsed.reason}")
     times = np.asarray(times, dtype=np.float64)
     if parsed.sam_params is not None:
-        p = np.array([[parsed.sam_params[k] for k in ("W", "D", "v0", "dvx")]])
+        p = np.array([[parsed.sam_params[k] for k in SAM_PARAMS]])
         x, y = sam.evaluate(model, p, times, vx0)
         return np.column_stack([x[0], y[0]])
     tk = np.r_[0.0, parsed.point_times]

@@ -15,6 +15,7 @@ from samllm.prompts.cot import KMH, thought_lines
 from samllm.samples.slots import SLOT_LABELS, SLOTS, slot_column, slot_present
 from samllm.timegrid import DEFAULT as DEFAULT_GRID
 from samllm.timegrid import TimeGrid
+from samllm.vocab import LABELS, SAM_PARAMS
 
 FORMATS: tuple[str, ...] = ("sam", "lc4", "lc20", "sam_cv")
 #: How the scene (user message) is worded: samllm's own text, or LC-LLM's released data's (prompts.lcllm).
@@ -26,7 +27,7 @@ SAM_FORMATS: tuple[str, ...] = ("sam", "sam_cv")
 #: Formats whose point answers give x as the offset from constant velocity (x - vx * t), y as is: the model
 #: then needs no multiplication of a speed it has never seen (keep-lane x at 4 s is ~100 m at 25 m/s).
 CV_OFFSET_FORMATS: tuple[str, ...] = ("sam_cv",)
-INTENTION_LABELS: dict[int, str] = {0: "Keep lane", 1: "Left lane change", 2: "Right lane change"}
+INTENTION_LABELS: dict[int, str] = LABELS
 DECIMALS = 2
 #: Number of answer points per format when the answer is a point list.
 N_POINTS = {"sam": 4, "lc4": 4, "lc20": 20, "sam_cv": 4}
@@ -165,7 +166,7 @@ def user_text(row: dict[str, Any], style: str = "samllm") -> str:
 
 def _answer_body(row: dict[str, Any], fmt: str, intention: int, grid: TimeGrid | None = None) -> str:
     if fmt in SAM_FORMATS and intention in (1, 2):
-        params = {k: row[f"sam_{k}"] for k in ("W", "D", "v0", "dvx")}
+        params = {k: row[f"sam_{k}"] for k in SAM_PARAMS}
         if any(v is None or not np.isfinite(v) for v in params.values()):
             raise SamllmError(f"sample {row.get('sample_id')}: no fitted SAM parameters for a lane change")
         return f'- SAM: "{sam_text(params)}"'

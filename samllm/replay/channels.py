@@ -16,8 +16,9 @@ import pyarrow.compute as pc
 
 from samllm import foxglove
 from samllm.store.json_rows import json_values, template
+from samllm.vocab import INTENTION_NAMES
 
-INTENTION_LABELS = ("keep", "left", "right")
+INTENTION_LABELS = INTENTION_NAMES
 # Predicted path colours by intention (keep white-grey, left red, right blue), unparsed magenta.
 PATH_COLOURS = ('{"r":0.9,"g":0.9,"b":0.9,"a":1}', '{"r":0.95,"g":0.2,"b":0.2,"a":1}',
                 '{"r":0.2,"g":0.5,"b":1.0,"a":1}', '{"r":1.0,"g":0.0,"b":1.0,"a":1}')  # fmt: skip
