@@ -61,7 +61,7 @@ EXAMPLES: dict[str, str] = {
 """,
     "layout": """
   samllm layout > samllm.json                      # then Foxglove: Layouts > Import from file
-  samllm layout --out samllm.json --scene-only
+  samllm layout --out samllm.json
 """,
 }
 

@@ -15,6 +15,7 @@ COMMANDS: dict[str, str] = {
     "convert": "samllm.cli.convert_cmd:convert",
     "demo": "samllm.cli.demo_cmd:demo",
     "info": "samllm.cli.info_cmd:info",
+    "layout": "samllm.cli.layout_cmd:layout_cmd",
     "schema": "samllm.cli.schema_cmd:schema_cmd",
     "simulate": "samllm.cli.simulate_cmd:simulate",
     "stats": "samllm.cli.stats_cmd:stats",

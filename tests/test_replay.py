@@ -104,7 +104,9 @@ def test_output_keeps_input_channels_and_adds_predictions(replayed):
         assert [m.log_time for _, m in msgs[topic]] == [m.log_time for _, m in items]
     assert set(msgs) == set(in_msgs) | {"/samllm/prediction", "/samllm/prediction/scene", "/samllm/reasoning",
                                          "/samllm/metrics"}  # fmt: skip
-    assert meta["samllm.replay"]["predictor"] == "spy" and meta["samllm.replay"]["mode"] == "stream"
+    rep = {k: json.loads(v) for k, v in meta["samllm.replay"].items()}  # every metadata value is JSON
+    assert rep["predictor"] == "spy" and rep["mode"] == "stream" and rep["predictions"] == res.predictions
+    assert rep["schema_version"] >= 1 and isinstance(rep["sample_config"], dict)
     assert meta["samllm.recording"] == in_meta["samllm.recording"]
     preds = [p for _, m in msgs["/samllm/prediction"] for p in json.loads(m.data)["predictions"]]
     assert len(preds) == res.predictions

@@ -12,6 +12,7 @@ import pyarrow.parquet as pq
 
 from samllm.errors import SourceError
 from samllm.evaluate.metrics import EvalSet
+from samllm.store.metadata import decode as decode_metadata
 from samllm.timegrid import TimeGrid
 from samllm.trajectory import truth_at
 from samllm.vocab import SAM_PARAMS
@@ -54,7 +55,7 @@ def from_replay(path: Path) -> EvalSet:
         raise SourceError(f"cannot read replay MCAP ({type(exc).__name__}: {exc})", path) from None
     if "samllm.replay" not in meta:
         raise SourceError("not a samllm replay file (no 'samllm.replay' metadata record)", path)
-    rep = meta["samllm.replay"]
+    rep = decode_metadata(meta["samllm.replay"])  # every value JSON (plain text in older files)
     try:
         return _replay_set(path, rows, rep)
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
@@ -64,7 +65,7 @@ def from_replay(path: Path) -> EvalSet:
 def _replay_set(path: Path, rows: list, rep: dict) -> EvalSet:
     """The EvalSet of a replay's prediction rows (raises KeyError/TypeError/ValueError on foreign rows)."""
 
-    grid = TimeGrid.from_dict(json.loads(rep["sample_config"]) if "sample_config" in rep else None,
+    grid = TimeGrid.from_dict(rep["sample_config"] if "sample_config" in rep else None,
                               "samllm.replay sample_config")  # fmt: skip
     times = grid.eval_times()
 
@@ -78,7 +79,7 @@ def _replay_set(path: Path, rows: list, rep: dict) -> EvalSet:
     sam = np.array([[r["sam_params"][k] for k in SAM_PARAMS] if r.get("sam_params") else [np.nan] * 4
                     for r in rows], dtype=float).reshape(-1, 4)  # fmt: skip
     return EvalSet(
-        name=rep.get("predictor", path.stem),
+        name=str(rep.get("predictor", path.stem)),
         true_intention=np.array([r["true_intention"] for r in rows], dtype=np.int64),
         pred_intention=np.array([-1 if r["intention"] is None else r["intention"] for r in rows], dtype=np.int64),
         pred_xy=pred_xy, true_xy=true_xy,

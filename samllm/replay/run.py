@@ -21,6 +21,7 @@ from samllm.replay.queries import event_queries, stream_queries
 from samllm.samples.config import SampleConfig
 from samllm.store.atomic import atomic_file
 from samllm.store.mcap_writer import CHUNK_SIZE, register_json_channel, write_recording_channels
+from samllm.store.metadata import encode as encode_metadata
 from samllm.trajectory import stack_at, to_map, truth_at
 
 PATH_STEP_S = 0.2  # map-frame trajectories in the output every 0.2 s
@@ -300,19 +301,23 @@ def _write_predictions(writer, rec, inputs, truth, preds, al, desc, mode, every,
     entities = ch.scene_texts(ns[stamp_of], agent, lifetime, px, py, tx, ty, al["intent_pred"], preds, ox, oy)
     logs = ch.log_texts(ns[stamp_of], agent, preds)
 
-    writer.add_metadata("samllm.replay", {
-        "predictor": str(desc.get("predictor")), "model": json.dumps(desc.get("model")),
-        "adapter": json.dumps(str(desc["adapter"]) if desc.get("adapter") else None),
-        "adapter_sha256": json.dumps(desc.get("adapter_sha256")), "format": json.dumps(desc.get("format")),
-        "config": json.dumps(desc.get("config"), default=str), "mode": mode,
-        "every_s": json.dumps(every if mode == "stream" else None), "sample_config": json.dumps(cfg.to_dict()),
-        "schema_version": str(schema.version()), "samllm_version": __version__,
-        "queries": json.dumps(stats, default=str), "predictions": str(n),
-    })  # fmt: skip
+    # Every value JSON (samllm.store.metadata): readers json.loads each field, none is plain text.
+    writer.add_metadata("samllm.replay", encode_metadata({
+        "predictor": str(desc.get("predictor")), "model": desc.get("model"),
+        "adapter": str(desc["adapter"]) if desc.get("adapter") else None,
+        "adapter_sha256": desc.get("adapter_sha256"), "format": desc.get("format"),
+        "config": desc.get("config"), "mode": mode,
+        "every_s": every if mode == "stream" else None, "sample_config": cfg.to_dict(),
+        "schema_version": schema.version(), "samllm_version": __version__,
+        "queries": stats, "predictions": n,
+    }))  # fmt: skip
     c_pred = register_json_channel(writer, "/samllm/prediction", "samllm.Predictions", ch.schema_text("samllm_prediction"))
     c_scene = register_json_channel(writer, "/samllm/prediction/scene", "foxglove.SceneUpdate",
                                     foxglove.schema_text("SceneUpdate"))  # fmt: skip
-    c_log = register_json_channel(writer, "/samllm/reasoning", "foxglove.Log", foxglove.schema_text("Log"))
+    # Only predictors that explain themselves (the LLM) get a /samllm/reasoning channel: Foxglove lists an
+    # empty registered channel as a topic with no messages.
+    has_logs = any(text is not None for text in logs)
+    c_log = register_json_channel(writer, "/samllm/reasoning", "foxglove.Log", foxglove.schema_text("Log")) if has_logs else None
     c_met = register_json_channel(writer, "/samllm/metrics", "samllm.Metrics", ch.schema_text("samllm_metrics"))
     order = np.argsort(stamp_of, kind="stable")
     bounds = np.r_[0, np.cumsum(np.bincount(stamp_of, minlength=len(stamps)))]
@@ -325,7 +330,7 @@ def _write_predictions(writer, rec, inputs, truth, preds, al, desc, mode, every,
         scene = f'{{"deletions":[],"entities":[{",".join(entities[i] for i in idx)}]}}'
         writer.add_message(c_scene, tns, scene.encode(), tns, sequence=s)
         for i in idx:
-            if logs[i] is not None:
+            if logs[i] is not None and c_log is not None:
                 writer.add_message(c_log, tns, logs[i].encode(), tns)
         met = {"timestamp": json.loads(ts), **metrics[s]}
         writer.add_message(c_met, tns, json.dumps(met, separators=(",", ":")).encode(), tns, sequence=s)

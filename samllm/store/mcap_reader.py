@@ -13,6 +13,7 @@ from samllm import schema
 from samllm.errors import SourceError
 from samllm.recording import Recording
 from samllm.store.mcap_writer import FRAME_LEVEL
+from samllm.store.metadata import decode_text, decode_value
 
 
 def open_reader(fh):
@@ -93,7 +94,7 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
             if "samllm.recording" not in meta_records:
                 raise SourceError("not a samllm recording: no 'samllm.recording' metadata record", path)
             sch = meta_records.get("samllm.schema", {})
-            version = int(sch.get("version", "0"))
+            version = _schema_version(sch.get("version", "0"), path)
             if version not in schema.readable_versions():
                 raise SourceError(
                     f"written with unified schema v{version}, this samllm reads "
@@ -148,11 +149,23 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
         # A crafted file can hold rows of the wrong shape or type in /agents, /lanes or /tracks.
         raise SourceError(f"channel contents do not match the unified schema ({type(exc).__name__}: {exc})",
                           path) from None  # fmt: skip
-    extra = {k: v["value"] for k, v in meta_records.items() if k not in ("samllm.recording", "samllm.schema") and "value" in v}
+    extra = {k: decode_text(v["value"]) for k, v in meta_records.items()
+             if k not in ("samllm.recording", "samllm.schema") and "value" in v}  # fmt: skip
     try:
         return Recording(meta, tracks, agents, lanes, extra).validated()
     except Exception as exc:
         raise SourceError(str(exc), path) from None
+
+
+def _schema_version(text: str, path: Path) -> int:
+    """samllm.schema's version: JSON `1` (or, from older files, the same digits as plain text)."""
+    value = decode_value(text)
+    if isinstance(value, bool) or not isinstance(value, int | str):
+        raise SourceError(f"metadata 'samllm.schema' field 'version' is not a number: {text[:40]!r}", path)
+    try:
+        return int(value)
+    except ValueError:
+        raise SourceError(f"metadata 'samllm.schema' field 'version' is not a number: {text[:40]!r}", path) from None
 
 
 def _decode_metadata(record: dict[str, str], name: str, path: Path) -> dict:

@@ -20,6 +20,7 @@ from samllm.errors import SamllmError
 from samllm.recording import Recording
 from samllm.store.atomic import atomic_file
 from samllm.store.json_rows import json_objects, json_values
+from samllm.store.metadata import encode as encode_metadata
 
 TRACK_FRAME_SCHEMA = "samllm.TrackFrame"
 AGENTS_SCHEMA = "samllm.Agents"
@@ -144,17 +145,18 @@ def write_recording_channels(writer, rec: Recording, scene: bool = True, progres
     columns = tracks.column_names
     meta_text = {k: json.dumps(v) for k, v in rec.meta.items()}
     writer.add_metadata("samllm.recording", meta_text)
+    # Every value JSON (samllm.store.metadata), so readers json.loads each one.
     writer.add_metadata(
         "samllm.schema",
-        {
+        encode_metadata({
             "name": schema.SCHEMA_NAME,
-            "version": str(schema.version()),
-            "tracks_columns": json.dumps(columns),
+            "version": schema.version(),
+            "tracks_columns": columns,
             "time": "log_time = publish_time = message timestamp = t * 1e9 ns (t = s since the first frame)",
-        },
-    )
+        }),
+    )  # fmt: skip
     for key, value in rec.extra_metadata.items():
-        writer.add_metadata(key, {"value": value})
+        writer.add_metadata(key, encode_metadata({"value": value}))
 
     ch_tracks = register_json_channel(writer, "/tracks", TRACK_FRAME_SCHEMA, track_frame_schema(columns))
     ch_agents = register_json_channel(writer, "/agents", AGENTS_SCHEMA, _table_schema("agents", AGENTS_SCHEMA, "agents"))

@@ -1,0 +1,114 @@
+"""A Foxglove layout for samllm's MCAP files (`samllm layout > samllm.json`, then Layouts > Import from file).
+
+Four panels, all on channels samllm writes: a 3D panel on `/scene` (the vehicles and lanes of the converted
+recording) and `/samllm/prediction/scene` (predicted and true 4 s paths) with display frame `map`; a Plot of
+the running errors in `/samllm/metrics`; a Log panel on `/samllm/reasoning` (the LLM's chain of thought;
+the channel exists only in LLM replays); a Raw Messages panel on `/samllm/prediction`.
+
+The panel type names and config keys are those of Foxglove's built-in panels ("3D", "Plot", "RosOut" is the
+Log panel's legacy id, "RawMessages"); keys a panel does not know are ignored by Foxglove, missing ones take
+the panel's defaults.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from samllm.foxglove import FRAME_ID
+
+SCENE_TOPIC = "/scene"
+PREDICTION_TOPIC = "/samllm/prediction"
+PREDICTION_SCENE_TOPIC = "/samllm/prediction/scene"
+REASONING_TOPIC = "/samllm/reasoning"
+METRICS_TOPIC = "/samllm/metrics"
+
+#: The /samllm/metrics fields plotted (metres; see schemas/samllm_metrics.json), with their legend labels.
+PLOTTED_METRICS: tuple[tuple[str, str, str], ...] = (
+    ("running_lat_rmse_1s", "lateral RMSE at 1 s (m)", "#4e98e2"),
+    ("running_lat_rmse_2s", "lateral RMSE at 2 s (m)", "#f5774d"),
+    ("running_lat_rmse_3s", "lateral RMSE at 3 s (m)", "#f7df71"),
+    ("running_lat_rmse_4s", "lateral RMSE at 4 s (m)", "#5cd6a9"),
+    ("running_lon_rmse_4s", "longitudinal RMSE at 4 s (m)", "#dc4dff"),
+)
+
+
+def foxglove_layout() -> dict[str, Any]:
+    """The layout as a dict (Foxglove's layout file format: configById, layout tree, globals)."""
+    three_d = {
+        "followTf": FRAME_ID,  # the display frame: everything samllm draws is in `map`
+        "followMode": "follow-none",
+        "cameraState": {
+            "perspective": False, "distance": 250, "phi": 0.01, "thetaOffset": 0, "target": [0, 0, 0],
+            "targetOffset": [0, 0, 0], "targetOrientation": [0, 0, 0, 1], "fovy": 45, "near": 0.5, "far": 5000,
+        },  # fmt: skip
+        "scene": {"enableStats": False, "backgroundColor": "#15181d", "transforms": {"editable": False}},
+        "transforms": {},
+        "topics": {SCENE_TOPIC: {"visible": True}, PREDICTION_SCENE_TOPIC: {"visible": True}},
+        "layers": {},
+        "publish": {"type": "point", "poseTopic": "/move_base_simple/goal", "pointTopic": "/clicked_point",
+                    "poseEstimateTopic": "/initialpose"},  # fmt: skip
+        "imageMode": {},
+    }
+    plot = {
+        "paths": [
+            {"value": f"{METRICS_TOPIC}.{field}", "enabled": True, "timestampMethod": "receiveTime", "label": label,
+             "color": colour}  # fmt: skip
+            for field, label, colour in PLOTTED_METRICS
+        ],
+        "title": "running errors (m)",
+        "showLegend": True,
+        "legendDisplay": "floating",
+        "showXAxisLabels": True,
+        "showYAxisLabels": True,
+        "xAxisVal": "timestamp",
+        "isSynced": True,
+        "minYValue": 0,
+    }
+    log = {"searchTerms": [], "minLogLevel": 1, "topicToRender": REASONING_TOPIC}
+    raw = {"topicPath": PREDICTION_TOPIC, "diffEnabled": False, "diffMethod": "custom", "diffTopicPath": "",
+           "showFullMessageForDiff": False}  # fmt: skip
+    return {
+        "configById": {
+            "3D!samllm": three_d, "Plot!samllm": plot, "RosOut!samllm": log, "RawMessages!samllm": raw,
+        },
+        "globalVariables": {},
+        "userNodes": {},
+        "playbackConfig": {"speed": 1},
+        "layout": {
+            "first": "3D!samllm",
+            "second": {
+                "first": "Plot!samllm",
+                "second": {"first": "RosOut!samllm", "second": "RawMessages!samllm", "direction": "row",
+                           "splitPercentage": 50},  # fmt: skip
+                "direction": "column",
+                "splitPercentage": 40,
+            },
+            "direction": "row",
+            "splitPercentage": 60,
+        },
+    }
+
+
+def layout_topics(layout: dict[str, Any]) -> dict[str, set[str]]:
+    """Topic -> the message fields a layout reads from it (empty set: the whole message), for checks."""
+    out: dict[str, set[str]] = {}
+    for panel_id, cfg in layout["configById"].items():
+        kind = panel_id.split("!", 1)[0]
+        if kind == "3D":
+            for topic in cfg.get("topics", {}):
+                out.setdefault(topic, set())
+        elif kind == "Plot":
+            for p in cfg.get("paths", []):
+                topic, _, field = p["value"].partition(".")
+                out.setdefault(topic, set()).add(field)
+        elif kind == "RosOut":
+            out.setdefault(cfg["topicToRender"], set())
+        elif kind == "RawMessages":
+            out.setdefault(cfg["topicPath"], set())
+    return out
+
+
+def layout_text() -> str:
+    """The layout as the JSON text Foxglove imports."""
+    return json.dumps(foxglove_layout(), indent=2) + "\n"
