@@ -5,10 +5,10 @@ tracks (map frame, y up) and means the same thing whatever the source. Definitio
 
 - Lateral coordinate: lat = y * travel_direction of the agent's carriageway (lanes table), lateral speed
   v_lat = vy * travel_direction; both are positive towards the driver's LEFT.
-- Lane change: a change of `lane_id` between two consecutive rows of an agent that have a lane (rows
-  without a lane are skipped). Left when lane_id increases, right when it decreases. The crossing time
-  `t_cross` is interpolated linearly between the two frames where lat passes the marking between the
-  two lanes.
+- Lane change: the rule samples are cut with, `samllm.samples.events.detect_lane_changes` (one definition
+  for statistics and samples): `lane_id` changes by one between two consecutive frames of an agent that
+  both have a lane; left when lane_id increases, right when it decreases. The crossing time `t_cross` is
+  interpolated linearly between the two frames where the centre passes the marking between the lanes.
 - Lateral movement of a change: the run of consecutive frames around the crossing in which the lateral
   speed towards the new lane, d * v_lat (d = +1 left, -1 right), exceeds `threshold` (default 0.05 m/s),
   grown from the frame of peak d * v_lat within 1 s of the crossing. The change is *complete* when that
@@ -55,7 +55,6 @@ def lane_change_events(
     order = np.lexsort((frame, agent))
     agent, frame = agent[order], frame[order]
     t = tr.column("t").to_numpy()[order]
-    x = tr.column("x").to_numpy()[order]
     lane = tr.column("lane_id").fill_null(0).to_numpy()[order].astype(np.int64)
     ag = rec.agents
     ids = ag.column("agent_id").to_numpy()
@@ -67,30 +66,27 @@ def lane_change_events(
     td = td[np.searchsorted(np.unique(carriageway), carriageway)] if len(carriageway) else td
     lat = tr.column("y").to_numpy()[order] * td
     vlat = tr.column("vy").to_numpy()[order] * td
-    marking = {(int(r["carriageway"]), int(r["lane_id"])): (r["left_marking_x"], r["left_marking_y"]) for r in lanes}
+    from samllm.samples.events import LEFT, detect_lane_changes
+    from samllm.samples.tracks import TrackIndex
+
+    index = TrackIndex(rec)  # rows in the same (agent, frame) order as the arrays above
+    changes = detect_lane_changes(index)
+    apos, _ = index.agent_pos(changes.agent_id)
+    cur, found = index.rows(apos, changes.frame_before + 1)  # first row in the new lane
+    if not found.all():
+        raise AssertionError("internal: a lane change without its frame")
 
     seg_start = np.flatnonzero(np.r_[True, agent[1:] != agent[:-1]]) if len(agent) else np.zeros(0, int)
     seg_end = np.r_[seg_start[1:], len(agent)]
     seg_of_row = np.repeat(np.arange(len(seg_start)), seg_end - seg_start)
 
-    has = np.flatnonzero(lane != 0)
-    a_h, l_h = agent[has], lane[has]
-    is_change = (a_h[1:] == a_h[:-1]) & (l_h[1:] != l_h[:-1])
-    cur, prev = has[1:][is_change], has[:-1][is_change]
-    ev = {k: [] for k in EVENT_FIELDS}
+    ev: dict[str, list] = {k: [] for k in EVENT_FIELDS}
     fps = rec.frame_rate
     search = int(round(PEAK_SEARCH * fps))
-    for i, j in zip(cur.tolist(), prev.tolist(), strict=True):  # one iteration per lane change
-        d = 1 if lane[i] > lane[j] else -1
+    for i, intention, t_cross in zip(cur.tolist(), changes.intention.tolist(), changes.t_ins.tolist(), strict=True):
+        j = i - 1  # the last frame in the old lane (consecutive frames)
+        d = 1 if intention == LEFT else -1
         cw = int(carriageway[i])
-        lower = min(lane[i], lane[j])
-        mk = marking.get((cw, int(lower)))
-        t_cross = 0.5 * (t[i] + t[j])
-        if mk is not None:
-            b = float(np.interp(0.5 * (x[i] + x[j]), mk[0], mk[1])) * travel.get(cw, 1)
-            span = lat[i] - lat[j]
-            if span != 0:
-                t_cross = t[j] + float(np.clip((b - lat[j]) / span, 0.0, 1.0)) * (t[i] - t[j])
         s0, s1 = int(seg_start[seg_of_row[i]]), int(seg_end[seg_of_row[i]])
         lo, hi = max(s0, i - search), min(s1, i + search + 1)
         dv = d * vlat[s0:s1]

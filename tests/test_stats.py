@@ -181,3 +181,40 @@ def test_same_figures_raw_and_converted(tmp_path):
     a = json.loads(runner.invoke(cli, ["stats", str(sample), "--recordings", "1", "--json"]).output)
     b = json.loads(runner.invoke(cli, ["stats", str(tmp_path / "conv"), "--json"]).output)  # folder of folders
     assert a == b and a["lane_changes"]["total"] == 52
+
+
+def test_statistics_and_samples_use_one_lane_change_definition(synthetic_recording):
+    """The README promises one set of definitions: stats' events are exactly the events samples are cut at."""
+    from samllm.samples.events import detect_lane_changes
+    from samllm.samples.tracks import TrackIndex
+
+    ev = lane_change_events(synthetic_recording)
+    ch = detect_lane_changes(TrackIndex(synthetic_recording))
+    assert len(ev["agent_id"]) == len(ch) > 10
+    np.testing.assert_array_equal(ev["agent_id"], ch.agent_id)
+    np.testing.assert_array_equal(ev["t_cross"], ch.t_ins)  # the same crossing time, bit for bit
+    np.testing.assert_array_equal(ev["direction"], np.where(ch.intention == 1, 1, -1))
+    np.testing.assert_array_equal(ev["frame"], ch.frame_before + 1)
+
+
+def test_a_two_lane_jump_between_frames_is_no_lane_change_for_either(synthetic_recording):
+    import pyarrow.compute as pc
+
+    from samllm.samples.events import detect_lane_changes
+    from samllm.samples.tracks import TrackIndex
+
+    rec = synthetic_recording
+    first = detect_lane_changes(TrackIndex(rec))
+    agent, frame = int(first.agent_id[0]), int(first.frame_before[0])
+    tr = rec.tracks
+    # That vehicle's lane id jumps by two at its first change (a lane-assignment glitch).
+    after = pc.and_(pc.equal(tr["agent_id"], agent), pc.greater(tr["frame"], frame)).to_numpy(zero_copy_only=False)
+    lane = tr["lane_id"].to_numpy(zero_copy_only=False).astype(float)
+    step = float(first.to_lane[0]) - float(first.from_lane[0])
+    lane[after] += step
+    new = tr.set_column(tr.schema.get_field_index("lane_id"), "lane_id", pa.array(lane, pa.int16()))
+    jumped = Recording(rec.meta, new, rec.agents, rec.lanes)
+    ev = lane_change_events(jumped)
+    ch = detect_lane_changes(TrackIndex(jumped))
+    assert ch.dropped["multi_lane_jump"] >= 1
+    assert len(ev["agent_id"]) == len(ch) == len(first) - 1
