@@ -65,11 +65,11 @@ def demo(outdir: Path, limit: int, predictors: tuple[str, ...], source: Path | N
                                    "(or run only the baselines: --predictor cv --predictor ca)") from None  # fmt: skip
     refuse_foreign(outdir, OWN)
     for name in OWN:
-        p = outdir / name
-        if p.is_dir():
-            shutil.rmtree(p)
-        elif p.exists():
-            p.unlink()
+        old = outdir / name
+        if old.is_dir():
+            shutil.rmtree(old)
+        elif old.exists():
+            old.unlink()
     outdir.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     steps: list[dict] = []

@@ -122,7 +122,7 @@ class Progress(tqdm):
         while not self._stop.wait(wait):
             if self.disable:
                 return
-            since = self._time() - self.last_print_t
+            since = self._time() - float(getattr(self, "last_print_t", 0.0))
             if since >= interval * 0.99:  # nothing printed by an update for a whole interval
                 self.refresh()
                 self.last_print_t = self._time()
