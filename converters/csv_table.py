@@ -19,7 +19,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.csv as pcsv
 
-from samllm.errors import SourceError
+from samllm.errors import SourceError, SourceNotFound
 
 _INT_RE = r"^\s*[-+]?\d+\s*$"
 _FLOAT_RE = r"^\s*[-+]?((\d+\.?\d*)|(\.\d+))([eE][-+]?\d+)?\s*$|^\s*[-+]?(nan|NaN|NAN|inf|Inf|INF|infinity|Infinity)\s*$"
@@ -48,7 +48,7 @@ def read_typed_csv(path: Path, column_types: dict[str, pa.DataType], optional: s
     """
     optional = optional or set()
     if not path.is_file():
-        raise SourceError("file not found", path)
+        raise SourceNotFound("file not found", path)
     if path.stat().st_size == 0:
         raise SourceError("file is empty", path)
     check_decompressed_size(path)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
-from samllm.errors import SourceError
+from samllm.errors import SourceError, SourceNotFound
 from samllm.recording import Recording
 
 
@@ -17,7 +17,7 @@ def detect(path: Path) -> str:
     """
     path = Path(path)
     if not path.exists() and not highd_prefix_exists(path):
-        raise SourceError("no such file or folder", path)
+        raise SourceNotFound("no such file or folder", path)
     from samllm.converters import highd
     from samllm.store.parquet import looks_like_parquet_recording
 

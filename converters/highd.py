@@ -19,7 +19,7 @@ import pyarrow.compute as pc
 
 from samllm import schema
 from samllm.converters.csv_table import open_binary, read_typed_csv
-from samllm.errors import SourceError
+from samllm.errors import SourceError, SourceNotFound
 from samllm.lanes import assign_lane_ids, count_lane_changes, lanes_table, straight_lanes
 from samllm.recording import Recording
 
@@ -253,7 +253,7 @@ MAX_RECORDING_META_BYTES = 1 << 20
 
 def _read_recording_meta(path: Path) -> dict:
     if not path.is_file():
-        raise SourceError("file not found", path)
+        raise SourceNotFound("file not found", path)
     try:
         with open_binary(path) as fh:
             data = fh.read(MAX_RECORDING_META_BYTES + 1)

@@ -33,5 +33,26 @@ class SourceError(SamllmError):
         self.reason = message
 
 
+class SourceNotFound(SourceError, FileNotFoundError):
+    """A source file or folder does not exist: a SourceError (the CLI's exit 2 message) that
+    `except FileNotFoundError` / `except OSError` also catch, as for `open()`.
+
+    Attributes:
+        errno: errno.ENOENT; filename: the path; strerror: the message without the path.
+    """
+
+    def __init__(self, message: str, path: object = None, line: int | None = None, column: str | None = None):
+        import errno
+
+        super().__init__(message, path, line, column)
+        self.errno = errno.ENOENT
+        self.strerror = message
+        self.filename = None if path is None else str(path)
+
+    def __str__(self) -> str:
+        # OSError's own str() would read "[Errno 2] ..."; keep SourceError's "PATH: message".
+        return str(self.args[0]) if self.args else ""
+
+
 class SchemaError(SamllmError):
     """A table does not conform to the unified schema (missing field, wrong type, bad value)."""

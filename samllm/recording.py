@@ -7,12 +7,13 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 
 from samllm import schema
 from samllm.errors import SchemaError
 
 
-@dataclass
+@dataclass(repr=False)
 class Recording:
     """A recording in the unified schema.
 
@@ -21,6 +22,10 @@ class Recording:
         tracks: Arrow table, schema `tracks`, sorted by frame then agent_id.
         agents: Arrow table, schema `agents`, sorted by agent_id.
         lanes: Arrow table, schema `lanes`, sorted by carriageway then lane_id.
+
+    Used like a table of states: `len(rec)` is the number of track rows, `rec.to_pandas()` the tracks as a
+    DataFrame, `rec.agent(7)` and `rec.window(10.0, 20.0)` smaller recordings (views of the same Arrow
+    buffers where the row order allows), `repr(rec)` a one-line summary.
     """
 
     meta: dict[str, Any]
@@ -36,6 +41,83 @@ class Recording:
     @property
     def frame_rate(self) -> float:
         return float(self.meta["frame_rate"])
+
+    # ---- a pandas/pyarrow-like face -------------------------------------------------------------------
+
+    def __len__(self) -> int:
+        """Number of agent states (rows of `tracks`), like len() of a DataFrame."""
+        return self.tracks.num_rows
+
+    def __repr__(self) -> str:
+        t = self.tracks.column("t")
+        span = ""
+        if self.tracks.num_rows:
+            lo, hi = pc.min_max(t).values()
+            span = f", t {lo.as_py():.2f}-{hi.as_py():.2f} s"
+        return (f"Recording({self.recording_id!r}, source={self.meta.get('source')!r}, "
+                f"{self.agents.num_rows} agents, {self.tracks.num_rows} states, {self.num_frames} frames at "
+                f"{self.meta.get('frame_rate')} Hz{span}, {self.lanes.num_rows} lanes)")  # fmt: skip
+
+    @property
+    def num_frames(self) -> int:
+        """Number of distinct frames holding at least one state."""
+        return len(pc.unique(self.tracks.column("frame"))) if self.tracks.num_rows else 0
+
+    def to_pandas(self, table: str = "tracks"):
+        """One of the tables as a pandas DataFrame (`table`: "tracks", "agents" or "lanes"; needs pandas).
+
+        Raises:
+            ValueError: another table name.
+        """
+        tables = {"tracks": self.tracks, "agents": self.agents, "lanes": self.lanes}
+        if table not in tables:
+            raise ValueError(f"table must be one of {', '.join(tables)}, not {table!r}")
+        return tables[table].to_pandas()
+
+    def to_arrow(self, table: str = "tracks") -> pa.Table:
+        """One of the tables ("tracks", "agents", "lanes") as the Arrow table itself (no copy)."""
+        tables = {"tracks": self.tracks, "agents": self.agents, "lanes": self.lanes}
+        if table not in tables:
+            raise ValueError(f"table must be one of {', '.join(tables)}, not {table!r}")
+        return tables[table]
+
+    def agent(self, agent_id: int) -> Recording:
+        """The recording of one agent: its states (in time order), its agents row, every lane.
+
+        An agent's states are spread over the frames (tracks are sorted by frame, then agent), so they are
+        gathered (a copy of that agent's rows only); lanes are shared.
+
+        Raises:
+            KeyError: no agent with this id.
+        """
+        ids = self.agents.column("agent_id").to_numpy()
+        pos = int(np.searchsorted(ids, agent_id))
+        if pos >= len(ids) or ids[pos] != agent_id:
+            raise KeyError(f"recording {self.recording_id}: no agent {agent_id!r} (ids {ids[0] if len(ids) else '-'}"
+                           f"..{ids[-1] if len(ids) else '-'})")  # fmt: skip
+        rows = np.flatnonzero(self.tracks.column("agent_id").to_numpy() == agent_id)
+        tracks = self.tracks.take(pa.array(rows)) if len(rows) != self.tracks.num_rows else self.tracks
+        return Recording(self.meta, tracks, self.agents.slice(pos, 1), self.lanes, self.extra_metadata)
+
+    def window(self, t0: float, t1: float) -> Recording:
+        """The states with t0 <= t < t1 (seconds, the recording's `t`), the agents seen in them, every lane.
+
+        Tracks are sorted by frame, so the window is one contiguous slice: a zero-copy view of the same
+        Arrow buffers. The agents table keeps only the agents that appear (a small gather).
+
+        Raises:
+            ValueError: t1 < t0 or a bound that is not a finite number.
+        """
+        if not (np.isfinite(t0) and np.isfinite(t1)):
+            raise ValueError(f"window bounds must be finite seconds, got {t0!r}, {t1!r}")
+        if t1 < t0:
+            raise ValueError(f"window end {t1} s is before its start {t0} s")
+        t = self.tracks.column("t").to_numpy()
+        a, b = int(np.searchsorted(t, t0, side="left")), int(np.searchsorted(t, t1, side="left"))
+        tracks = self.tracks.slice(a, b - a)
+        seen = pc.unique(tracks.column("agent_id"))
+        agents = self.agents.filter(pc.is_in(self.agents.column("agent_id"), value_set=seen))
+        return Recording(self.meta, tracks, agents, self.lanes, self.extra_metadata)
 
     def validated(self, where: str = "") -> Recording:
         """A copy with every table conformed to the schema and the invariants checked.

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from samllm.errors import SourceError
+from samllm.errors import SourceError, SourceNotFound
 
 DEFAULT_LANE_WIDTH = 3.5  # m, for a carriageway with a single observed lane
 MIN_LANE_SPACING = 2.5  # m, closer histogram peaks are one lane
@@ -70,7 +70,7 @@ def read_road(path: str | Path) -> Road:
     """
     p = Path(path)
     if not p.is_file():
-        raise SourceError("lanes file not found", p)
+        raise SourceNotFound("lanes file not found", p)
     if p.stat().st_size > 16 << 20:
         raise SourceError("larger than 16 MiB: not a lanes file", p)
     try:

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from samllm.converters.rosbag.detect import MCAP_MAGIC, ROS1_MAGIC, mcap_profile
-from samllm.errors import SourceError
+from samllm.errors import SourceError, SourceNotFound
 
 
 @dataclass
@@ -79,7 +79,7 @@ class BagSource:
         """
         p = self.path
         if not p.exists():
-            raise SourceError("no such file or folder", p)
+            raise SourceNotFound("no such file or folder", p)
         head = b""
         if p.is_file():
             with open(p, "rb") as fh:

@@ -10,7 +10,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from samllm.errors import SourceError
+from samllm.errors import SourceError, SourceNotFound
 from samllm.evaluate.metrics import EvalSet
 from samllm.store.metadata import decode as decode_metadata
 from samllm.timegrid import TimeGrid
@@ -41,7 +41,7 @@ def from_replay(path: Path) -> EvalSet:
 
     path = Path(path)
     if not path.is_file():
-        raise SourceError("file not found", path)
+        raise SourceNotFound("file not found", path)
     rows, meta = [], {}
     try:
         with budget(path), open(path, "rb") as fh:

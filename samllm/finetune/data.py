@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from samllm.errors import SourceError
+from samllm.errors import SourceError, SourceNotFound
 
 IGNORE = -100
 
@@ -37,7 +37,7 @@ def read_jsonl(path: Path) -> list[dict]:
     """
     path = Path(path)
     if not path.is_file():
-        raise SourceError("JSONL file not found", path)
+        raise SourceNotFound("JSONL file not found", path)
     rows = []
     with open(path, encoding="utf-8") as f:
         for lineno, line in enumerate(f, start=1):

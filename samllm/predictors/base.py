@@ -76,6 +76,15 @@ class Predictor(abc.ABC):
     grid: TimeGrid = DEFAULT_GRID
     trained_grid: TimeGrid | None = None
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        # Every predictor's own `predict` takes rows (dicts); wrapping it here, once, lets callers pass a
+        # pyarrow Table / RecordBatch or a pandas DataFrame of sample rows too, without each predictor
+        # converting (an Arrow column has no `.get`, which is what a Table used to fail on).
+        super().__init_subclass__(**kwargs)
+        own = cls.__dict__.get("predict")
+        if own is not None and not getattr(own, "_accepts_tables", False):
+            cls.predict = _accepting_tables(own)  # type: ignore[method-assign]
+
     def use_grid(self, grid: TimeGrid) -> None:
         """Predict samples cut on `grid`.
 
@@ -89,9 +98,50 @@ class Predictor(abc.ABC):
 
     @abc.abstractmethod
     def predict(self, samples: list[dict]) -> list[Prediction]:
-        """One Prediction per sample, in order."""
+        """One Prediction per sample, in order.
+
+        Args:
+            samples: rows of the samples table: a list of dicts, a pyarrow Table or RecordBatch, or a
+                pandas DataFrame (converted to dicts first; see `as_rows`).
+        """
 
     def describe(self) -> dict[str, Any]:
         """What produced the predictions: predictor name, model id, adapter path/sha256, format, config."""
         return {"predictor": self.name, "model": None, "adapter": None, "adapter_sha256": None,
                 "format": None, "config": {}}
+
+
+def as_rows(samples: Any) -> list[dict]:
+    """Sample rows as a list of dicts, from a list/tuple of dicts, a pyarrow Table or RecordBatch, or a
+    pandas DataFrame (pandas is not imported unless a DataFrame is given).
+
+    Raises:
+        SamllmError: anything else (the type is named).
+    """
+    import pyarrow as pa
+
+    from samllm.errors import SamllmError
+
+    if isinstance(samples, list):
+        return samples
+    if isinstance(samples, tuple):
+        return list(samples)
+    if isinstance(samples, pa.Table | pa.RecordBatch):
+        return samples.to_pylist()
+    if type(samples).__name__ == "DataFrame" and hasattr(samples, "to_dict"):
+        # Through Arrow, so list columns (history_x, ...) and nulls come out as a Table's would.
+        return pa.Table.from_pandas(samples, preserve_index=False).to_pylist()
+    raise SamllmError(f"samples must be a list of dicts, a pyarrow Table or a pandas DataFrame, not "
+                      f"{type(samples).__name__}")  # fmt: skip
+
+
+def _accepting_tables(predict):
+    """`predict` with its samples passed through `as_rows` first."""
+    import functools
+
+    @functools.wraps(predict)
+    def wrapper(self, samples, *args, **kwargs):
+        return predict(self, as_rows(samples), *args, **kwargs)
+
+    wrapper._accepts_tables = True  # type: ignore[attr-defined]
+    return wrapper

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from samllm.errors import SourceError
+from samllm.errors import SourceError, SourceNotFound
 from samllm.recording import Recording
 
 
@@ -31,5 +31,5 @@ def load_recording(path: Path) -> Recording:
             raise SourceError(f"holds {len(found)} recordings; name one (e.g. {found[0].tracks.parent / found[0].recording_id})", path)
         return highd.read_recording(found[0])
     if not path.exists():
-        raise SourceError("no such file or folder", path)
+        raise SourceNotFound("no such file or folder", path)
     raise SourceError("not a converted recording (Parquet folder or .mcap) nor a raw highD recording", path)

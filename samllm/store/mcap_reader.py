@@ -10,7 +10,7 @@ import numpy as np
 import pyarrow as pa
 
 from samllm import schema
-from samllm.errors import SourceError
+from samllm.errors import SourceError, SourceNotFound
 from samllm.recording import Recording
 from samllm.store.mcap_writer import FRAME_LEVEL
 from samllm.store.metadata import decode_text, decode_value
@@ -80,7 +80,7 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
     """
     path = Path(path)
     if not path.is_file():
-        raise SourceError("file not found", path)
+        raise SourceNotFound("file not found", path)
     from samllm.store.mcap_limits import budget
 
     try:

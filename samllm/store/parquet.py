@@ -9,7 +9,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from samllm import schema
-from samllm.errors import SamllmError, SourceError
+from samllm.errors import SamllmError, SourceError, SourceNotFound
 from samllm.recording import Recording
 from samllm.store.atomic import atomic_dir
 
@@ -73,7 +73,7 @@ def read_parquet(folder: Path) -> Recording:
     for name, fname in TABLE_FILES.items():
         p = folder / fname
         if not p.is_file():
-            raise SourceError("file not found", p)
+            raise SourceNotFound("file not found", p)
         try:
             tables[name] = pq.read_table(p)
         except (pa.ArrowInvalid, OSError) as exc:
