@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from samllm.cli.types import between
+from samllm.engine.options import engine_options
 
 
 @click.command("convert")
@@ -31,9 +32,12 @@ from samllm.cli.types import between
 @click.option("--tf-tolerance", type=between(0, 60), default=0.2, show_default=True,
               help="ROS bags: how far (s) a stamp may lie outside the transforms and still be moved.")  # fmt: skip
 @click.option("--recording-id", default=None, help="ROS bags: id of the (first) recording (default: bag name).")
+@engine_options
 def convert(input_path: Path, outdir: Path, to: str, recordings: str | None, no_scene: bool,
             topic: tuple[str, ...], lanes_file: Path | None, time_source: str, rate: float, max_gap: float,
-            fixed_frame: tuple[str, ...], tf_tolerance: float, recording_id: str | None) -> None:  # fmt: skip
+            fixed_frame: tuple[str, ...], tf_tolerance: float, recording_id: str | None, engine_name: str = "local",
+            address: str | None = None, workers: int | None = None,
+            cpus_per_worker: float | None = None) -> None:  # fmt: skip
     """Convert a highD recording or dataset folder, or a ROS 1/ROS 2 bag, into the unified schema.
 
     \b
@@ -48,10 +52,11 @@ def convert(input_path: Path, outdir: Path, to: str, recordings: str | None, no_
     """
     import logging
 
-    from samllm.converters.detect import count_recordings, detect, iter_recordings, parse_recording_list
-    from samllm.progress import progress_bar
-    from samllm.store.outputs import save_recording
-    from samllm.store.paths import child, input_paths, refuse_overlap
+    from samllm.converters.detect import detect, parse_recording_list
+    from samllm.engine import Task
+    from samllm.engine.jobs import convert_one, source_tasks
+    from samllm.engine.options import make_engine, report_failures
+    from samllm.store.paths import input_paths
 
     wanted = parse_recording_list(recordings)
     kind = detect(input_path)
@@ -61,26 +66,20 @@ def convert(input_path: Path, outdir: Path, to: str, recordings: str | None, no_
                    "max_gap": max_gap, "tf_tolerance": tf_tolerance, "recording_id": recording_id}  # fmt: skip
         if fixed_frame:
             options["fixed_frames"] = tuple(fixed_frame)
-    total = count_recordings(input_path, wanted, **options) if kind != "rosbag" else None
     log = logging.getLogger("samllm.convert")
+    inputs = input_paths(input_path)
+    # One task per recording (a bag is one task: it may hold several); each writes its outputs atomically.
+    tasks = [Task(t.name, (*t.args, outdir, to, not no_scene, inputs)) for t in source_tasks(input_path, wanted, **options)]
     done = 0
-    bar = progress_bar("convert", total=total, unit="recording") if total and total > 1 else None
-    try:
-        inputs = input_paths(input_path)
-        for rec in iter_recordings(input_path, wanted, **options):
-            folder, mcap = child(outdir, rec.recording_id), child(outdir, f"{rec.recording_id}.mcap")
-            for p in (folder, mcap):
-                refuse_overlap(p, inputs)
-            written = save_recording(rec, folder if to in ("both", "parquet") else None,
-                                     mcap if to in ("both", "mcap") else None, scene=not no_scene)  # fmt: skip
-            outputs = [f"{p}/" if p == folder else str(p) for p in written]
+
+    def report(outcome) -> None:
+        nonlocal done
+        # One line per recording on every kind of stderr (a bar alone says nothing in a CI log).
+        for r in outcome.value or []:
             done += 1
-            # One line per recording on every kind of stderr (a bar alone says nothing in a CI log).
-            log.info(f"{rec.recording_id}: {rec.agents.num_rows} agents, {rec.tracks.num_rows} rows -> "
-                     + ", ".join(outputs))  # fmt: skip
-            if bar is not None:
-                bar.update(1)
-    finally:
-        if bar is not None:
-            bar.close()
+            log.info(f"{r['recording_id']}: {r['agents']} agents, {r['rows']} rows -> " + ", ".join(r["outputs"]))
+
+    with make_engine(engine_name, address, workers, cpus_per_worker) as engine:
+        outcomes = engine.map(convert_one, tasks, desc="convert", unit="recording", on_result=report)
     click.echo(f"converted {done} recording(s) into {outdir}")
+    report_failures(outcomes)

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from samllm.cli.types import SEED, between, count
+from samllm.engine.options import engine_options
 
 
 def _mix(text: str) -> tuple[int, int, int]:
@@ -46,30 +47,40 @@ def _offsets(text: str) -> tuple[float, ...]:
 @click.option("--fit-report", is_flag=True, help="Fit every SAM variant and compare their errors (stats.json).")
 @click.option("--tokenizer", type=click.Path(path_type=Path, exists=True), default=None,
               help="tokenizer.json or a Hugging Face tokenizer folder, for token counts of the answers.")  # fmt: skip
+@engine_options
 def dataset(input_path: Path, outdir: Path, seed: int, split_by: str, mix: str, num_keep: int | None,
             history: float, gap: float, horizon: float, lc_offsets: str, sam_model: str | None, prompt_style: str,
             fit_report: bool,
-            tokenizer: Path | None) -> None:  # fmt: skip
+            tokenizer: Path | None, engine_name: str = "local", address: str | None = None,
+            workers: int | None = None, cpus_per_worker: float | None = None) -> None:  # fmt: skip
     """Build prediction samples from INPUT (highD, ROS bag, converted recordings) into OUTDIR.
 
     Writes OUTDIR/samples.parquet (one row per sample), OUTDIR/jsonl/<sam|lc4|lc20>/<split>.jsonl (chat
     messages for training) and OUTDIR/stats.json (counts, drop reasons, output sizes, fit report).
     """
     from samllm import sam
-    from samllm.dataset import build_dataset, open_inputs, write_dataset
+    from samllm.dataset import combine_samples, write_dataset
     from samllm.dataset import fit_report as make_fit_report
-    from samllm.progress import iterate
+    from samllm.engine import Task
+    from samllm.engine.jobs import sample_one, source_tasks
+    from samllm.engine.options import make_engine, report_failures
+    from samllm.errors import SourceError
     from samllm.prompts import FORMATS, size_report
     from samllm.samples.config import SampleConfig
 
     cfg = SampleConfig(history_s=history, gap_s=gap, horizon_s=horizon, mix=_mix(mix), num_keep=num_keep,
                        seed=seed, sam_model=sam_model or sam.DEFAULT_MODEL, lc_offsets=_offsets(lc_offsets))  # fmt: skip
-    total, recordings = open_inputs(input_path)
-
-    def progress(it):
-        return iterate(it, "dataset", total=total, unit="recording")
-
-    table, stats = build_dataset(recordings, cfg, split_by=split_by, progress=progress, prompt_style=prompt_style)
+    try:
+        tasks = [Task(t.name, (*t.args, cfg)) for t in source_tasks(input_path, folders=True)]
+    except SourceError as exc:
+        raise SourceError(f"{exc.reason}; samllm dataset also reads a folder of converted recordings", exc.path) from None
+    # One task per recording; the split and texts are made here, from the results in input order.
+    with make_engine(engine_name, address, workers, cpus_per_worker) as engine:
+        outcomes = engine.map(sample_one, tasks, desc="dataset", unit="recording")
+    table, stats = combine_samples([s for o in outcomes if o.ok for s in o.value], cfg, split_by=split_by,
+                                   prompt_style=prompt_style)  # fmt: skip
+    if not all(o.ok for o in outcomes):
+        stats["failed_recordings"] = {o.name: o.error for o in outcomes if not o.ok}
     from samllm.dataset import simulation_summary
 
     sim = simulation_summary(input_path)
@@ -95,6 +106,7 @@ def dataset(input_path: Path, outdir: Path, seed: int, split_by: str, mix: str, 
             click.echo(f"fit {m}: held-out mean RMSE {r['held_out_mean_rmse_m']:.4f} m, "
                        f"median {r['held_out_median_rmse_m']:.4f} m")  # fmt: skip
         click.echo(f"best SAM model: {rep['best']}")
+    report_failures(outcomes)
 
 
 def _load_tokenizer(path: Path):

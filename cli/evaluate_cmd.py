@@ -7,6 +7,8 @@ from pathlib import Path
 
 import click
 
+from samllm.engine.options import engine_options
+
 
 @click.command("evaluate")
 @click.argument("predictions", nargs=-1, required=True, type=click.Path(path_type=Path, dir_okay=False))
@@ -20,13 +22,17 @@ import click
 @click.option("--no-plots", is_flag=True, help="Skip the PNG plots.")
 @click.option("--json", "as_json", is_flag=True,
               help="Print the results as JSON on stdout (one object per predictor, as report.json) instead of tables.")  # fmt: skip
+@engine_options
 def evaluate_cmd(predictions: tuple[Path, ...], against: Path | None, outdir: Path | None, fail_under: str | None,
-                 no_plots: bool, as_json: bool = False) -> None:  # fmt: skip
+                 no_plots: bool, as_json: bool = False, engine_name: str = "local", address: str | None = None,
+                 workers: int | None = None, cpus_per_worker: float | None = None) -> None:  # fmt: skip
     """Evaluate replay MCAPs and/or prediction Parquets the way the paper does: Table 1 (accuracy and RMSE
     per class, time per sample), Table 2 (RMSE at 1-4 s), confusion matrices, output sizes; several
     predictors side by side. Files of the same predictor (e.g. one replay per recording) are pooled."""
+    from samllm.engine import Task
+    from samllm.engine.jobs import load_eval_one
+    from samllm.engine.options import make_engine
     from samllm.evaluate import check_gates, evaluate, markdown_report, parse_gates
-    from samllm.evaluate.load import load_any
     from samllm.store.atomic import atomic_file
 
     gates = parse_gates(fail_under)
@@ -40,7 +46,13 @@ def evaluate_cmd(predictions: tuple[Path, ...], against: Path | None, outdir: Pa
         seen[p.resolve()] = p
 
     # Files of the same predictor (one replay per recording, say) are pooled into one column.
-    sets = pool([load_any(p, against) for p in predictions])
+    # Files are read by the engine (one task per file: on Ray, on the workers); the pooling happens here.
+    with make_engine(engine_name, address, workers, cpus_per_worker) as engine:
+        loaded = engine.map(load_eval_one, [Task(str(p), (p, against)) for p in predictions], desc="evaluate", unit="file")
+    bad = [o for o in loaded if not o.ok]
+    if bad:  # a report over part of the files would mislead: bad input, exit code 2
+        raise SamllmError("; ".join(o.error or o.name for o in bad))
+    sets = pool([o.value for o in loaded])
     results = [evaluate(s) for s in sets]
     md = markdown_report(results)
     click.echo(json.dumps(results, indent=2) if as_json else md)

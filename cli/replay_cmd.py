@@ -7,11 +7,12 @@ from pathlib import Path
 import click
 
 from samllm.cli.types import BATCH, between, count
+from samllm.engine.options import engine_options
 
 
 @click.command("replay")
-@click.argument("log", type=click.Path(path_type=Path))
-@click.argument("out", type=click.Path(path_type=Path, dir_okay=False))
+@click.argument("logs", metavar="LOG...", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.argument("out", type=click.Path(path_type=Path))
 @click.option("--predictor", "predictor_name", type=click.Choice(["llm", "cv", "ca", "mlp"]), default="llm",
               show_default=True, help="Who predicts: the fine-tuned LLM or a baseline.")  # fmt: skip
 @click.option("--adapter", type=click.Path(path_type=Path, file_okay=False), default=None,
@@ -28,17 +29,23 @@ from samllm.cli.types import BATCH, between, count
 @click.option("--dtype", default=None, help="LLM: torch dtype (default: bfloat16 where supported).")
 @click.option("--json", "as_json", is_flag=True,
               help="Print a JSON summary on stdout (counts, timings, predictor, the evaluation) instead of text.")  # fmt: skip
-def replay_cmd(log: Path, out: Path, predictor_name: str, adapter: Path | None, mlp_model: Path | None, mode: str,
+@engine_options
+def replay_cmd(logs: tuple[Path, ...], out: Path, predictor_name: str, adapter: Path | None, mlp_model: Path | None, mode: str,
                every: float,
                batch_size: int, limit: int | None, device: str | None, dtype: str | None,
-               as_json: bool = False) -> None:  # fmt: skip
+               as_json: bool = False, engine_name: str = "local", address: str | None = None,
+               workers: int | None = None, cpus_per_worker: float | None = None) -> None:  # fmt: skip
     """Replay a recording through a predictor into OUT.mcap: every input channel plus the predictions
     (/samllm/prediction), their drawing (/samllm/prediction/scene), the chain of thought
-    (/samllm/reasoning) and running errors (/samllm/metrics). Open it in Foxglove."""
+    (/samllm/reasoning) and running errors (/samllm/metrics). Open it in Foxglove.
+
+    Several LOGs, a folder of converted recordings, or an OUT folder (existing, or written with a trailing
+    /): one OUT/<id>.mcap per recording, the predictor loaded once per worker (--engine ray: per actor);
+    a recording that fails is named at the end (exit code 1) and the others are still written."""
     from samllm.cli.progress import counting_bar, rate_text
+    from samllm.engine.options import make_engine, report_failures
+    from samllm.engine.replay import plan_replays, run_replays
     from samllm.evaluate import evaluate
-    from samllm.predictors import get_predictor
-    from samllm.replay import replay
 
     opts: dict = {}
     if predictor_name == "llm":
@@ -49,10 +56,17 @@ def replay_cmd(log: Path, out: Path, predictor_name: str, adapter: Path | None, 
         if mlp_model is None:
             raise click.UsageError("--predictor mlp needs --mlp-model FILE (samllm predict --predictor mlp --save-mlp FILE)")
         opts["model_path"] = mlp_model
-    predictor = get_predictor(predictor_name, **opts)
-    with counting_bar(f"replay ({predictor_name})", unit="prediction") as progress:
-        result = replay(log, out, predictor, mode=mode, every=every, batch_size=batch_size, limit=limit,
-                        progress=progress)  # fmt: skip
+    plan = plan_replays(list(logs), out)
+    gpus = 1.0 if predictor_name == "llm" and (device or "").startswith("cuda") else 0.0  # one GPU per actor
+    with make_engine(engine_name, address, workers, cpus_per_worker, gpus) as engine:
+        if not plan.single:
+            outcomes = run_replays(engine, plan, predictor_name, opts, mode, every, batch_size, limit)
+            _report_many(outcomes, plan, as_json)
+            report_failures(outcomes)
+            return
+        with counting_bar(f"replay ({predictor_name})", unit="prediction") as progress:
+            outcomes = run_replays(engine, plan, predictor_name, opts, mode, every, batch_size, limit, progress)
+    log, result = plan.jobs[0][0], outcomes[0].value
     r = evaluate(result.evalset())
     if as_json:
         import json
@@ -73,3 +87,29 @@ def replay_cmd(log: Path, out: Path, predictor_name: str, adapter: Path | None, 
         lat = r["lc_lat_rmse_last"]
         click.echo(f"evaluated {r['samples']}: intention accuracy {acc:.4f}, lane-change lateral RMSE at 4 s "
                    + ("n/a" if lat is None else f"{lat:.3f} m") + f", parse failures {r['parse_failures']}")  # fmt: skip
+
+
+def _report_many(outcomes, plan, as_json: bool) -> None:
+    """Per-recording lines (or one JSON document) and the evaluation of all recordings pooled."""
+    from samllm.engine.replay import pooled_evaluation
+
+    r = pooled_evaluation(outcomes)
+    if as_json:
+        import json
+
+        rows = [{"log": str(log), "out": str(dest), "predictions": o.value.predictions, "stamps": o.value.stamps,
+                 "predict_s": o.value.predict_s, "total_s": o.value.total_s, "queries": o.value.stats}
+                if o.ok else {"log": str(log), "out": None, "error": o.error}
+                for (log, dest), o in zip(plan.jobs, outcomes, strict=True)]  # fmt: skip
+        click.echo(json.dumps({"recordings": rows, "evaluation": r}, indent=2, default=str))
+        return
+    for (_, dest), o in zip(plan.jobs, outcomes, strict=True):
+        if o.ok:
+            click.echo(f"{o.name}: {o.value.predictions} predictions at {o.value.stamps} stamps -> {dest}")
+    done = sum(o.ok for o in outcomes)
+    click.echo(f"replayed {done} of {len(outcomes)} recording(s) into {plan.jobs[0][1].parent}")
+    if r and r["samples"]:
+        lat = r["lc_lat_rmse_last"]
+        click.echo(f"evaluated {r['samples']} (pooled): intention accuracy {r['overall_accuracy']:.4f}, lane-change "
+                   "lateral RMSE at 4 s " + ("n/a" if lat is None else f"{lat:.3f} m")
+                   + f", parse failures {r['parse_failures']}")  # fmt: skip

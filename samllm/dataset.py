@@ -183,12 +183,24 @@ def build_dataset(
         prompt_style: wording of the prompts (samllm.prompts.PROMPT_STYLES).
     """
     cfg = cfg or SampleConfig()
-    tables, per_rec = [], []
     it = iter(recordings) if progress is None else progress(iter(recordings))
-    for rec in it:
-        table, st = build_recording_samples(rec, cfg)
-        tables.append(table)
-        per_rec.append(st)
+    sampled = [build_recording_samples(rec, cfg) for rec in it]
+    return combine_samples(sampled, cfg, split_by, fractions, with_fit_report, prompt_style)
+
+
+def combine_samples(
+    sampled: list[tuple[pa.Table, dict[str, Any]]],
+    cfg: SampleConfig,
+    split_by: str = "auto",
+    fractions: tuple[float, float, float] = DEFAULT_FRACTIONS,
+    with_fit_report: bool = False,
+    prompt_style: str = "samllm",
+) -> tuple[pa.Table, dict[str, Any]]:
+    """The dataset from each recording's (samples, stats) (build_recording_samples), in input order: sorted,
+    split, texts added, stats. Nothing here depends on where or in which order the recordings were sampled
+    (samllm.engine runs that part on workers): same recordings and seed, same table."""
+    tables = [t for t, _ in sampled]
+    per_rec = [st for _, st in sampled]
     if not tables:
         raise SamllmError("no recordings to build samples from")
     table = pa.concat_tables(tables, promote_options="default")

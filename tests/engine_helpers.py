@@ -1,0 +1,68 @@
+"""Helpers of the engine tests and bench/scale.py: the content of outputs with timing fields left out, and
+a task function that kills its own worker once (fault injection)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+from typing import Any
+
+#: Fields that hold wall-clock measurements (they differ between any two runs, engine or not).
+TIMING_KEYS = frozenset({"latency_s", "latency_ms", "predict_s", "total_s", "s_per_prediction", "mean_latency_s", "time_per_sample_s",
+                         "latency_mean_s", "latency_p50_s", "latency_p90_s", "latency_max_s", "elapsed_s"})  # fmt: skip
+
+
+def _strip(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _strip(v) for k, v in value.items() if k not in TIMING_KEYS}
+    if isinstance(value, list):
+        return [_strip(v) for v in value]
+    return value
+
+
+def _decoded(data: bytes) -> Any:
+    try:
+        return _strip(json.loads(data))
+    except (ValueError, UnicodeDecodeError):
+        return data
+
+
+def mcap_content(path: Path) -> dict[str, Any]:
+    """Everything in an MCAP (schemas, channels, metadata, every message with its times), JSON payloads
+    decoded with TIMING_KEYS removed; two runs of the same work give equal dicts."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        meta = []
+        for m in reader.iter_metadata():
+            meta.append((m.name, {k: _decoded(v.encode()) for k, v in m.metadata.items()}))
+        msgs = [(ch.topic, sch.name if sch else None, msg.log_time, msg.publish_time, msg.sequence, _decoded(msg.data))
+                for sch, ch, msg in reader.iter_messages(log_time_order=False)]  # fmt: skip
+    return {"metadata": meta, "messages": msgs}
+
+
+def tree_bytes(root: Path) -> dict[str, bytes]:
+    """relative path -> bytes of every file under `root` (byte-identical outputs compare equal)."""
+    root = Path(root)
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def kill_once(marker: str, fn, *args):
+    """Run `fn(*args)`, except in the first worker that gets here: it creates `marker` and SIGKILLs its own
+    process (a worker killed mid-run; Ray reruns the task elsewhere)."""
+    try:
+        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return fn(*args)
+    os.write(fd, str(os.getpid()).encode())
+    os.close(fd)
+    os.kill(os.getpid(), signal.SIGKILL)
+    raise AssertionError("unreachable")
+
+
+def kill_once_stateful(state, marker: str, fn, *args):
+    """kill_once for a task that gets the worker's state (a predictor) first."""
+    return kill_once(marker, fn, state, *args)
