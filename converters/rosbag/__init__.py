@@ -14,7 +14,8 @@ cannot be decoded are skipped with a `RosbagWarning` naming them.
 Semantics (each module's docstring has the details):
 - Time: header stamps by default (`time_source="header"`), the bag's log (receive) time with "log".
   t = 0 at the first state of the recording; frame k at t = k / rate; meta first_frame = 0.
-  extra_metadata["rosbag.t0_ns"] holds the bag-clock stamp of frame 0.
+  meta time_origin_ns (and extra_metadata["rosbag.t0_ns"]) holds the bag-clock stamp of frame 0; MCAP
+  outputs keep the bag clock (log time = time_origin_ns + t), so they overlay the bag in Foxglove.
 - Frames: objects in a fixed frame (map, world, odom, earth, utm) are used as they are; objects in any
   other frame are moved into the topmost fixed frame above it with the ego odometry (nav_msgs/Odometry whose
   child_frame_id is that frame, interpolated to each stamp), else with /tf (+ /tf_static). Their

@@ -567,6 +567,8 @@ def _tables(path: Path, src: BagSource, rs: Any, keys: list[str], rate: float, r
         "first_frame": 0, "num_frames": last + 1, "duration": last / rate, "speed_limit": None,
         "location_id": None, "month": None, "weekday": None, "start_time": None, "num_agents": int(n_ag),
         "lanes_inferred": bool(road.inferred), "schema_version": schema.version(),
+        # The bag clock at t = 0: MCAP outputs keep it, so they overlay the bag in Foxglove.
+        "time_origin_ns": int(t0),
     }  # fmt: skip
     seg_index = _segment_index(rs.seg_key)
     mapping = [[int(agent_of_seg[s]), keys[int(rs.seg_key[s])], int(seg_index[s])] for s in order]

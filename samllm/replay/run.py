@@ -20,7 +20,12 @@ from samllm.replay import channels as ch
 from samllm.replay.queries import event_queries, stream_queries
 from samllm.samples.config import SampleConfig
 from samllm.store.atomic import atomic_file
-from samllm.store.mcap_writer import CHUNK_SIZE, register_json_channel, write_recording_channels
+from samllm.store.mcap_writer import (
+    CHUNK_SIZE,
+    register_json_channel,
+    time_origin_ns,
+    write_recording_channels,
+)
 from samllm.store.metadata import encode as encode_metadata
 from samllm.trajectory import stack_at, to_map, truth_at
 
@@ -287,7 +292,7 @@ def _write_predictions(writer, rec, inputs, truth, preds, al, desc, mode, every,
     px, py = to_map(pred_path[..., 0], pred_path[..., 1], ox, oy, yaw)
     tx, ty = to_map(true_path[..., 0], true_path[..., 1], ox, oy, yaw)
     stamps, stamp_of = np.unique(t0, return_inverse=True)
-    ns = np.round(stamps * 1e9).astype(np.int64)
+    ns = time_origin_ns(rec) + np.round(stamps * 1e9).astype(np.int64)  # on the source's clock, as the input
     parse_ok = np.array([p.parse_ok for p in preds], dtype=bool)
     lat_err = al["pred_eval"][..., 1] - al["true_eval"][..., 1]
     lon_err = al["pred_eval"][..., 0] - al["true_eval"][..., 0]

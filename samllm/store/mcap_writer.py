@@ -132,6 +132,13 @@ def write_mcap_file(
         writer.finish()
 
 
+def time_origin_ns(rec: Recording) -> int:
+    """The MCAP clock at the recording's t = 0 (ns): the source clock for ROS bags (meta time_origin_ns),
+    0 (the Unix epoch) when the source has none (highD)."""
+    value = rec.meta.get("time_origin_ns")
+    return int(value) if value is not None else 0
+
+
 def register_json_channel(writer, topic: str, schema_name: str, schema_json: str | dict) -> int:
     """Register a JSON channel with a JSON schema; returns the channel id."""
     data = schema_json if isinstance(schema_json, str) else json.dumps(schema_json)
@@ -152,7 +159,8 @@ def write_recording_channels(writer, rec: Recording, scene: bool = True, progres
             "name": schema.SCHEMA_NAME,
             "version": schema.version(),
             "tracks_columns": columns,
-            "time": "log_time = publish_time = message timestamp = t * 1e9 ns (t = s since the first frame)",
+            "time": "log_time = publish_time = message timestamp = time_origin_ns + t * 1e9 ns (t = s since the "
+                    "first frame; time_origin_ns: the source clock at t = 0, 0 when there is none)",
         }),
     )  # fmt: skip
     for key, value in rec.extra_metadata.items():
@@ -163,11 +171,12 @@ def write_recording_channels(writer, rec: Recording, scene: bool = True, progres
     ch_lanes = register_json_channel(writer, "/lanes", LANES_SCHEMA, _table_schema("lanes", LANES_SCHEMA, "lanes"))
     ch_scene = register_json_channel(writer, "/scene", "foxglove.SceneUpdate", foxglove.schema_text("SceneUpdate")) if scene else None
 
-    t0 = '{"sec":0,"nsec":0}'
+    origin = time_origin_ns(rec)
+    t0 = foxglove.time_json(origin)
     agents_json = json.dumps(rec.agents.to_pylist(), separators=(",", ":"))
-    writer.add_message(ch_agents, 0, f'{{"timestamp":{t0},"agents":{agents_json}}}'.encode(), 0)
+    writer.add_message(ch_agents, origin, f'{{"timestamp":{t0},"agents":{agents_json}}}'.encode(), origin)
     lanes_json = json.dumps(rec.lanes.to_pylist(), separators=(",", ":"))
-    writer.add_message(ch_lanes, 0, f'{{"timestamp":{t0},"lanes":{lanes_json}}}'.encode(), 0)
+    writer.add_message(ch_lanes, origin, f'{{"timestamp":{t0},"lanes":{lanes_json}}}'.encode(), origin)
 
     frame = tracks.column("frame").to_numpy()
     starts = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1]])
@@ -183,7 +192,7 @@ def write_recording_channels(writer, rec: Recording, scene: bool = True, progres
         r0, r1 = int(starts[f0]), int(ends[f1 - 1])
         part = tracks.slice(r0, r1 - r0)
         t = part.column("t").to_numpy()
-        ns = np.round(t * 1e9).astype(np.int64)
+        ns = origin + np.round(t * 1e9).astype(np.int64)
         rows = json_objects({c: json_values(part.column(c)) for c in columns if c not in FRAME_LEVEL}).to_pylist()
         entities = foxglove.vehicle_entities(part, classes, ns).to_pylist() if scene else None
         local_starts = (starts[f0:f1] - r0).tolist()
