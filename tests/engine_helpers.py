@@ -66,3 +66,11 @@ def kill_once(marker: str, fn, *args):
 def kill_once_stateful(state, marker: str, fn, *args):
     """kill_once for a task that gets the worker's state (a predictor) first."""
     return kill_once(marker, fn, state, *args)
+
+
+def slow(seconds: float, fn, *args):
+    """`fn(*args)` after `seconds` of sleep (keeps tasks in flight while a test removes a node)."""
+    import time
+
+    time.sleep(seconds)
+    return fn(*args)
