@@ -72,6 +72,16 @@ class _TaskActor:
         return {"index": batch["index"], "outcome": np.array(out, dtype=object)}
 
 
+def _quiet_ray() -> None:
+    """Ray Data's notes (execution started/finished, deprecations of its own settings) stay out of samllm's
+    stderr unless samllm runs with -v."""
+    import warnings
+
+    warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"ray(\.|$)")
+    if not logging.getLogger("samllm").isEnabledFor(logging.DEBUG):
+        logging.getLogger("ray.data").setLevel(logging.ERROR)
+
+
 class RayEngine(Engine):
     """Tasks on Ray. Joins `address` ("auto", "HOST:PORT", $RAY_ADDRESS) or starts a private local Ray
     (address "local", no dashboard, usage stats off, on loopback) that `close()` stops again. An already
@@ -185,6 +195,7 @@ class RayEngine(Engine):
         """Ray Data: one row per task through a pool of actors that each build `setup` once."""
         import ray.data
 
+        _quiet_ray()
         ctx = ray.data.DataContext.get_current()
         ctx.enable_progress_bars = False  # the driver's bar counts recordings
         ctx.print_on_execution_start = False
