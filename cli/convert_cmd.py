@@ -1,4 +1,4 @@
-"""`samllm convert INPUT OUTDIR`."""
+"""`samllm convert INPUT... OUTDIR`."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from samllm.engine.options import engine_options
 
 
 @click.command("convert")
-@click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
+@click.argument("sources", metavar="INPUT...", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.argument("outdir", type=click.Path(path_type=Path, file_okay=False))
 @click.option(
     "--to", "to", type=click.Choice(["both", "parquet", "mcap"]), default="both", show_default=True,
@@ -19,7 +19,12 @@ from samllm.engine.options import engine_options
 )  # fmt: skip
 @click.option("--recordings", default=None, help="highD dataset folders: recordings to convert, e.g. 1-10,12.")
 @click.option("--no-scene", is_flag=True, help="MCAP without the /scene (foxglove.SceneUpdate) channel.")
-@click.option("--topic", multiple=True, help="ROS bags: topic(s) to read (default: every supported type).")
+@click.option("--topic", multiple=True,
+              help="ROS bags: topic(s) to convert, names or glob patterns such as '/perception/*' (repeatable; "
+                   "default: every supported type).")  # fmt: skip
+@click.option("--exclude-topic", multiple=True,
+              help="ROS bags: topic(s) never read, names or glob patterns (repeatable), e.g. a second tracker "
+                   "or a /tf you do not trust.")  # fmt: skip
 @click.option("--lanes", "lanes_file", type=click.Path(path_type=Path, dir_okay=False), default=None,
               help="ROS bags: road description (JSON/YAML) instead of lanes inferred from the tracks.")  # fmt: skip
 @click.option("--time-source", type=click.Choice(["header", "log"]), default="header", show_default=True,
@@ -33,8 +38,8 @@ from samllm.engine.options import engine_options
               help="ROS bags: how far (s) a stamp may lie outside the transforms and still be moved.")  # fmt: skip
 @click.option("--recording-id", default=None, help="ROS bags: id of the (first) recording (default: bag name).")
 @engine_options
-def convert(input_path: Path, outdir: Path, to: str, recordings: str | None, no_scene: bool,
-            topic: tuple[str, ...], lanes_file: Path | None, time_source: str, rate: float, max_gap: float,
+def convert(sources: tuple[Path, ...], outdir: Path, to: str, recordings: str | None, no_scene: bool,
+            topic: tuple[str, ...], exclude_topic: tuple[str, ...], lanes_file: Path | None, time_source: str, rate: float, max_gap: float,
             fixed_frame: tuple[str, ...], tf_tolerance: float, recording_id: str | None, engine_name: str = "local",
             address: str | None = None, workers: int | None = None,
             cpus_per_worker: float | None = None) -> None:  # fmt: skip
@@ -45,7 +50,8 @@ def convert(input_path: Path, outdir: Path, to: str, recordings: str | None, no_
     TrackedObjects, nav_msgs/Odometry); topics that cannot be decoded are skipped with a warning.
 
     INPUT is recognised by content: a highD folder, a recording prefix (data/01) or file (01_tracks.csv), a
-    ROS 1 .bag, a ROS 2 bag folder or .mcap. Each recording is written as OUTDIR/<recording_id>/ (tracks,
+    ROS 1 .bag, a ROS 2 bag folder or .mcap. Several INPUTs are ROS bags read as one recording (a split
+    ROS 2 bag drive_0.db3 drive_1.db3, consecutive ROS 1 bags), merged in log-time order. Each recording is written as OUTDIR/<recording_id>/ (tracks,
     agents, lanes Parquet + recording.json) and/or OUTDIR/<recording_id>.mcap (open it in Foxglove).
     Outputs appear only when complete; on bad input nothing is written for that recording and the exit
     code is 2.
@@ -56,20 +62,30 @@ def convert(input_path: Path, outdir: Path, to: str, recordings: str | None, no_
     from samllm.engine import Task
     from samllm.engine.jobs import convert_one, source_tasks
     from samllm.engine.options import make_engine, report_failures
+    from samllm.errors import SourceError
     from samllm.store.paths import input_paths
 
     wanted = parse_recording_list(recordings)
+    input_path = sources[0]
     kind = detect(input_path)
-    options = {}
+    for other in sources[1:]:
+        if kind != "rosbag" or detect(other) != "rosbag":
+            raise SourceError("several INPUTs are read as one recording only when all are ROS bags (split "
+                              "bags); convert other sources one at a time", other if kind == "rosbag" else input_path)  # fmt: skip
+    options: dict = {}
     if kind == "rosbag":
         options = {"topic": list(topic) or None, "lanes": lanes_file, "time_source": time_source, "rate": rate,
-                   "max_gap": max_gap, "tf_tolerance": tf_tolerance, "recording_id": recording_id}  # fmt: skip
+                   "max_gap": max_gap, "tf_tolerance": tf_tolerance, "recording_id": recording_id,
+                   "exclude_topics": list(exclude_topic)}  # fmt: skip
         if fixed_frame:
             options["fixed_frames"] = tuple(fixed_frame)
     log = logging.getLogger("samllm.convert")
-    inputs = input_paths(input_path)
+    inputs = [p for src in sources for p in input_paths(src)]
     # One task per recording (a bag is one task: it may hold several); each writes its outputs atomically.
-    tasks = [Task(t.name, (*t.args, outdir, to, not no_scene, inputs)) for t in source_tasks(input_path, wanted, **options)]
+    # Several bags are one task too: one source read as one recording.
+    found = source_tasks(input_path, wanted, **options) if len(sources) == 1 else [
+        Task(input_path.name, ("rosbag", list(sources), options))]  # fmt: skip
+    tasks = [Task(t.name, (*t.args, outdir, to, not no_scene, inputs)) for t in found]
     done = 0
 
     def report(outcome) -> None:

@@ -14,6 +14,8 @@ EXAMPLES: dict[str, str] = {
   samllm convert data/highD out/ --recordings 1-10 --to parquet
   samllm convert drive.bag out/ --topic /carla/objects --rate 10
   samllm convert rosbag2_drive/ out/ --lanes lanes.yaml --fixed-frame map
+  samllm convert drive_0.db3 drive_1.db3 out/ --recording-id drive   # a split bag as one recording
+  samllm convert drive.mcap out/ --topic '/perception/*' --exclude-topic /tf
 """,
     "dataset": """
   samllm dataset out/ ds/                          # every converted recording under out/

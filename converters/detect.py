@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from samllm.errors import SourceError, SourceNotFound
@@ -108,8 +108,26 @@ def parse_recording_list(text: str | None) -> set[int] | None:
     return out
 
 
-def count_recordings(path: Path, recordings: set[int] | None = None, **options) -> int:
+def _several_bags(paths: Sequence[Path]) -> list[Path]:
+    """Several inputs are parts of one ROS bag recording: every one must be a bag.
+
+    Raises:
+        SourceError: naming an input that is not a ROS bag.
+    """
+    out = [Path(p) for p in paths]
+    for p in out:
+        if detect(p) != "rosbag":
+            raise SourceError("several inputs are read as one recording only when all are ROS bags (split "
+                              "bags); convert other sources one at a time", p)  # fmt: skip
+    return out
+
+
+def count_recordings(path: Path | Sequence[Path], recordings: set[int] | None = None, **options) -> int:
     """How many recordings `iter_recordings` will yield (cheap: no data is parsed for highD)."""
+    if isinstance(path, list | tuple):
+        if len(path) > 1:
+            return len(list(iter_recordings(path, recordings, **options)))
+        path = path[0]
     kind = detect(path)
     if kind == "highD":
         from samllm.converters import highd
@@ -118,14 +136,21 @@ def count_recordings(path: Path, recordings: set[int] | None = None, **options) 
     return 1 if kind == "converted" else len(list(iter_recordings(path, recordings, **options)))
 
 
-def iter_recordings(path: Path, recordings: set[int] | None = None, **options) -> Iterator[Recording]:
+def iter_recordings(path: Path | Sequence[Path], recordings: set[int] | None = None, **options) -> Iterator[Recording]:
     """Yield every recording at `path`, converted into the unified schema, one at a time (bounded memory).
 
     Args:
-        path: source path (see `detect`).
+        path: source path (see `detect`), or several ROS bags read as one (split bags).
         recordings: for highD datasets, the recording numbers to keep.
-        options: source-specific options (ROS: topic, lanes, time_source, rate).
+        options: source-specific options (ROS: topic, exclude_topics, lanes, time_source, rate).
     """
+    if isinstance(path, list | tuple):
+        if len(path) > 1:
+            from samllm.converters import rosbag
+
+            yield from rosbag.read_bag(_several_bags(path), **options)
+            return
+        path = path[0]
     kind = detect(path)
     if kind == "converted":
         from samllm.store import load_recording

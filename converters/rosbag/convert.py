@@ -23,7 +23,7 @@ from samllm.converters.rosbag.road import (
     read_road,
     road_heading,
 )
-from samllm.converters.rosbag.source import BagSource, Topic
+from samllm.converters.rosbag.source import BagSource, MultiBagSource, Topic, open_bags
 from samllm.converters.rosbag.transforms import DEFAULT_FIXED_FRAMES, FrameGraph, qmul, rotate, yaw
 from samllm.converters.rosbag.typedefs import DefinitionError, candidates
 from samllm.converters.rosbag.walker import Walker, WalkerError
@@ -73,7 +73,7 @@ class _TopicState:
 
 
 def read_bag(
-    path: str | Path,
+    path: str | Path | Sequence[str | Path],
     topic: str | Sequence[str] | None = None,
     lanes: str | Path | None = None,
     time_source: str = "header",
@@ -82,13 +82,18 @@ def read_bag(
     fixed_frames: Sequence[str] = DEFAULT_FIXED_FRAMES,
     tf_tolerance: float = 0.2,
     recording_id: str | None = None,
+    exclude_topics: Sequence[str] = (),
 ) -> list[Recording]:
-    """Convert a ROS 1 or ROS 2 bag into unified Recordings, one per object topic.
+    """Convert a ROS 1 or ROS 2 bag (or several, read as one) into unified Recordings, one per object topic.
 
     Args:
-        path: a ROS 1 `.bag`, a ROS 2 bag folder (sqlite3 or mcap storage), a `.db3` or a `.mcap` file.
-        topic: topic(s) to convert (object lists or odometry); default: every object-list topic, or when
-            there is none, all odometry topics together (one vehicle per topic).
+        path: a ROS 1 `.bag`, a ROS 2 bag folder (sqlite3 or mcap storage), a `.db3` or a `.mcap` file; or a
+            list of them, read as one bag (split ROS 2 bags, consecutive ROS 1 bags; messages merged in
+            log-time order, like rosbags' AnyReader over several paths).
+        topic: topic(s) to convert (object lists or odometry), names or glob patterns (`/perception/*`);
+            default: every object-list topic, or when there is none, all odometry topics together (one
+            vehicle per topic).
+        exclude_topics: names or glob patterns of topics never read (objects, ego odometry or /tf).
         lanes: a road description file (YAML/JSON, see `road.py`); default: lanes inferred from the tracks.
         time_source: "header" (the messages' header stamps, default) or "log" (the bag's receive time).
         rate: output frame rate (Hz).
@@ -105,7 +110,10 @@ def read_bag(
         SourceError: unreadable/truncated bag, unknown or empty topic, no convertible topic, an object
             frame that cannot be moved into a fixed frame. Skipped topics and repairs are RosbagWarnings.
     """
-    path = Path(path)
+    paths = [Path(p) for p in path] if isinstance(path, list | tuple) else [Path(path)]
+    if not paths:
+        raise SourceError("no bag given")
+    path = paths[0]  # names the recording and the messages; source_path lists every bag
     if time_source not in ("header", "log"):
         raise SourceError(f"time_source must be 'header' or 'log', got {time_source!r}", path)
     if not rate > 0:
@@ -113,8 +121,8 @@ def read_bag(
     if not max_gap > 0:
         raise SourceError(f"max_gap must be positive, got {max_gap}", path)
     road = read_road(lanes) if lanes is not None else None
-    with BagSource(path) as src:
-        chosen, ego, tf_topics = _select_topics(src, topic)
+    with open_bags(paths) as src:
+        chosen, ego, tf_topics = _select_topics(src, topic, exclude_topics)
         states = {}
         for name in chosen + ego + tf_topics:
             st = _prepare(src, src.topics[name])
@@ -142,25 +150,49 @@ def read_bag(
         if not usable:
             continue
         rid = recording_id if (recording_id and gi == 0) else _recording_id(path, names, len(groups), recording_id)
-        recs.append(_build(path, src, [states[n] for n in usable], graph, road, rate, max_gap, time_source, rid))
+        rec = _build(path, src, [states[n] for n in usable], graph, road, rate, max_gap, time_source, rid)
+        if len(paths) > 1:
+            rec.meta["source_path"] = ", ".join(str(p) for p in paths)
+            rec.extra_metadata["rosbag.paths"] = json.dumps([str(p) for p in paths])
+        recs.append(rec)
     if not recs:
         tried = ", ".join(f"{n} ({src.topics[n].msgtype})" for n in chosen)
         raise SourceError(f"no object states could be read from the selected topics: {tried}", path)
     return recs
 
 
-def _select_topics(src: BagSource, topic: str | Sequence[str] | None) -> tuple[list[str], list[str], list[str]]:
-    """(topics to convert, ego odometry topics, tf topics)."""
+def _is_pattern(text: str) -> bool:
+    return any(c in text for c in "*?[")
+
+
+def _select_topics(src: BagSource | MultiBagSource, topic: str | Sequence[str] | None,
+                   exclude: Sequence[str] = ()) -> tuple[list[str], list[str], list[str]]:  # fmt: skip
+    """(topics to convert, ego odometry topics, tf topics); `topic` and `exclude` take names or globs."""
+    from fnmatch import fnmatchcase
+
+    excluded = {n for n in src.topics if any(fnmatchcase(n, pat) for pat in exclude)}
     by_type: dict[str, list[str]] = {}
     for name, t in sorted(src.topics.items()):
-        by_type.setdefault(t.msgtype, []).append(name)
+        if name not in excluded:
+            by_type.setdefault(t.msgtype, []).append(name)
     objects = [n for ty in M.OBJECT_TYPES for n in by_type.get(ty, [])]
     odoms = by_type.get(M.ODOMETRY, [])
     tfs = by_type.get(M.TF, [])
     convertible = objects + odoms
     listing = ", ".join(f"{n} ({src.topics[n].msgtype})" for n in convertible) or "none"
     if topic is not None:
-        wanted = [topic] if isinstance(topic, str) else list(topic)
+        given = [topic] if isinstance(topic, str) else list(topic)
+        wanted = []
+        for pat in given:
+            if not _is_pattern(pat):
+                if pat in excluded:
+                    raise SourceError(f"topic {pat!r} is both selected and excluded", src.path)
+                wanted.append(pat)
+                continue
+            hits = [n for n in convertible if fnmatchcase(n, pat)]
+            if not hits:
+                raise SourceError(f"no convertible topic matches {pat!r}; convertible topics: {listing}", src.path)
+            wanted.extend(h for h in hits if h not in wanted)
         for name in wanted:
             if name not in src.topics:
                 raise SourceError(f"topic {name!r} is not in the bag; convertible topics: {listing}", src.path)
@@ -204,7 +236,7 @@ def _recording_id(path: Path, names: list[str], n_groups: int, base: str | None)
     return f"{stem}_{slug}"
 
 
-def _prepare(src: BagSource, t: Topic) -> _TopicState | None:
+def _prepare(src: BagSource | MultiBagSource, t: Topic) -> _TopicState | None:
     dec = M.decoder_for(t.msgtype)
     if dec is None:
         return None
@@ -216,7 +248,7 @@ def _prepare(src: BagSource, t: Topic) -> _TopicState | None:
     return st
 
 
-def _decode_all(src: BagSource, states: dict[str, _TopicState], use_log: bool) -> None:
+def _decode_all(src: BagSource | MultiBagSource, states: dict[str, _TopicState], use_log: bool) -> None:
     live = [n for n, st in states.items() if not st.failed]
     for name, log_ns, raw in src.messages(live):
         st = states[name]
@@ -311,7 +343,7 @@ def _concat(parts: list[dict], name: str) -> np.ndarray:
     return np.concatenate([p[name] for p in parts])
 
 
-def _build(path: Path, src: BagSource, sts: list[_TopicState], graph: FrameGraph, road: Road | None, rate: float,
+def _build(path: Path, src: BagSource | MultiBagSource, sts: list[_TopicState], graph: FrameGraph, road: Road | None, rate: float,
            max_gap: float, time_source: str, rid: str) -> Recording:  # fmt: skip
     use_log = time_source == "log"
     for st in sts:
@@ -445,7 +477,7 @@ def _odometry_states(sts: list[_TopicState]) -> dict:
     return cols
 
 
-def _tables(path: Path, src: BagSource, rs: Any, keys: list[str], rate: float, road: Road | None, rid: str,
+def _tables(path: Path, src: BagSource | MultiBagSource, rs: Any, keys: list[str], rate: float, road: Road | None, rid: str,
             t0: int, time_source: str, names: str, fixed: str, msgtypes: list[str], odometry: bool,
             has_acc: bool) -> Recording:  # fmt: skip
     v = rs.values

@@ -195,3 +195,90 @@ def _explain_open_error(exc: Exception, ros1: bool) -> str:
         return f"cannot open the ROS 2 sqlite3 storage: {text} (truncated or damaged .db3 file)"
     kind = "ROS 1 bag" if ros1 else "ROS 2 bag"
     return f"cannot open {kind}: {text}"
+
+
+class MultiBagSource:
+    """Several bags read as one (split ROS 2 bags `drive_0.db3 drive_1.db3`, consecutive ROS 1 bags), as
+    rosbags' AnyReader takes several paths: topics merged by name, messages merged in log-time order.
+
+    Same face as `BagSource` (path: the first bag; kind, distro, topics, ros1, messages). Every bag must be
+    of the same kind (ROS 1 or ROS 2 serialization), and a topic must have one type in every bag.
+    """
+
+    def __init__(self, paths: list[Path]):
+        self.paths = [Path(p) for p in paths]
+        self.path = self.paths[0]
+        self.kind = "rosbag2"
+        self.distro: str | None = None
+        self.topics: dict[str, Topic] = {}
+        self._sources: list[BagSource] = []
+
+    @property
+    def ros1(self) -> bool:
+        return self.kind == "rosbag1"
+
+    def __enter__(self) -> MultiBagSource:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def open(self) -> None:
+        """Open every bag and merge their topic lists.
+
+        Raises:
+            SourceError: a bag does not open, the bags mix ROS 1 and ROS 2, or a topic changes type.
+        """
+        try:
+            for p in self.paths:
+                src = BagSource(p)
+                src.open()
+                self._sources.append(src)
+            first = self._sources[0]
+            self.kind, self.distro = first.kind, first.distro
+            for src in self._sources:
+                if src.kind != first.kind:
+                    raise SourceError(f"is a {src.kind} bag but {first.path} is {first.kind}; bags read as one "
+                                      "recording must be of one kind", src.path)  # fmt: skip
+                for name, t in src.topics.items():
+                    have = self.topics.get(name)
+                    if have is None:
+                        self.topics[name] = Topic(t.name, t.msgtype, t.fmt, t.definition, t.digest, t.count)
+                    elif have.msgtype != t.msgtype:
+                        raise SourceError(f"topic {name} has type {t.msgtype} here but {have.msgtype} in "
+                                          f"{self._owner(name)}; bags read as one recording must agree", src.path)  # fmt: skip
+                    else:
+                        have.count += t.count
+        except BaseException:
+            self.close()
+            raise
+
+    def _owner(self, name: str) -> Path:
+        return next(s.path for s in self._sources if name in s.topics)
+
+    def close(self) -> None:
+        for src in self._sources:
+            src.close()
+        self._sources = []
+
+    def messages(self, topics: list[str]) -> Iterator[tuple[str, int, bytes]]:
+        """(topic, log time (ns), serialized message) of the given topics over every bag, in log-time order
+        (bags that overlap in time interleave; equal times keep the order the bags were given in)."""
+        import heapq
+
+        streams = []
+        for src in self._sources:
+            mine = [t for t in topics if t in src.topics]
+            if mine:
+                streams.append(src.messages(mine))
+        yield from heapq.merge(*streams, key=lambda m: m[1])
+
+
+def open_bags(paths: Path | list[Path]) -> BagSource | MultiBagSource:
+    """A BagSource for one bag, a MultiBagSource for several (not yet opened)."""
+    if isinstance(paths, list | tuple):
+        if len(paths) == 1:
+            return BagSource(Path(paths[0]))
+        return MultiBagSource([Path(p) for p in paths])
+    return BagSource(Path(paths))
