@@ -80,7 +80,9 @@ def read_typed_csv(path: Path, column_types: dict[str, pa.DataType], optional: s
 
 def open_binary(path: Path) -> IO[bytes]:
     """Open a CSV file for reading bytes, transparently decompressing `.gz` files."""
-    return gzip.open(path, "rb") if str(path).endswith(".gz") else open(path, "rb")
+    if str(path).endswith(".gz"):
+        return gzip.open(path, "rb")  # type: ignore[return-value]  # GzipFile is a binary IO
+    return open(path, "rb")
 
 
 def _header(path: Path) -> list[str]:

@@ -28,7 +28,7 @@ def detect(path: Path) -> str:
     try:
         from samllm.converters import rosbag
     except ImportError:
-        rosbag = None
+        rosbag = None  # type: ignore[assignment]
     if rosbag is not None and rosbag.looks_like_rosbag(path):
         return "rosbag"
     if path.is_file() and path.suffix == ".mcap":

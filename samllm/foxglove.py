@@ -112,7 +112,7 @@ def lane_entity_template(lanes: pa.Table) -> str:
     lines = []
     seen: set[tuple] = set()
     rows = lanes.to_pylist()
-    outer = {}
+    outer: dict[int, set[int]] = {}
     for r in rows:
         c = r["carriageway"]
         outer.setdefault(c, set()).update({r["lane_id"]})

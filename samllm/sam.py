@@ -412,13 +412,13 @@ def fit_scipy(
     for i in range(n):
         ti, yi = t[i : i + 1], y[i]
 
-        def res(q, ti=ti, yi=yi):
+        def resid(q, ti=ti, yi=yi):
             return _lateral_jac(m, q[0:1, None], q[1:2, None], q[2:3, None], ti)[0][0] - yi
 
         def jac(q, ti=ti):
             return _lateral_jac(m, q[0:1, None], q[1:2, None], q[2:3, None], ti)[1][0]
 
-        sol = least_squares(res, p0[i], jac=jac, bounds=(b[0, :3], b[1, :3]), method="trf", x_scale="jac")
+        sol = least_squares(resid, p0[i], jac=jac, bounds=(b[0, :3], b[1, :3]), method="trf", x_scale="jac")
         out[i], ok[i], nit[i] = sol.x, sol.success, sol.nfev
     res = fit(model, t, y, x, vx0, bounds=b, p0=out, max_iter=0)
     res.success, res.n_iter = ok, nit

@@ -448,7 +448,7 @@ def _build(path: Path, src: BagSource | MultiBagSource, sts: list[_TopicState], 
 
 def _object_states(st: _TopicState) -> dict:
     parts = st.parts
-    cols = {k: _concat(parts, k) for k in ("key", "t_ns", "frame", "pos", "quat", "yaw_ok", "sign_unknown",
+    cols: dict[str, Any] = {k: _concat(parts, k) for k in ("key", "t_ns", "frame", "pos", "quat", "yaw_ok", "sign_unknown",
                                            "vel", "acc", "length", "width", "cls")}  # fmt: skip
     cols["keys"] = list(st.decoder.keys)
     cols["frames"] = list(st.decoder.frames)

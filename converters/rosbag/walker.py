@@ -384,8 +384,8 @@ class Walker:
                 values[path] = _gather(u8, off, leaf.size, leaf.dtype)
                 continue
             if leaf.kind == "array":
-                raw = u8[off[:, None] + np.arange(leaf.size * leaf.count)] if len(off) else np.zeros((0, leaf.size * leaf.count), np.uint8)
-                values[path] = np.ascontiguousarray(raw).view(leaf.dtype).reshape(len(off), leaf.count)
+                block = u8[off[:, None] + np.arange(leaf.size * leaf.count)] if len(off) else np.zeros((0, leaf.size * leaf.count), np.uint8)
+                values[path] = np.ascontiguousarray(block).view(leaf.dtype).reshape(len(off), leaf.count)
                 continue
             values[path] = _gather(u8, off, leaf.size, leaf.dtype)
         return Batch(values, counts, strings, len(raws))

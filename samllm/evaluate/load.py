@@ -42,7 +42,8 @@ def from_replay(path: Path) -> EvalSet:
     path = Path(path)
     if not path.is_file():
         raise SourceNotFound("file not found", path)
-    rows, meta = [], {}
+    rows: list[dict] = []
+    meta: dict = {}
     try:
         with budget(path), open(path, "rb") as fh:
             reader = open_reader(fh)

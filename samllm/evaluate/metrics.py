@@ -142,7 +142,7 @@ def pool(sets: list[EvalSet]) -> list[EvalSet]:
                               "samples cut on different time grids cannot be pooled")  # fmt: skip
         if names.count(name) > 1:
             name = f"{name} ({(sha or 'no adapter').removeprefix('sha256:')[:8]}{', ' + fmt if fmt else ''})"
-        ids = None if any(g.sample_ids is None for g in group) else [i for g in group for i in g.sample_ids]
+        ids = None if any(g.sample_ids is None for g in group) else [i for g in group for i in g.sample_ids or []]
         if ids is not None and len(set(ids)) != len(ids):
             dup = next(i for i in ids if ids.count(i) > 1)
             raise SamllmError(f"{name}: sample {dup!r} is predicted twice (the same file given twice?)")

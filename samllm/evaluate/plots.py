@@ -40,8 +40,9 @@ def write_plots(sets: list[EvalSet], results: list[dict[str, Any]], outdir: Path
         s = sam_sets[0]
         fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
         for c in (1, 2):
-            sel = (s.pred_intention == c) & np.isfinite(s.sam_params).all(axis=1)
-            p = s.sam_params[sel]
+            sam_params = np.asarray(s.sam_params, dtype=float)  # not None: sam_sets holds only sets with it
+            sel = (s.pred_intention == c) & np.isfinite(sam_params).all(axis=1)
+            p = sam_params[sel]
             name = CLASSES[c]
             axes[0].scatter(p[:, 1], np.abs(p[:, 0]), s=10, alpha=0.6, c=COLOURS[name], label=f"{name} ({sel.sum()})")
             axes[1].scatter(np.abs(p[:, 2]), np.abs(p[:, 0]), s=10, alpha=0.6, c=COLOURS[name], label=name)

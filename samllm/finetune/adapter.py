@@ -19,7 +19,7 @@ WEIGHTS_NAME = "adapter_model.safetensors"
 def card_grid(meta: dict[str, Any]) -> TimeGrid:
     """The time grid an adapter's answers were written for: its card's `time_grid`, else the dataset's
     recorded grid or sample config, else the default (cards written before grids were recorded used it)."""
-    ds = meta.get("dataset") if isinstance(meta.get("dataset"), dict) else {}
+    ds: dict = meta["dataset"] if isinstance(meta.get("dataset"), dict) else {}
     for source in (meta.get("time_grid"), ds.get("time_grid"), ds.get("sample_config")):
         if isinstance(source, dict):
             return TimeGrid.from_dict(source, f"{META_NAME} time_grid")
@@ -31,8 +31,8 @@ def card_sam_model(meta: dict[str, Any]) -> str:
     else samllm.sam.DEFAULT_MODEL, which cards written before it was recorded used)."""
     from samllm import sam
 
-    ds = meta.get("dataset") if isinstance(meta.get("dataset"), dict) else {}
-    cfg = ds.get("sample_config") if isinstance(ds.get("sample_config"), dict) else {}
+    ds: dict = meta["dataset"] if isinstance(meta.get("dataset"), dict) else {}
+    cfg: dict = ds["sample_config"] if isinstance(ds.get("sample_config"), dict) else {}
     for name in (meta.get("sam_model"), ds.get("sam_model"), cfg.get("sam_model")):
         if name is not None:
             if not isinstance(name, str) or name not in sam.MODELS:

@@ -99,7 +99,7 @@ def batch_order(lengths: np.ndarray, batch_size: int, seed: int, epoch: int) -> 
     rng = np.random.default_rng([seed, epoch])
     perm = rng.permutation(len(lengths))
     group = batch_size * 16
-    batches = []
+    batches: list[np.ndarray] = []
     for g in range(0, len(perm), group):
         chunk = perm[g : g + group]
         chunk = chunk[np.argsort(lengths[chunk], kind="stable")]

@@ -64,8 +64,8 @@ def find_dataset(path: str | Path, fmt: str, train_splits: tuple[str, ...] = ("t
     for cand in (root / "jsonl" / fmt, root):
         if all((cand / f"{s}.jsonl").is_file() for s in train_splits):
             train = [cand / f"{s}.jsonl" for s in train_splits]
-            val = cand / "val.jsonl"
-            val = val if val.is_file() and "val" not in train_splits else None
+            val_path = cand / "val.jsonl"
+            val = val_path if val_path.is_file() and "val" not in train_splits else None
             return DatasetFiles(train, val, fdata.files_sha256(train + ([val] if val else [])), root)
     want = ", ".join(f"{s}.jsonl" for s in train_splits)
     raise SamllmError(f"{root}: no training texts for format {fmt!r} (expected {want} in {root}/jsonl/{fmt}/)")
@@ -280,7 +280,8 @@ def finetune(
     if not train:
         raise SamllmError(f"{files.train[0]}: every sample is longer than max_length={cfg.max_length} tokens")
 
-    lora = LoraConfig(r=cfg.rank, lora_alpha=cfg.alpha, lora_dropout=cfg.dropout,
+    # peft declares lora_alpha an int, but uses it only in the float scaling alpha / r (the paper's 128.0).
+    lora = LoraConfig(r=cfg.rank, lora_alpha=cfg.alpha, lora_dropout=cfg.dropout,  # type: ignore[arg-type]
                       target_modules=list(cfg.targets), task_type="CAUSAL_LM", bias="none")
     torch.manual_seed(cfg.seed)
     try:

@@ -96,8 +96,8 @@ def ensure_cached(progress: bool = False) -> tuple[Path, str]:
                                                  trust_remote_code=False)
     # The GGUF loader leaves a quantizer on the model that makes save_pretrained (and training) fail;
     # the weights are already dequantized, so drop it.
-    model.hf_quantizer = None
-    model.is_quantized = False
+    model.hf_quantizer = None  # type: ignore[assignment]  # transformers declares it as always set
+    model.is_quantized = False  # type: ignore[assignment]
     if hasattr(model.config, "quantization_config"):
         del model.config.quantization_config
     with atomic_dir(dest) as tmp:

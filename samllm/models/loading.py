@@ -106,7 +106,7 @@ def load_base(cfg: ModelConfig | None = None) -> LoadedModel:
     if tokenizer.pad_token is None:
         tokenizer.pad_token = tokenizer.eos_token
     model = AutoModelForCausalLM.from_pretrained(str(folder), dtype=dtype, trust_remote_code=False)
-    model.to(device)
+    model.to(device)  # type: ignore[arg-type]  # transformers' stub wraps .to oddly; a device string is valid
     model.eval()
     if model.generation_config.pad_token_id is None:
         model.generation_config.pad_token_id = tokenizer.pad_token_id

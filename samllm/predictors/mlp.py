@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -59,8 +60,8 @@ def feature_matrix(rows: list[dict], names: list[str], cats: dict) -> np.ndarray
         for v in values:
             cols.append(np.array([1.0 if r.get(cname) == v else 0.0 for r in rows]))
     hist = [history_xy(r) for r in rows]
-    if hist and hist[0] is not None:
-        cols.extend(np.array([h.ravel() for h in hist]).T)
+    if hist and all(h is not None for h in hist):
+        cols.extend(np.array([h.ravel() for h in hist if h is not None]).T)
     return np.column_stack(cols) if cols else np.zeros((len(rows), 0))
 
 
@@ -82,9 +83,9 @@ class MLPPredictor(Predictor):
         # Trained on answer points at the default grid's times (samllm.predictors.targets).
         self.trained_grid = self.grid
         self.t = traj_times()
-        self.cfg = {"hidden": list(hidden), "epochs": epochs, "lr": lr, "weight_decay": weight_decay, "seed": seed,
+        self.cfg: dict[str, Any] = {"hidden": list(hidden), "epochs": epochs, "lr": lr, "weight_decay": weight_decay, "seed": seed,
                     "sam_model": sam_model or sam.DEFAULT_MODEL}
-        self.model_path = None
+        self.model_path: Path | None = None
         if model_path is not None:
             self._load(Path(model_path))
         elif train_samples:

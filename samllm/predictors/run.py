@@ -79,7 +79,8 @@ def summarize(preds: list[Prediction], rows: list[dict]) -> dict:
     }
     labels = [r.get("intention") for r in rows]
     if preds and all(v is not None for v in labels):
-        out["intention_acc"] = float(np.mean([p.intention == int(v) for p, v in zip(preds, labels, strict=True)]))
+        out["intention_acc"] = float(np.mean([p.intention == int(v) for p, v in zip(preds, labels, strict=True)
+                                              if v is not None]))  # fmt: skip
     return out
 
 
@@ -103,6 +104,9 @@ def run_predict(dataset: str | Path, predictor: str, out: str | Path, split: str
     if save_mlp is not None:
         if predictor != "mlp":
             raise SamllmError("--save-mlp is only for the mlp predictor")
+        from samllm.predictors.mlp import MLPPredictor
+
+        assert isinstance(p, MLPPredictor)
         p.save(save_mlp)
     t0 = time.perf_counter()
     preds: list[Prediction] = []

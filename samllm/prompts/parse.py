@@ -154,7 +154,7 @@ def absolute_points(parsed: ParsedAnswer, vx0: float) -> np.ndarray | None:
     if parsed.points is None:
         return None
     pts = np.array(parsed.points, dtype=np.float64)
-    if parsed.format in CV_OFFSET_FORMATS:
+    if parsed.format in CV_OFFSET_FORMATS and parsed.point_times is not None:
         pts[:, 0] += float(vx0) * parsed.point_times
     return pts
 
@@ -176,8 +176,11 @@ def trajectory_at(parsed: ParsedAnswer, times: np.ndarray, vx0: float, model: st
         p = np.array([[parsed.sam_params[k] for k in SAM_PARAMS]])
         x, y = sam.evaluate(model, p, times, vx0)
         return np.column_stack([x[0], y[0]])
+    points = absolute_points(parsed, vx0)
+    if points is None or parsed.point_times is None:
+        raise ValueError("a parsed answer without SAM parameters holds points")
     tk = np.r_[0.0, parsed.point_times]
-    pk = np.vstack([[0.0, 0.0], absolute_points(parsed, vx0)])
+    pk = np.vstack([[0.0, 0.0], points])
     out = np.column_stack([np.interp(times, tk, pk[:, 0]), np.interp(times, tk, pk[:, 1])])
     beyond = times > tk[-1]
     if beyond.any():

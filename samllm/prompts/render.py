@@ -150,7 +150,7 @@ def user_text(row: dict[str, Any], style: str = "samllm") -> str:
     for slot in SLOTS:
         if not slot_present(row, slot):
             continue
-        ncls = _CLASS_NAMES.get(row.get(slot_column(slot, "class")), "Vehicle")
+        ncls = _CLASS_NAMES.get(str(row.get(slot_column(slot, "class"))), "Vehicle")
         dx = row.get(slot_column(slot, "dx"))
         nb.append(
             f"- {SLOT_LABELS[slot]}: {ncls}, speed {num(row[slot_column(slot, 'vx')] * KMH)} km/h"

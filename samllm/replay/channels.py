@@ -7,6 +7,7 @@ stream replay of a whole recording costs one message per stamp, not one per vehi
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from importlib import resources
 from typing import Any
 
@@ -56,7 +57,7 @@ def _const(value: Any) -> pa.Scalar:
     return pa.scalar(json.dumps(value, default=str))
 
 
-def _strings(values: list[str | None]) -> pa.Array:
+def _strings(values: Sequence[str | None]) -> pa.Array:
     return json_values(pa.array(values, pa.string()))
 
 

@@ -211,7 +211,8 @@ def replay(
         # An adapter's own grid (and SAM variant) by default, so its answers are decoded at their times.
         grid = predictor.trained_grid
         cfg = SampleConfig() if grid is None else SampleConfig(
-            **grid.to_dict(), sam_model=getattr(predictor, "sam_model", SampleConfig.sam_model))  # fmt: skip
+            history_s=grid.history_s, history_step_s=grid.history_step_s, gap_s=grid.gap_s,
+            horizon_s=grid.horizon_s, sam_model=getattr(predictor, "sam_model", SampleConfig.sam_model))  # fmt: skip
     predictor.use_grid(cfg.grid)
     with atomic_file(Path(out)) as tmp:
         rec = _load(log)

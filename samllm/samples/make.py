@@ -83,7 +83,7 @@ def make_samples(
     if not with_future:
         t = index.time_of(ref_frame)  # snap back to a frame: nothing after it is read
     apos, known = index.agent_pos(agent_ids)
-    reason = np.full(n, None, dtype=object)
+    reason: np.ndarray = np.full(n, None, dtype=object)
     reason[~known] = "unknown_agent"
 
     ref_row, ref_found = index.rows(apos, ref_frame)
@@ -111,7 +111,7 @@ def make_samples(
         "frame": pa.array(ref_frame, pa.int32()),
         "kind": pa.array(np.broadcast_to(np.asarray(kind, dtype=object), (n,)).tolist(), pa.string()),
     }
-    gt_valid = np.zeros(n, dtype=bool)
+    gt_valid: np.ndarray = np.zeros(n, dtype=bool)
     labels = np.full(n, -1, dtype=np.int64)
     gt_cols: dict[str, pa.Array] = {}
     if with_future:
@@ -120,7 +120,7 @@ def make_samples(
         all_t = np.concatenate([gt_t, a4, a20])
         fut, fut_ok = index.interpolate(apos[:, None], t[:, None] + all_t[None, :], ("x", "y"))
         fx, fy = to_target_frame(fut["x"], fut["y"], ox, oy, yaw[:, None])
-        gt_valid = fut_ok.all(axis=1)
+        gt_valid = np.asarray(fut_ok.all(axis=1), dtype=bool)
         reason[(reason == None) & ~gt_valid] = "horizon_outside_track"  # noqa: E711
         ng, n4 = len(gt_t), len(a4)
         gt_valid &= reason == None  # noqa: E711

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -53,7 +54,7 @@ def vehicle_types(cfg: SimConfig, rng: np.random.Generator) -> list[VehicleType]
     """
     lc_rng = np.random.default_rng([cfg.seed, cfg.recording_id, LC_STREAM])
 
-    def lc_traits(speed_gain: tuple[float, float] | None) -> dict[str, float | None]:
+    def lc_traits(speed_gain: tuple[float, float] | None) -> dict[str, Any]:
         coop = round(float(lc_rng.uniform(*cfg.lc_cooperative)), 2) if cfg.lc_cooperative else None
         asrt = round(float(lc_rng.uniform(*cfg.lc_assertive)), 2) if cfg.lc_assertive else None
         gain = round(float(lc_rng.uniform(*speed_gain)), 2) if speed_gain else 0.5

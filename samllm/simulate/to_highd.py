@@ -177,7 +177,7 @@ def _resolve_shared_lanes(
     """
     keep = np.ones(len(frame), dtype=bool)
     cuts = 0
-    first_frame = {}
+    first_frame: dict = {}
     for _ in range(10):  # a cut can only remove rows, so this settles in one or two rounds
         idx = np.flatnonzero(keep)
         group = frame[idx].astype(np.int64) * 64 + lane[idx]

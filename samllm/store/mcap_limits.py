@@ -13,9 +13,10 @@ import contextvars
 import dataclasses
 import io
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from samllm.errors import SourceError
 
@@ -81,6 +82,7 @@ def _bounded_chunk_data_stream(chunk, validate_crc: bool = False):
         state[0] -= declared
     if chunk.compression in ("zstd", "lz4"):
         chunk = dataclasses.replace(chunk, compression="", data=_inflate(chunk.compression, chunk.data, declared))
+    assert _original is not None  # install() ran: it is what routes chunks here
     return _original(chunk, validate_crc=validate_crc)
 
 
@@ -96,4 +98,4 @@ def install() -> None:
     _installed = True
 
 
-_original = None
+_original: Callable[..., Any] | None = None

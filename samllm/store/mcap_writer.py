@@ -205,7 +205,7 @@ def write_recording_channels(writer, rec: Recording, scene: bool = True, progres
                 f'"agents":[{",".join(rows[a:b])}]}}'
             )
             writer.add_message(ch_tracks, tns, msg.encode(), tns, sequence=seq)
-            if scene:
+            if entities is not None:
                 upd = (
                     f'{{"deletions":[{{"timestamp":{ts},"type":1,"id":""}}],"entities":['
                     f'{lane_tpl.replace("{{ts}}", ts)},{",".join(entities[a:b])}]}}'

@@ -34,12 +34,11 @@ def save_recording(rec: Recording, folder: Path | None, mcap: Path | None, scene
     # The MCAP context is entered last, so it is committed first and the folder (the larger rename) second;
     # if the MCAP fails, neither context commits.
     with ExitStack() as stack:
-        tmp_folder = stack.enter_context(atomic_dir(Path(folder))) if folder is not None else None
-        tmp_mcap = stack.enter_context(atomic_file(Path(mcap))) if mcap is not None else None
-        if tmp_folder is not None:
-            write_parquet_files(rec, tmp_folder)
+        if folder is not None:
+            write_parquet_files(rec, stack.enter_context(atomic_dir(Path(folder))))
             written.append(Path(folder))
-        if tmp_mcap is not None:
+        tmp_mcap = stack.enter_context(atomic_file(Path(mcap))) if mcap is not None else None
+        if mcap is not None and tmp_mcap is not None:
             write_mcap_file(rec, tmp_mcap, scene=scene)
             written.append(Path(mcap))
     return written

@@ -29,7 +29,7 @@ def save_parquet(rec: Recording, outdir: Path) -> Path:
     return outdir
 
 
-OUR_FILES = frozenset({*TABLE_FILES.values(), META_FILE, EXTRA_FILE})
+OUR_FILES: set[str] = {*TABLE_FILES.values(), META_FILE, EXTRA_FILE}
 
 
 def write_parquet_files(rec: Recording, folder: Path) -> None:

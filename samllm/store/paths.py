@@ -44,7 +44,7 @@ def refuse_overlap(output: Path, inputs: list[Path]) -> None:
                               "output folder")  # fmt: skip
 
 
-def refuse_foreign(folder: Path, ours: set[str] | tuple[str, ...]) -> None:
+def refuse_foreign(folder: Path, ours: set[str] | frozenset[str] | tuple[str, ...]) -> None:
     """Refuse to replace `folder` as a whole when it holds entries samllm did not write (names outside `ours`)
     or is not a folder: replacing it would delete a user's files.
 
