@@ -98,3 +98,28 @@ def test_quiet_and_verbose_flags(one_recording, tmp_path):
     assert loud.returncode == 0 and re.search(r"^01: 40 agents, \d+ rows -> ", loud.stderr, re.M), loud.stderr
     bad = samllm("-q", "convert", tmp_path / "missing", out)
     assert bad.returncode == 2 and "no such file or folder" in bad.stderr  # errors still show
+
+
+@pytest.fixture(scope="module")
+def tiny_adapter(tmp_path_factory):
+    pytest.importorskip("peft")
+    from llm_fixtures import write_dataset
+
+    from samllm.finetune import FinetuneConfig, finetune
+
+    root = tmp_path_factory.mktemp("llm")
+    ds = write_dataset(root / "ds", n_train=8, n_val=2)
+    finetune(ds, root / "adapter", FinetuneConfig(model="tiny-random-llama", dtype="float32", rank=4, epochs=1,
+                                                  batch_size=4, eval_generate=0), progress=False)  # fmt: skip
+    return root / "adapter"
+
+
+def test_llm_replay_prints_only_samllm_lines(one_recording, tiny_adapter, tmp_path):
+    # transformers' own bars ("Loading weights ... it/s") and advisory warnings must not reach the log.
+    res = samllm("replay", one_recording, tmp_path / "r.mcap", "--predictor", "llm", "--adapter", tiny_adapter,
+                 "--limit", "2", "--dtype", "float32", env={"SAMLLM_PROGRESS_INTERVAL": "0"})  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    lines = res.stderr.splitlines()
+    assert lines and all(line.startswith("replay (llm): ") for line in lines), res.stderr
+    assert lines[-1].startswith("replay (llm): 2/2 (100 %)")
+    assert "it/s" not in res.stderr and "%|" not in res.stderr
