@@ -124,10 +124,11 @@ def _several_bags(paths: Sequence[Path]) -> list[Path]:
 
 def count_recordings(path: Path | Sequence[Path], recordings: set[int] | None = None, **options) -> int:
     """How many recordings `iter_recordings` will yield (cheap: no data is parsed for highD)."""
-    if isinstance(path, list | tuple):
-        if len(path) > 1:
-            return len(list(iter_recordings(path, recordings, **options)))
-        path = path[0]
+    if not isinstance(path, str | Path):
+        several = [Path(p) for p in path]
+        if len(several) > 1:
+            return len(list(iter_recordings(several, recordings, **options)))
+        path = several[0]
     kind = detect(path)
     if kind == "highD":
         from samllm.converters import highd
@@ -144,13 +145,14 @@ def iter_recordings(path: Path | Sequence[Path], recordings: set[int] | None = N
         recordings: for highD datasets, the recording numbers to keep.
         options: source-specific options (ROS: topic, exclude_topics, lanes, time_source, rate).
     """
-    if isinstance(path, list | tuple):
-        if len(path) > 1:
+    if not isinstance(path, str | Path):
+        several = [Path(p) for p in path]
+        if len(several) > 1:
             from samllm.converters import rosbag
 
-            yield from rosbag.read_bag(_several_bags(path), **options)
+            yield from rosbag.read_bag(_several_bags(several), **options)
             return
-        path = path[0]
+        path = several[0]
     kind = detect(path)
     if kind == "converted":
         from samllm.store import load_recording

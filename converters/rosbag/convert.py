@@ -110,7 +110,7 @@ def read_bag(
         SourceError: unreadable/truncated bag, unknown or empty topic, no convertible topic, an object
             frame that cannot be moved into a fixed frame. Skipped topics and repairs are RosbagWarnings.
     """
-    paths = [Path(p) for p in path] if isinstance(path, list | tuple) else [Path(path)]
+    paths = [Path(path)] if isinstance(path, str | Path) else [Path(p) for p in path]
     if not paths:
         raise SourceError("no bag given")
     path = paths[0]  # names the recording and the messages; source_path lists every bag

@@ -143,5 +143,5 @@ def _accepting_tables(predict):
     def wrapper(self, samples, *args, **kwargs):
         return predict(self, as_rows(samples), *args, **kwargs)
 
-    wrapper._accepts_tables = True  # type: ignore[attr-defined]
+    wrapper._accepts_tables = True
     return wrapper
