@@ -7,11 +7,12 @@ import json
 import click
 
 from samllm.cli.types import BATCH, SEED, THREADS, count
+from samllm.predictors import names as predictor_names
 
 
 @click.command("predict")
 @click.argument("dataset", type=click.Path(exists=True))
-@click.option("--predictor", "-p", type=click.Choice(["llm", "cv", "ca", "mlp"]), default="llm", show_default=True,
+@click.option("--predictor", "-p", type=click.Choice(list(predictor_names())), default="llm", show_default=True,
               help="Who predicts: the fine-tuned LLM, constant velocity, constant acceleration or the MLP baseline.")
 @click.option("--split", default="test", show_default=True, help="Samples of this split ('all' for every row).")
 @click.option("--out", "-o", type=click.Path(), required=True, help="Predictions Parquet to write.")

@@ -8,12 +8,13 @@ import click
 
 from samllm.cli.types import BATCH, between, count
 from samllm.engine.options import engine_options
+from samllm.predictors import names as predictor_names
 
 
 @click.command("replay")
 @click.argument("logs", metavar="LOG...", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.argument("out", type=click.Path(path_type=Path))
-@click.option("--predictor", "predictor_name", type=click.Choice(["llm", "cv", "ca", "mlp"]), default="llm",
+@click.option("--predictor", "predictor_name", type=click.Choice(list(predictor_names())), default="llm",
               show_default=True, help="Who predicts: the fine-tuned LLM or a baseline.")  # fmt: skip
 @click.option("--adapter", type=click.Path(path_type=Path, file_okay=False), default=None,
               help="LLM: adapter folder (default: the shipped adapter).")  # fmt: skip
