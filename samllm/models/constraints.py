@@ -65,18 +65,20 @@ class PointCount:
         inside_last = n_closed == self.k - 1 and body.rfind("(") > body.rfind(")")
         return "ban", (self.last_point if inside_last else self.no_early_close)
 
-    def processor(self, width: int):
-        """A transformers LogitsProcessor for a batch whose prompts are `width` tokens (left-padded)."""
+    def processor(self, width: int, action=None):
+        """A transformers LogitsProcessor for a batch whose prompts are `width` tokens (left-padded); `action`
+        replaces `self.action` (samllm.models.grammar.AnswerGrammar reuses this processor)."""
         import torch
         from transformers import LogitsProcessor
 
         outer = self
+        act = action or self.action
 
         class _PointCount(LogitsProcessor):
             def __call__(self, input_ids, scores):
                 for j in range(input_ids.shape[0]):
                     text = "".join(outer.pieces[t] for t in input_ids[j, width:].tolist())
-                    kind, arg = outer.action(text)
+                    kind, arg = act(text)
                     if kind == "ban":
                         scores[j, arg.to(scores.device)] = -torch.inf
                     elif kind == "force":

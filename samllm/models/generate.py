@@ -3,12 +3,26 @@
 Besides the text, each generation records the logits of chosen "probe" tokens at every step (for
 example the digits 0/1/2 of the intention), so class probabilities can be read at the step where the
 model wrote its intention, without keeping the full vocabulary logits of every step.
+
+The decoder is samllm's own loop over the model's forward pass (the same on CPU and CUDA, any dtype), so it
+can use three exact optimisations (`Speedups`, all on by default):
+- a shared-prefix KV cache: the system message is the same for every sample of an answer format, so its
+  key/values are computed once (`PrefixCache`, per model, system message and dtype) and every batch starts
+  from them, prefilling only the rest of each prompt;
+- grammar fast-forward: tokens the constraint forces (samllm.models.grammar) are appended without a choice
+  and run through the model together, one forward pass for a whole run of fixed text;
+- batches of prompts sorted by token length (less left padding), results returned in the input order.
+With greedy decoding the answers are the same with and without them (tests/test_fastgen.py); sampled
+retries draw each row's token from a generator seeded by (seed, prompt, step), so they do not depend on how
+rows were batched either. `generate_hf` is the previous decoder (transformers' `generate`), kept as the
+benchmark's reference.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
+import zlib
 from collections.abc import Sequence
 
 import numpy as np
@@ -33,9 +47,295 @@ class Generation:
     prompt_tokens: int
 
 
+@dataclasses.dataclass(frozen=True)
+class Speedups:
+    """Which exact optimisations `generate` uses; `PLAIN` (all off) is the reference decoder.
+
+    Attributes:
+        prefix_cache: start every batch from the cached key/values of the prompts' shared prefix (the part
+            of the rendered prompt up to the user message), prefilling only the rest.
+        fast_forward: append the tokens the constraint forces without a choice and process a run of them in
+            one forward pass (needs a constraint that forces, e.g. samllm.models.grammar.AnswerGrammar).
+        sort: batch the prompts sorted by token length (less padding); without it, batches in input order.
+    """
+
+    prefix_cache: bool = True
+    fast_forward: bool = True
+    sort: bool = True
+
+
+PLAIN = Speedups(prefix_cache=False, fast_forward=False, sort=False)
+
+
 def render_prompt(tokenizer, messages: Sequence[dict]) -> str:
     """The chat template of the model applied to system+user messages, ending where the assistant starts."""
     return tokenizer.apply_chat_template(list(messages), add_generation_prompt=True, tokenize=False)
+
+
+class PrefixCache:
+    """Key/values of shared prompt prefixes, computed once and reused by every batch (and every call).
+
+    The prefix of a system message is the token run its rendered prompts share whatever the user says (found
+    by rendering two different user messages), so it never assumes how the template or the tokenizer splits
+    text; a prompt that does not start with it, or has nothing after it, is prefilled whole. Key/values are
+    kept per model object (its weights, dtype and device): a different model clears the cache.
+    """
+
+    def __init__(self) -> None:
+        self._ids: dict[str, tuple[int, ...]] = {}
+        self._kv: dict[tuple[int, ...], list] = {}
+        self._model_ref = None
+        self.computed = 0  # prefixes run through the model (for tests and logs)
+
+    def prefix_ids(self, tokenizer, system: str) -> tuple[int, ...]:
+        """Token ids every prompt with this system message starts with."""
+        if system not in self._ids:
+            a, b = (tokenizer(render_prompt(tokenizer, [{"role": "system", "content": system},
+                                                        {"role": "user", "content": u}]),
+                              add_special_tokens=False).input_ids for u in ("a", "b"))
+            n = 0
+            while n < min(len(a), len(b)) and a[n] == b[n]:
+                n += 1
+            self._ids[system] = tuple(a[:n])
+        return self._ids[system]
+
+    def kv(self, model, ids: tuple[int, ...]) -> list:
+        """[(keys, values)] per layer, batch 1, of the prefix `ids` run through `model`."""
+        import torch
+
+        if self._model_ref is not model:
+            self._kv.clear()
+            self._model_ref = model
+        if ids not in self._kv:
+            from transformers import DynamicCache
+
+            cache = DynamicCache(config=model.config)
+            with torch.inference_mode():
+                model(input_ids=torch.tensor([list(ids)], device=_device(model)), use_cache=True, logits_to_keep=1,
+                      **{_cache_kwarg(model): cache})
+            self._kv[ids] = [(layer.keys, layer.values) for layer in cache.layers]
+            self.computed += 1
+        return self._kv[ids]
+
+
+def _device(model):
+    return next(model.parameters()).device
+
+
+def _cache_kwarg(model) -> str:
+    """The forward argument taking the KV cache: `cache` in transformers >= 5.2x, `past_key_values` before."""
+    import inspect
+
+    base = model.get_base_model() if hasattr(model, "get_base_model") else model  # a peft wrapper passes it on
+    return "cache" if "cache" in inspect.signature(base.forward).parameters else "past_key_values"
+
+
+def _row_key(seed: int, ids: Sequence[int]) -> int:
+    """A per-row seed from the run's seed and the prompt's tokens (independent of batching)."""
+    return (int(seed) * 2_654_435_761 + zlib.crc32(np.asarray(ids, dtype=np.int64).tobytes())) % (2**62)
+
+
+def _sample(scores, temperature: float, top_p: float, key: int, step: int) -> int:
+    """Top-p sampling at `temperature` with a generator seeded by (row key, step)."""
+    import torch
+
+    gen = torch.Generator().manual_seed((key * 1_000_003 + step) % (2**62))
+    p = torch.softmax(scores.double() / temperature, dim=-1)
+    sp, si = torch.sort(p, descending=True)
+    cum = torch.cumsum(sp, 0)
+    keep = min(int((cum < top_p).sum()) + 1, len(sp))  # the smallest set whose mass reaches top_p
+    cum = cum[:keep]
+    u = torch.rand((), generator=gen, dtype=torch.float64) * cum[-1]
+    return int(si[min(int(torch.searchsorted(cum, u, right=True)), keep - 1)])
+
+
+def _batches(encoded: list[list[int]], prefixes: list, batch_size: int, sort: bool) -> list[list[int]]:
+    """Row indices per batch: sorted by (prefix, length) without mixing prefixes, or in input order."""
+    n, size = len(encoded), max(1, batch_size)
+    if not sort:
+        return [list(range(i, min(i + size, n))) for i in range(0, n, size)]
+    groups: dict = {}
+    for i, p in enumerate(prefixes):
+        groups.setdefault(p, []).append(i)
+    out = []
+    for rows in groups.values():
+        rows.sort(key=lambda i: len(encoded[i]))  # stable: equal lengths keep the input order
+        out += [rows[i : i + size] for i in range(0, len(rows), size)]
+    return out
+
+
+def generate(
+    model,
+    tokenizer,
+    prompts: Sequence[Sequence[dict]],
+    *,
+    max_new_tokens: int = 256,
+    batch_size: int = 8,
+    probe_ids: Sequence[int] = (),
+    do_sample: bool = False,
+    temperature: float = 0.7,
+    top_p: float = 0.95,
+    seed: int = 0,
+    constraint=None,
+    speedups: Speedups | None = None,
+    prefix_cache: PrefixCache | None = None,
+) -> list[Generation]:
+    """Generate an answer for each prompt (a list of chat messages: system + user).
+
+    Prompts are batched (left padding inside the part after the shared prefix); results come back in the
+    input order. Greedy by default; `do_sample` draws with `temperature`/`top_p` (used for bounded retries
+    of unparsable answers), each row from a generator seeded by `seed`, its prompt and the step. `constraint`
+    (`samllm.models.grammar.AnswerGrammar` or `samllm.models.constraints.PointCount`) bans or forces tokens
+    after the probes have read the model's own logits. `speedups` (default: all on) picks the exact
+    optimisations; `prefix_cache` keeps prefix key/values across calls (default: this call only).
+    """
+    import torch
+
+    speed = speedups or Speedups()
+    eos = tokenizer.eos_token_id
+    pad = tokenizer.pad_token_id if tokenizer.pad_token_id is not None else eos
+    encoded = [tokenizer(render_prompt(tokenizer, p), add_special_tokens=False).input_ids for p in prompts]
+    cache = prefix_cache if prefix_cache is not None else PrefixCache()
+    prefixes: list[tuple[int, ...] | None] = [None] * len(prompts)
+    if speed.prefix_cache:
+        for i, p in enumerate(prompts):
+            if p and p[0].get("role") == "system":
+                ids = cache.prefix_ids(tokenizer, p[0]["content"])
+                # at least one prompt token must follow the prefix: its position gives the first logits
+                if ids and len(encoded[i]) > len(ids) and tuple(encoded[i][: len(ids)]) == ids:
+                    prefixes[i] = ids
+    pieces = getattr(constraint, "pieces", None)
+    if pieces is None:
+        pieces = tokenizer.batch_decode([[i] for i in range(len(tokenizer))], skip_special_tokens=True)
+    results: list[Generation | None] = [None] * len(prompts)
+    for rows in _batches(encoded, prefixes, batch_size, speed.sort):
+        shared = {prefixes[i] for i in rows}
+        prefix = shared.pop() if len(shared) == 1 else None  # a batch in input order may mix prefixes
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            outs = _decode_batch(
+                model, [encoded[i] for i in rows], prefix, cache.kv(model, prefix) if prefix else None,
+                pad=pad, eos=eos, max_new_tokens=max_new_tokens, probe_ids=list(probe_ids), constraint=constraint,
+                pieces=pieces, do_sample=do_sample, temperature=temperature, top_p=top_p,
+                keys=[_row_key(seed, encoded[i]) for i in rows], fast_forward=speed.fast_forward,
+            )
+        elapsed = time.perf_counter() - t0
+        for i, (token_ids, probes) in zip(rows, outs, strict=True):
+            results[i] = Generation(
+                text=tokenizer.decode(token_ids, skip_special_tokens=True),
+                token_ids=token_ids,
+                probe_logits=probes,
+                latency_s=elapsed / len(rows),
+                prompt_tokens=len(encoded[i]),
+            )
+    return results  # type: ignore[return-value]
+
+
+def _decode_batch(model, seqs, prefix, prefix_kv, *, pad, eos, max_new_tokens, probe_ids, constraint, pieces,
+                  do_sample, temperature, top_p, keys, fast_forward) -> list[tuple[list[int], np.ndarray]]:
+    """Decode one batch: [(token ids, probe logits)] per row.
+
+    Layout of each row in the KV cache: [shared prefix][left padding][rest of the prompt], then per step a
+    chunk [padding][new tokens] (one token, or with fast-forward the chosen token and the forced ones after
+    it). Padding is masked and position ids count real tokens only, so every row sees exactly the sequence
+    it would see alone.
+    """
+    import torch
+    from transformers import DynamicCache
+
+    device = _device(model)
+    n_rows, n_probe = len(seqs), len(probe_ids)
+    plen = len(prefix) if prefix else 0
+    tails = [s[plen:] for s in seqs]
+    width = max(len(t) for t in tails)
+    ids = torch.full((n_rows, width), pad, dtype=torch.long)
+    real = torch.zeros((n_rows, width), dtype=torch.long)
+    for j, t in enumerate(tails):
+        ids[j, width - len(t) :] = torch.tensor(t)
+        real[j, width - len(t) :] = 1
+    if plen:
+        cache = DynamicCache(ddp_cache_data=[(k.expand(n_rows, -1, -1, -1), v.expand(n_rows, -1, -1, -1))
+                                             for k, v in prefix_kv], config=model.config)
+        mask = torch.cat([torch.ones((n_rows, plen), dtype=torch.long), real], dim=1)
+    else:
+        cache = DynamicCache(config=model.config)
+        mask = real
+    pos = (plen + real.cumsum(1) - 1).masked_fill(real == 0, 1)
+    lengths = [plen + len(t) for t in tails]  # next position of each row
+    probe_idx = torch.tensor(probe_ids, dtype=torch.long)
+    cache_arg = {_cache_kwarg(model): cache}
+
+    def forward(step_ids, step_pos, keep: int):
+        # the mask covers the whole cache; the queries' place in it comes from the cache's length
+        out = model(input_ids=step_ids.to(device), attention_mask=mask.to(device), position_ids=step_pos.to(device),
+                    use_cache=True, logits_to_keep=keep, **cache_arg)
+        return out.logits
+
+    last = forward(ids, pos, 1)[:, -1].float().cpu()
+    tokens: list[list[int]] = [[] for _ in range(n_rows)]
+    probes: list[list[np.ndarray]] = [[] for _ in range(n_rows)]
+    texts = [""] * n_rows
+    done = [False] * n_rows
+
+    def add(j: int, t: int) -> None:
+        tokens[j].append(t)
+        texts[j] += pieces[t]
+        done[j] = t == eos or len(tokens[j]) >= max_new_tokens
+
+    def choose(j: int, scores) -> int:
+        kind, arg = constraint.action(texts[j]) if constraint is not None else ("free", None)
+        if kind == "force":
+            return int(arg)
+        if kind == "ban":
+            scores = scores.clone()
+            scores[arg] = -torch.inf
+        if do_sample:
+            return _sample(scores, temperature, top_p, keys[j], len(tokens[j]))
+        return int(torch.argmax(scores))
+
+    while True:
+        chunks: list[list[int]] = [[] for _ in range(n_rows)]
+        for j in range(n_rows):
+            if done[j]:
+                continue
+            if n_probe:
+                probes[j].append(last[j, probe_idx].numpy())
+            t = choose(j, last[j])
+            add(j, t)
+            chunks[j].append(t)
+            while fast_forward and constraint is not None and not done[j]:
+                kind, arg = constraint.action(texts[j])
+                if kind != "force":
+                    break
+                add(j, int(arg))
+                chunks[j].append(int(arg))
+        width = max(len(c) for c in chunks)
+        # run the chunk while a row goes on, or to read the probe logits of tokens forced after a row's last choice
+        if all(done) and not (n_probe and width > 1):
+            break
+        step_ids = torch.full((n_rows, width), pad, dtype=torch.long)
+        step_real = torch.zeros((n_rows, width), dtype=torch.long)
+        step_pos = torch.tensor([[lengths[j]] * width for j in range(n_rows)], dtype=torch.long)
+        for j, c in enumerate(chunks):
+            if c:
+                step_ids[j, width - len(c) :] = torch.tensor(c)
+                step_real[j, width - len(c) :] = 1
+                step_pos[j, width - len(c) :] = torch.arange(lengths[j], lengths[j] + len(c))
+                lengths[j] += len(c)
+        mask = torch.cat([mask, step_real], dim=1)
+        keep = width if (n_probe and width > 1) else 1
+        logits = forward(step_ids, step_pos, keep)
+        if keep > 1:
+            # probe logits of forced tokens: the output at the position before each of them
+            lp = logits[:, :, probe_idx.to(logits.device)].float().cpu().numpy()
+            for j, c in enumerate(chunks):
+                for i in range(1, len(c)):
+                    probes[j].append(lp[j, width - len(c) + i - 1])
+        if all(done):
+            break
+        last = logits[:, -1].float().cpu()
+    return [(tokens[j], np.array(probes[j], dtype=np.float32).reshape(len(tokens[j]), n_probe))
+            for j in range(n_rows)]
 
 
 def _probe_processor(probe_ids: list[int], store: list):
@@ -52,7 +352,7 @@ def _probe_processor(probe_ids: list[int], store: list):
     return _Probe()
 
 
-def generate(
+def generate_hf(
     model,
     tokenizer,
     prompts: Sequence[Sequence[dict]],
@@ -66,7 +366,8 @@ def generate(
     seed: int = 0,
     constraint=None,
 ) -> list[Generation]:
-    """Generate an answer for each prompt (a list of chat messages: system + user).
+    """`generate` through transformers' `model.generate` (the decoder samllm used before its own loop): kept as
+    the reference the benchmark compares with. No prefix cache, no fast-forward.
 
     Prompts are sorted by length and batched (left padding) to limit padding; results come back in the
     input order. Greedy by default; `do_sample` draws with `temperature`/`top_p` from a generator seeded
@@ -128,6 +429,7 @@ def generate(
                 prompt_tokens=len(encoded[i]),
             )
     return results  # type: ignore[return-value]
+
 
 
 def token_char_spans(tokenizer, token_ids: Sequence[int]) -> list[tuple[int, int]]:

@@ -17,10 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from samllm.errors import SamllmError
-from samllm.models.constraints import PointCount
+from samllm.models.grammar import AnswerGrammar
 from samllm.predictors.base import Prediction, Predictor
 from samllm.predictors.features import current_state
-from samllm.prompts import N_POINTS
 
 #: Where the intention digit sits in an answer (the grammar of schemas/answer_grammar.md).
 INTENTION_RE = re.compile(r"Intention\W{0,4}([012])")
@@ -73,9 +72,15 @@ class LLMPredictor(Predictor):
         retries: extra sampled attempts for an answer that does not parse (0 = greedy only).
         merge: merge the LoRA weights into the base for faster generation.
         threads: torch CPU threads (None: torch's default).
-        constrain: force exactly the format's number of trajectory points (samllm.models.constraints).
+        constrain: force the answer grammar's fixed text and exactly the format's number of trajectory points
+            (samllm.models.grammar).
         prompt_style: wording of the scene (default: the adapter's, samllm for adapters that record none);
             one other than the adapter's is refused.
+        prefix_cache, fast_forward, sort: the exact decoding optimisations of samllm.models.generate.Speedups
+            (greedy answers are the same with and without them); `sort` also orders a whole replay's
+            queries by prompt length (`batch_order`).
+        quantize: None, or "int8": torch dynamic int8 quantisation of the Linear layers (CPU, float32
+            weights; approximate: answers can change, see bench/RESULTS.md).
     """
 
     name = "llm"
@@ -83,10 +88,23 @@ class LLMPredictor(Predictor):
     def __init__(self, adapter: str | Path | None = None, model: str | None = None, format: str | None = None,
                  dtype: str = "auto", device: str = "auto", batch_size: int = 8, max_new_tokens: int | None = None,
                  retries: int = 2, merge: bool = True, threads: int | None = None, seed: int = 0,
-                 constrain: bool = True, prompt_style: str | None = None):
+                 constrain: bool = True, prompt_style: str | None = None, prefix_cache: bool = True,
+                 fast_forward: bool = True, sort: bool = True, quantize: str | None = None):
         from samllm.finetune.adapter import load_adapter
         from samllm.finetune.config import default_max_new_tokens
         from samllm.models import ModelConfig, load_base
+        from samllm.models.generate import PrefixCache, Speedups
+
+        if quantize not in (None, "none", "int8"):
+            raise SamllmError(f"unknown quantisation {quantize!r}: use int8 or none")
+        quantize = None if quantize == "none" else quantize
+        if quantize == "int8":
+            # dynamic int8 kernels exist for float32 CPU weights only
+            if device not in ("auto", "cpu"):
+                raise SamllmError(f"--quantize int8 runs on the CPU only, not on device {device!r}")
+            if dtype not in ("auto", "float32"):
+                raise SamllmError(f"--quantize int8 needs float32 weights, not dtype {dtype!r}")
+            dtype, device = "float32", "cpu"
 
         if threads:
             import torch
@@ -135,7 +153,15 @@ class LLMPredictor(Predictor):
         self.grid = self.trained_grid or self.grid
         self.sam_model = card_sam_model(self.meta) if self.meta else sam.DEFAULT_MODEL
         self.t = self.grid.traj_times()
-        self.constraint = PointCount(tok, N_POINTS[format]) if constrain else None
+        self.constraint = AnswerGrammar(tok, format) if constrain else None
+        self.speedups = Speedups(prefix_cache=prefix_cache, fast_forward=fast_forward, sort=sort)
+        self.prefix_cache = PrefixCache()  # the system prompt's key/values, computed once per predictor
+        self.quantize = quantize
+        if quantize == "int8":
+            import torch
+
+            self.loaded.model = torch.ao.quantization.quantize_dynamic(self.loaded.model, {torch.nn.Linear},
+                                                                       dtype=torch.qint8)
 
     def describe(self) -> dict:
         return {
@@ -152,8 +178,25 @@ class LLMPredictor(Predictor):
             "config": {"batch_size": self.batch_size, "max_new_tokens": self.max_new_tokens,
                        "retries": self.retries, "merge": self.merge, "dtype": self.loaded.dtype,
                        "device": self.loaded.device, "decoding": "greedy, sampled retries (T=0.7, top-p 0.95)",
-                       "point_count_constraint": self.constraint is not None},
+                       "point_count_constraint": self.constraint is not None,
+                       "answer_grammar": self.constraint is not None,
+                       "prefix_cache": self.speedups.prefix_cache, "fast_forward": self.speedups.fast_forward,
+                       "sort_by_length": self.speedups.sort, "quantize": self.quantize},
         }
+
+    def batch_order(self, samples: list[dict]) -> list[int] | None:
+        """Indices of `samples` sorted by prompt length in tokens (stable), so callers that split a long run
+        into predictor calls (replay, run_predict) batch prompts of similar length; None without `sort`."""
+        if not self.speedups.sort:
+            return None
+        from samllm.models.generate import render_prompt
+        from samllm.prompts import build_prompt_messages
+
+        tok = self.loaded.tokenizer
+        lengths = [len(tok(render_prompt(tok, build_prompt_messages(r, self.format, self.prompt_style)),
+                           add_special_tokens=False).input_ids) for r in samples]
+        return np.argsort(lengths, kind="stable").tolist()
+
 
     def predict(self, samples: list[dict]) -> list[Prediction]:
         from samllm.models.generate import generate
@@ -161,8 +204,9 @@ class LLMPredictor(Predictor):
 
         tok = self.loaded.tokenizer
         prompts = [build_prompt_messages(r, self.format, self.prompt_style, self.grid) for r in samples]
+        fast = dict(speedups=self.speedups, prefix_cache=self.prefix_cache)
         gens = generate(self.loaded.model, tok, prompts, max_new_tokens=self.max_new_tokens,
-                        batch_size=self.batch_size, probe_ids=self.digit_ids, constraint=self.constraint)
+                        batch_size=self.batch_size, probe_ids=self.digit_ids, constraint=self.constraint, **fast)
         parsed = [parse_answer(g.text, self.format, grid=self.grid) for g in gens]
         latency = [g.latency_s for g in gens]
         attempts = [1] * len(samples)
@@ -172,7 +216,7 @@ class LLMPredictor(Predictor):
                 break
             again = generate(self.loaded.model, tok, [prompts[i] for i in bad], max_new_tokens=self.max_new_tokens,
                              batch_size=self.batch_size, probe_ids=self.digit_ids, do_sample=True,
-                             constraint=self.constraint, seed=self.seed + 1000 * (k + 1))
+                             constraint=self.constraint, seed=self.seed + 1000 * (k + 1), **fast)
             for i, g in zip(bad, again, strict=True):
                 latency[i] += g.latency_s
                 attempts[i] += 1

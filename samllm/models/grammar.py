@@ -1,0 +1,158 @@
+"""The fixed text of the answer grammar, forced while decoding (and fast-forwarded by samllm.models.generate).
+
+Much of an answer is text the grammar (schemas/answer_grammar.md, samllm.prompts.parse) allows only one way:
+`Thought:\\n- Notable features:`, `Final Answer:\\n- Intention: "`, the label that goes with the intention
+digit, `- SAM: "W=`, `, D=`, `)]"`, EOS... `AnswerGrammar.action(text)` follows the generated text through
+the grammar and, where the next text is fixed, forces its next token; everything else (the thought's words,
+the digit, the numbers) is left to the model. The point-count rule of `PointCount` is applied first, so this
+is a strict superset of that constraint.
+
+Forcing must not invent a tokenization the model never saw: a literal is forced only up to the last point
+where the canonical tokenization of *every* plausible continuation splits there (": " before a word is not
+forced, since BPE writes the space with the word; "=" before a number is not forced, since "=-" is one
+pre-token). This is checked with the tokenizer itself on examples of what may follow, so it holds for any
+byte-level BPE tokenizer, not only SmolLM2's.
+
+Forcing a token is exact for greedy decoding whenever the model would have chosen it anyway (a fine-tuned
+model writes its grammar), and the plain and the fast-forwarded decoders force the same tokens, so their
+answers are the same.
+"""
+
+from __future__ import annotations
+
+import re
+
+from samllm.models.constraints import PointCount
+from samllm.prompts.render import INTENTION_LABELS, N_POINTS, SAM_FORMATS
+
+# Examples of what may follow a literal, by the kind of element after it; a split point must hold for all.
+FOLLOW = {
+    "line": ("Ahead", "A", "1", "(", "-", "'", "no"),
+    "digit": ("0", "1", "2"),
+    "number": ("0", "-0", "12", "-3"),
+    "eos": ("",),
+}
+_NUMBER_DONE = re.compile(r"-?\d+\.\d\d")
+_NUMBER_PART = re.compile(r"-?\d*(?:\.\d?)?")
+_TAIL = 16  # characters of preceding text that decide the first forced token's boundary
+
+
+class AnswerGrammar:
+    """Forces the fixed text of answers in format `fmt` (and exactly N_POINTS[fmt] trajectory points).
+
+    `action(text)` has the interface of `PointCount.action`: ("free", None), ("ban", index tensor) or
+    ("force", token id) for the next token of a row whose generated text is `text`.
+    """
+
+    def __init__(self, tokenizer, fmt: str):
+        self.fmt = fmt
+        self.k = N_POINTS[fmt]
+        self.points = PointCount(tokenizer, self.k)
+        self.pieces = self.points.pieces
+        self.eos = tokenizer.eos_token_id
+        self.tokenizer = tokenizer
+        self._split: dict[tuple[str, str, str], list[int]] = {}
+
+    # -- the grammar ---------------------------------------------------------------------------------------
+    def expected(self, text: str) -> tuple[str, str] | None:
+        """(literal still to write, kind of what follows it) at the end of `text`, "" + "eos" once the answer
+        is complete; None where the next text is the model's (or the text has left the grammar)."""
+        pos = 0
+
+        def lit(s: str):
+            nonlocal pos
+            rest = text[pos:]
+            if len(rest) < len(s):
+                return s[len(rest):] if s.startswith(rest) else False
+            if not rest.startswith(s):
+                return False
+            pos += len(s)
+            return True
+
+        def line():
+            nonlocal pos
+            i = text.find("\n", pos)
+            if i < 0:
+                return None
+            pos = i + 1
+            return True
+
+        def number():
+            nonlocal pos
+            m = _NUMBER_DONE.match(text, pos)
+            if m:
+                pos = m.end()
+                return True
+            m = _NUMBER_PART.match(text, pos)
+            return None if m.end() == len(text) else False  # inside a number, or not a number
+
+        steps: list = [("lit", "Thought:\n- Notable features: ", "line"), ("line",),
+                       ("lit", "- Potential behavior: ", "line"), ("line",),
+                       ("lit", 'Final Answer:\n- Intention: "', "digit")]
+        for st in steps:
+            r = lit(st[1]) if st[0] == "lit" else line()
+            if r is not True:
+                return (r, st[2]) if isinstance(r, str) else None
+        if pos >= len(text):
+            return None  # the intention digit is the model's
+        digit = text[pos]
+        if digit not in "012":
+            return None
+        pos += 1
+        intention = int(digit)
+        if self.fmt in SAM_FORMATS and intention in (1, 2):
+            tail = [f': {INTENTION_LABELS[intention]}"\n- SAM: "W=', ", D=", ", v0=", ", dvx=", '"']
+        else:
+            tail = [f': {INTENTION_LABELS[intention]}"\n- Trajectory: "[(']
+            for i in range(self.k):
+                tail += [",", "), (" if i < self.k - 1 else ')]"']
+        for i, s in enumerate(tail):
+            r = lit(s)
+            if r is not True:
+                return (r, "eos" if i == len(tail) - 1 else "number") if isinstance(r, str) else None
+            if i < len(tail) - 1:
+                r = number()
+                if r is not True:
+                    return None
+        return ("", "eos") if pos == len(text) else None
+
+    def forced_tokens(self, before: str, literal: str, follow: str) -> list[int]:
+        """Canonical tokens of the longest prefix of `literal` that every example continuation in FOLLOW[follow]
+        tokenizes the same way after `before` (the last characters written); [] when none does."""
+        key = (before, literal, follow)
+        if key in self._split:
+            return self._split[key]
+        enc = self._encode
+        head = enc(before)
+        whole = {c: enc(before + literal + c) for c in FOLLOW[follow]}
+        out: list[int] = []
+        for b in range(len(literal), 0, -1):
+            mid = enc(literal[:b])
+            if all(whole[c] == head + mid + enc(literal[b:] + c) for c in whole):
+                out = mid
+                break
+        self._split[key] = out
+        return out
+
+    def _encode(self, s: str) -> list[int]:
+        return self.tokenizer(s, add_special_tokens=False).input_ids if s else []
+
+    # -- the constraint --------------------------------------------------------------------------------------
+    def action(self, text: str) -> tuple[str, object]:
+        """What to do at the next step of a row whose generated text is `text` (see PointCount.action)."""
+        kind, arg = self.points.action(text)
+        if kind == "force":
+            return kind, arg
+        exp = self.expected(text)
+        if exp is not None:
+            literal, follow = exp
+            if literal == "":
+                return "force", self.eos
+            toks = self.forced_tokens(("\n" + text)[-_TAIL:], literal, follow)
+            if toks and not (kind == "ban" and bool((arg == toks[0]).any())):
+                return "force", toks[0]
+        return kind, arg
+
+    def processor(self, width: int):
+        """A transformers LogitsProcessor applying `action` (for `model.generate`-based decoding)."""
+        return self.points.processor(width, action=self.action)
