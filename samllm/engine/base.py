@@ -50,6 +50,8 @@ class Outcome:
     error: str | None = None
     #: The exception itself where the engine can keep it (the local engine), to be raised as it was.
     exception: BaseException | None = None
+    #: Peak resident memory of the process that ran the task, up to its end (MB; a worker's whole life).
+    peak_rss_mb: float | None = None
 
     @property
     def ok(self) -> bool:
@@ -67,6 +69,15 @@ def error_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
 
 
+def peak_rss_mb() -> float | None:
+    """This process's peak resident set size so far (MB), where the OS reports it."""
+    try:
+        import resource
+    except ImportError:  # not on Windows
+        return None
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 def call_task(fn: Callable[..., Any], task: Task, state: Any = None, stateful: bool = False,
               keep_exception: bool = True) -> Outcome:  # fmt: skip
     """Run one task and catch its failure into the Outcome (the other tasks go on)."""
@@ -74,8 +85,9 @@ def call_task(fn: Callable[..., Any], task: Task, state: Any = None, stateful: b
         value = fn(state, *task.args) if stateful else fn(*task.args)
     except Exception as exc:  # any failure of one recording is that recording's, reported by name
         log.debug("task %s failed:\n%s", task.name, traceback.format_exc())
-        return Outcome(task.name, error=error_text(exc), exception=exc if keep_exception else None)
-    return Outcome(task.name, value=value)
+        return Outcome(task.name, error=error_text(exc), exception=exc if keep_exception else None,
+                       peak_rss_mb=peak_rss_mb())  # fmt: skip
+    return Outcome(task.name, value=value, peak_rss_mb=peak_rss_mb())
 
 
 class Engine(abc.ABC):

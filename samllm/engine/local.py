@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from samllm.engine.base import Engine, Outcome, Setup, Task, call_task, raise_single
+from samllm.engine.base import Engine, Outcome, Setup, Task, call_task, peak_rss_mb, raise_single
 
 
 class LocalEngine(Engine):
@@ -28,7 +28,7 @@ class LocalEngine(Engine):
         if len(tasks) == 1:  # its error is the command's error, raised as it was (exit code 2)
             task = tasks[0]
             value = fn(state, *task.args) if setup is not None else fn(*task.args)
-            out = Outcome(task.name, value=value)
+            out = Outcome(task.name, value=value, peak_rss_mb=peak_rss_mb())
             if on_result is not None:
                 on_result(out)
             return [out]

@@ -109,12 +109,10 @@ def run_predict(dataset: str | Path, predictor: str, out: str | Path, split: str
         assert isinstance(p, MLPPredictor)
         p.save(save_mlp)
     t0 = time.perf_counter()
-    preds: list[Prediction] = []
-    for start in range(0, len(rows), chunk):
-        batch = p.predict(rows[start : start + chunk])
-        preds.extend(batch)
-        if on_progress is not None:
-            on_progress(len(batch), len(rows))
+    from samllm.predictors.ordering import predict_in_order
+
+    # in the predictor's batch order (the LLM: sorted by prompt length), back in the samples' order
+    preds: list[Prediction] = predict_in_order(p, rows, chunk, on_progress)
     wall = time.perf_counter() - t0
     write_predictions(out, preds, p.name, p.describe())
     summary = summarize(preds, rows)

@@ -226,15 +226,10 @@ def replay(
         if progress is not None:
             progress(0, len(rows))  # the total before the first (possibly minutes-long) batch
         t_pred = time.perf_counter()
-        preds: list[Prediction] = []
-        for i in range(0, len(rows), batch_size):
-            batch = rows[i : i + batch_size]
-            got = predictor.predict(batch)
-            if len(got) != len(batch):
-                raise SamllmError(f"predictor {predictor.name} returned {len(got)} predictions for {len(batch)} samples")
-            preds.extend(got)
-            if progress is not None:
-                progress(len(batch), len(rows))
+        from samllm.predictors.ordering import predict_in_order
+
+        # in the predictor's batch order (the LLM: sorted by prompt length), back in query order
+        preds: list[Prediction] = predict_in_order(predictor, rows, batch_size, progress)
         predict_s = time.perf_counter() - t_pred
         desc = predictor.describe()
         if inputs.column("sample_id").to_pylist() != truth.column("sample_id").to_pylist():
