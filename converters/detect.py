@@ -5,39 +5,20 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from samllm.errors import SourceError, SourceNotFound
+from samllm.errors import SourceError
 from samllm.recording import Recording
 
 
 def detect(path: Path) -> str:
-    """'highD', 'rosbag' or 'converted' for a path, by content and layout, not by name alone.
+    """The source that reads `path` ('converted', 'highD', 'rosbag', 'folder' or a registered one), by
+    content and layout, not by name alone (samllm.sources.detect).
 
     Raises:
         SourceError: the path does not exist or is no known source.
     """
-    path = Path(path)
-    if not path.exists() and not highd_prefix_exists(path):
-        raise SourceNotFound("no such file or folder", path)
-    from samllm.converters import highd
-    from samllm.store.parquet import looks_like_parquet_recording
+    from samllm.sources import detect as detect_source
 
-    if looks_like_parquet_recording(path) or (path.is_file() and _is_samllm_mcap(path)):
-        return "converted"
-    if highd.looks_like_highd(path):
-        return "highD"
-    try:
-        from samllm.converters import rosbag
-    except ImportError:
-        rosbag = None  # type: ignore[assignment]
-    if rosbag is not None and rosbag.looks_like_rosbag(path):
-        return "rosbag"
-    if path.is_file() and path.suffix == ".mcap":
-        raise SourceError(f"not a readable MCAP file ({mcap_problem(path)})", path)
-    raise SourceError(
-        "not a recognised source: expected a highD folder/prefix (XX_tracks.csv ...), a ROS 1 .bag, a ROS 2 bag "
-        "folder or .mcap, or a converted samllm recording",
-        path,
-    )
+    return detect_source(path)
 
 
 def highd_prefix_exists(path: Path) -> bool:
@@ -67,7 +48,8 @@ def mcap_problem(path: Path) -> str:
     return "no samllm recording or bag in it"
 
 
-def _is_samllm_mcap(path: Path) -> bool:
+def is_samllm_mcap(path: Path) -> bool:
+    """A `.mcap` file with a `samllm.recording` metadata record (a converted recording or a replay)."""
     if path.suffix != ".mcap":
         return False
     from samllm.store.mcap_reader import open_reader
@@ -108,33 +90,11 @@ def parse_recording_list(text: str | None) -> set[int] | None:
     return out
 
 
-def _several_bags(paths: Sequence[Path]) -> list[Path]:
-    """Several inputs are parts of one ROS bag recording: every one must be a bag.
-
-    Raises:
-        SourceError: naming an input that is not a ROS bag.
-    """
-    out = [Path(p) for p in paths]
-    for p in out:
-        if detect(p) != "rosbag":
-            raise SourceError("several inputs are read as one recording only when all are ROS bags (split "
-                              "bags); convert other sources one at a time", p)  # fmt: skip
-    return out
-
-
 def count_recordings(path: Path | Sequence[Path], recordings: set[int] | None = None, **options) -> int:
     """How many recordings `iter_recordings` will yield (cheap: no data is parsed for highD)."""
-    if not isinstance(path, str | Path):
-        several = [Path(p) for p in path]
-        if len(several) > 1:
-            return len(list(iter_recordings(several, recordings, **options)))
-        path = several[0]
-    kind = detect(path)
-    if kind == "highD":
-        from samllm.converters import highd
+    from samllm.sources import open_recordings
 
-        return len(highd.find_recordings(path, recordings))
-    return 1 if kind == "converted" else len(list(iter_recordings(path, recordings, **options)))
+    return len(open_recordings(path, recordings, **options))
 
 
 def iter_recordings(path: Path | Sequence[Path], recordings: set[int] | None = None, **options) -> Iterator[Recording]:
@@ -145,26 +105,6 @@ def iter_recordings(path: Path | Sequence[Path], recordings: set[int] | None = N
         recordings: for highD datasets, the recording numbers to keep.
         options: source-specific options (ROS: topic, exclude_topics, lanes, time_source, rate).
     """
-    if not isinstance(path, str | Path):
-        several = [Path(p) for p in path]
-        if len(several) > 1:
-            from samllm.converters import rosbag
+    from samllm.sources import open_recordings
 
-            yield from rosbag.read_bag(_several_bags(several), **options)
-            return
-        path = several[0]
-    kind = detect(path)
-    if kind == "converted":
-        from samllm.store import load_recording
-
-        yield load_recording(path)
-    elif kind == "highD":
-        from samllm.converters import highd
-
-        for files in highd.find_recordings(path, recordings):
-            yield highd.read_recording(files)
-    else:
-        from samllm.converters import rosbag
-
-        result = rosbag.read_bag(path, **options)
-        yield from (result if isinstance(result, list) else [result])
+    yield from open_recordings(path, recordings, **options)

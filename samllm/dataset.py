@@ -40,23 +40,15 @@ def open_inputs(path: Path) -> tuple[int, Iterator[Recording]]:
     Raises:
         SourceError: nothing readable there.
     """
-    from samllm.converters.detect import count_recordings, iter_recordings
-    from samllm.store import load_recording
-    from samllm.store.parquet import looks_like_parquet_recording
+    from samllm.sources import open_recordings
 
-    path = Path(path)
-    if path.is_dir() and not looks_like_parquet_recording(path):
-        subs = sorted(p for p in path.iterdir() if looks_like_parquet_recording(p))
-        if not subs:
-            subs = sorted(p for p in path.iterdir() if p.suffix == ".mcap" and p.is_file())
-        if subs:
-            return len(subs), (load_recording(p) for p in subs)
     try:
-        return count_recordings(path), iter_recordings(path)
+        opened = open_recordings(Path(path))
     except SourceError as exc:
         raise SourceError(
             f"{exc.reason}; samllm dataset also reads a folder of converted recordings", exc.path
         ) from None
+    return len(opened), iter(opened)
 
 
 def _unit_hash(*parts: object) -> float:

@@ -213,32 +213,8 @@ def format_stats(s: dict) -> str:
 
 
 def iter_any(path, recordings: set[int] | None = None) -> Iterable[Recording]:
-    """Recordings at `path`: whatever `samllm.converters.detect.iter_recordings` reads, or else a folder
-    whose entries are converted recordings (Parquet folders, .mcap files), in name order."""
-    from pathlib import Path
+    """Recordings at `path`: whatever samllm.sources reads (raw sources, converted recordings, a folder of
+    converted recordings in name order)."""
+    from samllm.sources import open_recordings
 
-    from samllm.converters.detect import detect, iter_recordings
-    from samllm.errors import SourceError
-
-    path = Path(path)
-    try:
-        detect(path)
-    except SourceError:
-        if not path.is_dir():
-            raise
-    else:
-        yield from iter_recordings(path, recordings)
-        return
-    from samllm.store import load_recording
-
-    children = sorted(p for p in path.iterdir() if not p.name.startswith("."))
-    found = False
-    for child in children:
-        try:
-            rec = load_recording(child)
-        except SourceError:
-            continue
-        found = True
-        yield rec
-    if not found:
-        raise SourceError("no recording found (raw highD, converted Parquet folder or .mcap)", path)
+    yield from open_recordings(path, recordings)

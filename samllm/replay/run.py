@@ -137,18 +137,9 @@ def _is_converted_mcap(log: Path) -> bool:
 
 def _load(log: Path) -> Recording:
     """The recording to replay (a samllm MCAP, a Parquet folder or a raw recording converted on the fly)."""
-    from samllm.converters.detect import iter_recordings
+    from samllm.sources import load_recording
 
-    log = Path(log)
-    if _is_converted_mcap(log):
-        from samllm.store.mcap_reader import read_mcap
-
-        return read_mcap(log)
-    recs = iter_recordings(log)
-    rec = next(recs)
-    if next(recs, None) is not None:
-        raise SourceError("holds several recordings; replay one at a time (name its prefix, e.g. data/01)", log)
-    return rec
+    return load_recording(Path(log))
 
 
 def _copy_input(log: Path, rec: Recording, writer) -> None:
