@@ -6,6 +6,7 @@ import json
 
 import click
 
+from samllm.cli.speed_options import speed_kwargs, speed_options
 from samllm.cli.types import BATCH, SEED, THREADS, count
 from samllm.predictors import names as predictor_names
 
@@ -38,8 +39,9 @@ from samllm.predictors import names as predictor_names
 @click.option("--save-mlp", type=click.Path(), default=None, help="mlp: save the fitted model here.")
 @click.option("--seed", type=SEED, default=0, show_default=True,
               help="Seed of sampled LLM retries and of the MLP's fit.")
+@speed_options
 def predict(dataset, predictor, split, out, limit, adapter, model, fmt, dtype, device, batch_size, max_new_tokens,
-            retries, constrain, threads, prompt_style, mlp_model, save_mlp, seed):
+            retries, constrain, threads, prompt_style, mlp_model, save_mlp, seed, **speed):
     """Predict intention and 4 s trajectory for every sample of a `samllm dataset` folder."""
     from samllm.cli.progress import counting_bar
     from samllm.predictors.run import run_predict
@@ -48,7 +50,7 @@ def predict(dataset, predictor, split, out, limit, adapter, model, fmt, dtype, d
     if predictor == "llm":
         opts = dict(adapter=adapter, model=model, format=fmt, dtype=dtype, device=device, batch_size=batch_size,
                     max_new_tokens=max_new_tokens, retries=retries, threads=threads, seed=seed,
-                    constrain=constrain, prompt_style=prompt_style)
+                    constrain=constrain, prompt_style=prompt_style, **speed_kwargs(speed))
     elif predictor == "mlp":
         opts = dict(seed=seed)
         if mlp_model:

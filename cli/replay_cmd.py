@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from samllm.cli.speed_options import speed_kwargs, speed_options
 from samllm.cli.types import BATCH, between, count
 from samllm.engine.options import engine_options
 from samllm.predictors import names as predictor_names
@@ -31,11 +32,12 @@ from samllm.predictors import names as predictor_names
 @click.option("--json", "as_json", is_flag=True,
               help="Print a JSON summary on stdout (counts, timings, predictor, the evaluation) instead of text.")  # fmt: skip
 @engine_options
+@speed_options
 def replay_cmd(logs: tuple[Path, ...], out: Path, predictor_name: str, adapter: Path | None, mlp_model: Path | None, mode: str,
                every: float,
                batch_size: int, limit: int | None, device: str | None, dtype: str | None,
                as_json: bool = False, engine_name: str = "local", address: str | None = None,
-               workers: int | None = None, cpus_per_worker: float | None = None) -> None:  # fmt: skip
+               workers: int | None = None, cpus_per_worker: float | None = None, **speed) -> None:  # fmt: skip
     """Replay a recording through a predictor into OUT.mcap: every input channel plus the predictions
     (/samllm/prediction), their drawing (/samllm/prediction/scene), the chain of thought
     (/samllm/reasoning) and running errors (/samllm/metrics). Open it in Foxglove.
@@ -53,6 +55,7 @@ def replay_cmd(logs: tuple[Path, ...], out: Path, predictor_name: str, adapter: 
         if adapter is not None:
             opts["adapter"] = adapter
         opts.update({k: v for k, v in (("device", device), ("dtype", dtype)) if v is not None})
+        opts.update(speed_kwargs(speed))
     elif predictor_name == "mlp":
         if mlp_model is None:
             raise click.UsageError("--predictor mlp needs --mlp-model FILE (samllm predict --predictor mlp --save-mlp FILE)")

@@ -238,3 +238,58 @@ def test_int8_quantisation_runs_on_cpu_and_is_refused_elsewhere():
         LLMPredictor(adapter="none", model=TINY_MODEL, format="sam", device="cuda", quantize="int8")
     with pytest.raises(SamllmError, match="quantisation"):
         LLMPredictor(adapter="none", model=TINY_MODEL, format="sam", quantize="int4")
+
+
+def test_predict_in_order_calls_in_batch_order_and_restores_the_input_order():
+    from samllm.predictors.ordering import predict_in_order
+
+    class Reversed:
+        name = "reversed"
+
+        def __init__(self):
+            self.calls: list[list[int]] = []
+
+        def batch_order(self, rows):
+            return list(range(len(rows)))[::-1]
+
+        def predict(self, rows):
+            self.calls.append([r["i"] for r in rows])
+            return [r["i"] for r in rows]
+
+    rows = [{"i": i} for i in range(7)]
+    p = Reversed()
+    seen = []
+    assert predict_in_order(p, rows, 3, lambda n, total: seen.append((n, total))) == list(range(7))
+    assert p.calls == [[6, 5, 4], [3, 2, 1], [0]] and seen == [(3, 7), (3, 7), (1, 7)]
+    p.batch_order = lambda rows: None  # no preference: input order
+    p.calls = []
+    assert predict_in_order(p, rows, 4) == list(range(7)) and p.calls == [[0, 1, 2, 3], [4, 5, 6]]
+
+
+@pytest.mark.parametrize("command", ["predict", "replay"])
+def test_cli_speed_options_reach_the_predictor(command, monkeypatch, tmp_path):
+    """Both commands document the options and pass them on (defaults: the exact ones on, no quantisation)."""
+    from click.testing import CliRunner
+
+    from samllm.cli.main import cli as main
+
+    help_text = CliRunner().invoke(main, [command, "--help"]).output
+    for opt in ("--prefix-cache", "--no-fast-forward", "--sort-by-length", "--quantize"):
+        assert opt in help_text
+    if command == "predict":
+        import samllm.predictors.run as run_mod
+
+        got = {}
+
+        def fake(dataset, predictor, out, **kw):
+            got.update(kw)
+            return {}
+
+        monkeypatch.setattr(run_mod, "run_predict", fake)
+        ds = tmp_path / "samples.parquet"
+        ds.write_bytes(b"")
+        r = CliRunner().invoke(main, ["predict", str(ds), "-o", str(tmp_path / "p.parquet"), "--no-prefix-cache",
+                                      "--quantize", "int8"])
+        assert r.exit_code == 0, r.output
+        assert got["prefix_cache"] is False and got["fast_forward"] is True and got["sort"] is True
+        assert got["quantize"] == "int8"
