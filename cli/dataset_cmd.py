@@ -65,7 +65,8 @@ def dataset(input_path: Path, outdir: Path, seed: int, split_by: str, mix: str, 
     from samllm.engine.jobs import sample_one, source_tasks
     from samllm.engine.options import make_engine, report_failures
     from samllm.errors import SourceError
-    from samllm.prompts import FORMATS, size_report
+    from samllm.prompts import size_report
+    from samllm.prompts.formats import format_names
     from samllm.samples.config import SampleConfig
 
     cfg = SampleConfig(history_s=history, gap_s=gap, horizon_s=horizon, mix=_mix(mix), num_keep=num_keep,
@@ -90,7 +91,7 @@ def dataset(input_path: Path, outdir: Path, seed: int, split_by: str, mix: str, 
         stats["fit_report"] = make_fit_report(table)
     if tokenizer is not None:
         labels = table.column("intention").to_pylist()
-        answers = {f: table.column(f"answer_{f}").to_pylist() for f in FORMATS}
+        answers = {f: table.column(f"answer_{f}").to_pylist() for f in format_names()}
         stats["output_size"] = size_report(answers, labels, _load_tokenizer(tokenizer))
     write_dataset(table, stats, outdir)
     by = stats["by_intention"]
@@ -99,7 +100,7 @@ def dataset(input_path: Path, outdir: Path, seed: int, split_by: str, mix: str, 
     if any(stats["dropped"].values()):
         click.echo("dropped: " + ", ".join(f"{k} {v}" for k, v in stats["dropped"].items() if v))
     sizes = stats["output_size"]
-    click.echo("lane-change answer numbers: " + ", ".join(f"{f} {sizes[f]['numbers_lane_change'] or 0:.0f}" for f in FORMATS))
+    click.echo("lane-change answer numbers: " + ", ".join(f"{f} {sizes[f]['numbers_lane_change'] or 0:.0f}" for f in format_names()))
     if fit_report:
         rep = stats["fit_report"]
         for m, r in rep["models"].items():

@@ -8,12 +8,13 @@ import sys
 import click
 
 from samllm.cli.types import BATCH, SEED, THREADS, between, count
+from samllm.prompts.formats import format_names
 
 
 @click.command("finetune")
 @click.argument("dataset", type=click.Path(exists=True))
 @click.argument("outdir", type=click.Path())
-@click.option("--format", "fmt", type=click.Choice(["sam", "lc4", "lc20", "sam_cv"]), default="sam", show_default=True,
+@click.option("--format", "fmt", type=click.Choice(list(format_names())), default="sam", show_default=True,
               help="Answer format learned: sam (intention + 4 SAM parameters), sam_cv, lc4 / lc20 (4 or 20 trajectory points).")
 @click.option("--train-splits", default="train", show_default=True,
               help="Comma-separated dataset splits to train on (val is always the validation split).")

@@ -9,6 +9,7 @@ import click
 from samllm.cli.speed_options import speed_kwargs, speed_options
 from samllm.cli.types import BATCH, SEED, THREADS, count
 from samllm.predictors import names as predictor_names
+from samllm.prompts.formats import format_names
 
 
 @click.command("predict")
@@ -20,7 +21,7 @@ from samllm.predictors import names as predictor_names
 @click.option("--limit", type=count(1), default=None, help="Only the first N samples of the split.")
 @click.option("--adapter", default=None, help="llm: adapter folder (default: the shipped one); 'none' = bare base.")
 @click.option("--model", default=None, help="llm: base model id or folder (default: the adapter's).")
-@click.option("--format", "fmt", type=click.Choice(["sam", "lc4", "lc20", "sam_cv"]), default=None,
+@click.option("--format", "fmt", type=click.Choice(list(format_names())), default=None,
               help="llm: answer format (default: the adapter's).")
 @click.option("--dtype", default="auto", show_default=True,
               help="llm: torch dtype, auto | float32 | bfloat16 | float16 (auto: bfloat16 where supported).")

@@ -18,7 +18,8 @@ import pyarrow.parquet as pq
 
 from samllm import sam, schema
 from samllm.errors import SamllmError, SourceError
-from samllm.prompts import FORMATS, answer_text, build_messages, size_report, thought_lines, user_text
+from samllm.prompts import answer_text, build_messages, size_report, thought_lines, user_text
+from samllm.prompts.formats import format_names
 from samllm.recording import Recording
 from samllm.samples.build import build_recording_samples
 from samllm.samples.config import SampleConfig
@@ -101,12 +102,12 @@ def add_texts(table: pa.Table, prompt_style: str = "samllm", lenient: bool = Fal
     """
     rows = table.to_pylist()
     prompt, thought = [], []
-    answers: dict[str, list[str | None]] = {f: [] for f in FORMATS}
+    answers: dict[str, list[str | None]] = {f: [] for f in format_names()}
     for row in rows:
         prompt.append(user_text(row, prompt_style))
         feats, behavior = thought_lines(row, int(row["intention"]))
         thought.append(f"Notable features: {feats}\nPotential behavior: {behavior}")
-        for f in FORMATS:
+        for f in format_names():
             try:
                 answers[f].append(answer_text(row, f, grid))
             except SamllmError:
@@ -115,7 +116,7 @@ def add_texts(table: pa.Table, prompt_style: str = "samllm", lenient: bool = Fal
                 answers[f].append(None)
     table = table.append_column("prompt", pa.array(prompt, pa.string()))
     table = table.append_column("thought", pa.array(thought, pa.string()))
-    for f in FORMATS:
+    for f in format_names():
         table = table.append_column(f"answer_{f}", pa.array(answers[f], pa.string()))
     return table
 
@@ -217,7 +218,7 @@ def combine_samples(
         "by_split": {s: {n: int(((labels == i) & (splits == s)).sum()) for i, n in enumerate(INTENTION_NAMES)} for s in SPLITS},
         "dropped": dict(sorted(dropped.items())),
         "per_recording": per_rec,
-        "output_size": size_report({f: table.column(f"answer_{f}").to_pylist() for f in FORMATS}, labels.tolist()),
+        "output_size": size_report({f: table.column(f"answer_{f}").to_pylist() for f in format_names()}, labels.tolist()),
     }
     lc_rmse = table.filter(pc.greater(table.column("intention"), 0)).column("sam_rmse").to_numpy()
     stats["sam_fit"] = {"mean_rmse_m": float(lc_rmse.mean()) if len(lc_rmse) else None,
@@ -260,7 +261,7 @@ def write_dataset(table: pa.Table, stats: dict[str, Any], outdir: Path) -> dict[
     rows = table.to_pylist()
     with atomic_dir(outdir) as tmp:
         pq.write_table(table, tmp / "samples.parquet", compression="zstd")
-        for fmt in FORMATS:
+        for fmt in format_names():
             (tmp / "jsonl" / fmt).mkdir(parents=True)
             for split in SPLITS:
                 with open(tmp / "jsonl" / fmt / f"{split}.jsonl", "w", encoding="utf-8") as fh:
@@ -269,7 +270,7 @@ def write_dataset(table: pa.Table, stats: dict[str, Any], outdir: Path) -> dict[
                             fh.write(json.dumps(jsonl_record(row, fmt, prompt_style, grid), ensure_ascii=False) + "\n")
         (tmp / "stats.json").write_text(json.dumps(stats, indent=2) + "\n", encoding="utf-8")
     written = {"samples": outdir / "samples.parquet", "stats": outdir / "stats.json"}
-    written.update({f"{fmt}/{split}": outdir / "jsonl" / fmt / f"{split}.jsonl" for fmt in FORMATS for split in SPLITS})
+    written.update({f"{fmt}/{split}": outdir / "jsonl" / fmt / f"{split}.jsonl" for fmt in format_names() for split in SPLITS})
     return written
 
 
@@ -335,7 +336,7 @@ def import_lcllm(
         "sam_fit": {"failed": int(failed.sum()),
                     "mean_rmse_m": float(np.nanmean(table.column("sam_rmse").to_numpy(zero_copy_only=False)
                                                     .astype(float))) if (labels > 0).any() else None},  # fmt: skip
-        "answers_missing": {f: int(table.column(f"answer_{f}").null_count) for f in FORMATS},
+        "answers_missing": {f: int(table.column(f"answer_{f}").null_count) for f in format_names()},
     }
     return table, stats, errors
 

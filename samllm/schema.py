@@ -80,7 +80,20 @@ def fields(table: str, include_optional: bool = True) -> list[dict[str, Any]]:
         spec = load()["tables"][table]
     except KeyError:
         raise SchemaError(f"unknown table {table!r}; tables are {', '.join(load()['tables'])}") from None
-    return [f for f in spec["fields"] if include_optional or not f.get("optional")]
+    out = [f for f in spec["fields"] if include_optional or not f.get("optional")]
+    if table == "samples" and include_optional:
+        out += _registered_answer_fields({f["name"] for f in spec["fields"]})
+    return out
+
+
+def _registered_answer_fields(defined: set[str]) -> list[dict[str, Any]]:
+    """`answer_<name>` fields of answer formats registered beyond the built-in ones (which the schema file
+    spells out): optional nullable strings, like theirs."""
+    from samllm.prompts.formats import format_names, get_format
+
+    return [{"name": f"answer_{n}", "type": "string", "unit": None, "nullable": True, "optional": True,
+             "description": f"Assistant message, answer format {n}: {get_format(n).description}"}
+            for n in format_names() if f"answer_{n}" not in defined]  # fmt: skip
 
 
 def field_names(table: str, include_optional: bool = True) -> list[str]:

@@ -42,19 +42,10 @@ def card_sam_model(meta: dict[str, Any]) -> str:
 
 
 def format_version(fmt: str) -> str | None:
-    """The answer-format version declared by samllm.prompts (None when it declares none)."""
-    try:
-        import samllm.prompts as prompts
-    except ImportError:
-        return None
-    for name in ("FORMAT_VERSIONS", "ANSWER_FORMAT_VERSIONS"):
-        table = getattr(prompts, name, None)
-        if isinstance(table, dict) and fmt in table:
-            return str(table[fmt])
-    for name in ("FORMAT_VERSION", "ANSWER_FORMAT_VERSION", "GRAMMAR_VERSION"):
-        if hasattr(prompts, name):
-            return str(getattr(prompts, name))
-    return None
+    """The version of answer format `fmt` (samllm.prompts.formats; None for an unknown format)."""
+    from samllm.prompts.formats import format_names, get_format
+
+    return str(get_format(fmt).version) if fmt in format_names() else None
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
@@ -99,14 +90,14 @@ def verify_adapter(folder: Path, meta: dict) -> None:
     Raises:
         SamllmError: naming the file and field that disagree.
     """
-    from samllm.prompts.render import FORMATS
+    from samllm.prompts.formats import format_names
 
     meta_path = folder / META_NAME
     version = meta.get("samllm_adapter_version", META_VERSION)
     if not isinstance(version, int) or not 1 <= version <= META_VERSION:
         raise SamllmError(f"{meta_path}: samllm_adapter_version {version!r}: this samllm reads versions 1..{META_VERSION}")
-    if meta["format"] not in FORMATS:
-        raise SamllmError(f"{meta_path}: format {meta['format']!r} is not one of {', '.join(FORMATS)}")
+    if meta["format"] not in format_names():
+        raise SamllmError(f"{meta_path}: format {meta['format']!r} is not one of {', '.join(format_names())}")
     cfg = meta["config"] if isinstance(meta["config"], dict) else {}
     recorded = meta.get("adapter_sha256")
     if recorded is not None:

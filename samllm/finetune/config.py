@@ -7,7 +7,8 @@ from typing import Any
 
 from samllm.errors import SamllmError
 from samllm.models.config import DEFAULT_MODEL, DTYPES
-from samllm.prompts.render import FORMATS, PROMPT_STYLES
+from samllm.prompts.formats import format_names
+from samllm.prompts.render import PROMPT_STYLES
 
 
 @dataclasses.dataclass
@@ -68,7 +69,7 @@ class FinetuneConfig:
         self.targets = tuple(self.targets)
         self.train_splits = tuple(self.train_splits)
         checks = [
-            (self.format in FORMATS, f"format {self.format!r} is not one of {', '.join(FORMATS)}"),
+            (self.format in format_names(), f"format {self.format!r} is not one of {', '.join(format_names())}"),
             (self.prompt_style in (None, *PROMPT_STYLES),
              f"prompt_style {self.prompt_style!r} is not one of {', '.join(PROMPT_STYLES)}"),
             (self.dtype in DTYPES, f"dtype {self.dtype!r} is not one of {', '.join(DTYPES)}"),
@@ -104,4 +105,6 @@ class FinetuneConfig:
 
 def default_max_new_tokens(fmt: str) -> int:
     """Generation budget per answer format (the 20-point answer is about twice as long)."""
-    return {"sam": 256, "lc4": 256, "lc20": 512, "sam_cv": 256}[fmt]
+    from samllm.prompts.formats import get_format
+
+    return get_format(fmt).max_new_tokens

@@ -156,7 +156,8 @@ def evaluate_parse(model, tokenizer, rows: list[dict], fmt: str, max_new_tokens:
     if not rows:
         return {}
     try:
-        from samllm.prompts import N_POINTS, parse_answer
+        from samllm.prompts import parse_answer
+        from samllm.prompts.formats import get_format
     except ImportError:
         return {"parse_rate": None, "note": "samllm.prompts not available"}
     was_training = model.training
@@ -164,7 +165,7 @@ def evaluate_parse(model, tokenizer, rows: list[dict], fmt: str, max_new_tokens:
     tokenizer.padding_side = "left"
     # decoded as the llm predictor decodes (point-count constraint), so the parse rate is the one it will see
     gens = generate(model, tokenizer, [r["messages"][:-1] for r in rows], max_new_tokens=max_new_tokens,
-                    batch_size=batch_size, constraint=PointCount(tokenizer, N_POINTS[fmt]))
+                    batch_size=batch_size, constraint=PointCount(tokenizer, get_format(fmt).n_points))
     model.train(was_training)
     parsed = [parse_answer(g.text, fmt) for g in gens]
     ok = [p.ok for p in parsed]

@@ -23,7 +23,8 @@ from __future__ import annotations
 import re
 
 from samllm.models.constraints import PointCount
-from samllm.prompts.render import INTENTION_LABELS, N_POINTS, SAM_FORMATS
+from samllm.prompts.formats import get_format
+from samllm.prompts.render import INTENTION_LABELS
 
 # Examples of what may follow a literal, by the kind of element after it; a split point must hold for all.
 FOLLOW = {
@@ -46,7 +47,7 @@ class AnswerGrammar:
 
     def __init__(self, tokenizer, fmt: str):
         self.fmt = fmt
-        self.k = N_POINTS[fmt]
+        self.k = get_format(fmt).n_points
         self.points = PointCount(tokenizer, self.k)
         self.pieces = self.points.pieces
         self.eos = tokenizer.eos_token_id
@@ -100,7 +101,7 @@ class AnswerGrammar:
             return None
         pos += 1
         intention = int(digit)
-        if self.fmt in SAM_FORMATS and intention in (1, 2):
+        if get_format(self.fmt).sam and intention in (1, 2):
             tail = [f': {INTENTION_LABELS[intention]}"\n- SAM: "W=', ", D=", ", v0=", ", dvx=", '"']
         else:
             tail = [f': {INTENTION_LABELS[intention]}"\n- Trajectory: "[(']

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from samllm import sam
-from samllm.prompts.render import CV_OFFSET_FORMATS, FORMATS, INTENTION_LABELS, N_POINTS, SAM_FORMATS
+from samllm.prompts.formats import format_names, get_format
+from samllm.prompts.render import INTENTION_LABELS
 from samllm.timegrid import DEFAULT as DEFAULT_GRID
 from samllm.timegrid import TimeGrid
 from samllm.vocab import SAM_PARAMS
@@ -81,8 +82,9 @@ def parse_answer(text: str, fmt: str, require_thought: bool = True, grid: TimeGr
         require_thought: when False, the text may start at "Final Answer:".
         grid: the time grid the answer was written for (its points lie at grid.answer_times); default 4 s.
     """
-    if fmt not in FORMATS:
-        return _fail(fmt, f"unknown format {fmt!r}; formats are {', '.join(FORMATS)}")
+    if fmt not in format_names():
+        return _fail(fmt, f"unknown format {fmt!r}; formats are {', '.join(format_names())}")
+    spec = get_format(fmt)
     if text is None or not text.strip():
         return _fail(fmt, "empty answer")
     lines = [ln.rstrip() for ln in text.strip().replace("\r\n", "\n").split("\n")]
@@ -122,7 +124,7 @@ def parse_answer(text: str, fmt: str, require_thought: bool = True, grid: TimeGr
     if i + 3 < len(lines):
         return _fail(fmt, f"line {i + 4}: unexpected text after the answer: {lines[i + 3][:60]!r}")
     out = ParsedAnswer(ok=True, format=fmt, intention=intention, thought=thought, features=features, behavior=behavior)
-    wants_sam = fmt in SAM_FORMATS and intention in (1, 2)
+    wants_sam = spec.sam and intention in (1, 2)
     if wants_sam:
         if not (body.startswith('- SAM: "') and body.endswith('"')):
             return _fail(fmt, f"line {line_no}: a lane change in format {fmt} needs '- SAM: \"W=.., D=.., v0=.., dvx=..\"', found {body[:60]!r}")
@@ -140,7 +142,7 @@ def parse_answer(text: str, fmt: str, require_thought: bool = True, grid: TimeGr
     if not _POINTS_RE.match(inner):
         return _fail(fmt, f"line {line_no}: the trajectory must be a list '[(x,y), ...]' of numbers, found {inner[:80]!r}")
     pts = np.array([[float(a), float(b)] for a, b in _POINT_RE.findall(inner)], dtype=np.float64).reshape(-1, 2)
-    want = N_POINTS[fmt]
+    want = spec.n_points
     if len(pts) != want:
         return _fail(fmt, f"line {line_no}: format {fmt} needs {want} points, found {len(pts)}")
     out.points = pts
@@ -154,7 +156,7 @@ def absolute_points(parsed: ParsedAnswer, vx0: float) -> np.ndarray | None:
     if parsed.points is None:
         return None
     pts = np.array(parsed.points, dtype=np.float64)
-    if parsed.format in CV_OFFSET_FORMATS and parsed.point_times is not None:
+    if parsed.format is not None and get_format(parsed.format).cv_offset and parsed.point_times is not None:
         pts[:, 0] += float(vx0) * parsed.point_times
     return pts
 

@@ -12,34 +12,33 @@ import numpy as np
 
 from samllm.errors import SamllmError
 from samllm.prompts.cot import KMH, thought_lines
+from samllm.prompts.formats import BUILTIN, POINT_COLUMNS, get_format
 from samllm.samples.slots import SLOT_LABELS, SLOTS, slot_column, slot_present
 from samllm.timegrid import DEFAULT as DEFAULT_GRID
 from samllm.timegrid import TimeGrid
 from samllm.vocab import LABELS, SAM_PARAMS
 
-FORMATS: tuple[str, ...] = ("sam", "lc4", "lc20", "sam_cv")
+#: The built-in answer formats (samllm.prompts.formats holds them as data; format_names() lists every one).
+FORMATS: tuple[str, ...] = BUILTIN
 #: How the scene (user message) is worded: samllm's own text, or LC-LLM's released data's (prompts.lcllm).
 PROMPT_STYLES: tuple[str, ...] = ("samllm", "lcllm")
 #: Bumped whenever a format's prompt or answer text changes (adapters record the version they learned).
-FORMAT_VERSIONS: dict[str, int] = {"sam": 1, "lc4": 1, "lc20": 1, "sam_cv": 1}
+FORMAT_VERSIONS: dict[str, int] = {f: get_format(f).version for f in BUILTIN}
 #: Formats answering lane changes with SAM parameters instead of points.
-SAM_FORMATS: tuple[str, ...] = ("sam", "sam_cv")
+SAM_FORMATS: tuple[str, ...] = tuple(f for f in BUILTIN if get_format(f).sam)
 #: Formats whose point answers give x as the offset from constant velocity (x - vx * t), y as is: the model
 #: then needs no multiplication of a speed it has never seen (keep-lane x at 4 s is ~100 m at 25 m/s).
-CV_OFFSET_FORMATS: tuple[str, ...] = ("sam_cv",)
+CV_OFFSET_FORMATS: tuple[str, ...] = tuple(f for f in BUILTIN if get_format(f).cv_offset)
 INTENTION_LABELS: dict[int, str] = LABELS
 DECIMALS = 2
 #: Number of answer points per format when the answer is a point list.
-N_POINTS = {"sam": 4, "lc4": 4, "lc20": 20, "sam_cv": 4}
-#: Answer-point columns of the sample row per point count.
-POINT_COLUMNS = {4: ("ans4_x", "ans4_y"), 20: ("ans20_x", "ans20_y")}
+N_POINTS = {f: get_format(f).n_points for f in BUILTIN}
 _NUMBER_WORDS = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five", 6: "six", 7: "seven", 8: "eight"}
 _CLASS_NAMES = {"car": "Car", "truck": "Truck", "bus": "Bus", "van": "Van", "motorcycle": "Motorcycle"}
 
 
 def check_format(fmt: str) -> str:
-    if fmt not in FORMATS:
-        raise SamllmError(f"unknown answer format {fmt!r}; formats are {', '.join(FORMATS)}")
+    get_format(fmt)
     return fmt
 
 
@@ -82,7 +81,8 @@ def system_text(fmt: str, grid: TimeGrid | None = None) -> str:
     format). The default grid gives the text the shipped adapters learned."""
     check_format(fmt)
     grid = grid or DEFAULT_GRID
-    n = N_POINTS[fmt]
+    spec = get_format(fmt)
+    n = spec.n_points
     when = _answer_times_text(grid, n)
     span = (f"over the next {grid.horizon_s:g} seconds" if grid.gap_s == 0 else
             f"from {grid.gap_s:g} s to {grid.end_s:g} s after now")  # fmt: skip
@@ -99,9 +99,9 @@ def system_text(fmt: str, grid: TimeGrid | None = None) -> str:
         "Final Answer:",
         '- Intention: "<0: Keep lane | 1: Left lane change | 2: Right lane change>"',
     ]
-    if fmt in SAM_FORMATS:
+    if spec.sam:
         offsets, shown = "", example
-        if fmt in CV_OFFSET_FORMATS:
+        if spec.cv_offset:
             offsets, shown = ", x as the offset from constant velocity: dx = x - vx*t (m), y as is", example.replace("x", "dx")
         lines += [
             f'- Trajectory: "{shown}" (keep lane: {n} points, {when}{offsets})',
@@ -165,16 +165,17 @@ def user_text(row: dict[str, Any], style: str = "samllm") -> str:
 
 
 def _answer_body(row: dict[str, Any], fmt: str, intention: int, grid: TimeGrid | None = None) -> str:
-    if fmt in SAM_FORMATS and intention in (1, 2):
+    spec = get_format(fmt)
+    if spec.sam and intention in (1, 2):
         params = {k: row[f"sam_{k}"] for k in SAM_PARAMS}
         if any(v is None or not np.isfinite(v) for v in params.values()):
             raise SamllmError(f"sample {row.get('sample_id')}: no fitted SAM parameters for a lane change")
         return f'- SAM: "{sam_text(params)}"'
-    cx, cy = POINT_COLUMNS[N_POINTS[fmt]]
+    cx, cy = POINT_COLUMNS[spec.n_points]
     if row.get(cx) is None:
         raise SamllmError(f"sample {row.get('sample_id')}: no ground-truth answer points ({cx})")
     xs = np.asarray(row[cx], dtype=float)
-    if fmt in CV_OFFSET_FORMATS:
+    if spec.cv_offset:
         xs = xs - float(row["vx"]) * answer_point_times(row, len(xs), grid)
     return f'- Trajectory: "{points_text(xs, row[cy])}"'
 
