@@ -77,7 +77,10 @@ def read_meta(folder: Path) -> dict:
     if not (folder / WEIGHTS_NAME).is_file():
         raise SamllmError(f"{folder}: adapter weights {WEIGHTS_NAME} missing")
     verify_adapter(folder, meta)
-    return meta
+    from samllm.finetune.card import AdapterCard
+
+    # Normalised through the card: typed fields checked, time_grid and sam_model filled for older cards.
+    return AdapterCard.from_dict(meta, str(meta_path)).to_dict()
 
 
 def verify_adapter(folder: Path, meta: dict) -> None:

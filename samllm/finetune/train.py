@@ -470,7 +470,9 @@ def finetune(
         "adapter_sha256": adapter_sha256(outdir),
         "adapter_bytes": (outdir / WEIGHTS_NAME).stat().st_size,
     }
-    write_json_atomic(outdir / META_NAME, meta)
+    from samllm.finetune.card import AdapterCard
+
+    AdapterCard.from_dict(meta, str(outdir / META_NAME)).save(outdir)  # typed and checked before it is written
     (outdir / "README.md").write_text(model_card(meta))
     log({"event": "done", "wall_s": wall, "cpu_s": cpu, "peak_rss_mb": peak})
     log_f.close()
