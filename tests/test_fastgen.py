@@ -97,7 +97,7 @@ def test_optimised_greedy_answers_are_byte_identical_to_plain(tiny, fmt, constra
     assert len({len(p[1]["content"]) for p in prompts}) >= 4
     con = AnswerGrammar(tiny.tokenizer, fmt) if constraint == "grammar" else Scripted(tiny.tokenizer)
     plain = _run(tiny, prompts, PLAIN, con)
-    for name, speed in VARIANTS.items():
+    for speed in VARIANTS.values():
         _same(_run(tiny, prompts, speed, con), plain)
 
 

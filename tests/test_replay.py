@@ -246,7 +246,7 @@ def test_replay_writes_messages_in_log_time_order(synthetic_recording, synthetic
     res = replay(src, out, get_predictor("cv"), mode=mode, every=0.8)
     times = file_order_log_times(out)
     assert res.predictions > 0 and len(times) > 2 * len(synthetic_recording.tracks.column("frame").unique())
-    assert all(a <= b for a, b in zip(times, times[1:])), "log times decrease in file order"
+    assert all(a <= b for a, b in zip(times, times[1:], strict=False)), "log times decrease in file order"
     # Every input message is still there, unchanged in number.
     counts = read_all(out)[1]
     assert len(counts["/tracks"]) == len(synthetic_recording.tracks.column("frame").unique())
