@@ -86,9 +86,9 @@ def run_child(step: str, engine: str, args: argparse.Namespace, threads: int | N
 
 def same_replays(a: Path, b: Path, names: list[str]) -> bool:
     sys.path.insert(0, str(ROOT))
-    from tests.engine_helpers import mcap_content
+    from tests.engine_helpers import mcap_digest
 
-    return all(mcap_content(a / n) == mcap_content(b / n) for n in names)
+    return all(mcap_digest(a / n) == mcap_digest(b / n) for n in names)
 
 
 def main() -> None:
@@ -110,7 +110,7 @@ def main() -> None:
     if args.workdir is None:
         args.workdir = Path(tempfile.mkdtemp(prefix="samllm-scale-"))
     from samllm.synthetic import write_synthetic_highd
-    from tests.engine_helpers import tree_bytes
+    from tests.engine_helpers import tree_digest
 
     t = time.perf_counter()
     for rid in range(1, args.recordings + 1):
@@ -125,8 +125,9 @@ def main() -> None:
         for engine, threads in [("local", None), ("ray", None)] + ([("local", 1)] if step == "llm" else []):
             r = run_child(step, engine, args, threads) | {"threads": threads}
             rows.append(r)
+            (args.workdir / "steps.json").write_text(json.dumps(rows, indent=1))  # kept if a later step fails
             print(f"  {step:8s} {engine:5s} done in {r['wall_s']:.1f} s", flush=True)
-    checks = {"convert": tree_bytes(args.workdir / "conv_local") == tree_bytes(args.workdir / "conv_ray"),
+    checks = {"convert": tree_digest(args.workdir / "conv_local") == tree_digest(args.workdir / "conv_ray"),
               "replay": same_replays(args.workdir / "replay_local", args.workdir / "replay_ray", ["01.mcap", "02.mcap"])}  # fmt: skip
     if not args.skip_llm:
         names = ["01.mcap", "02.mcap"]

@@ -44,10 +44,46 @@ def mcap_content(path: Path) -> dict[str, Any]:
     return {"metadata": meta, "messages": msgs}
 
 
+def mcap_digest(path: Path) -> str:
+    """sha256 over what mcap_content holds, streamed (bounded memory for highD-sized replays): samllm's own
+    channels and metadata decoded with TIMING_KEYS removed, copied input channels as raw bytes."""
+    import hashlib
+
+    from mcap.reader import make_reader
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        for m in reader.iter_metadata():
+            h.update(json.dumps([m.name, {k: _decoded(v.encode()) for k, v in m.metadata.items()}],
+                                sort_keys=True).encode())  # fmt: skip
+        for sch, ch, msg in reader.iter_messages(log_time_order=False):
+            head = [ch.topic, sch.name if sch else None, msg.log_time, msg.publish_time, msg.sequence]
+            h.update(json.dumps(head).encode())
+            h.update(json.dumps(_decoded(msg.data), sort_keys=True).encode() if ch.topic.startswith("/samllm/") else msg.data)
+    return h.hexdigest()
+
+
 def tree_bytes(root: Path) -> dict[str, bytes]:
     """relative path -> bytes of every file under `root` (byte-identical outputs compare equal)."""
     root = Path(root)
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def tree_digest(root: Path) -> dict[str, str]:
+    """relative path -> sha256 of every file under `root` (tree_bytes without holding the bytes)."""
+    import hashlib
+
+    root = Path(root)
+    out = {}
+    for p in sorted(root.rglob("*")):
+        if p.is_file():
+            h = hashlib.sha256()
+            with open(p, "rb") as fh:
+                for block in iter(lambda fh=fh: fh.read(1 << 20), b""):
+                    h.update(block)
+            out[str(p.relative_to(root))] = h.hexdigest()
+    return out
 
 
 def kill_once(marker: str, fn, *args):

@@ -142,3 +142,13 @@ def test_dataset_does_not_depend_on_the_order_recordings_are_sampled(raw3):
 
 def test_outcome_ok():
     assert Outcome("a", value=1).ok and not Outcome("a", error="x").ok
+
+
+def test_ray_address_default_is_private_local_unless_ray_address_is_set(monkeypatch):
+    from samllm.engine.ray_engine import resolve_address
+
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    assert resolve_address(None) == "local"
+    monkeypatch.setenv("RAY_ADDRESS", "10.0.0.5:6379")
+    assert resolve_address(None) == "10.0.0.5:6379"
+    assert resolve_address("auto") == "auto"  # the option wins over the environment

@@ -3,11 +3,20 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from samllm.engine.base import Task
 from samllm.recording import Recording
+
+if TYPE_CHECKING:
+    import pyarrow as pa
+
+    from samllm.evaluate.metrics import EvalSet
+    from samllm.predictors.base import Predictor
+    from samllm.replay.run import ReplayResult
+    from samllm.samples.config import SampleConfig
 
 # --- sources: one task per recording ------------------------------------------------------------------
 
@@ -23,7 +32,7 @@ def source_tasks(path: Path, recordings: set[int] | None = None, folders: bool =
     Raises:
         SourceError: nothing readable at `path`.
     """
-    from samllm.converters.detect import detect
+    from samllm.sources import detect
     from samllm.store.parquet import looks_like_parquet_recording
 
     path = Path(path)
@@ -51,7 +60,7 @@ def load_source(kind: str, source: Any, options: dict[str, Any]) -> list[Recordi
         from samllm.store import load_recording
 
         return [load_recording(source)]
-    from samllm.converters.detect import iter_recordings
+    from samllm.sources import open_recordings as iter_recordings
 
     return list(iter_recordings(source, None, **options))
 
@@ -84,7 +93,7 @@ def convert_one(kind: str, source: Any, options: dict[str, Any], outdir: Path, t
 # --- dataset --------------------------------------------------------------------------------------------
 
 
-def sample_one(kind: str, source: Any, options: dict[str, Any], cfg) -> list[tuple[Any, dict[str, Any]]]:
+def sample_one(kind: str, source: Any, options: dict[str, Any], cfg: SampleConfig) -> list[tuple[pa.Table, dict[str, Any]]]:
     """The samples of one source (samllm.samples.build.build_recording_samples): [(table, stats)] per
     recording. Keep-lane sampling is seeded by (seed, recording id), so it does not depend on which worker
     or in which order a recording is sampled."""
@@ -96,15 +105,15 @@ def sample_one(kind: str, source: Any, options: dict[str, Any], cfg) -> list[tup
 # --- replay ---------------------------------------------------------------------------------------------
 
 
-def make_predictor(name: str, opts: dict[str, Any]):
+def make_predictor(name: str, opts: dict[str, Any]) -> Predictor:
     """The predictor, built once per worker (an LLM loads its weights here)."""
     from samllm.predictors import get_predictor
 
     return get_predictor(name, **opts)
 
 
-def replay_one(predictor, log: Path, out: Path, mode: str, every: float, batch_size: int, limit: int | None,
-               progress=None):  # fmt: skip
+def replay_one(predictor: Predictor, log: Path, out: Path, mode: str, every: float, batch_size: int,
+               limit: int | None, progress: Callable[[int, int], None] | None = None) -> ReplayResult:  # fmt: skip
     """One recording through `predictor` into the MCAP `out` (samllm.replay.replay: written atomically)."""
     from samllm.replay import replay
 
@@ -137,7 +146,7 @@ def replay_name(log: Path) -> str:
 # --- evaluate -------------------------------------------------------------------------------------------
 
 
-def load_eval_one(path: Path, against: Path | None):
+def load_eval_one(path: Path, against: Path | None) -> EvalSet:
     """One replay MCAP or prediction Parquet as an EvalSet (samllm.evaluate.load.load_any)."""
     from samllm.evaluate.load import load_any
 

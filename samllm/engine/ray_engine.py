@@ -202,8 +202,8 @@ class RayEngine(Engine):
         size = self.workers or max(1, min(len(tasks), int(self.cluster_cpus())))
         size = min(size, len(tasks))
         rows = [{"index": i, "task": pickle.dumps(t)} for i, t in enumerate(tasks)]
-        ds = ray.data.from_items(rows, override_num_blocks=len(rows))
-        ds = ds.map_batches(
+        source = ray.data.from_items(rows, override_num_blocks=len(rows))
+        ds = source.map_batches(
             _TaskActor, fn_constructor_args=(fn, setup), batch_size=1, batch_format="numpy",
             compute=ray.data.ActorPoolStrategy(size=size), num_cpus=self._actor_cpus(size),
             num_gpus=self.gpus_per_worker or None,

@@ -39,7 +39,8 @@ def plan_replays(logs: list[Path], out: Path) -> ReplayPlan:
         return ReplayPlan([(logs[0], Path(out))], single=True)
     if out.suffix == ".mcap" and not out.is_dir():
         raise SamllmError(f"{len(expanded)} recordings to replay: OUT must be a folder (one <id>.mcap each), not {out}")
-    jobs, seen = [], {}
+    jobs: list[tuple[Path, Path]] = []
+    seen: dict[str, Path] = {}
     for log in expanded:
         name = replay_name(log)
         if name in seen:
