@@ -70,9 +70,9 @@ def main() -> None:
 
 def llm_throughput(n: int) -> None:
     """LLM predictor on n samples of the embedded sample: batch size 1 vs. n, samples/min."""
+    from samllm import load_recording
     from samllm.predictors import get_predictor
     from samllm.replay.queries import event_queries
-    from samllm.store import load_recording
 
     sample = Path(__file__).resolve().parent.parent / "sample"
     recs = sorted(sample.glob("*_tracks.csv*"))

@@ -58,11 +58,12 @@ def convert(sources: tuple[Path, ...], outdir: Path, to: str, recordings: str | 
     """
     import logging
 
-    from samllm.converters.detect import detect, parse_recording_list
+    from samllm.converters.detect import parse_recording_list
     from samllm.engine import Task
     from samllm.engine.jobs import convert_one, source_tasks
     from samllm.engine.options import make_engine, report_failures
     from samllm.errors import SourceError
+    from samllm.sources import detect
     from samllm.store.paths import input_paths
 
     wanted = parse_recording_list(recordings)

@@ -15,8 +15,9 @@ import click
 def info(path: Path, as_json: bool, check: bool) -> None:
     """Summarise a raw (highD, ROS bag) or converted (Parquet folder, .mcap) recording: agents by class,
     frames, duration, lanes, lane changes, and for MCAP files the channels and their message counts."""
-    from samllm.converters.detect import detect, iter_recordings
     from samllm.info import format_summary, mcap_channels, summarize
+    from samllm.sources import detect
+    from samllm.sources import open_recordings as iter_recordings
 
     channels = mcap_channels(path) if path.is_file() and path.suffix == ".mcap" else None
     problems_total = 0

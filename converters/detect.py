@@ -1,24 +1,11 @@
-"""Recognise a source by its content and read its recordings: the one face every converter sits behind."""
+"""Format-level helpers of source recognition (highD prefixes, MCAP problems, samllm MCAPs) and the
+recording-list syntax; the dispatcher over sources is samllm.sources."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from samllm.errors import SourceError
-from samllm.recording import Recording
-
-
-def detect(path: Path) -> str:
-    """The source that reads `path` ('converted', 'highD', 'rosbag', 'folder' or a registered one), by
-    content and layout, not by name alone (samllm.sources.detect).
-
-    Raises:
-        SourceError: the path does not exist or is no known source.
-    """
-    from samllm.sources import detect as detect_source
-
-    return detect_source(path)
 
 
 def highd_prefix_exists(path: Path) -> bool:
@@ -88,23 +75,3 @@ def parse_recording_list(text: str | None) -> set[int] | None:
             raise SourceError(f"bad recording list {text!r}: use numbers 0-{MAX_RECORDING_NUMBER} and ranges like "
                               "1-10,12") from None  # fmt: skip
     return out
-
-
-def count_recordings(path: Path | Sequence[Path], recordings: set[int] | None = None, **options) -> int:
-    """How many recordings `iter_recordings` will yield (cheap: no data is parsed for highD)."""
-    from samllm.sources import open_recordings
-
-    return len(open_recordings(path, recordings, **options))
-
-
-def iter_recordings(path: Path | Sequence[Path], recordings: set[int] | None = None, **options) -> Iterator[Recording]:
-    """Yield every recording at `path`, converted into the unified schema, one at a time (bounded memory).
-
-    Args:
-        path: source path (see `detect`), or several ROS bags read as one (split bags).
-        recordings: for highD datasets, the recording numbers to keep.
-        options: source-specific options (ROS: topic, exclude_topics, lanes, time_source, rate).
-    """
-    from samllm.sources import open_recordings
-
-    yield from open_recordings(path, recordings, **options)

@@ -109,15 +109,15 @@ def test_without_the_registration_the_file_is_no_source(toy):
 
 
 def test_one_opener_behind_the_old_entry_points(synthetic_prefix, tmp_path):
-    """load_recording, the dataset and stats openers and iter_recordings all go through samllm.sources."""
-    from samllm.converters.detect import count_recordings, iter_recordings
+    """load_recording and the dataset and stats openers all go through samllm.sources."""
     from samllm.dataset import open_inputs
+    from samllm.sources import load_recording
     from samllm.stats import iter_any
-    from samllm.store import load_recording, save_parquet
+    from samllm.store import save_parquet
 
     rec = load_recording(synthetic_prefix)
     save_parquet(rec, tmp_path / "conv" / "01")
-    assert count_recordings(synthetic_prefix) == 1 == len(list(iter_recordings(synthetic_prefix)))
+    assert len(open_recordings(synthetic_prefix)) == 1 == len(list(open_recordings(synthetic_prefix)))
     n, it = open_inputs(tmp_path / "conv")
     assert n == 1 and next(it).tracks.num_rows == rec.tracks.num_rows
     assert [r.recording_id for r in iter_any(tmp_path / "conv")] == ["01"]

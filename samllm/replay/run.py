@@ -130,7 +130,7 @@ class _TimeMerge:
 
 
 def _is_converted_mcap(log: Path) -> bool:
-    from samllm.converters.detect import detect
+    from samllm.sources import detect
 
     return detect(log) == "converted" and log.is_file()
 
