@@ -41,7 +41,7 @@ EXAMPLES: dict[str, str] = {
 """,
     "predict": """
   samllm predict ds/ --predictor llm --out llm.parquet --limit 20
-  samllm predict ds/ --predictor mlp --out mlp.parquet --save-mlp mlp.npz
+  samllm predict ds/ --predictor mlp --out mlp.parquet --save-mlp mlp.safetensors
   samllm evaluate llm.parquet --against ds/
 """,
     "replay": """
