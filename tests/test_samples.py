@@ -309,3 +309,17 @@ def test_neighbour_slots_agree_with_highd_columns_on_the_sample():
     source = {c: rec.tracks[c].fill_null(0).to_numpy() for c in _PAIRS.values()}
     for slot, (share, n) in _agreement(rec, source).items():
         assert share > 0.95, f"{slot}: {share:.3f} agreement with {_PAIRS[slot]} over {n} rows"
+
+
+def test_make_samples_output_conforms_to_the_schema(synth):
+    """Every column make_samples writes is declared in schemas/unified.json (nothing invents columns)."""
+    from samllm import schema
+
+    rec, _ = synth
+    a = rec.agents.to_pylist()[0]
+    t0 = (a["first_frame"] - rec.meta["first_frame"]) / rec.frame_rate + 2.0
+    for with_future in (True, False):
+        tab = make_samples(rec, [a["agent_id"], 99999], [t0, t0], with_future)
+        assert set(tab.column_names) <= set(schema.field_names("samples"))
+        assert tab["drop_reason"].to_pylist() == [None, "unknown_agent"]
+        assert schema.conform("samples", tab.slice(0, 1)).num_rows == 1  # a usable row is a valid sample
