@@ -10,6 +10,11 @@ batch-1 latency and batched throughput on this CPU, and the training cost record
 
 Every figure is measured in this run (baselines included); nothing is compared with a number from
 another machine except the paper's, which are printed as references.
+
+    python bench/llm.py --speed --test-dataset data/varied/ds-heldout [--adapter PATH] [--speed-samples 64]
+
+prints only the decoding speed table (bench/llm_speed.py: plain decoder, each exact optimisation alone, all
+together, int8, batch 1, with ratios measured in the same run and the answers compared byte for byte).
 """
 
 from __future__ import annotations
@@ -96,10 +101,10 @@ def verdict(ok: bool | None) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--test-dataset", type=Path, required=True, help="dataset of held-out recordings (all rows used)")
-    ap.add_argument("--train-dataset", type=Path, required=True, help="dataset whose train split fits the mlp")
+    ap.add_argument("--train-dataset", type=Path, default=None, help="dataset whose train split fits the mlp")
     ap.add_argument("--train-splits", default="train,test", help="splits of --train-dataset the mlp is fitted on "
                     "(the same the adapter was trained on)")
-    ap.add_argument("--adapter", type=Path, required=True, help="SAM-LLM adapter")
+    ap.add_argument("--adapter", type=Path, default=None, help="SAM-LLM adapter (--speed: default the shipped one)")
     ap.add_argument("--lc20-adapter", type=Path, default=None, help="LC-LLM 20-point adapter on the same backbone")
     ap.add_argument("--limit", type=int, default=None, help="first N test samples only")
     ap.add_argument("--max-per-class", type=int, default=None,
@@ -108,10 +113,32 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--out", type=Path, default=Path("bench-out/llm"))
+    ap.add_argument("--speed", action="store_true", help="only the decoding speed table (bench/llm_speed.py)")
+    ap.add_argument("--speed-samples", type=int, default=64, help="--speed: samples, evenly spaced over the table")
+    ap.add_argument("--rounds", type=int, default=1, help="--speed: rounds over all variants (median reported)")
+    ap.add_argument("--dtype", default="auto", help="--speed: model dtype of the exact variants")
+    ap.add_argument("--batch1", type=int, default=8, help="--speed: samples of the batch-1 latency rows")
+    ap.add_argument("--no-int8", action="store_true", help="--speed: skip the int8 rows")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     if args.max_per_class:
         args.test_dataset = subset(args.test_dataset, args.max_per_class, args.out / "testset")
+    if args.speed:
+        import numpy as np
+        from llm_speed import print_speed, speed_table
+
+        from samllm.predictors.run import load_samples
+
+        rows = load_samples(args.test_dataset, "all")
+        pick = np.unique(np.linspace(0, len(rows) - 1, min(args.speed_samples, len(rows))).round().astype(int))
+        res = speed_table(args.adapter, [rows[i] for i in pick], args.out, batch_size=args.batch_size,
+                          rounds=args.rounds, threads=args.threads, dtype=args.dtype, batch1=args.batch1,
+                          int8=not args.no_int8)
+        (args.out / "speed.json").write_text(json.dumps(res, indent=2, default=float))
+        print_speed(res)
+        return
+    if args.adapter is None or args.train_dataset is None:
+        ap.error("--adapter and --train-dataset are required (except with --speed)")
 
     res: dict = {"machine": "see bench/RESULTS.md", "date": time.strftime("%Y-%m-%d"), "runs": {}}
     for name, pred, opts in (("cv", "cv", {}), ("ca", "ca", {}), ("mlp", "mlp", {"seed": 0})):

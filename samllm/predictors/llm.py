@@ -158,10 +158,14 @@ class LLMPredictor(Predictor):
         self.prefix_cache = PrefixCache()  # the system prompt's key/values, computed once per predictor
         self.quantize = quantize
         if quantize == "int8":
+            import warnings
+
             import torch
 
-            self.loaded.model = torch.ao.quantization.quantize_dynamic(self.loaded.model, {torch.nn.Linear},
-                                                                       dtype=torch.qint8)
+            with warnings.catch_warnings():  # torch.ao.quantization is deprecated for torchao, not installed here
+                warnings.simplefilter("ignore")
+                self.loaded.model = torch.ao.quantization.quantize_dynamic(self.loaded.model, {torch.nn.Linear},
+                                                                           dtype=torch.qint8)
 
     def describe(self) -> dict:
         return {
@@ -196,7 +200,6 @@ class LLMPredictor(Predictor):
         lengths = [len(tok(render_prompt(tok, build_prompt_messages(r, self.format, self.prompt_style)),
                            add_special_tokens=False).input_ids) for r in samples]
         return np.argsort(lengths, kind="stable").tolist()
-
 
     def predict(self, samples: list[dict]) -> list[Prediction]:
         from samllm.models.generate import generate
