@@ -17,7 +17,7 @@ def _mix(text: str) -> tuple[int, int, int]:
         parts = ()
     if len(parts) != 3:
         raise click.BadParameter(f"expected keep:left:right, e.g. 1836:428:502, got {text!r}")
-    return parts  # type: ignore[return-value]
+    return parts
 
 
 def _offsets(text: str) -> tuple[float, ...]:

@@ -28,11 +28,12 @@ class Source(Protocol):
         """Whether `path` is this source's input (by content and layout, not by name alone)."""
         ...
 
-    def count(self, path: Path, recordings: set[int] | None = None, **opts: Any) -> int:
-        """How many recordings `read` yields (cheaply where the format allows)."""
+    def count(self, path: Any, recordings: set[int] | None = None, **opts: Any) -> int:
+        """How many recordings `read` yields (cheaply where the format allows). `path` is a Path (a list
+        of parts only for sources that read split inputs, as ROS bags)."""
         ...
 
-    def read(self, path: Path, recordings: set[int] | None = None, **opts: Any) -> Iterator[Recording]:
+    def read(self, path: Any, recordings: set[int] | None = None, **opts: Any) -> Iterator[Recording]:
         """The recordings at `path`, validated, one at a time.
 
         Raises:
@@ -216,7 +217,7 @@ class RosbagSource:
 
     def count(self, path: Path | Sequence[Path], recordings: set[int] | None = None, **opts: Any) -> int:
         # A bag's recordings are its object topics; counting them means reading the bag (cached for read).
-        self._cache = (path, opts, self._read(path, **opts))
+        self._cache: tuple[Any, dict[str, Any], list[Recording]] | None = (path, opts, self._read(path, **opts))
         return len(self._cache[2])
 
     def read(self, path: Path | Sequence[Path], recordings: set[int] | None = None, **opts: Any) -> Iterator[Recording]:

@@ -24,6 +24,7 @@ import dataclasses
 import time
 import zlib
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -113,7 +114,7 @@ class PrefixCache:
             with torch.inference_mode():
                 model(input_ids=torch.tensor([list(ids)], device=_device(model)), use_cache=True, logits_to_keep=1,
                       **{_cache_kwarg(model): cache})
-            self._kv[ids] = [(layer.keys, layer.values) for layer in cache.layers]
+            self._kv[ids] = [(layer.keys, layer.values) for layer in cache.layers]  # type: ignore[union-attr]
             self.computed += 1
         return self._kv[ids]
 
@@ -285,7 +286,7 @@ def _decode_batch(model, seqs, prefix, prefix_kv, *, pad, eos, max_new_tokens, p
     def choose(j: int, scores) -> int:
         kind, arg = constraint.action(texts[j]) if constraint is not None else ("free", None)
         if kind == "force":
-            return int(arg)
+            return int(arg)  # type: ignore[arg-type]  # "force" always carries a token id
         if kind == "ban":
             scores = scores.clone()
             scores[arg] = -torch.inf
@@ -397,7 +398,7 @@ def generate_hf(
         processors = [_probe_processor(list(probe_ids), store)] if probe_ids else []
         if constraint is not None:
             processors.append(constraint.processor(width))
-        kwargs = {"logits_processor": processors} if processors else {}
+        kwargs: dict[str, Any] = {"logits_processor": processors} if processors else {}
         if do_sample:
             torch.manual_seed(seed + start)
             kwargs.update(do_sample=True, temperature=temperature, top_p=top_p, top_k=0)

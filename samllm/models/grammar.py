@@ -150,7 +150,7 @@ class AnswerGrammar:
             if literal == "":
                 return "force", self.eos
             toks = self.forced_tokens(("\n" + text)[-_TAIL:], literal, follow)
-            if toks and not (kind == "ban" and bool((arg == toks[0]).any())):
+            if toks and not (kind == "ban" and bool((arg == toks[0]).any())):  # type: ignore[attr-defined]
                 return "force", toks[0]
         return kind, arg
 
