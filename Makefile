@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 BIN := $(VENV)/bin
 DEMO_OUT ?= demo-out
 
-.PHONY: demo test lint venv js clean ci-eval
+.PHONY: demo test test-fast lint venv js clean ci-eval
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,10 @@ lint: venv
 
 test: venv js
 	$(BIN)/ruff check . && $(BIN)/pytest -q
+
+# The quick loop while developing: the tests not marked slow (CI runs everything with `make test`).
+test-fast: venv js
+	$(BIN)/ruff check . && $(BIN)/pytest -q -m "not slow"
 
 # The main job on the embedded sample: convert -> dataset -> replay (shipped adapter + baselines) -> evaluate,
 # i.e. `samllm demo` (which an installed wheel runs as well). DEMO_LIMIT=N predicts N samples per recording
