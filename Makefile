@@ -1,4 +1,4 @@
-# samllm: `make demo` runs the main job on the embedded sample, `make test` runs lint and the tests.
+# samllm: `make demo` runs the main job on the embedded sample, `make test` runs lint, type checks and the tests.
 # Both create the virtual environment and install what they need on a fresh machine.
 
 PYTHON ?= python3
@@ -30,7 +30,7 @@ lint: venv
 	$(BIN)/ruff check .
 
 test: venv js
-	$(BIN)/ruff check . && $(BIN)/pytest -q
+	$(BIN)/ruff check . && PY=$(PY) scripts/typecheck && $(BIN)/pytest -q
 
 # The quick loop while developing: the tests not marked slow (CI runs everything with `make test`).
 test-fast: venv js

@@ -13,6 +13,7 @@ import os
 import re
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -197,7 +198,7 @@ class LLMPredictor(Predictor):
         from samllm.prompts import build_prompt_messages
 
         tok = self.loaded.tokenizer
-        lengths = [len(tok(render_prompt(tok, build_prompt_messages(r, self.format, self.prompt_style)),
+        lengths = [len(tok(render_prompt(tok, build_prompt_messages(r, self.format, self.prompt_style, self.grid)),
                            add_special_tokens=False).input_ids) for r in samples]
         return np.argsort(lengths, kind="stable").tolist()
 
@@ -207,7 +208,7 @@ class LLMPredictor(Predictor):
 
         tok = self.loaded.tokenizer
         prompts = [build_prompt_messages(r, self.format, self.prompt_style, self.grid) for r in samples]
-        fast = dict(speedups=self.speedups, prefix_cache=self.prefix_cache)
+        fast: dict[str, Any] = {"speedups": self.speedups, "prefix_cache": self.prefix_cache}
         gens = generate(self.loaded.model, tok, prompts, max_new_tokens=self.max_new_tokens,
                         batch_size=self.batch_size, probe_ids=self.digit_ids, constraint=self.constraint, **fast)
         parsed = [parse_answer(g.text, self.format, grid=self.grid) for g in gens]
