@@ -256,3 +256,25 @@ def test_replay_writes_messages_in_log_time_order(synthetic_recording, synthetic
 def test_replay_file_order_is_log_time_order_for_the_typescript_stream_reader(replayed):
     _, out, _, _ = replayed
     assert read_with_node(out, keep=1)["fileOrdered"]
+
+
+def test_an_input_changed_between_the_two_passes_is_refused(synthetic_recording, tmp_path, monkeypatch):
+    """The copy pass skips CRCs the first pass checked, so a file replaced in between must be refused."""
+    import os
+
+    import samllm.replay.run as run
+    from samllm.errors import SourceError
+
+    src = save_mcap(synthetic_recording, tmp_path / "in.mcap", scene=False)
+    real_load = run._load
+
+    def load_then_touch(log):
+        rec = real_load(log)
+        st = os.stat(src)
+        os.utime(src, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000_000))
+        return rec
+
+    monkeypatch.setattr(run, "_load", load_then_touch)
+    with pytest.raises(SourceError, match="changed while it was being replayed"):
+        replay(src, tmp_path / "out.mcap", get_predictor("cv"), limit=5)
+    assert not (tmp_path / "out.mcap").exists()

@@ -142,9 +142,19 @@ def _load(log: Path) -> Recording:
     return load_recording(Path(log))
 
 
-def _copy_input(log: Path, rec: Recording, writer) -> None:
+def _file_state(path: Path) -> tuple[int, int, int] | None:
+    """(inode, size, mtime ns) of a file input, to tell that it did not change between two passes."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_ino, st.st_size, st.st_mtime_ns) if path.is_file() else None
+
+
+def _copy_input(log: Path, rec: Recording, writer, seen: tuple[int, int, int] | None = None) -> None:
     """The input's channels into `writer`: copied unchanged, in log-time order, from a samllm MCAP (a
-    second, raw pass: no decoding), or written from the tables."""
+    second, raw pass: no decoding; its CRCs were checked by the first pass, so they are not checked again
+    unless the file changed in between, which is refused), or written from the tables."""
     log = Path(log)
     if not _is_converted_mcap(log):
         write_recording_channels(writer, rec)
@@ -152,10 +162,14 @@ def _copy_input(log: Path, rec: Recording, writer) -> None:
     from samllm.store.mcap_limits import budget
     from samllm.store.mcap_reader import open_reader
 
+    if seen is None or _file_state(log) != seen:
+        raise SourceError("the input changed while it was being replayed; replay it again", log)
     copier = _Copier(writer)
     try:
         with budget(log), open(log, "rb") as fh:
-            reader = open_reader(fh)
+            if _file_state(log) != seen:
+                raise SourceError("the input changed while it was being replayed; replay it again", log)
+            reader = open_reader(fh, validate_crcs=False)
             for m in reader.iter_metadata():
                 copier(None, None, m)
             for sch, chan, msg in reader.iter_messages(log_time_order=True):
@@ -206,6 +220,7 @@ def replay(
             horizon_s=grid.horizon_s, sam_model=getattr(predictor, "sam_model", SampleConfig.sam_model))  # fmt: skip
     predictor.use_grid(cfg.grid)
     with atomic_file(Path(out)) as tmp:
+        seen = _file_state(Path(log))
         rec = _load(log)
         inputs, truth, stats = event_queries(rec, cfg) if mode == "events" else stream_queries(rec, every, cfg)
         order = np.lexsort((inputs.column("agent_id").to_numpy(), inputs.column("t_ins").to_numpy()))
@@ -233,7 +248,7 @@ def replay(
             merge = _TimeMerge(writer)
             _write_predictions(merge, rec, inputs, truth, preds, aligned, desc, mode, every, cfg, stats)
             merge.start_input()
-            _copy_input(log, rec, merge)
+            _copy_input(log, rec, merge, seen)
             merge.flush()
             writer.finish()
     e = aligned["evaluated"]

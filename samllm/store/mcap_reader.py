@@ -16,15 +16,16 @@ from samllm.store.mcap_writer import FRAME_LEVEL
 from samllm.store.metadata import decode_text, decode_value
 
 
-def open_reader(fh):
+def open_reader(fh, validate_crcs: bool = True):
     """An MCAP reader that checks chunk CRCs (the Python reader returns corrupted data silently otherwise) and
-    decompresses chunks within the limit of `samllm.store.mcap_limits`."""
+    decompresses chunks within the limit of `samllm.store.mcap_limits`. `validate_crcs=False` only for a
+    second pass over a file whose CRCs were checked and that has not changed since (replay's copy)."""
     from mcap.reader import make_reader
 
     from samllm.store import mcap_limits
 
     mcap_limits.install()
-    return make_reader(fh, validate_crcs=True)
+    return make_reader(fh, validate_crcs=validate_crcs)
 
 
 _AGENTS_KEY = b'"agents":['
