@@ -39,6 +39,7 @@ def test_sample_is_package_data():
     assert '"samllm.sample" = "sample"' in pyproject and '"samllm.sample" = ["*.csv.gz", "*.json", "*.md"]' in pyproject
 
 
+@pytest.mark.slow  # > 5 s (the durations list of a full run)
 def test_demo_with_the_baselines(tmp_path):
     out = tmp_path / "d"
     res = run("demo", out, "--limit", "2", "--predictor", "cv", "--no-plots", env={"SAMLLM_PROGRESS_INTERVAL": "0"})

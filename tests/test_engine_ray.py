@@ -66,6 +66,7 @@ def test_convert_and_dataset_are_byte_identical(tmp_path, raw3):
     assert "samples.parquet" in dl and tree_bytes(tmp_path / "dr") == dl
 
 
+@pytest.mark.slow  # > 5 s (the durations list of a full run)
 def test_replay_cv_and_tiny_llm_identical(tmp_path, raw3):
     from samllm.engine.replay import plan_replays, run_replays
 
@@ -91,6 +92,7 @@ def test_replay_cv_and_tiny_llm_identical(tmp_path, raw3):
         assert mcap_content(tmp_path / "llm_ray" / f"{rid}.mcap") == a
 
 
+@pytest.mark.slow  # > 5 s (the durations list of a full run)
 def test_killed_task_worker_and_killed_actor_still_give_local_output(tmp_path, raw3):
     from samllm.engine.jobs import convert_one, make_predictor, replay_one, source_tasks
 

@@ -90,6 +90,7 @@ def _same(a, b) -> None:
 
 
 @pytest.mark.parametrize(("fmt", "constraint"), [("sam", "grammar"), ("sam_cv", "grammar"), ("sam_cv", "scripted")])
+@pytest.mark.slow  # > 5 s (the durations list of a full run)
 def test_optimised_greedy_answers_are_byte_identical_to_plain(tiny, fmt, constraint):
     """7 prompts of mixed lengths in batches of 3 (a partial last batch): each optimisation alone and all
     together give the plain decoder's text, tokens and probe logits, in the input order."""

@@ -42,6 +42,7 @@ def test_unknown_predictor_and_missing_state_error():
         get_predictor("cv").predict([row])
 
 
+@pytest.mark.slow  # > 5 s (the durations list of a full run)
 def test_mlp_learns_intention_and_trajectory(tmp_path):
     pytest.importorskip("torch")
     train = sample_rows(90, seed=1)

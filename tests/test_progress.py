@@ -114,6 +114,7 @@ def tiny_adapter(tmp_path_factory):
     return root / "adapter"
 
 
+@pytest.mark.slow  # > 5 s (the durations list of a full run)
 def test_llm_replay_prints_only_samllm_lines(one_recording, tiny_adapter, tmp_path):
     # transformers' own bars ("Loading weights ... it/s") and advisory warnings must not reach the log.
     res = samllm("replay", one_recording, tmp_path / "r.mcap", "--predictor", "llm", "--adapter", tiny_adapter,

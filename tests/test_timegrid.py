@@ -106,6 +106,7 @@ def test_an_adapter_records_its_grid_and_sam_variant_and_decodes_with_them(adapt
     assert np.abs(yc[0] - y[0]).max() > 0.1  # the variants differ: decoding with the default would be wrong
 
 
+@pytest.mark.slow  # > 5 s (the durations list of a full run)
 def test_samples_of_another_grid_are_refused_and_replay_uses_the_adapters_grid(
     adapter6, ds6, synthetic_prefix, tmp_path, capsys
 ):

@@ -60,6 +60,7 @@ def test_frame_rate_zero_in_a_converted_recording(synthetic_recording, tmp_path,
     assert "frame_rate must be in (0, 1000]" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # > 5 s (the durations list of a full run)
 def test_replay_with_an_mlp_model_file(tmp_path, capsys, synthetic_prefix):
     ds = tmp_path / "ds"
     assert run("dataset", str(synthetic_prefix), str(ds)) == 0
