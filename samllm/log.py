@@ -44,6 +44,11 @@ class _Handler(logging.StreamHandler):
         except Exception:  # noqa: BLE001 - logging must never raise
             self.handleError(record)
 
+    def handleError(self, record: logging.LogRecord) -> None:
+        # logging's default prints "--- Logging error ---" and a traceback; a message that cannot be written
+        # (stderr closed, or a signal arriving in the middle of a write: "reentrant call") is dropped instead.
+        pass
+
 
 def level_for(verbosity: int) -> int:
     """The samllm logger's level for a verbosity (-q = -1, default 0, -v = 1): ERROR, WARNING, INFO, DEBUG."""
