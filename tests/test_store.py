@@ -213,3 +213,31 @@ def test_json_schema_of_tracks_lists_units():
     s = track_frame_schema(schema.field_names("tracks"))
     props = s["properties"]["agents"]["items"]["properties"]
     assert "[m/s]" in props["vx"]["description"] and props["lane_id"]["type"] == ["integer", "null"]
+
+
+def test_an_interrupt_during_the_folder_swap_waits_until_the_swap_is_done(tmp_path, monkeypatch):
+    """Replacing a folder takes two renames; SIGINT between them lost the previous result (seen in CI)."""
+    import os
+    import signal
+
+    import samllm.store.atomic as atomic
+
+    target = tmp_path / "out"
+    target.mkdir()
+    (target / "a").write_text("old")
+    real = os.replace
+    calls = []
+
+    def replace(src, dst):
+        calls.append(dst)
+        real(src, dst)
+        if len(calls) == 1:  # the old folder has just been moved aside
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(atomic.os, "replace", replace)
+    with pytest.raises(KeyboardInterrupt):
+        with atomic.atomic_dir(target) as tmp:
+            (tmp / "a").write_text("new")
+    monkeypatch.undo()
+    assert len(calls) == 2 and (target / "a").read_text() == "new"  # the swap finished, then the interrupt
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no temporary folder left

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from samllm.errors import SamllmError
 from samllm.recording import Recording
-from samllm.store.atomic import atomic_dir, atomic_file
+from samllm.store.atomic import atomic_dir, atomic_file, signals_deferred
 from samllm.store.mcap_writer import write_mcap_file
 from samllm.store.parquet import OUR_FILES, write_parquet_files
 from samllm.store.paths import refuse_foreign
@@ -18,7 +18,8 @@ def save_recording(rec: Recording, folder: Path | None, mcap: Path | None, scene
 
     Both are written under temporary names first and renamed only when both are complete, so a failure or
     an interrupt while writing either leaves the previous pair (or nothing), never a new folder beside an old
-    or missing MCAP. The two renames at the end are the only window, and each is atomic on its own.
+    or missing MCAP. The renames at the end run with SIGINT/SIGTERM held, so an interrupt cannot fall
+    between them (it is delivered right after).
 
     Returns:
         the paths written, folder first.
@@ -41,4 +42,6 @@ def save_recording(rec: Recording, folder: Path | None, mcap: Path | None, scene
         if mcap is not None and tmp_mcap is not None:
             write_mcap_file(rec, tmp_mcap, scene=scene)
             written.append(Path(mcap))
+        with signals_deferred():  # both renames, or (interrupted before this point) neither
+            stack.close()
     return written
