@@ -201,6 +201,10 @@ class RayEngine(Engine):
         ctx.print_on_execution_start = False
         size = self.workers or max(1, min(len(tasks), int(self.cluster_cpus())))
         size = min(size, len(tasks))
+        # Trust boundary: these bytes are made here, by this run's driver, for its own actors (and the
+        # outcomes by those actors for this driver); they never come from a file or any user input. Ray moves
+        # every object between its processes with (cloud)pickle anyway, so a Ray cluster must be one you
+        # trust (README "Scaling out"); input files still go through samllm's readers inside each task.
         rows = [{"index": i, "task": pickle.dumps(t)} for i, t in enumerate(tasks)]
         source = ray.data.from_items(rows, override_num_blocks=len(rows))
         ds = source.map_batches(
