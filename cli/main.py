@@ -85,9 +85,33 @@ def _terminate(signum, frame) -> None:  # noqa: ARG001
 def main(argv: list[str] | None = None) -> None:
     import signal
 
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _terminate)
-        signal.signal(signal.SIGINT, _terminate)
+    handled = threading.current_thread() is threading.main_thread()
+    previous = {}
+    if handled:
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            previous[signum] = signal.signal(signum, _terminate)
+    try:
+        _run(argv)
+    finally:
+        if handled:
+            _after_the_work(signal, previous if argv is not None else {})
+
+
+def _after_the_work(signal, previous: dict) -> None:
+    # The work is committed. Run as a program (argv None), a signal from here on lands in interpreter
+    # shutdown (threading joining threads) and would print 'Exception ignored in threading' with a
+    # traceback: flush what was printed, then let the signal's default action end the process (exit status
+    # -SIG), as for any finished program. Called in-process with argv, the caller's handlers come back.
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError, RuntimeError):
+            pass
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, previous.get(signum, signal.SIG_DFL))
+
+
+def _run(argv: list[str] | None) -> None:
     try:
         cli.main(args=argv, prog_name="samllm", standalone_mode=False)
     except click.exceptions.Abort:

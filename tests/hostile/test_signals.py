@@ -122,3 +122,19 @@ def test_concurrent_predict_runs_to_one_output_leave_a_whole_table(raw, tmp_path
     table = pq.read_table(out)
     assert table.num_rows == pq.read_table(ds / "samples.parquet").num_rows
     assert leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_after_the_work_ends_the_process_without_a_traceback(sig):
+    # Seen in a clean-clone CI run: the signal landed while the interpreter joined threads at exit, and
+    # samllm's handler raised KeyboardInterrupt there ('Exception ignored in threading' + traceback).
+    code = ("import os, signal, threading, time\n"
+            "from samllm.cli.main import main\n"
+            "def late():\n"
+            f"    time.sleep(0.5); os.kill(os.getpid(), {int(sig)}); time.sleep(1)\n"
+            "threading.Thread(target=late).start()\n"
+            "main()\n")
+    r = subprocess.run([sys.executable, "-c", code, "--help"], capture_output=True, timeout=60)
+    assert r.returncode in (0, -sig), r.stderr.decode()[-500:]
+    assert b"Traceback" not in r.stderr, r.stderr.decode()[-500:]
+    assert b"Usage" in r.stdout  # what was printed before the signal is not lost
