@@ -27,14 +27,14 @@ tests/js/node_modules/.installed: tests/js/package.json tests/js/package-lock.js
 js: tests/js/node_modules/.installed
 
 lint: venv
-	$(BIN)/ruff check .
+	$(BIN)/ruff check . && $(BIN)/ruff format --check .
 
 test: venv js
-	$(BIN)/ruff check . && PY=$(PY) scripts/typecheck && $(BIN)/pytest -q
+	$(BIN)/ruff check . && $(BIN)/ruff format --check . && PY=$(PY) scripts/typecheck && $(BIN)/pytest -q
 
 # The quick loop while developing: the tests not marked slow (CI runs everything with `make test`).
 test-fast: venv js
-	$(BIN)/ruff check . && $(BIN)/pytest -q -m "not slow"
+	$(BIN)/ruff check . && $(BIN)/ruff format --check . && $(BIN)/pytest -q -m "not slow"
 
 # The main job on the embedded sample: convert -> dataset -> replay (shipped adapter + baselines) -> evaluate,
 # i.e. `samllm demo` (which an installed wheel runs as well). DEMO_LIMIT=N predicts N samples per recording

@@ -59,12 +59,15 @@ def main() -> None:
     from samllm.synthetic import write_synthetic_highd
 
     t = time.perf_counter()
-    prefix = write_synthetic_highd(src, recording_id=1, num_vehicles=ns.vehicles, num_frames=ns.frames,
-                                   lane_change_share=0.11, seed=42)  # fmt: skip
+    prefix = write_synthetic_highd(
+        src, recording_id=1, num_vehicles=ns.vehicles, num_frames=ns.frames, lane_change_share=0.11, seed=42
+    )
     size = (src / "01_tracks.csv").stat().st_size / 1e6
     rows = sum(1 for _ in open(src / "01_tracks.csv")) - 1
-    print(f"recording: {rows} rows, {ns.vehicles} vehicles, {ns.frames} frames, tracks.csv {size:.1f} MB "
-          f"(generated in {time.perf_counter() - t:.1f} s)")  # fmt: skip
+    print(
+        f"recording: {rows} rows, {ns.vehicles} vehicles, {ns.frames} frames, tracks.csv {size:.1f} MB "
+        f"(generated in {time.perf_counter() - t:.1f} s)"
+    )
     samllm = [sys.executable, "-m", "samllm.cli.main"]
     pandas = best([sys.executable, "-c", PANDAS, str(src / "01_tracks.csv")], ns.repeat)
     parquet = best([*samllm, "convert", str(prefix), str(work / "out"), "--to", "parquet"], ns.repeat)
@@ -72,16 +75,25 @@ def main() -> None:
     mcap_size = (work / "out" / "01.mcap").stat().st_size / 1e6
     pq_size = sum(f.stat().st_size for f in (work / "out" / "01").iterdir()) / 1e6
     print(f"{'step':<28}{'CPU s':>8}{'wall s':>8}{'peak RSS MB':>13}{'x pandas CPU':>14}")
-    for name, r in (("pandas.read_csv (baseline)", pandas), ("samllm convert --to parquet", parquet),
-                    ("samllm convert --to mcap", mcap)):  # fmt: skip
-        print(f"{name:<28}{r['cpu']:>8.2f}{r['wall']:>8.2f}{r['rss_mb']:>13.0f}{r['cpu'] / pandas['cpu']:>14.2f}")
+    for name, r in (
+        ("pandas.read_csv (baseline)", pandas),
+        ("samllm convert --to parquet", parquet),
+        ("samllm convert --to mcap", mcap),
+    ):
+        print(
+            f"{name:<28}{r['cpu']:>8.2f}{r['wall']:>8.2f}{r['rss_mb']:>13.0f}{r['cpu'] / pandas['cpu']:>14.2f}"
+        )
     print(f"outputs: parquet folder {pq_size:.1f} MB, mcap {mcap_size:.1f} MB")
     ok_pq = parquet["cpu"] <= 2 * pandas["cpu"]
     ok_mc = mcap["cpu"] <= 6 * pandas["cpu"]
     ok_rss = max(parquet["rss_mb"], mcap["rss_mb"]) <= 600
-    print(f"targets: parquet <= 2x: {'met' if ok_pq else 'MISSED'}; mcap <= 6x: {'met' if ok_mc else 'MISSED'}; "
-          f"peak RSS <= 600 MB: {'met' if ok_rss else 'MISSED'}")  # fmt: skip
-    print(f"machine: {os.cpu_count()} CPUs; python {sys.version.split()[0]}; date {time.strftime('%Y-%m-%d')}")
+    print(
+        f"targets: parquet <= 2x: {'met' if ok_pq else 'MISSED'}; mcap <= 6x: {'met' if ok_mc else 'MISSED'}; "
+        f"peak RSS <= 600 MB: {'met' if ok_rss else 'MISSED'}"
+    )
+    print(
+        f"machine: {os.cpu_count()} CPUs; python {sys.version.split()[0]}; date {time.strftime('%Y-%m-%d')}"
+    )
     _ = resource
 
 

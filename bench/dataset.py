@@ -46,18 +46,23 @@ def main() -> None:
     args = ap.parse_args()
 
     with tempfile.TemporaryDirectory() as tmp:
-        prefix = write_synthetic_highd(Path(tmp), num_vehicles=1100, num_frames=25000, lane_change_share=0.11,
-                                       seed=args.seed)  # fmt: skip
+        prefix = write_synthetic_highd(
+            Path(tmp), num_vehicles=1100, num_frames=25000, lane_change_share=0.11, seed=args.seed
+        )
         rec = highd.read_recording(highd.find_recordings(prefix)[0])
     cfg = SampleConfig(sam_model=args.model)
     runs = [cpu(build_recording_samples, rec, cfg) for _ in range(args.repeat)]
     (table, stats), t_build = runs[0][0], min(r[1] for r in runs)
     s = stats["samples"]
-    print(f"recording: {rec.tracks.num_rows} rows, {rec.agents.num_rows} vehicles, "
-          f"{stats['lane_change_events']} lane changes")  # fmt: skip
+    print(
+        f"recording: {rec.tracks.num_rows} rows, {rec.agents.num_rows} vehicles, "
+        f"{stats['lane_change_events']} lane changes"
+    )
     print(f"samples: keep {s['keep']}, left {s['left']}, right {s['right']}; dropped {stats['dropped']}")
-    print(f"extract + fit: {t_build:.3f} CPU-s (target <= 2.0: {'met' if t_build <= 2.0 else 'MISSED'}, "
-          f"{t_build / 2.0:.2f}x of the budget)")  # fmt: skip
+    print(
+        f"extract + fit: {t_build:.3f} CPU-s (target <= 2.0: {'met' if t_build <= 2.0 else 'MISSED'}, "
+        f"{t_build / 2.0:.2f}x of the budget)"
+    )
 
     from samllm.dataset import add_texts
 
@@ -77,22 +82,30 @@ def main() -> None:
     fits = [cpu(sam.fit, args.model, t, y, x, v) for _ in range(args.repeat)]
     res, t_fit = fits[0][0], min(f[1] for f in fits)
     rate = args.fits / t_fit
-    print(f"batched fit: {args.fits} fits in {t_fit:.3f} CPU-s = {rate:,.0f} fits/s "
-          f"(target >= 5,000: {'met' if rate >= 5000 else 'MISSED'}, {rate / 5000:.1f}x); success {res.success.mean():.4f}")  # fmt: skip
+    print(
+        f"batched fit: {args.fits} fits in {t_fit:.3f} CPU-s = {rate:,.0f} fits/s "
+        f"(target >= 5,000: {'met' if rate >= 5000 else 'MISSED'}, {rate / 5000:.1f}x); success {res.success.mean():.4f}"
+    )
 
     m = args.scipy_fits
     ref, t_ref = cpu(sam.fit_scipy, args.model, t, y[:m], x[:m], v[:m])
     rate_ref = m / t_ref
     d_rmse = np.abs(res.rmse[:m] - ref.rmse)
     d_par = np.abs(res.params[:m] - ref.params).max(axis=1)
-    print(f"scipy least_squares per sample: {m} fits in {t_ref:.3f} CPU-s = {rate_ref:,.0f} fits/s; "
-          f"batched speed-up {rate / rate_ref:.1f}x")  # fmt: skip
-    print(f"same fit: |RMSE diff| max {d_rmse.max():.2e} m, median {np.median(d_rmse):.2e} m; "
-          f"|param diff| median {np.median(d_par):.2e}, max {d_par.max():.2e}; batched RMSE <= scipy + 1e-6 "
-          f"in {np.mean(res.rmse[:m] <= ref.rmse + 1e-6):.1%} of samples")  # fmt: skip
+    print(
+        f"scipy least_squares per sample: {m} fits in {t_ref:.3f} CPU-s = {rate_ref:,.0f} fits/s; "
+        f"batched speed-up {rate / rate_ref:.1f}x"
+    )
+    print(
+        f"same fit: |RMSE diff| max {d_rmse.max():.2e} m, median {np.median(d_rmse):.2e} m; "
+        f"|param diff| median {np.median(d_par):.2e}, max {d_par.max():.2e}; batched RMSE <= scipy + 1e-6 "
+        f"in {np.mean(res.rmse[:m] <= ref.rmse + 1e-6):.1%} of samples"
+    )
     ref_data, _ = cpu(sam.fit_scipy, args.model, t, y[:m], x[:m], v[:m], start="data")
     worse = np.mean(ref_data.rmse > res.rmse[:m] + 1e-4)
-    print(f"(scipy from the plain data-driven start instead of the grid start: worse by > 0.1 mm in {worse:.1%})")
+    print(
+        f"(scipy from the plain data-driven start instead of the grid start: worse by > 0.1 mm in {worse:.1%})"
+    )
 
 
 if __name__ == "__main__":

@@ -31,7 +31,9 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=24000)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        prefix = write_synthetic_highd(Path(tmp), num_vehicles=300, num_frames=9000, lane_change_share=0.5, seed=7)
+        prefix = write_synthetic_highd(
+            Path(tmp), num_vehicles=300, num_frames=9000, lane_change_share=0.5, seed=7
+        )
         table, _ = build_dataset([highd.read_recording(highd.find_recordings(prefix)[0])])
         texts = [record_text(r) for r in table.to_pylist()]
         records = [{"text": texts[k % len(texts)]} for k in range(args.scenes)]
@@ -49,7 +51,9 @@ def main() -> None:
         out, stats, _ = import_lcllm(path)
         whole = time.perf_counter() - t0
     n = args.scenes
-    print(f"{n} scenes ({len(texts)} distinct, {mb:.1f} MB JSON); lane changes {n - stats['by_intention']['keep']}")
+    print(
+        f"{n} scenes ({len(texts)} distinct, {mb:.1f} MB JSON); lane changes {n - stats['by_intention']['keep']}"
+    )
     print(f"json.load (floor)   {floor:7.2f} s  {n / floor:9.0f} scenes/s  1.00x")
     print(f"parse scenes        {parse:7.2f} s  {n / parse:9.0f} scenes/s  {parse / floor:.2f}x the floor")
     print(f"whole import        {whole:7.2f} s  {n / whole:9.0f} scenes/s  {whole / floor:.2f}x the floor")

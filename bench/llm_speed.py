@@ -31,9 +31,15 @@ def _predictions(p, rows, gens):
 
     from samllm.prompts import parse_answer
 
-    kw = {"grid": p.grid} if "grid" in inspect.signature(parse_answer).parameters and hasattr(p, "grid") else {}
-    return [p._prediction(r, g, parse_answer(g.text, p.format, **kw), g.latency_s, 1)
-            for r, g in zip(rows, gens, strict=True)]
+    kw = (
+        {"grid": p.grid}
+        if "grid" in inspect.signature(parse_answer).parameters and hasattr(p, "grid")
+        else {}
+    )
+    return [
+        p._prediction(r, g, parse_answer(g.text, p.format, **kw), g.latency_s, 1)
+        for r, g in zip(rows, gens, strict=True)
+    ]
 
 
 def _accuracy(p, rows, gens, out: Path, name: str) -> dict:
@@ -49,12 +55,26 @@ def _accuracy(p, rows, gens, out: Path, name: str) -> dict:
     write_predictions(out / f"{name}.parquet", _predictions(p, rows, gens), p.name, p.describe())
     pq.write_table(pa.Table.from_pylist(rows), out / "samples.parquet")
     ev = evaluate(from_predictions(out / f"{name}.parquet", load_samples(out)))
-    return {"acc": ev["overall_accuracy"], "lc_lat4": ev["lc_lat_rmse_last"], "parse_failures": ev.get("parse_failures")}
+    return {
+        "acc": ev["overall_accuracy"],
+        "lc_lat4": ev["lc_lat_rmse_last"],
+        "parse_failures": ev.get("parse_failures"),
+    }
 
 
-def speed_table(adapter: Path | None, rows: list[dict], out: Path, *, batch_size: int = 8, rounds: int = 1,
-                threads: int | None = None, dtype: str = "auto", batch1: int = 8, int8: bool = True,
-                **predictor_kw) -> dict:
+def speed_table(
+    adapter: Path | None,
+    rows: list[dict],
+    out: Path,
+    *,
+    batch_size: int = 8,
+    rounds: int = 1,
+    threads: int | None = None,
+    dtype: str = "auto",
+    batch1: int = 8,
+    int8: bool = True,
+    **predictor_kw,
+) -> dict:
     """Measure every variant on `rows`; returns the figures (printed by `print_speed`). `predictor_kw` go to
     every LLMPredictor (e.g. model/format for a smoke run on the tiny test model)."""
     import torch
@@ -68,18 +88,34 @@ def speed_table(adapter: Path | None, rows: list[dict], out: Path, *, batch_size
         torch.set_num_threads(threads)
     p = LLMPredictor(adapter=adapter, dtype=dtype, retries=0, batch_size=batch_size, **predictor_kw)
     tok = p.loaded.tokenizer
-    prompts = [build_prompt_messages(r, p.format, p.prompt_style, *([p.grid] if hasattr(p, "grid") else []))
-               for r in rows]
+    prompts = [
+        build_prompt_messages(r, p.format, p.prompt_style, *([p.grid] if hasattr(p, "grid") else []))
+        for r in rows
+    ]
     common = dict(max_new_tokens=p.max_new_tokens, probe_ids=p.digit_ids)
     cache = PrefixCache()  # shared by the prefix variants, as in a predictor: computed once per run
 
     def ours(model, speed, bs=batch_size, n=None):
-        return lambda: generate(model, tok, prompts[:n], batch_size=bs, constraint=p.constraint, speedups=speed,
-                                prefix_cache=cache, **common)
+        return lambda: generate(
+            model,
+            tok,
+            prompts[:n],
+            batch_size=bs,
+            constraint=p.constraint,
+            speedups=speed,
+            prefix_cache=cache,
+            **common,
+        )
 
     variants = {
-        "main (transformers generate)": lambda: generate_hf(p.loaded.model, tok, prompts, batch_size=batch_size,
-                                                           constraint=PointCount(tok, p.constraint.k), **common),
+        "main (transformers generate)": lambda: generate_hf(
+            p.loaded.model,
+            tok,
+            prompts,
+            batch_size=batch_size,
+            constraint=PointCount(tok, p.constraint.k),
+            **common,
+        ),
         "plain": ours(p.loaded.model, PLAIN),
         "prefix cache": ours(p.loaded.model, Speedups(prefix_cache=True, fast_forward=False, sort=False)),
         "fast-forward": ours(p.loaded.model, Speedups(prefix_cache=False, fast_forward=True, sort=False)),
@@ -89,8 +125,15 @@ def speed_table(adapter: Path | None, rows: list[dict], out: Path, *, batch_size
         "batch 1 all": ours(p.loaded.model, Speedups(), 1, batch1),
     }
     ours(p.loaded.model, Speedups(), batch_size, 2)()  # warm-up: first calls pay for kernel set-up
-    res: dict = {"samples": len(rows), "batch_size": batch_size, "rounds": rounds, "dtype": p.loaded.dtype,
-                 "threads": torch.get_num_threads(), "load_before": _loadavg(), "runs": {}}
+    res: dict = {
+        "samples": len(rows),
+        "batch_size": batch_size,
+        "rounds": rounds,
+        "dtype": p.loaded.dtype,
+        "threads": torch.get_num_threads(),
+        "load_before": _loadavg(),
+        "runs": {},
+    }
     gens: dict = {}
     for r in range(rounds):
         for name, fn in variants.items():
@@ -116,15 +159,41 @@ def speed_table(adapter: Path | None, rows: list[dict], out: Path, *, batch_size
         res["accuracy_error"] = repr(exc)
     (out / "speed.json").write_text(json.dumps(res, indent=2, default=float))
     if int8:
-        ref = p if p.loaded.dtype == "float32" else LLMPredictor(adapter=adapter, dtype="float32", retries=0,
-                                                                 **predictor_kw)
+        ref = (
+            p
+            if p.loaded.dtype == "float32"
+            else LLMPredictor(adapter=adapter, dtype="float32", retries=0, **predictor_kw)
+        )
         q = LLMPredictor(adapter=adapter, retries=0, quantize="int8", batch_size=batch_size, **predictor_kw)
-        fp = {"float32 plain": lambda: generate(ref.loaded.model, tok, prompts, batch_size=batch_size,
-                                                constraint=p.constraint, speedups=PLAIN, **common),
-              "float32 all": lambda: generate(ref.loaded.model, tok, prompts, batch_size=batch_size,
-                                              constraint=p.constraint, prefix_cache=PrefixCache(), **common),
-              "int8 all": lambda: generate(q.loaded.model, tok, prompts, batch_size=batch_size,
-                                           constraint=p.constraint, prefix_cache=PrefixCache(), **common)}
+        fp = {
+            "float32 plain": lambda: generate(
+                ref.loaded.model,
+                tok,
+                prompts,
+                batch_size=batch_size,
+                constraint=p.constraint,
+                speedups=PLAIN,
+                **common,
+            ),
+            "float32 all": lambda: generate(
+                ref.loaded.model,
+                tok,
+                prompts,
+                batch_size=batch_size,
+                constraint=p.constraint,
+                prefix_cache=PrefixCache(),
+                **common,
+            ),
+            "int8 all": lambda: generate(
+                q.loaded.model,
+                tok,
+                prompts,
+                batch_size=batch_size,
+                constraint=p.constraint,
+                prefix_cache=PrefixCache(),
+                **common,
+            ),
+        }
         same = {"float32 plain": "plain", "float32 all": "all (default)"}
         for r in range(rounds):
             for name, fn in fp.items():
@@ -140,8 +209,9 @@ def speed_table(adapter: Path | None, rows: list[dict], out: Path, *, batch_size
                 run["cpu"].append(cpu / len(gens[name]))
                 print(f"  round {r + 1} {name:<30} {wall / len(gens[name]):7.3f} s/sample", flush=True)
         for name in fp:
-            res["runs"][name]["same_text"] = sum(a.text == b.text for a, b in zip(gens[name], gens["float32 plain"],
-                                                                                  strict=True))
+            res["runs"][name]["same_text"] = sum(
+                a.text == b.text for a, b in zip(gens[name], gens["float32 plain"], strict=True)
+            )
             res["runs"][name]["n"] = len(gens[name])
             res["runs"][name]["tokens"] = sum(len(x.token_ids) for x in gens[name]) / len(rows)
         try:
@@ -168,27 +238,39 @@ def print_speed(res: dict) -> None:
     def med(name, key="wall"):
         return statistics.median(runs[name][key])
 
-    print(f"\nLLM decoding speed: {res['samples']} held-out samples, batch {res['batch_size']}, {res['rounds']} "
-          f"round(s), dtype {res['dtype']}, {res['threads']} threads, load {res['load_before']} -> {res['load_after']}")
-    print(f"{'variant':<30} {'s/sample':>9} {'CPU s':>7} {'smp/min':>8} {'x plain':>8} {'x main':>7} "
-          f"{'tokens':>7} {'same text':>10}")
+    print(
+        f"\nLLM decoding speed: {res['samples']} held-out samples, batch {res['batch_size']}, {res['rounds']} "
+        f"round(s), dtype {res['dtype']}, {res['threads']} threads, load {res['load_before']} -> {res['load_after']}"
+    )
+    print(
+        f"{'variant':<30} {'s/sample':>9} {'CPU s':>7} {'smp/min':>8} {'x plain':>8} {'x main':>7} "
+        f"{'tokens':>7} {'same text':>10}"
+    )
     for name, run in runs.items():
         base = "batch 1 plain" if name.startswith("batch 1") else "plain"
         if name.startswith(("float32", "int8")):
             base = "float32 plain"
         ref = base
         w = med(name)
-        print(f"{name:<30} {w:9.3f} {med(name, 'cpu'):7.2f} {60 / w:8.1f} {med(base) / w:8.2f} "
-              f"{med('main (transformers generate)') / w if not name.startswith('batch 1') else float('nan'):7.2f} "
-              f"{run['tokens']:7.1f} {run['same_text']:>4}/{run['n']:<3} vs {ref}")
+        print(
+            f"{name:<30} {w:9.3f} {med(name, 'cpu'):7.2f} {60 / w:8.1f} {med(base) / w:8.2f} "
+            f"{med('main (transformers generate)') / w if not name.startswith('batch 1') else float('nan'):7.2f} "
+            f"{run['tokens']:7.1f} {run['same_text']:>4}/{run['n']:<3} vs {ref}"
+        )
     if "int8 all" in runs:
-        print(f"int8 all vs plain ({res['dtype']}): x{med('plain') / med('int8 all'):.2f}; vs main "
-              f"x{med('main (transformers generate)') / med('int8 all'):.2f}")
+        print(
+            f"int8 all vs plain ({res['dtype']}): x{med('plain') / med('int8 all'):.2f}; vs main "
+            f"x{med('main (transformers generate)') / med('int8 all'):.2f}"
+        )
     if "accuracy_error" in res:
         print("accuracy not evaluated:", res["accuracy_error"])
     for k, a in res["accuracy"].items():
         lat = "n/a" if a["lc_lat4"] is None else f"{a['lc_lat4']:.3f} m"
-        print(f"accuracy {k:<9} intention {a['acc']:.4f}, lane-change lateral RMSE at 4 s {lat}, "
-              f"parse failures {a['parse_failures']}")
-    print(f"peak RSS after plain {res['peak_rss_mb_after_plain']:.0f} MB, after every exact variant "
-          f"{res['peak_rss_mb_after_exact']:.0f} MB")
+        print(
+            f"accuracy {k:<9} intention {a['acc']:.4f}, lane-change lateral RMSE at 4 s {lat}, "
+            f"parse failures {a['parse_failures']}"
+        )
+    print(
+        f"peak RSS after plain {res['peak_rss_mb_after_plain']:.0f} MB, after every exact variant "
+        f"{res['peak_rss_mb_after_exact']:.0f} MB"
+    )

@@ -52,7 +52,9 @@ def figures(pred_path: Path, samples: pa.Table, crossing_only: bool) -> dict:
 
     pred = pq.read_table(pred_path)
     if crossing_only:
-        ok = pc.or_kleene(pc.is_null(samples.column("lc_offset_s")), pc.equal(samples.column("lc_offset_s"), 0.0))
+        ok = pc.or_kleene(
+            pc.is_null(samples.column("lc_offset_s")), pc.equal(samples.column("lc_offset_s"), 0.0)
+        )
         keep_ids = set(samples.filter(ok).column("sample_id").to_pylist())
         pred = pred.filter(pa.array([s in keep_ids for s in pred.column("sample_id").to_pylist()]))
     tmp = pred_path.with_name(pred_path.stem + (".crossing" if crossing_only else ".all") + ".parquet")
@@ -66,7 +68,10 @@ def figures(pred_path: Path, samples: pa.Table, crossing_only: bool) -> dict:
     per_phase = {}
     for o in sorted({p for p in phase if p is not None}):
         m = np.array([p == o for p in phase]) & (truth > 0)
-        per_phase[f"{o:g}"] = {"n": int(m.sum()), "acc": float(np.mean(got[m] == truth[m])) if m.any() else None}
+        per_phase[f"{o:g}"] = {
+            "n": int(m.sum()),
+            "acc": float(np.mean(got[m] == truth[m])) if m.any() else None,
+        }
     ev["lc_accuracy_by_phase"] = per_phase
     return ev
 
@@ -86,15 +91,26 @@ def main() -> None:
     ds = pick(args.dataset, args.per_class, args.out / "testset")
     samples = pq.read_table(ds / "samples.parquet")
     runs = [("cv", "cv", {}), ("ca", "ca", {})]
-    runs += [(f"llm:{a.name}", "llm", {"adapter": a, "batch_size": args.batch_size, "threads": args.threads})
-             for a in args.adapter]  # fmt: skip
-    res: dict = {"date": time.strftime("%Y-%m-%d"), "dataset": str(args.dataset), "samples": samples.num_rows, "runs": {}}
+    runs += [
+        (f"llm:{a.name}", "llm", {"adapter": a, "batch_size": args.batch_size, "threads": args.threads})
+        for a in args.adapter
+    ]
+    res: dict = {
+        "date": time.strftime("%Y-%m-%d"),
+        "dataset": str(args.dataset),
+        "samples": samples.num_rows,
+        "runs": {},
+    }
     for name, pred, opts in runs:
         path = args.out / f"{name.replace(':', '_')}.parquet"
         t0 = time.perf_counter()
         summary = run_predict(ds, pred, path, split="all", **opts)
-        res["runs"][name] = {"wall_s": time.perf_counter() - t0, "parse_rate": summary["parse_rate"],
-                             "crossing": figures(path, samples, True), "all": figures(path, samples, False)}
+        res["runs"][name] = {
+            "wall_s": time.perf_counter() - t0,
+            "parse_rate": summary["parse_rate"],
+            "crossing": figures(path, samples, True),
+            "all": figures(path, samples, False),
+        }
         report_one(name, res["runs"][name])
     (args.out / "results.json").write_text(json.dumps(res, indent=2, default=float))
 
@@ -107,13 +123,19 @@ def report_one(name: str, r: dict) -> None:
     for proto in ("crossing", "all"):
         ev = r[proto]
         c = ev["classes"]
-        lc_lat = [(_f(a), _f(b)) for a, b in zip(c["left"]["lat_rmse_at"], c["right"]["lat_rmse_at"], strict=True)]
-        print(f"{name:<28} {proto:<8} n={ev['samples']:<4} acc {_f(ev['overall_accuracy'])} "
-              + " ".join(f"{k} {_f(c[k]['accuracy'])}" for k in CLASSES)
-              + f" | LC lat@4 {_f(ev['lc_lat_rmse_last'])} (left/right @1-4 s: {lc_lat})"
-              + f" | keep lon@4 {_f(c['keep']['lon_rmse_at'][-1])}")
-    print(f"{'':<28} LC accuracy by phase (s before crossing): "
-          + ", ".join(f"{k}: {_f(v['acc'])} (n={v['n']})" for k, v in r["all"]["lc_accuracy_by_phase"].items()))
+        lc_lat = [
+            (_f(a), _f(b)) for a, b in zip(c["left"]["lat_rmse_at"], c["right"]["lat_rmse_at"], strict=True)
+        ]
+        print(
+            f"{name:<28} {proto:<8} n={ev['samples']:<4} acc {_f(ev['overall_accuracy'])} "
+            + " ".join(f"{k} {_f(c[k]['accuracy'])}" for k in CLASSES)
+            + f" | LC lat@4 {_f(ev['lc_lat_rmse_last'])} (left/right @1-4 s: {lc_lat})"
+            + f" | keep lon@4 {_f(c['keep']['lon_rmse_at'][-1])}"
+        )
+    print(
+        f"{'':<28} LC accuracy by phase (s before crossing): "
+        + ", ".join(f"{k}: {_f(v['acc'])} (n={v['n']})" for k, v in r["all"]["lc_accuracy_by_phase"].items())
+    )
 
 
 if __name__ == "__main__":

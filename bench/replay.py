@@ -39,16 +39,38 @@ def main() -> None:
     work = ns.workdir or Path(tempfile.mkdtemp(prefix="samllm-bench-replay-"))
     from samllm.synthetic import write_synthetic_highd
 
-    prefix = write_synthetic_highd(work / "highd", recording_id=1, num_vehicles=ns.vehicles, num_frames=ns.frames,
-                                   lane_change_share=0.11, seed=42)  # fmt: skip
+    prefix = write_synthetic_highd(
+        work / "highd",
+        recording_id=1,
+        num_vehicles=ns.vehicles,
+        num_frames=ns.frames,
+        lane_change_share=0.11,
+        seed=42,
+    )
     samllm = [sys.executable, "-m", "samllm.cli.main"]
-    subprocess.run([*samllm, "convert", str(prefix), str(work / "conv"), "--to", "mcap"], check=True,
-                   capture_output=True)  # fmt: skip
+    subprocess.run(
+        [*samllm, "convert", str(prefix), str(work / "conv"), "--to", "mcap"], check=True, capture_output=True
+    )
     rec = work / "conv" / "01.mcap"
     base = best([*samllm, "convert", str(prefix), str(work / "conv2"), "--to", "mcap"], ns.repeat)
     out = work / "replay_cv.mcap"
-    rep = best([*samllm, "replay", str(rec), str(out), "--predictor", "cv", "--mode", "stream", "--every", "0.4",
-                "--batch-size", "4096"], ns.repeat)  # fmt: skip
+    rep = best(
+        [
+            *samllm,
+            "replay",
+            str(rec),
+            str(out),
+            "--predictor",
+            "cv",
+            "--mode",
+            "stream",
+            "--every",
+            "0.4",
+            "--batch-size",
+            "4096",
+        ],
+        ns.repeat,
+    )
     from samllm.info import mcap_channels
 
     chans = {c["topic"]: c["messages"] for c in mcap_channels(out)}
@@ -57,15 +79,23 @@ def main() -> None:
 
         meta = {m.name: dict(m.metadata) for m in open_reader(fh).iter_metadata()}
     q = json.loads(meta["samllm.replay"]["queries"])
-    print(f"recording: {ns.vehicles} vehicles, {ns.frames} frames; stream queries {q['queries']}, predictions "
-          f"{q['usable']} ({q['with_ground_truth']} with a known future), {chans['/samllm/prediction']} stamps")  # fmt: skip
+    print(
+        f"recording: {ns.vehicles} vehicles, {ns.frames} frames; stream queries {q['queries']}, predictions "
+        f"{q['usable']} ({q['with_ground_truth']} with a known future), {chans['/samllm/prediction']} stamps"
+    )
     print(f"{'step':<42}{'CPU s':>8}{'wall s':>8}{'peak RSS MB':>13}{'x baseline':>12}")
     for name, r in (("convert --to mcap (baseline)", base), ("replay --predictor cv --mode stream", rep)):
-        print(f"{name:<42}{r['cpu']:>8.2f}{r['wall']:>8.2f}{r['rss_mb']:>13.0f}{r['cpu'] / base['cpu']:>12.2f}")
-    print(f"output {out.stat().st_size / 1e6:.1f} MB; target replay <= 10 CPU-s: {'met' if rep['cpu'] <= 10 else 'MISSED'}")
+        print(
+            f"{name:<42}{r['cpu']:>8.2f}{r['wall']:>8.2f}{r['rss_mb']:>13.0f}{r['cpu'] / base['cpu']:>12.2f}"
+        )
+    print(
+        f"output {out.stat().st_size / 1e6:.1f} MB; target replay <= 10 CPU-s: {'met' if rep['cpu'] <= 10 else 'MISSED'}"
+    )
     if ns.llm:
         llm_throughput(ns.llm_samples)
-    print(f"machine: {os.cpu_count()} CPUs; python {sys.version.split()[0]}; date {time.strftime('%Y-%m-%d')}")
+    print(
+        f"machine: {os.cpu_count()} CPUs; python {sys.version.split()[0]}; date {time.strftime('%Y-%m-%d')}"
+    )
 
 
 def llm_throughput(n: int) -> None:
@@ -86,7 +116,9 @@ def llm_throughput(n: int) -> None:
         for i in range(0, len(rows), bs):
             pred.predict(rows[i : i + bs])
         dt = time.perf_counter() - t
-        print(f"llm batch size {bs:>3}: {dt / len(rows) * 1000:8.0f} ms/sample, {len(rows) / dt * 60:6.1f} samples/min")
+        print(
+            f"llm batch size {bs:>3}: {dt / len(rows) * 1000:8.0f} ms/sample, {len(rows) / dt * 60:6.1f} samples/min"
+        )
 
 
 if __name__ == "__main__":

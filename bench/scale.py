@@ -43,7 +43,9 @@ def child(step: str, engine: str, workers: int, work: Path, llm_limit: int, tag:
     t1 = time.perf_counter()
     if step == "convert":
         out = work / f"conv_{engine}"
-        tasks = [Task(t.name, (*t.args, out, "both", True, [work / "raw"])) for t in source_tasks(work / "raw")]
+        tasks = [
+            Task(t.name, (*t.args, out, "both", True, [work / "raw"])) for t in source_tasks(work / "raw")
+        ]
         outcomes = eng.map(convert_one, tasks, desc="convert")
     elif step == "replay":
         logs = sorted((work / "conv_local").glob("*.mcap"))
@@ -60,16 +62,41 @@ def child(step: str, engine: str, workers: int, work: Path, llm_limit: int, tag:
     failed = [f"{o.name}: {o.error}" for o in outcomes if not o.ok]
     rss = [o.peak_rss_mb for o in outcomes if o.peak_rss_mb is not None]
     preds = sum(getattr(o.value, "predictions", 0) for o in outcomes if o.ok)
-    return {"step": step, "engine": engine, "workers": eng.workers, "startup_s": startup, "work_s": work_s,
-            "shutdown_s": shutdown, "failed": failed, "worker_peak_rss_mb": max(rss) if rss else None,
-            "driver_peak_rss_mb": peak_rss_mb(), "predictions": preds}  # fmt: skip
+    return {
+        "step": step,
+        "engine": engine,
+        "workers": eng.workers,
+        "startup_s": startup,
+        "work_s": work_s,
+        "shutdown_s": shutdown,
+        "failed": failed,
+        "worker_peak_rss_mb": max(rss) if rss else None,
+        "driver_peak_rss_mb": peak_rss_mb(),
+        "predictions": preds,
+    }
 
 
 def run_child(step: str, engine: str, args: argparse.Namespace, threads: int | None = None) -> dict:
-    cmd = [sys.executable, __file__, "--child", step, "--engine", engine, "--workers", str(args.workers),
-           "--workdir", str(args.workdir), "--llm-limit", str(args.llm_limit)]  # fmt: skip
-    env = dict(os.environ, SAMLLM_PROGRESS_INTERVAL="0", RAY_USAGE_STATS_ENABLED="0",
-               PYTHONPATH=os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))  # fmt: skip
+    cmd = [
+        sys.executable,
+        __file__,
+        "--child",
+        step,
+        "--engine",
+        engine,
+        "--workers",
+        str(args.workers),
+        "--workdir",
+        str(args.workdir),
+        "--llm-limit",
+        str(args.llm_limit),
+    ]
+    env = dict(
+        os.environ,
+        SAMLLM_PROGRESS_INTERVAL="0",
+        RAY_USAGE_STATS_ENABLED="0",
+        PYTHONPATH=os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p),
+    )
     if threads is not None:
         env["OMP_NUM_THREADS"] = str(threads)  # torch's intra-op threads (Ray sets 1 for actors of <= 1 CPU)
         cmd += ["--tag", f"{threads}t"]
@@ -105,7 +132,9 @@ def main() -> None:
     ap.add_argument("--tag", default="", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(child(args.child, args.engine, args.workers, args.workdir, args.llm_limit, args.tag)))
+        print(
+            json.dumps(child(args.child, args.engine, args.workers, args.workdir, args.llm_limit, args.tag))
+        )
         return
     if args.workdir is None:
         args.workdir = Path(tempfile.mkdtemp(prefix="samllm-scale-"))
@@ -114,11 +143,18 @@ def main() -> None:
 
     t = time.perf_counter()
     for rid in range(1, args.recordings + 1):
-        write_synthetic_highd(args.workdir / "raw", recording_id=rid, num_vehicles=args.vehicles,
-                              num_frames=args.frames, seed=rid)  # fmt: skip
+        write_synthetic_highd(
+            args.workdir / "raw",
+            recording_id=rid,
+            num_vehicles=args.vehicles,
+            num_frames=args.frames,
+            seed=rid,
+        )
     size = sum(p.stat().st_size for p in (args.workdir / "raw").glob("*_tracks.csv")) / 1e6
-    print(f"{args.recordings} recordings x {args.vehicles} vehicles x {args.frames} frames, tracks CSV {size:.0f} MB "
-          f"in all (generated in {time.perf_counter() - t:.1f} s); workdir {args.workdir}")  # fmt: skip
+    print(
+        f"{args.recordings} recordings x {args.vehicles} vehicles x {args.frames} frames, tracks CSV {size:.0f} MB "
+        f"in all (generated in {time.perf_counter() - t:.1f} s); workdir {args.workdir}"
+    )
     rows = []
     steps = ["convert", "replay"] + ([] if args.skip_llm else ["llm"])
     for step in steps:
@@ -127,28 +163,45 @@ def main() -> None:
             rows.append(r)
             (args.workdir / "steps.json").write_text(json.dumps(rows, indent=1))  # kept if a later step fails
             print(f"  {step:8s} {engine:5s} done in {r['wall_s']:.1f} s", flush=True)
-    checks = {"convert": tree_digest(args.workdir / "conv_local") == tree_digest(args.workdir / "conv_ray"),
-              "replay": same_replays(args.workdir / "replay_local", args.workdir / "replay_ray", ["01.mcap", "02.mcap"])}  # fmt: skip
+    checks = {
+        "convert": tree_digest(args.workdir / "conv_local") == tree_digest(args.workdir / "conv_ray"),
+        "replay": same_replays(
+            args.workdir / "replay_local", args.workdir / "replay_ray", ["01.mcap", "02.mcap"]
+        ),
+    }
     if not args.skip_llm:
         names = ["01.mcap", "02.mcap"]
-        checks["llm (local with its default threads)"] = same_replays(args.workdir / "llm_local", args.workdir / "llm_ray", names)
-        checks["llm (local with 1 thread, as each actor)"] = same_replays(args.workdir / "llm_local1t", args.workdir / "llm_ray", names)
+        checks["llm (local with its default threads)"] = same_replays(
+            args.workdir / "llm_local", args.workdir / "llm_ray", names
+        )
+        checks["llm (local with 1 thread, as each actor)"] = same_replays(
+            args.workdir / "llm_local1t", args.workdir / "llm_ray", names
+        )
     print()
-    print(f"{'step':8s} {'engine':10s} {'wall s':>7s} {'work s':>7s} {'start s':>7s} {'stop s':>7s} "
-          f"{'worker peak MB':>14s} {'driver MB':>9s} {'speed-up':>8s}")  # fmt: skip
+    print(
+        f"{'step':8s} {'engine':10s} {'wall s':>7s} {'work s':>7s} {'start s':>7s} {'stop s':>7s} "
+        f"{'worker peak MB':>14s} {'driver MB':>9s} {'speed-up':>8s}"
+    )
     for step in steps:
         loc = next(r for r in rows if r["step"] == step and r["engine"] == "local")
         for r in (x for x in rows if x["step"] == step):
             label = r["engine"] if r["engine"] == "local" else f"ray x{r['workers'] or '?'}"
             label += f" {r['threads']}t" if r["threads"] else ""
             sp = loc["wall_s"] / r["wall_s"]
-            print(f"{step:8s} {label:10s} {r['wall_s']:7.1f} {r['work_s']:7.1f} {r['startup_s']:7.1f} {r['shutdown_s']:7.1f} "
-                  f"{r['worker_peak_rss_mb'] or 0:14.0f} {r['driver_peak_rss_mb'] or 0:9.0f} {sp:7.2f}x")  # fmt: skip
+            print(
+                f"{step:8s} {label:10s} {r['wall_s']:7.1f} {r['work_s']:7.1f} {r['startup_s']:7.1f} {r['shutdown_s']:7.1f} "
+                f"{r['worker_peak_rss_mb'] or 0:14.0f} {r['driver_peak_rss_mb'] or 0:9.0f} {sp:7.2f}x"
+            )
     preds = {r["step"]: r["predictions"] for r in rows if r["engine"] == "local"}
     print(f"predictions: replay {preds.get('replay')}, llm {preds.get('llm', '-')}")
-    print("identical to the local engine: " + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in checks.items()))
-    print(f"machine: {os.cpu_count()} CPUs; load average {os.getloadavg()[0]:.1f} at the end; python "
-          f"{platform.python_version()}; date {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")  # fmt: skip
+    print(
+        "identical to the local engine: "
+        + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in checks.items())
+    )
+    print(
+        f"machine: {os.cpu_count()} CPUs; load average {os.getloadavg()[0]:.1f} at the end; python "
+        f"{platform.python_version()}; date {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+    )
 
 
 if __name__ == "__main__":

@@ -33,9 +33,27 @@ def sumo_only(cfg, work: Path) -> float:
     net = network.write_network(cfg, work)
     routes, _ = demand.write_routes(cfg, work)
     t0 = cpu()
-    libsumo.start(["sumo", "-n", str(net), "-r", str(routes), "--step-length", f"{cfg.step_length:.6f}",
-                   "--lateral-resolution", "0.5", "--seed", str(cfg.seed), "--no-step-log", "true",
-                   "--no-warnings", "true", "--threads", "1"])  # fmt: skip
+    libsumo.start(
+        [
+            "sumo",
+            "-n",
+            str(net),
+            "-r",
+            str(routes),
+            "--step-length",
+            f"{cfg.step_length:.6f}",
+            "--lateral-resolution",
+            "0.5",
+            "--seed",
+            str(cfg.seed),
+            "--no-step-log",
+            "true",
+            "--no-warnings",
+            "true",
+            "--threads",
+            "1",
+        ]
+    )
     for _ in range(int(round(cfg.warmup / cfg.step_length)) + cfg.num_frames):
         libsumo.simulationStep()
     libsumo.close()
@@ -86,10 +104,16 @@ def main(argv: list[str] | None = None) -> int:
         stats = lane_change_stats([read_recording(find_recordings(result.prefix)[0])])
         size = sum(p.stat().st_size for p in result.prefix.parent.glob("01_*"))
         base = None if args.skip_baseline else sumo_only(cfg, Path(tmp))
-    print(f"samllm simulate, {args.minutes:g}-minute recording (+{cfg.warmup:g} s warm-up), seed {args.seed}:")
-    print(f"  CPU {total:.1f} s ({total / 60:.2f} CPU-min), wall {wall:.1f} s, {size / 1e6:.1f} MB of CSV, "
-          f"{result.num_vehicles} vehicles, {result.collisions} collisions, {result.shared_lane_cuts} shared-lane cuts")  # fmt: skip
-    print(f"  per 15 recorded minutes: {total / args.minutes * 15 / 60:.2f} CPU-min (target 2-3 in the notes)")
+    print(
+        f"samllm simulate, {args.minutes:g}-minute recording (+{cfg.warmup:g} s warm-up), seed {args.seed}:"
+    )
+    print(
+        f"  CPU {total:.1f} s ({total / 60:.2f} CPU-min), wall {wall:.1f} s, {size / 1e6:.1f} MB of CSV, "
+        f"{result.num_vehicles} vehicles, {result.collisions} collisions, {result.shared_lane_cuts} shared-lane cuts"
+    )
+    print(
+        f"  per 15 recorded minutes: {total / args.minutes * 15 / 60:.2f} CPU-min (target 2-3 in the notes)"
+    )
     if base is not None:
         print(f"  baseline SUMO alone: CPU {base:.1f} s; samllm / SUMO = {total / base:.2f}x")
     print()

@@ -14,35 +14,94 @@ from samllm.engine.options import engine_options
 @click.argument("sources", metavar="INPUT...", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.argument("outdir", type=click.Path(path_type=Path, file_okay=False))
 @click.option(
-    "--to", "to", type=click.Choice(["both", "parquet", "mcap"]), default="both", show_default=True,
+    "--to",
+    "to",
+    type=click.Choice(["both", "parquet", "mcap"]),
+    default="both",
+    show_default=True,
     help="Output format(s): a Parquet folder OUTDIR/<id>/, an MCAP file OUTDIR/<id>.mcap, or both.",
-)  # fmt: skip
-@click.option("--recordings", default=None, help="highD dataset folders: recordings to convert, e.g. 1-10,12.")
+)
+@click.option(
+    "--recordings", default=None, help="highD dataset folders: recordings to convert, e.g. 1-10,12."
+)
 @click.option("--no-scene", is_flag=True, help="MCAP without the /scene (foxglove.SceneUpdate) channel.")
-@click.option("--topic", multiple=True,
-              help="ROS bags: topic(s) to convert, names or glob patterns such as '/perception/*' (repeatable; "
-                   "default: every supported type).")  # fmt: skip
-@click.option("--exclude-topic", multiple=True,
-              help="ROS bags: topic(s) never read, names or glob patterns (repeatable), e.g. a second tracker "
-                   "or a /tf you do not trust.")  # fmt: skip
-@click.option("--lanes", "lanes_file", type=click.Path(path_type=Path, dir_okay=False), default=None,
-              help="ROS bags: road description (JSON/YAML) instead of lanes inferred from the tracks.")  # fmt: skip
-@click.option("--time-source", type=click.Choice(["header", "log"]), default="header", show_default=True,
-              help="ROS bags: take time from message header stamps or from the bag's log time.")  # fmt: skip
-@click.option("--rate", type=between(0, 1000, min_open=True), default=25.0, show_default=True, help="ROS bags: resampling rate (Hz).")
-@click.option("--max-gap", type=between(0, 3600, min_open=True), default=0.5, show_default=True,
-              help="ROS bags: a track with no state for longer than this (s) is split into two agents.")  # fmt: skip
-@click.option("--fixed-frame", multiple=True, help="ROS bags: frame id(s) taken as fixed (default map, world, "
-              "odom, earth, utm); objects in other frames are moved with the ego odometry or /tf.")  # fmt: skip
-@click.option("--tf-tolerance", type=between(0, 60), default=0.2, show_default=True,
-              help="ROS bags: how far (s) a stamp may lie outside the transforms and still be moved.")  # fmt: skip
-@click.option("--recording-id", default=None, help="ROS bags: id of the (first) recording (default: bag name).")
+@click.option(
+    "--topic",
+    multiple=True,
+    help="ROS bags: topic(s) to convert, names or glob patterns such as '/perception/*' (repeatable; "
+    "default: every supported type).",
+)
+@click.option(
+    "--exclude-topic",
+    multiple=True,
+    help="ROS bags: topic(s) never read, names or glob patterns (repeatable), e.g. a second tracker "
+    "or a /tf you do not trust.",
+)
+@click.option(
+    "--lanes",
+    "lanes_file",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=None,
+    help="ROS bags: road description (JSON/YAML) instead of lanes inferred from the tracks.",
+)
+@click.option(
+    "--time-source",
+    type=click.Choice(["header", "log"]),
+    default="header",
+    show_default=True,
+    help="ROS bags: take time from message header stamps or from the bag's log time.",
+)
+@click.option(
+    "--rate",
+    type=between(0, 1000, min_open=True),
+    default=25.0,
+    show_default=True,
+    help="ROS bags: resampling rate (Hz).",
+)
+@click.option(
+    "--max-gap",
+    type=between(0, 3600, min_open=True),
+    default=0.5,
+    show_default=True,
+    help="ROS bags: a track with no state for longer than this (s) is split into two agents.",
+)
+@click.option(
+    "--fixed-frame",
+    multiple=True,
+    help="ROS bags: frame id(s) taken as fixed (default map, world, "
+    "odom, earth, utm); objects in other frames are moved with the ego odometry or /tf.",
+)
+@click.option(
+    "--tf-tolerance",
+    type=between(0, 60),
+    default=0.2,
+    show_default=True,
+    help="ROS bags: how far (s) a stamp may lie outside the transforms and still be moved.",
+)
+@click.option(
+    "--recording-id", default=None, help="ROS bags: id of the (first) recording (default: bag name)."
+)
 @engine_options
-def convert(sources: tuple[Path, ...], outdir: Path, to: str, recordings: str | None, no_scene: bool,
-            topic: tuple[str, ...], exclude_topic: tuple[str, ...], lanes_file: Path | None, time_source: str, rate: float, max_gap: float,
-            fixed_frame: tuple[str, ...], tf_tolerance: float, recording_id: str | None, engine_name: str = "local",
-            address: str | None = None, workers: int | None = None,
-            cpus_per_worker: float | None = None) -> None:  # fmt: skip
+def convert(
+    sources: tuple[Path, ...],
+    outdir: Path,
+    to: str,
+    recordings: str | None,
+    no_scene: bool,
+    topic: tuple[str, ...],
+    exclude_topic: tuple[str, ...],
+    lanes_file: Path | None,
+    time_source: str,
+    rate: float,
+    max_gap: float,
+    fixed_frame: tuple[str, ...],
+    tf_tolerance: float,
+    recording_id: str | None,
+    engine_name: str = "local",
+    address: str | None = None,
+    workers: int | None = None,
+    cpus_per_worker: float | None = None,
+) -> None:
     """Convert a highD recording or dataset folder, or a ROS 1/ROS 2 bag, into the unified schema.
 
     \b
@@ -71,21 +130,34 @@ def convert(sources: tuple[Path, ...], outdir: Path, to: str, recordings: str | 
     kind = detect(input_path)
     for other in sources[1:]:
         if kind != "rosbag" or detect(other) != "rosbag":
-            raise SourceError("several INPUTs are read as one recording only when all are ROS bags (split "
-                              "bags); convert other sources one at a time", other if kind == "rosbag" else input_path)  # fmt: skip
+            raise SourceError(
+                "several INPUTs are read as one recording only when all are ROS bags (split "
+                "bags); convert other sources one at a time",
+                other if kind == "rosbag" else input_path,
+            )
     options: dict = {}
     if kind == "rosbag":
-        options = {"topic": list(topic) or None, "lanes": lanes_file, "time_source": time_source, "rate": rate,
-                   "max_gap": max_gap, "tf_tolerance": tf_tolerance, "recording_id": recording_id,
-                   "exclude_topics": list(exclude_topic)}  # fmt: skip
+        options = {
+            "topic": list(topic) or None,
+            "lanes": lanes_file,
+            "time_source": time_source,
+            "rate": rate,
+            "max_gap": max_gap,
+            "tf_tolerance": tf_tolerance,
+            "recording_id": recording_id,
+            "exclude_topics": list(exclude_topic),
+        }
         if fixed_frame:
             options["fixed_frames"] = tuple(fixed_frame)
     log = logging.getLogger("samllm.convert")
     inputs = [p for src in sources for p in input_paths(src)]
     # One task per recording (a bag is one task: it may hold several); each writes its outputs atomically.
     # Several bags are one task too: one source read as one recording.
-    found = source_tasks(input_path, wanted, **options) if len(sources) == 1 else [
-        Task(input_path.name, ("rosbag", list(sources), options))]  # fmt: skip
+    found = (
+        source_tasks(input_path, wanted, **options)
+        if len(sources) == 1
+        else [Task(input_path.name, ("rosbag", list(sources), options))]
+    )
     tasks = [Task(t.name, (*t.args, outdir, to, not no_scene, inputs)) for t in found]
     done = 0
 
@@ -94,7 +166,9 @@ def convert(sources: tuple[Path, ...], outdir: Path, to: str, recordings: str | 
         # One line per recording on every kind of stderr (a bar alone says nothing in a CI log).
         for r in outcome.value or []:
             done += 1
-            log.info(f"{r['recording_id']}: {r['agents']} agents, {r['rows']} rows -> " + ", ".join(r["outputs"]))
+            log.info(
+                f"{r['recording_id']}: {r['agents']} agents, {r['rows']} rows -> " + ", ".join(r["outputs"])
+            )
 
     with make_engine(engine_name, address, workers, cpus_per_worker) as engine:
         outcomes = engine.map(convert_one, tasks, desc="convert", unit="recording", on_result=report)

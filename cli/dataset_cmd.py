@@ -24,35 +24,86 @@ def _offsets(text: str) -> tuple[float, ...]:
     try:
         return tuple(float(v) for v in text.split(",") if v.strip())
     except ValueError:
-        raise click.BadParameter(f"expected comma-separated seconds, e.g. 0,0.5,1,1.5,2, got {text!r}") from None
+        raise click.BadParameter(
+            f"expected comma-separated seconds, e.g. 0,0.5,1,1.5,2, got {text!r}"
+        ) from None
 
 
 @click.command("dataset")
 @click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
 @click.argument("outdir", type=click.Path(path_type=Path, file_okay=False))
-@click.option("--seed", type=SEED, default=0, show_default=True, help="Seed of keep-lane sampling and the split.")
-@click.option("--split-by", type=click.Choice(["auto", "recording", "agent"]), default="auto", show_default=True,
-              help="auto: by recording with >= 3 recordings, else by vehicle.")  # fmt: skip
+@click.option(
+    "--seed", type=SEED, default=0, show_default=True, help="Seed of keep-lane sampling and the split."
+)
+@click.option(
+    "--split-by",
+    type=click.Choice(["auto", "recording", "agent"]),
+    default="auto",
+    show_default=True,
+    help="auto: by recording with >= 3 recordings, else by vehicle.",
+)
 @click.option("--mix", default="1836:428:502", show_default=True, help="keep:left:right proportions.")
-@click.option("--num-keep", type=count(0, 10**7), default=None, help="Exact number of keep samples per recording.")
-@click.option("--history", type=between(0, 60, min_open=True), default=2.0, show_default=True, help="T_input (s).")
-@click.option("--gap", type=between(0, 60), default=0.0, show_default=True, help="t_h between last observation and prediction (s).")
-@click.option("--horizon", type=between(0, 60, min_open=True), default=4.0, show_default=True, help="T_p (s).")
-@click.option("--lc-offsets", default="0", show_default=True,
-              help="Seconds before the boundary crossing at which each lane change is sampled, e.g. 0,0.5,1,1.5,2 "
-                   "(0 = at the crossing, the paper's protocol; real scenes are taken earlier).")
+@click.option(
+    "--num-keep", type=count(0, 10**7), default=None, help="Exact number of keep samples per recording."
+)
+@click.option(
+    "--history", type=between(0, 60, min_open=True), default=2.0, show_default=True, help="T_input (s)."
+)
+@click.option(
+    "--gap",
+    type=between(0, 60),
+    default=0.0,
+    show_default=True,
+    help="t_h between last observation and prediction (s).",
+)
+@click.option(
+    "--horizon", type=between(0, 60, min_open=True), default=4.0, show_default=True, help="T_p (s)."
+)
+@click.option(
+    "--lc-offsets",
+    default="0",
+    show_default=True,
+    help="Seconds before the boundary crossing at which each lane change is sampled, e.g. 0,0.5,1,1.5,2 "
+    "(0 = at the crossing, the paper's protocol; real scenes are taken earlier).",
+)
 @click.option("--sam-model", default=None, help="SAM variant to fit (default: samllm.sam.DEFAULT_MODEL).")
-@click.option("--prompt-style", type=click.Choice(["samllm", "lcllm"]), default="samllm", show_default=True,
-              help="Wording of the prompts: samllm's, or LC-LLM's released data's (like-for-like comparisons).")
-@click.option("--fit-report", is_flag=True, help="Fit every SAM variant and compare their errors (stats.json).")
-@click.option("--tokenizer", type=click.Path(path_type=Path, exists=True), default=None,
-              help="tokenizer.json or a Hugging Face tokenizer folder, for token counts of the answers.")  # fmt: skip
+@click.option(
+    "--prompt-style",
+    type=click.Choice(["samllm", "lcllm"]),
+    default="samllm",
+    show_default=True,
+    help="Wording of the prompts: samllm's, or LC-LLM's released data's (like-for-like comparisons).",
+)
+@click.option(
+    "--fit-report", is_flag=True, help="Fit every SAM variant and compare their errors (stats.json)."
+)
+@click.option(
+    "--tokenizer",
+    type=click.Path(path_type=Path, exists=True),
+    default=None,
+    help="tokenizer.json or a Hugging Face tokenizer folder, for token counts of the answers.",
+)
 @engine_options
-def dataset(input_path: Path, outdir: Path, seed: int, split_by: str, mix: str, num_keep: int | None,
-            history: float, gap: float, horizon: float, lc_offsets: str, sam_model: str | None, prompt_style: str,
-            fit_report: bool,
-            tokenizer: Path | None, engine_name: str = "local", address: str | None = None,
-            workers: int | None = None, cpus_per_worker: float | None = None) -> None:  # fmt: skip
+def dataset(
+    input_path: Path,
+    outdir: Path,
+    seed: int,
+    split_by: str,
+    mix: str,
+    num_keep: int | None,
+    history: float,
+    gap: float,
+    horizon: float,
+    lc_offsets: str,
+    sam_model: str | None,
+    prompt_style: str,
+    fit_report: bool,
+    tokenizer: Path | None,
+    engine_name: str = "local",
+    address: str | None = None,
+    workers: int | None = None,
+    cpus_per_worker: float | None = None,
+) -> None:
     """Build prediction samples from INPUT (highD, ROS bag, converted recordings) into OUTDIR.
 
     Writes OUTDIR/samples.parquet (one row per sample), OUTDIR/jsonl/<sam|lc4|lc20>/<split>.jsonl (chat
@@ -69,17 +120,28 @@ def dataset(input_path: Path, outdir: Path, seed: int, split_by: str, mix: str, 
     from samllm.prompts.formats import format_names
     from samllm.samples.config import SampleConfig
 
-    cfg = SampleConfig(history_s=history, gap_s=gap, horizon_s=horizon, mix=_mix(mix), num_keep=num_keep,
-                       seed=seed, sam_model=sam_model or sam.DEFAULT_MODEL, lc_offsets=_offsets(lc_offsets))  # fmt: skip
+    cfg = SampleConfig(
+        history_s=history,
+        gap_s=gap,
+        horizon_s=horizon,
+        mix=_mix(mix),
+        num_keep=num_keep,
+        seed=seed,
+        sam_model=sam_model or sam.DEFAULT_MODEL,
+        lc_offsets=_offsets(lc_offsets),
+    )
     try:
         tasks = [Task(t.name, (*t.args, cfg)) for t in source_tasks(input_path, folders=True)]
     except SourceError as exc:
-        raise SourceError(f"{exc.reason}; samllm dataset also reads a folder of converted recordings", exc.path) from None
+        raise SourceError(
+            f"{exc.reason}; samllm dataset also reads a folder of converted recordings", exc.path
+        ) from None
     # One task per recording; the split and texts are made here, from the results in input order.
     with make_engine(engine_name, address, workers, cpus_per_worker) as engine:
         outcomes = engine.map(sample_one, tasks, desc="dataset", unit="recording")
-    table, stats = combine_samples([s for o in outcomes if o.ok for s in o.value], cfg, split_by=split_by,
-                                   prompt_style=prompt_style)  # fmt: skip
+    table, stats = combine_samples(
+        [s for o in outcomes if o.ok for s in o.value], cfg, split_by=split_by, prompt_style=prompt_style
+    )
     if not all(o.ok for o in outcomes):
         stats["failed_recordings"] = {o.name: o.error for o in outcomes if not o.ok}
     from samllm.dataset import simulation_summary
@@ -95,17 +157,24 @@ def dataset(input_path: Path, outdir: Path, seed: int, split_by: str, mix: str, 
         stats["output_size"] = size_report(answers, labels, _load_tokenizer(tokenizer))
     write_dataset(table, stats, outdir)
     by = stats["by_intention"]
-    click.echo(f"{stats['samples']} samples (keep {by['keep']}, left {by['left']}, right {by['right']}) from "
-               f"{stats['recordings']} recording(s), split by {stats['split_by']} -> {outdir}")  # fmt: skip
+    click.echo(
+        f"{stats['samples']} samples (keep {by['keep']}, left {by['left']}, right {by['right']}) from "
+        f"{stats['recordings']} recording(s), split by {stats['split_by']} -> {outdir}"
+    )
     if any(stats["dropped"].values()):
         click.echo("dropped: " + ", ".join(f"{k} {v}" for k, v in stats["dropped"].items() if v))
     sizes = stats["output_size"]
-    click.echo("lane-change answer numbers: " + ", ".join(f"{f} {sizes[f]['numbers_lane_change'] or 0:.0f}" for f in format_names()))
+    click.echo(
+        "lane-change answer numbers: "
+        + ", ".join(f"{f} {sizes[f]['numbers_lane_change'] or 0:.0f}" for f in format_names())
+    )
     if fit_report:
         rep = stats["fit_report"]
         for m, r in rep["models"].items():
-            click.echo(f"fit {m}: held-out mean RMSE {r['held_out_mean_rmse_m']:.4f} m, "
-                       f"median {r['held_out_median_rmse_m']:.4f} m")  # fmt: skip
+            click.echo(
+                f"fit {m}: held-out mean RMSE {r['held_out_mean_rmse_m']:.4f} m, "
+                f"median {r['held_out_median_rmse_m']:.4f} m"
+            )
         click.echo(f"best SAM model: {rep['best']}")
     report_failures(outcomes)
 

@@ -28,20 +28,39 @@ def _run(args: list[str]) -> None:
     cli.main(args=[*flags, *args], prog_name="samllm", standalone_mode=False)
 
 
-@click.command("demo", epilog="""\b
+@click.command(
+    "demo",
+    epilog="""\b
 Examples:
   samllm demo                        # demo-out/, 40 samples per recording (about 5 minutes on 2 cores)
   samllm demo /tmp/d --limit 2       # a quick look: 2 samples per recording and predictor
   samllm demo --predictor cv --predictor ca --limit 0   # only the baselines, every sample
-""")  # fmt: skip
-@click.argument("outdir", type=click.Path(path_type=Path, file_okay=False), default="demo-out", required=False)
-@click.option("--limit", type=count(0), default=40, show_default=True,
-              help="Samples predicted per recording and predictor, evenly spaced in time (the same ones for every "
-                   "predictor); 0 predicts them all (the LLM takes seconds per sample on a CPU).")  # fmt: skip
-@click.option("--predictor", "predictors", type=click.Choice(PREDICTORS), multiple=True,
-              help="Predictor(s) to replay (repeatable; default: llm, cv and ca).")  # fmt: skip
-@click.option("--source", type=click.Path(path_type=Path, exists=True), default=None,
-              help="highD folder to run on instead of the embedded sample (any `samllm convert` input).")
+""",
+)
+@click.argument(
+    "outdir", type=click.Path(path_type=Path, file_okay=False), default="demo-out", required=False
+)
+@click.option(
+    "--limit",
+    type=count(0),
+    default=40,
+    show_default=True,
+    help="Samples predicted per recording and predictor, evenly spaced in time (the same ones for every "
+    "predictor); 0 predicts them all (the LLM takes seconds per sample on a CPU).",
+)
+@click.option(
+    "--predictor",
+    "predictors",
+    type=click.Choice(PREDICTORS),
+    multiple=True,
+    help="Predictor(s) to replay (repeatable; default: llm, cv and ca).",
+)
+@click.option(
+    "--source",
+    type=click.Path(path_type=Path, exists=True),
+    default=None,
+    help="highD folder to run on instead of the embedded sample (any `samllm convert` input).",
+)
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG plots of evaluate.")
 def demo(outdir: Path, limit: int, predictors: tuple[str, ...], source: Path | None, plots: bool) -> None:
     """Run the main job on the embedded sample (two simulated 6-minute highD-format recordings):
@@ -61,8 +80,10 @@ def demo(outdir: Path, limit: int, predictors: tuple[str, ...], source: Path | N
         from importlib.util import find_spec
 
         if find_spec("torch") is None or find_spec("transformers") is None:  # importing torch takes seconds
-            raise click.UsageError("the llm predictor needs the llm extra: pip install 'samllm[llm]' "
-                                   "(or run only the baselines: --predictor cv --predictor ca)") from None  # fmt: skip
+            raise click.UsageError(
+                "the llm predictor needs the llm extra: pip install 'samllm[llm]' "
+                "(or run only the baselines: --predictor cv --predictor ca)"
+            ) from None
     refuse_foreign(outdir, OWN)
     for name in OWN:
         old = outdir / name
@@ -77,7 +98,13 @@ def demo(outdir: Path, limit: int, predictors: tuple[str, ...], source: Path | N
     def step(title: str, args: list[str]) -> None:
         t = time.perf_counter()
         _run(args)
-        steps.append({"step": title, "command": "samllm " + " ".join(args), "wall_s": round(time.perf_counter() - t, 3)})
+        steps.append(
+            {
+                "step": title,
+                "command": "samllm " + " ".join(args),
+                "wall_s": round(time.perf_counter() - t, 3),
+            }
+        )
 
     conv = outdir / "converted"
     click.echo(f"== 1. convert {src} into the unified schema", err=True)
@@ -99,9 +126,17 @@ def demo(outdir: Path, limit: int, predictors: tuple[str, ...], source: Path | N
     files = [f for p in chosen for f in replays[p]]
     step("evaluate", ["evaluate", *files, "--out", str(outdir / "eval"), *([] if plots else ["--no-plots"])])
     summary = {
-        "source": str(src), "limit": limit or None, "predictors": list(chosen), "steps": steps,
-        "wall_s": round(time.perf_counter() - started, 3), "replays": replays, "report": str(outdir / "eval" / "report.json"),
-    }  # fmt: skip
+        "source": str(src),
+        "limit": limit or None,
+        "predictors": list(chosen),
+        "steps": steps,
+        "wall_s": round(time.perf_counter() - started, 3),
+        "replays": replays,
+        "report": str(outdir / "eval" / "report.json"),
+    }
     (outdir / "demo.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    click.echo(f"done in {summary['wall_s']:.0f} s: annotated MCAPs in {outdir / 'replay'}/ (open them in Foxglove; "
-               f"`samllm layout > samllm.json` for the panels), report and plots in {outdir / 'eval'}/", err=True)  # fmt: skip
+    click.echo(
+        f"done in {summary['wall_s']:.0f} s: annotated MCAPs in {outdir / 'replay'}/ (open them in Foxglove; "
+        f"`samllm layout > samllm.json` for the panels), report and plots in {outdir / 'eval'}/",
+        err=True,
+    )

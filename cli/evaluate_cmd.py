@@ -12,20 +12,46 @@ from samllm.engine.options import engine_options
 
 @click.command("evaluate")
 @click.argument("predictions", nargs=-1, required=True, type=click.Path(path_type=Path, dir_okay=False))
-@click.option("--against", type=click.Path(path_type=Path), default=None,
-              help="Dataset folder (samples.parquet) holding the ground truth of prediction Parquets.")  # fmt: skip
-@click.option("--out", "outdir", type=click.Path(path_type=Path, file_okay=False), default=None,
-              help="Write report.md, report.json and the plots here.")  # fmt: skip
-@click.option("--fail-under", "fail_under", default=None,
-              help="Quality gates, e.g. acc=0.97,lat4=0.40 (exit code 1 if any predictor misses one). Gates: acc, "
-                   "acc_keep, acc_left, acc_right (at least), lat4, lat4_keep (m, at most), parse (at least).")  # fmt: skip
+@click.option(
+    "--against",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Dataset folder (samples.parquet) holding the ground truth of prediction Parquets.",
+)
+@click.option(
+    "--out",
+    "outdir",
+    type=click.Path(path_type=Path, file_okay=False),
+    default=None,
+    help="Write report.md, report.json and the plots here.",
+)
+@click.option(
+    "--fail-under",
+    "fail_under",
+    default=None,
+    help="Quality gates, e.g. acc=0.97,lat4=0.40 (exit code 1 if any predictor misses one). Gates: acc, "
+    "acc_keep, acc_left, acc_right (at least), lat4, lat4_keep (m, at most), parse (at least).",
+)
 @click.option("--no-plots", is_flag=True, help="Skip the PNG plots.")
-@click.option("--json", "as_json", is_flag=True,
-              help="Print the results as JSON on stdout (one object per predictor, as report.json) instead of tables.")  # fmt: skip
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="Print the results as JSON on stdout (one object per predictor, as report.json) instead of tables.",
+)
 @engine_options
-def evaluate_cmd(predictions: tuple[Path, ...], against: Path | None, outdir: Path | None, fail_under: str | None,
-                 no_plots: bool, as_json: bool = False, engine_name: str = "local", address: str | None = None,
-                 workers: int | None = None, cpus_per_worker: float | None = None) -> None:  # fmt: skip
+def evaluate_cmd(
+    predictions: tuple[Path, ...],
+    against: Path | None,
+    outdir: Path | None,
+    fail_under: str | None,
+    no_plots: bool,
+    as_json: bool = False,
+    engine_name: str = "local",
+    address: str | None = None,
+    workers: int | None = None,
+    cpus_per_worker: float | None = None,
+) -> None:
     """Evaluate replay MCAPs and/or prediction Parquets the way the paper does: Table 1 (accuracy and RMSE
     per class, time per sample), Table 2 (RMSE at 1-4 s), confusion matrices, output sizes; several
     predictors side by side. Files of the same predictor (e.g. one replay per recording) are pooled."""
@@ -48,7 +74,9 @@ def evaluate_cmd(predictions: tuple[Path, ...], against: Path | None, outdir: Pa
     # Files of the same predictor (one replay per recording, say) are pooled into one column.
     # Files are read by the engine (one task per file: on Ray, on the workers); the pooling happens here.
     with make_engine(engine_name, address, workers, cpus_per_worker) as engine:
-        loaded = engine.map(load_eval_one, [Task(str(p), (p, against)) for p in predictions], desc="evaluate", unit="file")
+        loaded = engine.map(
+            load_eval_one, [Task(str(p), (p, against)) for p in predictions], desc="evaluate", unit="file"
+        )
     bad = [o for o in loaded if not o.ok]
     if bad:  # a report over part of the files would mislead: bad input, exit code 2
         raise SamllmError("; ".join(o.error or o.name for o in bad))
@@ -67,7 +95,9 @@ def evaluate_cmd(predictions: tuple[Path, ...], against: Path | None, outdir: Pa
 
             written = write_plots(sets, results, outdir)
             if not written:
-                click.echo("plots skipped: matplotlib is not installed (pip install 'samllm[plot]')", err=True)
+                click.echo(
+                    "plots skipped: matplotlib is not installed (pip install 'samllm[plot]')", err=True
+                )
         click.echo(f"report written to {outdir}", err=True)
     failed = [msg for r in results for msg in check_gates(r, gates)]
     for msg in failed:

@@ -14,76 +14,254 @@ from samllm.prompts.formats import format_names
 @click.command("finetune")
 @click.argument("dataset", type=click.Path(exists=True))
 @click.argument("outdir", type=click.Path())
-@click.option("--format", "fmt", type=click.Choice(list(format_names())), default="sam", show_default=True,
-              help="Answer format learned: sam (intention + 4 SAM parameters), sam_cv, lc4 / lc20 (4 or 20 trajectory points).")
-@click.option("--train-splits", default="train", show_default=True,
-              help="Comma-separated dataset splits to train on (val is always the validation split).")
-@click.option("--model", default="smollm2-135m-instruct", show_default=True,
-              help="Base model: the embedded default, a Hugging Face id or a local folder.")
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(list(format_names())),
+    default="sam",
+    show_default=True,
+    help="Answer format learned: sam (intention + 4 SAM parameters), sam_cv, lc4 / lc20 (4 or 20 trajectory points).",
+)
+@click.option(
+    "--train-splits",
+    default="train",
+    show_default=True,
+    help="Comma-separated dataset splits to train on (val is always the validation split).",
+)
+@click.option(
+    "--model",
+    default="smollm2-135m-instruct",
+    show_default=True,
+    help="Base model: the embedded default, a Hugging Face id or a local folder.",
+)
 @click.option("--dtype", default="auto", show_default=True, help="auto | float32 | bfloat16 | float16")
-@click.option("--device", default="auto", show_default=True, help="torch device: auto (cuda when present, else cpu), cpu, cuda, cuda:1, mps.")
-@click.option("--rank", type=count(1, 1024), default=64, show_default=True,
-              help="LoRA rank r (size of the low-rank update).")
-@click.option("--alpha", type=between(0, 1e4, min_open=True), default=16.0, show_default=True,
-              help="LoRA alpha (the update is scaled by alpha / rank).")
-@click.option("--dropout", type=between(0, 1, max_open=True), default=0.05, show_default=True,
-              help="LoRA dropout probability on the adapted layers.")
-@click.option("--targets", default="q_proj,k_proj,v_proj,o_proj", show_default=True, help="Comma-separated modules.")
-@click.option("--lr", type=between(0, 1, min_open=True), default=5e-4, show_default=True,
-              help="Peak learning rate (AdamW).")
-@click.option("--schedule", type=click.Choice(["cosine", "linear", "constant"]), default="cosine", show_default=True,
-              help="Learning-rate decay after the warm-up.")
+@click.option(
+    "--device",
+    default="auto",
+    show_default=True,
+    help="torch device: auto (cuda when present, else cpu), cpu, cuda, cuda:1, mps.",
+)
+@click.option(
+    "--rank",
+    type=count(1, 1024),
+    default=64,
+    show_default=True,
+    help="LoRA rank r (size of the low-rank update).",
+)
+@click.option(
+    "--alpha",
+    type=between(0, 1e4, min_open=True),
+    default=16.0,
+    show_default=True,
+    help="LoRA alpha (the update is scaled by alpha / rank).",
+)
+@click.option(
+    "--dropout",
+    type=between(0, 1, max_open=True),
+    default=0.05,
+    show_default=True,
+    help="LoRA dropout probability on the adapted layers.",
+)
+@click.option(
+    "--targets", default="q_proj,k_proj,v_proj,o_proj", show_default=True, help="Comma-separated modules."
+)
+@click.option(
+    "--lr",
+    type=between(0, 1, min_open=True),
+    default=5e-4,
+    show_default=True,
+    help="Peak learning rate (AdamW).",
+)
+@click.option(
+    "--schedule",
+    type=click.Choice(["cosine", "linear", "constant"]),
+    default="cosine",
+    show_default=True,
+    help="Learning-rate decay after the warm-up.",
+)
 @click.option("--warmup-steps", type=count(0), default=None, help="Default: 5% of the steps.")
-@click.option("--epochs", type=between(0, 1000, min_open=True), default=1.0, show_default=True,
-              help="Passes over the training samples (fractions allowed, e.g. 0.5).")
-@click.option("--batch-size", type=BATCH, default=4, show_default=True,
-              help="Samples per micro-batch.")
-@click.option("--grad-accum", type=count(1, 4096), default=1, show_default=True,
-              help="Micro-batches per optimizer step (effective batch = batch size x this).")
-@click.option("--max-length", type=count(16, 131072), default=1024, show_default=True, help="Longer samples are dropped (counted).")
-@click.option("--max-steps", type=count(1), default=None, help="Stop after this many optimizer steps (default: the full epochs).")
-@click.option("--max-train-samples", type=count(1), default=None,
-              help="Train on at most this many samples (a quick run; default: all).")
-@click.option("--gradient-checkpointing/--no-gradient-checkpointing", default=False, show_default=True,
-              help="Recompute activations in the backward pass: less memory, about 30 % slower.")
-@click.option("--seed", type=SEED, default=0, show_default=True,
-              help="Seed of the LoRA initialisation, shuffling and dropout.")
-@click.option("--threads", type=THREADS, default=None, help="torch CPU threads (default: torch's choice, usually the core count).")
-@click.option("--eval-every", type=count(1), default=None, help="Steps between validations (default: each epoch).")
-@click.option("--eval-samples", type=count(0), default=64, show_default=True, help="Val samples scored for the loss.")
-@click.option("--eval-generate", type=count(0), default=8, show_default=True, help="Val samples generated for the parse rate.")
-@click.option("--checkpoint-every", type=count(1), default=50, show_default=True,
-              help="Optimizer steps between checkpoints in OUTDIR (for --resume).")
-@click.option("--save-dtype", type=click.Choice(["float16", "bfloat16", "float32"]), default="float16", show_default=True,
-              help="dtype of the saved adapter weights.")
-@click.option("--lc-oversample", type=count(1, 100), default=1, show_default=True,
-              help="Repeat each lane-change sample this many times per epoch.")
-@click.option("--init-adapter", type=click.Path(exists=True), default=None,
-              help="Warm-start from this adapter folder (a second training stage).")
-@click.option("--prompt-style", type=click.Choice(["samllm", "lcllm"]), default=None,
-              help="Wording the dataset's prompts must have (default: whichever they have); recorded in the adapter.")
-@click.option("--resume", is_flag=True, help="Continue from the newest checkpoint in OUTDIR (its config is used).")
-@click.option("--progress/--no-progress", default=True, help="Progress bar with the loss on stderr (hidden by samllm -q).")
-def finetune(dataset, outdir, fmt, train_splits, model, dtype, device, rank, alpha, dropout, targets, lr, schedule, warmup_steps,
-             epochs, batch_size, grad_accum, max_length, max_steps, max_train_samples, gradient_checkpointing, seed,
-             threads, eval_every, eval_samples, eval_generate, checkpoint_every, save_dtype, lc_oversample, init_adapter, prompt_style, resume, progress):
+@click.option(
+    "--epochs",
+    type=between(0, 1000, min_open=True),
+    default=1.0,
+    show_default=True,
+    help="Passes over the training samples (fractions allowed, e.g. 0.5).",
+)
+@click.option("--batch-size", type=BATCH, default=4, show_default=True, help="Samples per micro-batch.")
+@click.option(
+    "--grad-accum",
+    type=count(1, 4096),
+    default=1,
+    show_default=True,
+    help="Micro-batches per optimizer step (effective batch = batch size x this).",
+)
+@click.option(
+    "--max-length",
+    type=count(16, 131072),
+    default=1024,
+    show_default=True,
+    help="Longer samples are dropped (counted).",
+)
+@click.option(
+    "--max-steps",
+    type=count(1),
+    default=None,
+    help="Stop after this many optimizer steps (default: the full epochs).",
+)
+@click.option(
+    "--max-train-samples",
+    type=count(1),
+    default=None,
+    help="Train on at most this many samples (a quick run; default: all).",
+)
+@click.option(
+    "--gradient-checkpointing/--no-gradient-checkpointing",
+    default=False,
+    show_default=True,
+    help="Recompute activations in the backward pass: less memory, about 30 % slower.",
+)
+@click.option(
+    "--seed",
+    type=SEED,
+    default=0,
+    show_default=True,
+    help="Seed of the LoRA initialisation, shuffling and dropout.",
+)
+@click.option(
+    "--threads",
+    type=THREADS,
+    default=None,
+    help="torch CPU threads (default: torch's choice, usually the core count).",
+)
+@click.option(
+    "--eval-every", type=count(1), default=None, help="Steps between validations (default: each epoch)."
+)
+@click.option(
+    "--eval-samples", type=count(0), default=64, show_default=True, help="Val samples scored for the loss."
+)
+@click.option(
+    "--eval-generate",
+    type=count(0),
+    default=8,
+    show_default=True,
+    help="Val samples generated for the parse rate.",
+)
+@click.option(
+    "--checkpoint-every",
+    type=count(1),
+    default=50,
+    show_default=True,
+    help="Optimizer steps between checkpoints in OUTDIR (for --resume).",
+)
+@click.option(
+    "--save-dtype",
+    type=click.Choice(["float16", "bfloat16", "float32"]),
+    default="float16",
+    show_default=True,
+    help="dtype of the saved adapter weights.",
+)
+@click.option(
+    "--lc-oversample",
+    type=count(1, 100),
+    default=1,
+    show_default=True,
+    help="Repeat each lane-change sample this many times per epoch.",
+)
+@click.option(
+    "--init-adapter",
+    type=click.Path(exists=True),
+    default=None,
+    help="Warm-start from this adapter folder (a second training stage).",
+)
+@click.option(
+    "--prompt-style",
+    type=click.Choice(["samllm", "lcllm"]),
+    default=None,
+    help="Wording the dataset's prompts must have (default: whichever they have); recorded in the adapter.",
+)
+@click.option(
+    "--resume", is_flag=True, help="Continue from the newest checkpoint in OUTDIR (its config is used)."
+)
+@click.option(
+    "--progress/--no-progress",
+    default=True,
+    help="Progress bar with the loss on stderr (hidden by samllm -q).",
+)
+def finetune(
+    dataset,
+    outdir,
+    fmt,
+    train_splits,
+    model,
+    dtype,
+    device,
+    rank,
+    alpha,
+    dropout,
+    targets,
+    lr,
+    schedule,
+    warmup_steps,
+    epochs,
+    batch_size,
+    grad_accum,
+    max_length,
+    max_steps,
+    max_train_samples,
+    gradient_checkpointing,
+    seed,
+    threads,
+    eval_every,
+    eval_samples,
+    eval_generate,
+    checkpoint_every,
+    save_dtype,
+    lc_oversample,
+    init_adapter,
+    prompt_style,
+    resume,
+    progress,
+):
     """LoRA-fine-tune a base model on DATASET (a `samllm dataset` folder) and write an adapter to OUTDIR."""
     from samllm.finetune import FinetuneConfig
     from samllm.finetune import finetune as run
 
     cfg = FinetuneConfig(
-        model=model, dtype=dtype, device=device, format=fmt,
-        train_splits=tuple(s.strip() for s in train_splits.split(",") if s.strip()), rank=rank, alpha=alpha, dropout=dropout,
-        targets=tuple(t.strip() for t in targets.split(",") if t.strip()), lr=lr, schedule=schedule,
-        warmup_steps=warmup_steps, epochs=epochs, batch_size=batch_size, grad_accum=grad_accum,
-        max_length=max_length, max_steps=max_steps, max_train_samples=max_train_samples,
-        gradient_checkpointing=gradient_checkpointing, seed=seed, threads=threads, eval_every=eval_every,
-        eval_samples=eval_samples, eval_generate=eval_generate, checkpoint_every=checkpoint_every,
-        save_dtype=save_dtype, lc_oversample=lc_oversample, init_adapter=init_adapter, prompt_style=prompt_style,
+        model=model,
+        dtype=dtype,
+        device=device,
+        format=fmt,
+        train_splits=tuple(s.strip() for s in train_splits.split(",") if s.strip()),
+        rank=rank,
+        alpha=alpha,
+        dropout=dropout,
+        targets=tuple(t.strip() for t in targets.split(",") if t.strip()),
+        lr=lr,
+        schedule=schedule,
+        warmup_steps=warmup_steps,
+        epochs=epochs,
+        batch_size=batch_size,
+        grad_accum=grad_accum,
+        max_length=max_length,
+        max_steps=max_steps,
+        max_train_samples=max_train_samples,
+        gradient_checkpointing=gradient_checkpointing,
+        seed=seed,
+        threads=threads,
+        eval_every=eval_every,
+        eval_samples=eval_samples,
+        eval_generate=eval_generate,
+        checkpoint_every=checkpoint_every,
+        save_dtype=save_dtype,
+        lc_oversample=lc_oversample,
+        init_adapter=init_adapter,
+        prompt_style=prompt_style,
     )
     command = "samllm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     meta = run(dataset, outdir, cfg, resume=resume, progress=progress, command=command)
     t = meta["training"]
-    click.echo(f"adapter written to {outdir}: {t['steps']} steps, final loss {t['final_train_loss']:.4f}, "
-               f"val loss {t['val_loss']}, val parse rate {t['val_parse_rate']}, "
-               f"{t['cpu_hours']:.3f} CPU-h, peak RSS {t['peak_rss_mb']:.0f} MB")
+    click.echo(
+        f"adapter written to {outdir}: {t['steps']} steps, final loss {t['final_train_loss']:.4f}, "
+        f"val loss {t['val_loss']}, val parse rate {t['val_parse_rate']}, "
+        f"{t['cpu_hours']:.3f} CPU-h, peak RSS {t['peak_rss_mb']:.0f} MB"
+    )

@@ -11,7 +11,11 @@ import click
 @click.command("info")
 @click.argument("path", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
-@click.option("--check", is_flag=True, help="Also run the consistency validator; exit 1 if it finds errors (warnings: lane-assignment artefacts, exit 0).")
+@click.option(
+    "--check",
+    is_flag=True,
+    help="Also run the consistency validator; exit 1 if it finds errors (warnings: lane-assignment artefacts, exit 0).",
+)
 def info(path: Path, as_json: bool, check: bool) -> None:
     """Summarise a raw (highD, ROS bag) or converted (Parquet folder, .mcap) recording: agents by class,
     frames, duration, lanes, lane changes, and for MCAP files the channels and their message counts."""

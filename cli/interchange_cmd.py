@@ -26,16 +26,40 @@ def import_group() -> None:
 @import_group.command("lcllm", epilog=_IMPORT_EPILOG)
 @click.argument("file", type=click.Path(path_type=Path, exists=True, dir_okay=False))
 @click.argument("outdir", type=click.Path(path_type=Path, file_okay=False))
-@click.option("--recording-id", default=None, help="Id given to the scenes' recording (default: the file's stem).")
-@click.option("--split", type=click.Choice(["auto", "train", "val", "test"]), default="auto", show_default=True,
-              help="Split of every scene; auto: from the file name (train/val/test), else by scene, seeded.")
+@click.option(
+    "--recording-id", default=None, help="Id given to the scenes' recording (default: the file's stem)."
+)
+@click.option(
+    "--split",
+    type=click.Choice(["auto", "train", "val", "test"]),
+    default="auto",
+    show_default=True,
+    help="Split of every scene; auto: from the file name (train/val/test), else by scene, seeded.",
+)
 @click.option("--sam-model", default=None, help="SAM variant fitted to the lane changes' truth points.")
-@click.option("--prompt-style", type=click.Choice(PROMPT_STYLES), default="samllm", show_default=True,
-              help="Wording of the prompts in samples.parquet and the JSONL files.")
+@click.option(
+    "--prompt-style",
+    type=click.Choice(PROMPT_STYLES),
+    default="samllm",
+    show_default=True,
+    help="Wording of the prompts in samples.parquet and the JSONL files.",
+)
 @click.option("--seed", type=SEED, default=0, show_default=True, help="Seed of the split by scene.")
-@click.option("--skip-bad", is_flag=True, help="Leave malformed scenes out (listed on stderr, exit 0) instead of stopping.")
-def import_lcllm_cmd(file: Path, outdir: Path, recording_id: str | None, split: str, sam_model: str | None,
-                     prompt_style: str, seed: int, skip_bad: bool) -> None:  # fmt: skip
+@click.option(
+    "--skip-bad",
+    is_flag=True,
+    help="Leave malformed scenes out (listed on stderr, exit 0) instead of stopping.",
+)
+def import_lcllm_cmd(
+    file: Path,
+    outdir: Path,
+    recording_id: str | None,
+    split: str,
+    sam_model: str | None,
+    prompt_style: str,
+    seed: int,
+    skip_bad: bool,
+) -> None:
     """Parse LC-LLM scenes (a JSON array or JSON lines of {"text": "<s>[INST] ..."}) into OUTDIR as a
     samllm dataset: samples.parquet, jsonl/<format>/<split>.jsonl and stats.json.
 
@@ -49,12 +73,16 @@ def import_lcllm_cmd(file: Path, outdir: Path, recording_id: str | None, split: 
         click.echo(f"skipped: {e}", err=True)
     write_dataset(table, stats, outdir)
     by = stats["by_intention"]
-    click.echo(f"{stats['samples']} scenes (keep {by['keep']}, left {by['left']}, right {by['right']}) from {file} "
-               f"-> {outdir}")  # fmt: skip
+    click.echo(
+        f"{stats['samples']} scenes (keep {by['keep']}, left {by['left']}, right {by['right']}) from {file} "
+        f"-> {outdir}"
+    )
     n_def = stats["defects"]["ay_equals_minus_ax"]
     if n_def:
-        click.echo(f"defect: ay = -ax in {n_def} of {stats['samples']} scenes (LC-LLM's known generation bug): "
-                   "ay stored as null")  # fmt: skip
+        click.echo(
+            f"defect: ay = -ax in {n_def} of {stats['samples']} scenes (LC-LLM's known generation bug): "
+            "ay stored as null"
+        )
     if stats["sam_fit"]["failed"]:
         click.echo(f"SAM fit failed for {stats['sam_fit']['failed']} lane change(s): no answer_sam for them")
     if errors:
@@ -69,8 +97,13 @@ def export_group() -> None:
 @export_group.command("lcllm")
 @click.argument("samples", type=click.Path(path_type=Path, exists=True))
 @click.argument("out", type=click.Path(path_type=Path, dir_okay=False))
-@click.option("--split", type=click.Choice(["all", "train", "val", "test"]), default="all", show_default=True,
-              help="Only the samples of this split.")
+@click.option(
+    "--split",
+    type=click.Choice(["all", "train", "val", "test"]),
+    default="all",
+    show_default=True,
+    help="Only the samples of this split.",
+)
 def export_lcllm_cmd(samples: Path, out: Path, split: str) -> None:
     """Write SAMPLES (a dataset folder or its samples.parquet) as LC-LLM's released data: a JSON array of {"text": ...} records in
     Llama-2 chat format (LC-LLM's system text, scene wording, thought and 4-point answer)."""

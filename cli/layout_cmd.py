@@ -8,8 +8,12 @@ import click
 
 
 @click.command("layout")
-@click.option("--out", type=click.Path(path_type=Path, dir_okay=False), default=None,
-              help="Write the layout to this file instead of stdout.")  # fmt: skip
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=None,
+    help="Write the layout to this file instead of stdout.",
+)
 def layout_cmd(out: Path | None) -> None:
     """Print a Foxglove layout (JSON) for converted and replayed MCAPs: a 3D panel on /scene and
     /samllm/prediction/scene in display frame `map`, a Plot of the running errors in /samllm/metrics, a Log

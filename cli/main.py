@@ -43,12 +43,21 @@ class LazyGroup(click.Group):
         return add_epilog(name, getattr(importlib.import_module(module), attr))
 
 
-@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]},
-             epilog="Example: samllm demo demo-out --limit 4  (the main job on the embedded sample)")  # fmt: skip
+@click.group(
+    cls=LazyGroup,
+    context_settings={"help_option_names": ["-h", "--help"]},
+    epilog="Example: samllm demo demo-out --limit 4  (the main job on the embedded sample)",
+)
 @click.version_option(package_name="samllm", help="Print the version and exit.")
-@click.option("-v", "--verbose", count=True,
-              help="More messages: -v debug lines, -vv also transformers' and torch's logs and warnings.")  # fmt: skip
-@click.option("-q", "--quiet", count=True, help="Fewer messages: -q hides progress and notes, -qq warnings too.")
+@click.option(
+    "-v",
+    "--verbose",
+    count=True,
+    help="More messages: -v debug lines, -vv also transformers' and torch's logs and warnings.",
+)
+@click.option(
+    "-q", "--quiet", count=True, help="Fewer messages: -q hides progress and notes, -qq warnings too."
+)
 def cli(verbose: int = 0, quiet: int = 0) -> None:
     """samllm: convert driving logs into one schema, predict lane changes with an LLM, replay and evaluate.
 

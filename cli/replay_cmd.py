@@ -15,29 +15,77 @@ from samllm.predictors import names as predictor_names
 @click.command("replay")
 @click.argument("logs", metavar="LOG...", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.argument("out", type=click.Path(path_type=Path))
-@click.option("--predictor", "predictor_name", type=click.Choice(list(predictor_names())), default="llm",
-              show_default=True, help="Who predicts: the fine-tuned LLM or a baseline.")  # fmt: skip
-@click.option("--adapter", type=click.Path(path_type=Path, file_okay=False), default=None,
-              help="LLM: adapter folder (default: the shipped adapter).")  # fmt: skip
-@click.option("--mlp-model", type=click.Path(path_type=Path, exists=True, dir_okay=False), default=None,
-              help="mlp: the saved model file (samllm predict --predictor mlp --save-mlp FILE).")
-@click.option("--mode", type=click.Choice(["events", "stream"]), default="events", show_default=True,
-              help="events: the dataset's lane-change and keep-lane samples; stream: every visible vehicle "
-                   "every --every seconds, from the past only.")  # fmt: skip
-@click.option("--every", type=between(0.01, 3600), default=0.4, show_default=True, help="Stream mode: seconds between predictions.")
+@click.option(
+    "--predictor",
+    "predictor_name",
+    type=click.Choice(list(predictor_names())),
+    default="llm",
+    show_default=True,
+    help="Who predicts: the fine-tuned LLM or a baseline.",
+)
+@click.option(
+    "--adapter",
+    type=click.Path(path_type=Path, file_okay=False),
+    default=None,
+    help="LLM: adapter folder (default: the shipped adapter).",
+)
+@click.option(
+    "--mlp-model",
+    type=click.Path(path_type=Path, exists=True, dir_okay=False),
+    default=None,
+    help="mlp: the saved model file (samllm predict --predictor mlp --save-mlp FILE).",
+)
+@click.option(
+    "--mode",
+    type=click.Choice(["events", "stream"]),
+    default="events",
+    show_default=True,
+    help="events: the dataset's lane-change and keep-lane samples; stream: every visible vehicle "
+    "every --every seconds, from the past only.",
+)
+@click.option(
+    "--every",
+    type=between(0.01, 3600),
+    default=0.4,
+    show_default=True,
+    help="Stream mode: seconds between predictions.",
+)
 @click.option("--batch-size", type=BATCH, default=16, show_default=True, help="Samples per predictor call.")
-@click.option("--limit", type=count(1), default=None, help="Predict only N samples, evenly spaced in time (the same ones for every predictor).")
+@click.option(
+    "--limit",
+    type=count(1),
+    default=None,
+    help="Predict only N samples, evenly spaced in time (the same ones for every predictor).",
+)
 @click.option("--device", default=None, help="LLM: torch device (default: cuda when present, else cpu).")
 @click.option("--dtype", default=None, help="LLM: torch dtype (default: bfloat16 where supported).")
-@click.option("--json", "as_json", is_flag=True,
-              help="Print a JSON summary on stdout (counts, timings, predictor, the evaluation) instead of text.")  # fmt: skip
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="Print a JSON summary on stdout (counts, timings, predictor, the evaluation) instead of text.",
+)
 @engine_options
 @speed_options
-def replay_cmd(logs: tuple[Path, ...], out: Path, predictor_name: str, adapter: Path | None, mlp_model: Path | None, mode: str,
-               every: float,
-               batch_size: int, limit: int | None, device: str | None, dtype: str | None,
-               as_json: bool = False, engine_name: str = "local", address: str | None = None,
-               workers: int | None = None, cpus_per_worker: float | None = None, **speed) -> None:  # fmt: skip
+def replay_cmd(
+    logs: tuple[Path, ...],
+    out: Path,
+    predictor_name: str,
+    adapter: Path | None,
+    mlp_model: Path | None,
+    mode: str,
+    every: float,
+    batch_size: int,
+    limit: int | None,
+    device: str | None,
+    dtype: str | None,
+    as_json: bool = False,
+    engine_name: str = "local",
+    address: str | None = None,
+    workers: int | None = None,
+    cpus_per_worker: float | None = None,
+    **speed,
+) -> None:
     """Replay a recording through a predictor into OUT.mcap: every input channel plus the predictions
     (/samllm/prediction), their drawing (/samllm/prediction/scene), the chain of thought
     (/samllm/reasoning) and running errors (/samllm/metrics). Open it in Foxglove.
@@ -58,7 +106,9 @@ def replay_cmd(logs: tuple[Path, ...], out: Path, predictor_name: str, adapter: 
         opts.update(speed_kwargs(speed))
     elif predictor_name == "mlp":
         if mlp_model is None:
-            raise click.UsageError("--predictor mlp needs --mlp-model FILE (samllm predict --predictor mlp --save-mlp FILE)")
+            raise click.UsageError(
+                "--predictor mlp needs --mlp-model FILE (samllm predict --predictor mlp --save-mlp FILE)"
+            )
         opts["model_path"] = mlp_model
     plan = plan_replays(list(logs), out)
     gpus = 1.0 if predictor_name == "llm" and (device or "").startswith("cuda") else 0.0  # one GPU per actor
@@ -69,28 +119,42 @@ def replay_cmd(logs: tuple[Path, ...], out: Path, predictor_name: str, adapter: 
             report_failures(outcomes)
             return
         with counting_bar(f"replay ({predictor_name})", unit="prediction") as progress:
-            outcomes = run_replays(engine, plan, predictor_name, opts, mode, every, batch_size, limit, progress)
+            outcomes = run_replays(
+                engine, plan, predictor_name, opts, mode, every, batch_size, limit, progress
+            )
     log, result = plan.jobs[0][0], outcomes[0].value
     r = evaluate(result.evalset())
     if as_json:
         import json
 
         summary = {
-            "log": str(log), "out": str(out), "predictor": predictor_name, "mode": result.mode,
-            "predictions": result.predictions, "stamps": result.stamps, "predict_s": result.predict_s,
+            "log": str(log),
+            "out": str(out),
+            "predictor": predictor_name,
+            "mode": result.mode,
+            "predictions": result.predictions,
+            "stamps": result.stamps,
+            "predict_s": result.predict_s,
             "total_s": result.total_s,
             "s_per_prediction": result.predict_s / result.predictions if result.predictions else None,
-            "describe": result.describe, "queries": result.stats, "evaluation": r,
-        }  # fmt: skip
+            "describe": result.describe,
+            "queries": result.stats,
+            "evaluation": r,
+        }
         click.echo(json.dumps(summary, indent=2, default=str))
         return
-    click.echo(f"{result.predictions} predictions at {result.stamps} stamps -> {out} "
-               f"({rate_text(result.predictions, result.predict_s)}, total {result.total_s:.1f} s)")  # fmt: skip
+    click.echo(
+        f"{result.predictions} predictions at {result.stamps} stamps -> {out} "
+        f"({rate_text(result.predictions, result.predict_s)}, total {result.total_s:.1f} s)"
+    )
     if r["samples"]:
         acc = r["overall_accuracy"]
         lat = r["lc_lat_rmse_last"]
-        click.echo(f"evaluated {r['samples']}: intention accuracy {acc:.4f}, lane-change lateral RMSE at 4 s "
-                   + ("n/a" if lat is None else f"{lat:.3f} m") + f", parse failures {r['parse_failures']}")  # fmt: skip
+        click.echo(
+            f"evaluated {r['samples']}: intention accuracy {acc:.4f}, lane-change lateral RMSE at 4 s "
+            + ("n/a" if lat is None else f"{lat:.3f} m")
+            + f", parse failures {r['parse_failures']}"
+        )
 
 
 def _report_many(outcomes, plan, as_json: bool) -> None:
@@ -101,10 +165,20 @@ def _report_many(outcomes, plan, as_json: bool) -> None:
     if as_json:
         import json
 
-        rows = [{"log": str(log), "out": str(dest), "predictions": o.value.predictions, "stamps": o.value.stamps,
-                 "predict_s": o.value.predict_s, "total_s": o.value.total_s, "queries": o.value.stats}
-                if o.ok else {"log": str(log), "out": None, "error": o.error}
-                for (log, dest), o in zip(plan.jobs, outcomes, strict=True)]  # fmt: skip
+        rows = [
+            {
+                "log": str(log),
+                "out": str(dest),
+                "predictions": o.value.predictions,
+                "stamps": o.value.stamps,
+                "predict_s": o.value.predict_s,
+                "total_s": o.value.total_s,
+                "queries": o.value.stats,
+            }
+            if o.ok
+            else {"log": str(log), "out": None, "error": o.error}
+            for (log, dest), o in zip(plan.jobs, outcomes, strict=True)
+        ]
         click.echo(json.dumps({"recordings": rows, "evaluation": r}, indent=2, default=str))
         return
     for (_, dest), o in zip(plan.jobs, outcomes, strict=True):
@@ -114,6 +188,9 @@ def _report_many(outcomes, plan, as_json: bool) -> None:
     click.echo(f"replayed {done} of {len(outcomes)} recording(s) into {plan.jobs[0][1].parent}")
     if r and r["samples"]:
         lat = r["lc_lat_rmse_last"]
-        click.echo(f"evaluated {r['samples']} (pooled): intention accuracy {r['overall_accuracy']:.4f}, lane-change "
-                   "lateral RMSE at 4 s " + ("n/a" if lat is None else f"{lat:.3f} m")
-                   + f", parse failures {r['parse_failures']}")  # fmt: skip
+        click.echo(
+            f"evaluated {r['samples']} (pooled): intention accuracy {r['overall_accuracy']:.4f}, lane-change "
+            "lateral RMSE at 4 s "
+            + ("n/a" if lat is None else f"{lat:.3f} m")
+            + f", parse failures {r['parse_failures']}"
+        )

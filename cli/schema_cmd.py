@@ -8,7 +8,9 @@ import click
 
 
 @click.command("schema")
-@click.option("--markdown", is_flag=True, help="Print the human page (schemas/README.md) instead of the JSON.")
+@click.option(
+    "--markdown", is_flag=True, help="Print the human page (schemas/README.md) instead of the JSON."
+)
 def schema_cmd(markdown: bool) -> None:
     """Print the unified schema (fields, types, units, frames) that every converter writes."""
     from samllm import schema

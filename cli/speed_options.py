@@ -7,25 +7,45 @@ from collections.abc import Callable
 import click
 
 #: Keyword names the options add to a command, and the LLMPredictor arguments they map to.
-SPEED_KEYS = {"prefix_cache": "prefix_cache", "fast_forward": "fast_forward", "sort_by_length": "sort",
-              "quantize": "quantize"}
+SPEED_KEYS = {
+    "prefix_cache": "prefix_cache",
+    "fast_forward": "fast_forward",
+    "sort_by_length": "sort",
+    "quantize": "quantize",
+}
 
 
 def speed_options(fn: Callable) -> Callable:
     """Add --prefix-cache, --fast-forward, --sort-by-length (exact, on by default) and --quantize (opt-in)."""
     options = [
-        click.option("--prefix-cache/--no-prefix-cache", default=True, show_default=True,
-                     help="llm: compute the system prompt's key/values once and start every batch from them "
-                          "(exact: same answers)."),
-        click.option("--fast-forward/--no-fast-forward", default=True, show_default=True,
-                     help="llm: append the answer grammar's fixed text without sampling, one forward pass per "
-                          "run of it (exact; needs --constrain)."),
-        click.option("--sort-by-length/--no-sort-by-length", default=True, show_default=True,
-                     help="llm: batch prompts of similar token length (less padding), results in input order "
-                          "(exact)."),
-        click.option("--quantize", type=click.Choice(["none", "int8"]), default="none", show_default=True,
-                     help="llm: int8 dynamic quantisation of the Linear layers (CPU, float32; approximate, "
-                          "accuracy in bench/RESULTS.md)."),
+        click.option(
+            "--prefix-cache/--no-prefix-cache",
+            default=True,
+            show_default=True,
+            help="llm: compute the system prompt's key/values once and start every batch from them "
+            "(exact: same answers).",
+        ),
+        click.option(
+            "--fast-forward/--no-fast-forward",
+            default=True,
+            show_default=True,
+            help="llm: append the answer grammar's fixed text without sampling, one forward pass per "
+            "run of it (exact; needs --constrain).",
+        ),
+        click.option(
+            "--sort-by-length/--no-sort-by-length",
+            default=True,
+            show_default=True,
+            help="llm: batch prompts of similar token length (less padding), results in input order (exact).",
+        ),
+        click.option(
+            "--quantize",
+            type=click.Choice(["none", "int8"]),
+            default="none",
+            show_default=True,
+            help="llm: int8 dynamic quantisation of the Linear layers (CPU, float32; approximate, "
+            "accuracy in bench/RESULTS.md).",
+        ),
     ]
     for opt in reversed(options):
         fn = opt(fn)

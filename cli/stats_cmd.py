@@ -12,9 +12,16 @@ from samllm.cli.types import between
 
 @click.command("stats")
 @click.argument("path", type=click.Path(path_type=Path))
-@click.option("--recordings", default=None, help="highD dataset folders: recordings to include, e.g. 1-10,12.")
-@click.option("--threshold", type=between(0, 10, min_open=True), default=0.05, show_default=True,
-              help="Lateral speed (m/s) above which a vehicle counts as moving across (lane-change duration).")  # fmt: skip
+@click.option(
+    "--recordings", default=None, help="highD dataset folders: recordings to include, e.g. 1-10,12."
+)
+@click.option(
+    "--threshold",
+    type=between(0, 10, min_open=True),
+    default=0.05,
+    show_default=True,
+    help="Lateral speed (m/s) above which a vehicle counts as moving across (lane-change duration).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")
 def stats(path: Path, recordings: str | None, threshold: float, as_json: bool) -> None:
     """Lane-change statistics of a raw highD(-format) recording or dataset folder, or a converted recording

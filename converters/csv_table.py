@@ -32,7 +32,9 @@ MAX_HEADER_BYTES = 64 * 1024
 MAX_DECOMPRESSED_BYTES = 4 * 1024**3
 
 
-def read_typed_csv(path: Path, column_types: dict[str, pa.DataType], optional: set[str] | None = None) -> pa.Table:
+def read_typed_csv(
+    path: Path, column_types: dict[str, pa.DataType], optional: set[str] | None = None
+) -> pa.Table:
     """Read a CSV file whose header must contain every column of `column_types` (extra columns are ignored).
 
     Args:
@@ -92,7 +94,9 @@ def _header(path: Path) -> list[str]:
     except (OSError, EOFError, gzip.BadGzipFile) as exc:
         raise SourceError(f"cannot read: {exc}", path) from None
     if len(first) > MAX_HEADER_BYTES or (first and not first.endswith(b"\n") and b"\r" in first):
-        raise SourceError(f"header line longer than {MAX_HEADER_BYTES} bytes, or without a line end (LF)", path, line=1)
+        raise SourceError(
+            f"header line longer than {MAX_HEADER_BYTES} bytes, or without a line end (LF)", path, line=1
+        )
     if b"\x00" in first:
         raise SourceError("header line holds a NUL byte (a binary file?)", path, line=1)
     try:
@@ -126,8 +130,9 @@ def check_decompressed_size(path: Path, limit: int | None = None) -> None:
                 if total > limit:
                     raise SourceError(
                         f"decompresses to more than {limit} bytes (a gzip bomb?); raise the limit with "
-                        "SAMLLM_MAX_DECOMPRESSED_BYTES if the file is genuine", path,
-                    )  # fmt: skip
+                        "SAMLLM_MAX_DECOMPRESSED_BYTES if the file is genuine",
+                        path,
+                    )
     except (OSError, EOFError, gzip.BadGzipFile, zlib.error) as exc:
         raise SourceError(f"damaged gzip file: {exc}", path) from None
 
@@ -141,7 +146,10 @@ def _locate(path: Path, header: list[str], column_types: dict[str, pa.DataType],
         as_text = pcsv.read_csv(
             path,
             convert_options=pcsv.ConvertOptions(
-                column_types={col: pa.string()}, include_columns=[col], null_values=[], strings_can_be_null=False
+                column_types={col: pa.string()},
+                include_columns=[col],
+                null_values=[],
+                strings_can_be_null=False,
             ),
         ).column(col)
         pattern = _INT_RE if target is not None and pa.types.is_integer(target) else _FLOAT_RE
@@ -161,6 +169,8 @@ def _locate(path: Path, header: list[str], column_types: dict[str, pa.DataType],
                 n = raw.rstrip(b"\r\n").count(b",") + 1
                 if n != expected and raw.strip():
                     return SourceError(
-                        f"line has {n} fields, the header has {expected} (truncated or ragged line)", path, line=lineno
+                        f"line has {n} fields, the header has {expected} (truncated or ragged line)",
+                        path,
+                        line=lineno,
                     )
     return SourceError(f"cannot parse CSV: {message}", path)

@@ -72,6 +72,7 @@ def parse_recording_list(text: str | None) -> set[int] | None:
                 raise ValueError
             out.update(range(lo, hi + 1))
         except ValueError:
-            raise SourceError(f"bad recording list {text!r}: use numbers 0-{MAX_RECORDING_NUMBER} and ranges like "
-                              "1-10,12") from None  # fmt: skip
+            raise SourceError(
+                f"bad recording list {text!r}: use numbers 0-{MAX_RECORDING_NUMBER} and ranges like 1-10,12"
+            ) from None
     return out

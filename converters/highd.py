@@ -27,31 +27,81 @@ SOURCE = "highD"
 F64, I32, I64, I16 = pa.float64(), pa.int32(), pa.int64(), pa.int16()
 
 TRACKS_COLUMNS: dict[str, pa.DataType] = {
-    "frame": I32, "id": I64, "x": F64, "y": F64, "width": F64, "height": F64,
-    "xVelocity": F64, "yVelocity": F64, "xAcceleration": F64, "yAcceleration": F64,
-    "frontSightDistance": F64, "backSightDistance": F64, "dhw": F64, "thw": F64, "ttc": F64,
-    "precedingXVelocity": F64, "precedingId": I64, "followingId": I64,
-    "leftPrecedingId": I64, "leftAlongsideId": I64, "leftFollowingId": I64,
-    "rightPrecedingId": I64, "rightAlongsideId": I64, "rightFollowingId": I64, "laneId": I16,
-}  # fmt: skip
+    "frame": I32,
+    "id": I64,
+    "x": F64,
+    "y": F64,
+    "width": F64,
+    "height": F64,
+    "xVelocity": F64,
+    "yVelocity": F64,
+    "xAcceleration": F64,
+    "yAcceleration": F64,
+    "frontSightDistance": F64,
+    "backSightDistance": F64,
+    "dhw": F64,
+    "thw": F64,
+    "ttc": F64,
+    "precedingXVelocity": F64,
+    "precedingId": I64,
+    "followingId": I64,
+    "leftPrecedingId": I64,
+    "leftAlongsideId": I64,
+    "leftFollowingId": I64,
+    "rightPrecedingId": I64,
+    "rightAlongsideId": I64,
+    "rightFollowingId": I64,
+    "laneId": I16,
+}
 TRACKS_OPTIONAL = {
-    "frontSightDistance", "backSightDistance", "dhw", "thw", "ttc", "precedingXVelocity", "precedingId",
-    "followingId", "leftPrecedingId", "leftAlongsideId", "leftFollowingId", "rightPrecedingId",
-    "rightAlongsideId", "rightFollowingId", "laneId",
-}  # fmt: skip
+    "frontSightDistance",
+    "backSightDistance",
+    "dhw",
+    "thw",
+    "ttc",
+    "precedingXVelocity",
+    "precedingId",
+    "followingId",
+    "leftPrecedingId",
+    "leftAlongsideId",
+    "leftFollowingId",
+    "rightPrecedingId",
+    "rightAlongsideId",
+    "rightFollowingId",
+    "laneId",
+}
 TRACKS_META_COLUMNS: dict[str, pa.DataType] = {
-    "id": I64, "width": F64, "height": F64, "initialFrame": I32, "finalFrame": I32, "numFrames": I32,
-    "class": pa.string(), "drivingDirection": pa.int8(), "numLaneChanges": I16,
-}  # fmt: skip
+    "id": I64,
+    "width": F64,
+    "height": F64,
+    "initialFrame": I32,
+    "finalFrame": I32,
+    "numFrames": I32,
+    "class": pa.string(),
+    "drivingDirection": pa.int8(),
+    "numLaneChanges": I16,
+}
 RECORDING_META_REQUIRED = ("id", "frameRate", "upperLaneMarkings", "lowerLaneMarkings")
 NEIGHBOUR_COLUMNS = {
-    "precedingId": "preceding_id", "followingId": "following_id",
-    "leftPrecedingId": "left_preceding_id", "leftAlongsideId": "left_alongside_id",
-    "leftFollowingId": "left_following_id", "rightPrecedingId": "right_preceding_id",
-    "rightAlongsideId": "right_alongside_id", "rightFollowingId": "right_following_id",
-}  # fmt: skip
-CLASSES = {"car": "car", "truck": "truck", "bus": "bus", "van": "van", "motorcycle": "motorcycle",
-           "motorbike": "motorcycle", "bicycle": "bicycle", "pedestrian": "pedestrian"}  # fmt: skip
+    "precedingId": "preceding_id",
+    "followingId": "following_id",
+    "leftPrecedingId": "left_preceding_id",
+    "leftAlongsideId": "left_alongside_id",
+    "leftFollowingId": "left_following_id",
+    "rightPrecedingId": "right_preceding_id",
+    "rightAlongsideId": "right_alongside_id",
+    "rightFollowingId": "right_following_id",
+}
+CLASSES = {
+    "car": "car",
+    "truck": "truck",
+    "bus": "bus",
+    "van": "van",
+    "motorcycle": "motorcycle",
+    "motorbike": "motorcycle",
+    "bicycle": "bicycle",
+    "pedestrian": "pedestrian",
+}
 _PREFIX_RE = re.compile(r"^(\d+)_tracks\.csv(\.gz)?$")
 
 
@@ -78,14 +128,20 @@ def find_recordings(path: Path, recordings: set[int] | None = None) -> list[High
     path = Path(path)
     if path.is_dir():
         prefixes = sorted(
-            {(p.parent / m.group(1)) for p in path.iterdir() if (m := _PREFIX_RE.match(p.name)) and p.is_file()}
+            {
+                (p.parent / m.group(1))
+                for p in path.iterdir()
+                if (m := _PREFIX_RE.match(p.name)) and p.is_file()
+            }
         )
         if not prefixes:
             raise SourceError("no highD recording (XX_tracks.csv) in this folder", path)
     else:
         m = re.match(r"^(\d+)(_tracks|_tracksMeta|_recordingMeta)?(\.csv|\.csv\.gz)?$", path.name)
         if not m:
-            raise SourceError("not a highD recording: expected a folder, a prefix like 01, or 01_tracks.csv", path)
+            raise SourceError(
+                "not a highD recording: expected a folder, a prefix like 01, or 01_tracks.csv", path
+            )
         prefixes = [path.parent / m.group(1)]
     found = [
         HighDFiles(
@@ -130,8 +186,12 @@ def read_recording(files: HighDFiles) -> Recording:
     rid = files.recording_id
     meta = _read_recording_meta(files.recording_meta)
     if rid.isdigit() and "id" in meta and int(meta["id"]) != int(rid):
-        raise SourceError(f"id is {meta['id']} but the files are named {rid}_*: which recording is this?",
-                          files.recording_meta, line=2, column="id")  # fmt: skip
+        raise SourceError(
+            f"id is {meta['id']} but the files are named {rid}_*: which recording is this?",
+            files.recording_meta,
+            line=2,
+            column="id",
+        )
     tmeta = read_typed_csv(files.tracks_meta, TRACKS_META_COLUMNS, optional={"numLaneChanges"})
     raw = read_typed_csv(files.tracks, TRACKS_COLUMNS, optional=TRACKS_OPTIONAL)
 
@@ -185,10 +245,17 @@ def read_recording(files: HighDFiles) -> Recording:
         "frame": pa.array(fr, I32),
         "t": pa.array((fr - first_frame) / fps),
         "agent_id": arr(ids, I64),
-        "x": arr(xc), "y": arr(yc), "vx": arr(vx), "vy": arr(vy), "ax": arr(ax), "ay": arr(ay),
-        "heading": arr(heading), "length": arr(src("width")), "width": arr(src("height")),
+        "x": arr(xc),
+        "y": arr(yc),
+        "vx": arr(vx),
+        "vy": arr(vy),
+        "ax": arr(ax),
+        "ay": arr(ay),
+        "heading": arr(heading),
+        "length": arr(src("width")),
+        "width": arr(src("height")),
         "lane_id": arr(lane_id, I16, mask=lane_id == 0),
-    }  # fmt: skip
+    }
     names = set(raw.column_names)
     if "laneId" in names:
         cols["src_lane_id"] = arr(src("laneId"), I16)
@@ -198,7 +265,10 @@ def read_recording(files: HighDFiles) -> Recording:
         if name in names:
             v = src(name)
             cols[dst] = arr(v, F64, mask=no_leader if no_leader is not None else v == 0)
-    for name, dst in (("frontSightDistance", "front_sight_distance"), ("backSightDistance", "back_sight_distance")):
+    for name, dst in (
+        ("frontSightDistance", "front_sight_distance"),
+        ("backSightDistance", "back_sight_distance"),
+    ):
         if name in names:
             cols[dst] = arr(src(name))
     for name, dst in NEIGHBOUR_COLUMNS.items():
@@ -258,8 +328,11 @@ def _read_recording_meta(path: Path) -> dict:
         with open_binary(path) as fh:
             data = fh.read(MAX_RECORDING_META_BYTES + 1)
         if len(data) > MAX_RECORDING_META_BYTES:
-            raise SourceError(f"larger than {MAX_RECORDING_META_BYTES} bytes: not a recordingMeta file (one header, "
-                              "one row of ~300 bytes)", path)  # fmt: skip
+            raise SourceError(
+                f"larger than {MAX_RECORDING_META_BYTES} bytes: not a recordingMeta file (one header, "
+                "one row of ~300 bytes)",
+                path,
+            )
         if b"\x00" in data:
             raise SourceError("holds a NUL byte (a binary file?)", path)
         rows = list(csv.reader(io.StringIO(data.decode("utf-8-sig"), newline="")))
@@ -283,8 +356,16 @@ def _read_recording_meta(path: Path) -> dict:
         raise SourceError(f"line has {len(row)} fields, the header has {len(header)}", path, line=2)
     values = dict(zip(header, (c.strip() for c in row), strict=True))
     out: dict = {}
-    numeric = {"id": int, "frameRate": float, "locationId": int, "speedLimit": float, "duration": float,
-               "numVehicles": int, "numCars": int, "numTrucks": int}  # fmt: skip
+    numeric = {
+        "id": int,
+        "frameRate": float,
+        "locationId": int,
+        "speedLimit": float,
+        "duration": float,
+        "numVehicles": int,
+        "numCars": int,
+        "numTrucks": int,
+    }
     for name, kind in numeric.items():
         if name not in values:
             continue
@@ -296,7 +377,9 @@ def _read_recording_meta(path: Path) -> dict:
             raise SourceError(f"{values[name]!r} is not a finite number", path, line=2, column=name)
         out[name] = v
     if not 0 < out["frameRate"] <= 1000:
-        raise SourceError(f"frame rate must be in (0, 1000] Hz, got {out['frameRate']}", path, line=2, column="frameRate")
+        raise SourceError(
+            f"frame rate must be in (0, 1000] Hz, got {out['frameRate']}", path, line=2, column="frameRate"
+        )
     for name in ("month", "weekDay", "startTime"):
         if values.get(name):
             out[name] = values[name]
@@ -305,8 +388,12 @@ def _read_recording_meta(path: Path) -> dict:
     # A one-direction camera (or a ROS recording written as highD) has one carriageway: the other's
     # markings are empty. At least one carriageway must have lanes.
     if not out["upperLaneMarkings"] and not out["lowerLaneMarkings"]:
-        raise SourceError("no lane markings: upperLaneMarkings and lowerLaneMarkings are both empty", path, line=2,
-                          column="upperLaneMarkings")  # fmt: skip
+        raise SourceError(
+            "no lane markings: upperLaneMarkings and lowerLaneMarkings are both empty",
+            path,
+            line=2,
+            column="upperLaneMarkings",
+        )
     return out
 
 
@@ -319,18 +406,31 @@ def _parse_markings(text: str, path: Path, column: str) -> list[float]:
         vals = [float(p) for p in parts]
     except ValueError:
         raise SourceError(
-            f"lane markings must be ';'-separated numbers in metres, got {text!r}", path, line=2, column=column
+            f"lane markings must be ';'-separated numbers in metres, got {text!r}",
+            path,
+            line=2,
+            column=column,
         ) from None
     if len(vals) < 2:
         raise SourceError(f"need at least two lane markings, got {text!r}", path, line=2, column=column)
     if not all(np.isfinite(vals)) or not all(b > a for a, b in zip(vals, vals[1:], strict=False)):
-        raise SourceError(f"lane markings must be finite and strictly increasing, got {text!r}", path, line=2, column=column)
+        raise SourceError(
+            f"lane markings must be finite and strictly increasing, got {text!r}", path, line=2, column=column
+        )
     return vals
 
 
 #: Plausibility bounds of highD columns (m, m/s, m/s^2): beyond them a value is garbage, not traffic.
-BOUNDS = {"x": 1e6, "y": 1e6, "width": 100.0, "height": 20.0, "xVelocity": 150.0, "yVelocity": 150.0,
-          "xAcceleration": 100.0, "yAcceleration": 100.0}  # fmt: skip
+BOUNDS = {
+    "x": 1e6,
+    "y": 1e6,
+    "width": 100.0,
+    "height": 20.0,
+    "xVelocity": 150.0,
+    "yVelocity": 150.0,
+    "xAcceleration": 100.0,
+    "yAcceleration": 100.0,
+}
 
 
 def _check_finite(raw: pa.Table, path: Path) -> None:
@@ -346,8 +446,11 @@ def _check_finite(raw: pa.Table, path: Path) -> None:
             bad |= v <= 0
         if bad.any():
             row = int(np.argmax(bad))
-            what = "is not a finite number" if not np.isfinite(v[row]) else (
-                "must be positive" if v[row] <= 0 else f"is beyond {BOUNDS[name]:g} (not plausible)")
+            what = (
+                "is not a finite number"
+                if not np.isfinite(v[row])
+                else ("must be positive" if v[row] <= 0 else f"is beyond {BOUNDS[name]:g} (not plausible)")
+            )
             raise SourceError(f"value {v[row]} {what}", path, line=row + 2, column=name)
 
 
@@ -360,15 +463,19 @@ def _check_contiguous(ids: np.ndarray, frame: np.ndarray, order: np.ndarray, pat
         k = int(np.argmax(dup)) + 1
         raise SourceError(
             f"duplicate row for frame {f[k]} and id {i[k]} (first at line {int(order[k - 1]) + 2})",
-            path, line=int(order[k]) + 2, column="frame",
-        )  # fmt: skip
+            path,
+            line=int(order[k]) + 2,
+            column="frame",
+        )
     gap = same & (step != 1)
     if gap.any():
         k = int(np.argmax(gap)) + 1
         raise SourceError(
             f"track {i[k]} jumps from frame {f[k - 1]} to {f[k]}: frames of a track must be contiguous",
-            path, line=int(order[k]) + 2, column="frame",
-        )  # fmt: skip
+            path,
+            line=int(order[k]) + 2,
+            column="frame",
+        )
 
 
 def _check_tracks_meta(
@@ -393,7 +500,9 @@ def _check_tracks_meta(
     only_meta = np.setdiff1d(mid, uid)
     if len(only_meta):
         line = int(np.flatnonzero(mid == only_meta[0])[0]) + 2
-        raise SourceError(f"id {only_meta[0]} has no rows in {files.tracks.name}", path, line=line, column="id")
+        raise SourceError(
+            f"id {only_meta[0]} has no rows in {files.tracks.name}", path, line=line, column="id"
+        )
     pos = np.searchsorted(uid, mid)
     for col, expected in (("numFrames", counts), ("initialFrame", first), ("finalFrame", last)):
         got = tmeta.column(col).to_numpy()
@@ -402,13 +511,20 @@ def _check_tracks_meta(
             k = int(np.argmax(bad))
             raise SourceError(
                 f"id {mid[k]}: {col} is {got[k]} but {files.tracks.name} has {expected[pos][k]}",
-                path, line=k + 2, column=col,
-            )  # fmt: skip
+                path,
+                line=k + 2,
+                column=col,
+            )
     direction = tmeta.column("drivingDirection").to_numpy()
     bad = (direction != 1) & (direction != 2)
     if bad.any():
         k = int(np.argmax(bad))
-        raise SourceError(f"drivingDirection must be 1 or 2, got {direction[k]}", path, line=k + 2, column="drivingDirection")
+        raise SourceError(
+            f"drivingDirection must be 1 or 2, got {direction[k]}",
+            path,
+            line=k + 2,
+            column="drivingDirection",
+        )
     # Mean xVelocity per track (direction 1 drives towards -x, direction 2 towards +x).
     vx_sorted = raw.column("xVelocity").to_numpy()[order]
     mean_vx = np.add.reduceat(vx_sorted, starts) / counts
@@ -419,15 +535,20 @@ def _check_tracks_meta(
         raise SourceError(
             f"id {mid[k]}: drivingDirection {direction[k]} but its mean xVelocity in {files.tracks.name} is "
             f"{mean_vx[pos][k]:.2f} m/s (direction 1 drives towards -x, 2 towards +x)",
-            path, line=k + 2, column="drivingDirection",
-        )  # fmt: skip
+            path,
+            line=k + 2,
+            column="drivingDirection",
+        )
     raw_class = tmeta.column("class").to_pylist()
     classes = []
     for k, c in enumerate(raw_class):
         norm = CLASSES.get(c.strip().lower())
         if norm is None:
             raise SourceError(
-                f"unknown class {c!r} (expected one of Car, Truck, Bus, Van, Motorcycle)", path, line=k + 2, column="class"
+                f"unknown class {c!r} (expected one of Car, Truck, Bus, Van, Motorcycle)",
+                path,
+                line=k + 2,
+                column="class",
             )
         classes.append(norm)
     length_sorted = raw.column("width").to_numpy()[order]
@@ -440,7 +561,10 @@ def _check_tracks_meta(
         if bad.any():
             k = int(np.argmax(bad))
             raise SourceError(
-                f"id {mid[k]}: {col} is {got[k]} but {files.tracks.name} has {expected[k]}", path, line=k + 2, column=col
+                f"id {mid[k]}: {col} is {got[k]} but {files.tracks.name} has {expected[k]}",
+                path,
+                line=k + 2,
+                column=col,
             )
     sort = np.argsort(mid)
     return {
@@ -457,7 +581,12 @@ def _check_tracks_meta(
 def _check_recording_meta(meta: dict, tmeta: pa.Table, path: Path) -> None:
     n = tmeta.num_rows
     if "numVehicles" in meta and meta["numVehicles"] != n:
-        raise SourceError(f"numVehicles is {meta['numVehicles']} but tracksMeta has {n} vehicles", path, line=2, column="numVehicles")
+        raise SourceError(
+            f"numVehicles is {meta['numVehicles']} but tracksMeta has {n} vehicles",
+            path,
+            line=2,
+            column="numVehicles",
+        )
     classes = pc.utf8_lower(tmeta.column("class")).to_pylist()
     for col, cls in (("numCars", "car"), ("numTrucks", "truck")):
         if col in meta:
@@ -478,5 +607,7 @@ def _check_carriageways(meta: dict, tmeta: pa.Table, files: HighDFiles) -> None:
             raise SourceError(
                 f"id {vid}: drivingDirection {d} but {files.recording_meta.name} has no {name} (that carriageway "
                 f"has no lanes); {len(on)} vehicle(s) drive on it",
-                files.tracks_meta, line=int(on[0]) + 2, column="drivingDirection",
+                files.tracks_meta,
+                line=int(on[0]) + 2,
+                column="drivingDirection",
             )

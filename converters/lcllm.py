@@ -36,22 +36,38 @@ from samllm.samples.slots import SLOTS, slot_column
 
 NUM = r"-?\d+(?:\.\d+)?"
 _NUMBER_WORDS = {w: n for n, w in words.LANE_WORDS.items()}
-_POSITIONS = {"rightmost": "rightmost", "right": "rightmost", "leftmost": "leftmost", "left": "leftmost",
-              "middle": "middle", "only": "only"}  # fmt: skip
-_SLOT_OF = {**{name.lower(): slot for slot, name in words.SLOT_NAMES.items()},
-            **{name.lower(): slot for name, slot in words.ALIASES.items()}}  # fmt: skip
+_POSITIONS = {
+    "rightmost": "rightmost",
+    "right": "rightmost",
+    "leftmost": "leftmost",
+    "left": "leftmost",
+    "middle": "middle",
+    "only": "only",
+}
+_SLOT_OF = {
+    **{name.lower(): slot for slot, name in words.SLOT_NAMES.items()},
+    **{name.lower(): slot for name, slot in words.ALIASES.items()},
+}
 _LINES = {
-    "road": re.compile(r"^The target vehicle is driving on an? (\w+)-lane highway, (?:located at|in) the (\w+) lane\.$"),
+    "road": re.compile(
+        r"^The target vehicle is driving on an? (\w+)-lane highway, (?:located at|in) the (\w+) lane\.$"
+    ),
     "target": re.compile(r"^The information (?:of|about) (?:the )?target vehicle is as follows?:$"),
     "velocity": re.compile(rf"^- Velocity ?\(km/h\): vx=({NUM}), vy=({NUM})$"),
     "accel": re.compile(rf"^- Acc[ea]l[ea]ration(?: ?\([^)]*\))?: ax=({NUM}), ay=({NUM})$"),
     "type": re.compile(rf"^- Type: (\w+), with width of ({NUM}) m and length of ({NUM}) m$"),
-    "history": re.compile(rf"^- Historical position of the last ({NUM}) seconds? \(One point every ({NUM}) ?s\): (\[.*\])$"),
-    "neighbours": re.compile(r"^The information (?:of|about) its surrounding vehicles \((?:with|within) a range of "
-                             r"200 ?m\) (?:are|is) listed as follows?:$"),
-    "neighbour": re.compile(rf"^- ([A-Za-z ]+): an? (\w+) traveling at ({NUM}) km/h of X-axis, with a distance of "
-                            rf"({NUM}) m\.?$"),
-}  # fmt: skip
+    "history": re.compile(
+        rf"^- Historical position of the last ({NUM}) seconds? \(One point every ({NUM}) ?s\): (\[.*\])$"
+    ),
+    "neighbours": re.compile(
+        r"^The information (?:of|about) its surrounding vehicles \((?:with|within) a range of "
+        r"200 ?m\) (?:are|is) listed as follows?:$"
+    ),
+    "neighbour": re.compile(
+        rf"^- ([A-Za-z ]+): an? (\w+) traveling at ({NUM}) km/h of X-axis, with a distance of "
+        rf"({NUM}) m\.?$"
+    ),
+}
 _POINT = re.compile(rf"\(\s*({NUM})\s*,\s*({NUM})\s*\)")
 _POINTS = re.compile(rf"^\[\s*\(\s*{NUM}\s*,\s*{NUM}\s*\)(?:\s*,\s*\(\s*{NUM}\s*,\s*{NUM}\s*\))*\s*\]$")
 _INTENTION = re.compile(r'Intention: "(\d+): ([^"]*)"')
@@ -149,14 +165,18 @@ def _fill(row: dict[str, Any], key: str, m: re.Match, k: int) -> None:
         pts = _points(g[2], f"scene line {k}: historical positions")
         n = int(round(seconds / step)) + 1 if step > 0 else 0
         if step <= 0 or len(pts) != n:
-            raise SceneError(f"scene line {k}: {len(pts)} historical positions, expected {n} "
-                             f"({seconds:g} s, one every {step:g} s)")  # fmt: skip
+            raise SceneError(
+                f"scene line {k}: {len(pts)} historical positions, expected {n} "
+                f"({seconds:g} s, one every {step:g} s)"
+            )
         row["hist_t"] = np.round(np.arange(-(n - 1), 1) * step, 9).tolist()
         row["hist_x"], row["hist_y"] = pts[:, 0].tolist(), pts[:, 1].tolist()
     elif key == "neighbour":
         slot = _SLOT_OF.get(g[0].strip().lower())
         if slot is None:
-            raise SceneError(f"scene line {k}: unknown slot {g[0]!r}; slots are {', '.join(words.SLOT_NAMES.values())}")
+            raise SceneError(
+                f"scene line {k}: unknown slot {g[0]!r}; slots are {', '.join(words.SLOT_NAMES.values())}"
+            )
         if row.get(slot_column(slot, "vx")) is not None:
             raise SceneError(f"scene line {k}: slot {g[0]!r} given twice")
         dist = float(g[3])
@@ -174,8 +194,10 @@ def parse_answer(answer: str) -> dict[str, Any]:
         raise SceneError('answer: no Intention: "<k>: <label>" line')
     intention = int(m.group(1))
     if words.INTENTION_LABELS.get(intention) != m.group(2).strip():
-        raise SceneError(f"answer: intention {m.group(1)!r} with label {m.group(2)!r}; expected one of "
-                         + ", ".join(f"{k}: {v}" for k, v in words.INTENTION_LABELS.items()))  # fmt: skip
+        raise SceneError(
+            f"answer: intention {m.group(1)!r} with label {m.group(2)!r}; expected one of "
+            + ", ".join(f"{k}: {v}" for k, v in words.INTENTION_LABELS.items())
+        )
     t = _TRAJECTORY.search(answer, m.end())
     if not t:
         raise SceneError('answer: no Trajectory: "[(x1,y1), ...]" after the intention')
@@ -282,8 +304,13 @@ def read_scenes(path: Path, recording_id: str, skip_bad: bool = False) -> tuple[
             continue
         if row.get("ay") is None:
             defects["ay_equals_minus_ax"] += 1
-        row.update(sample_id=f"{recording_id}_{k}_0", recording_id=recording_id, agent_id=k, t_ins=0.0,
-                   kind="lane_change" if row["intention"] > 0 else "keep")  # fmt: skip
+        row.update(
+            sample_id=f"{recording_id}_{k}_0",
+            recording_id=recording_id,
+            agent_id=k,
+            t_ins=0.0,
+            kind="lane_change" if row["intention"] > 0 else "keep",
+        )
         rows.append(row)
         lines.append(line)
     return ImportedScenes(rows, defects, lines), errors
@@ -292,7 +319,9 @@ def read_scenes(path: Path, recording_id: str, skip_bad: bool = False) -> tuple[
 def scenes_table(rows: list[dict[str, Any]]) -> pa.Table:
     """The rows as a samples table (schema types; every scene column present, unknown ones null)."""
     names = [f["name"] for f in schema.fields("samples")]
-    scene_cols = [n for n in names if n not in ("split", "prompt", "thought") and not n.startswith(("sam_", "answer_"))]
+    scene_cols = [
+        n for n in names if n not in ("split", "prompt", "thought") and not n.startswith(("sam_", "answer_"))
+    ]
     sch = schema.arrow_schema("samples", scene_cols)
     relaxed = pa.schema([f.with_nullable(True) for f in sch])
     data = {name: [r.get(name) for r in rows] for name in scene_cols}

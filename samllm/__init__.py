@@ -19,5 +19,12 @@ from samllm.recording import Recording  # noqa: E402
 from samllm.sources import load_recording, open_recordings  # noqa: E402
 
 __version__ = "0.1.0"
-__all__ = ["Recording", "SamllmError", "SchemaError", "SourceError", "__version__", "load_recording",
-           "open_recordings"]  # fmt: skip
+__all__ = [
+    "Recording",
+    "SamllmError",
+    "SchemaError",
+    "SourceError",
+    "__version__",
+    "load_recording",
+    "open_recordings",
+]

@@ -59,7 +59,10 @@ def _unit_hash(*parts: object) -> float:
 
 
 def assign_splits(
-    table: pa.Table, seed: int = 0, by: str = "auto", fractions: tuple[float, float, float] = DEFAULT_FRACTIONS
+    table: pa.Table,
+    seed: int = 0,
+    by: str = "auto",
+    fractions: tuple[float, float, float] = DEFAULT_FRACTIONS,
 ) -> tuple[pa.Table, str]:
     """Add the `split` column (train/val/test), deterministically from `seed`.
 
@@ -82,18 +85,25 @@ def assign_splits(
         n_val = max(1, int(round(n * (cuts[1] - cuts[0])))) if n >= 3 else 0
         n_test = max(1, int(round(n * (1 - cuts[1])))) if n >= 3 else 0
         n_train = n - n_val - n_test
-        which = {r: SPLITS[0] if i < n_train else SPLITS[1] if i < n_train + n_val else SPLITS[2] for i, r in enumerate(order)}
+        which = {
+            r: SPLITS[0] if i < n_train else SPLITS[1] if i < n_train + n_val else SPLITS[2]
+            for i, r in enumerate(order)
+        }
         split = [which[r] for r in rids]
     elif by == "agent":
         agents = table.column("agent_id").to_pylist()
-        split = [SPLITS[int(np.searchsorted(cuts, _unit_hash(seed, r, a), side="right"))] for r, a in zip(rids, agents, strict=True)]
+        split = [
+            SPLITS[int(np.searchsorted(cuts, _unit_hash(seed, r, a), side="right"))]
+            for r, a in zip(rids, agents, strict=True)
+        ]
     else:
         raise SamllmError(f"split_by must be auto, recording or agent, got {by!r}")
     return table.append_column("split", pa.array(split, pa.string())), by
 
 
-def add_texts(table: pa.Table, prompt_style: str = "samllm", lenient: bool = False,
-              grid: TimeGrid | None = None) -> pa.Table:  # fmt: skip
+def add_texts(
+    table: pa.Table, prompt_style: str = "samllm", lenient: bool = False, grid: TimeGrid | None = None
+) -> pa.Table:
     """Add `prompt` (user message in `prompt_style`), `thought` and `answer_<fmt>` for every format, the
     answers written for the samples' time grid `grid` (default: samllm.timegrid.DEFAULT).
 
@@ -137,7 +147,11 @@ def fit_report(table: pa.Table, models: tuple[str, ...] | None = None) -> dict[s
     t = np.asarray(lc.column("gt_t")[0].as_py())
     gy = pc.list_flatten(lc.column("gt_y")).to_numpy().reshape(-1, k)
     gx = pc.list_flatten(lc.column("gt_x")).to_numpy().reshape(-1, k)
-    held = np.isin(np.asarray(lc.column("split").to_pylist()), ["val", "test"]) if "split" in lc.column_names else None
+    held = (
+        np.isin(np.asarray(lc.column("split").to_pylist()), ["val", "test"])
+        if "split" in lc.column_names
+        else None
+    )
     if held is None or not held.any():
         held = np.ones(lc.num_rows, dtype=bool)
     for m in models:
@@ -215,21 +229,29 @@ def combine_samples(
         "recordings": len(per_rec),
         "samples": int(table.num_rows),
         "by_intention": {n: int((labels == i).sum()) for i, n in enumerate(INTENTION_NAMES)},
-        "by_split": {s: {n: int(((labels == i) & (splits == s)).sum()) for i, n in enumerate(INTENTION_NAMES)} for s in SPLITS},
+        "by_split": {
+            s: {n: int(((labels == i) & (splits == s)).sum()) for i, n in enumerate(INTENTION_NAMES)}
+            for s in SPLITS
+        },
         "dropped": dict(sorted(dropped.items())),
         "per_recording": per_rec,
-        "output_size": size_report({f: table.column(f"answer_{f}").to_pylist() for f in format_names()}, labels.tolist()),
+        "output_size": size_report(
+            {f: table.column(f"answer_{f}").to_pylist() for f in format_names()}, labels.tolist()
+        ),
     }
     lc_rmse = table.filter(pc.greater(table.column("intention"), 0)).column("sam_rmse").to_numpy()
-    stats["sam_fit"] = {"mean_rmse_m": float(lc_rmse.mean()) if len(lc_rmse) else None,
-                        "max_rmse_m": float(lc_rmse.max()) if len(lc_rmse) else None}  # fmt: skip
+    stats["sam_fit"] = {
+        "mean_rmse_m": float(lc_rmse.mean()) if len(lc_rmse) else None,
+        "max_rmse_m": float(lc_rmse.max()) if len(lc_rmse) else None,
+    }
     if with_fit_report:
         stats["fit_report"] = fit_report(table)
     return table, stats
 
 
-def jsonl_record(row: dict[str, Any], fmt: str, prompt_style: str = "samllm",
-                 grid: TimeGrid | None = None) -> dict[str, Any]:  # fmt: skip
+def jsonl_record(
+    row: dict[str, Any], fmt: str, prompt_style: str = "samllm", grid: TimeGrid | None = None
+) -> dict[str, Any]:
     """One training line: ids, label, prompt style and the chat messages of format `fmt` on `grid`."""
     return {
         "sample_id": row["sample_id"],
@@ -267,18 +289,30 @@ def write_dataset(table: pa.Table, stats: dict[str, Any], outdir: Path) -> dict[
                 with open(tmp / "jsonl" / fmt / f"{split}.jsonl", "w", encoding="utf-8") as fh:
                     for row in rows:
                         if row["split"] == split and row.get(f"answer_{fmt}") is not None:
-                            fh.write(json.dumps(jsonl_record(row, fmt, prompt_style, grid), ensure_ascii=False) + "\n")
+                            fh.write(
+                                json.dumps(jsonl_record(row, fmt, prompt_style, grid), ensure_ascii=False)
+                                + "\n"
+                            )
         (tmp / "stats.json").write_text(json.dumps(stats, indent=2) + "\n", encoding="utf-8")
     written = {"samples": outdir / "samples.parquet", "stats": outdir / "stats.json"}
-    written.update({f"{fmt}/{split}": outdir / "jsonl" / fmt / f"{split}.jsonl" for fmt in format_names() for split in SPLITS})
+    written.update(
+        {
+            f"{fmt}/{split}": outdir / "jsonl" / fmt / f"{split}.jsonl"
+            for fmt in format_names()
+            for split in SPLITS
+        }
+    )
     return written
 
 
 def _split_from_name(path: Path) -> str | None:
     """train/val/test when the file name says so (LC-LLM's files: llama_train_..., llama_val_...)."""
     parts = set(re.split(r"[^a-z]+", path.stem.lower()))
-    found = [s for s, names in (("train", {"train"}), ("val", {"val", "valid", "validation"}), ("test", {"test"}))
-             if parts & names]  # fmt: skip
+    found = [
+        s
+        for s, names in (("train", {"train"}), ("val", {"val", "valid", "validation"}), ("test", {"test"}))
+        if parts & names
+    ]
     return found[0] if len(found) == 1 else None
 
 
@@ -330,12 +364,19 @@ def import_lcllm(
         "recordings": 1,
         "samples": int(table.num_rows),
         "by_intention": {n: int((labels == i).sum()) for i, n in enumerate(names)},
-        "by_split": {s: {n: int(((labels == i) & (splits == s)).sum()) for i, n in enumerate(names)} for s in SPLITS},
+        "by_split": {
+            s: {n: int(((labels == i) & (splits == s)).sum()) for i, n in enumerate(names)} for s in SPLITS
+        },
         "defects": {"ay_equals_minus_ax": int(scenes.defects["ay_equals_minus_ax"])},
         "dropped": {"malformed_scene": len(errors)} if errors else {},
-        "sam_fit": {"failed": int(failed.sum()),
-                    "mean_rmse_m": float(np.nanmean(table.column("sam_rmse").to_numpy(zero_copy_only=False)
-                                                    .astype(float))) if (labels > 0).any() else None},  # fmt: skip
+        "sam_fit": {
+            "failed": int(failed.sum()),
+            "mean_rmse_m": float(
+                np.nanmean(table.column("sam_rmse").to_numpy(zero_copy_only=False).astype(float))
+            )
+            if (labels > 0).any()
+            else None,
+        },
         "answers_missing": {f: int(table.column(f"answer_{f}").null_count) for f in format_names()},
     }
     return table, stats, errors
@@ -362,6 +403,8 @@ def simulation_summary(path: Path) -> str | None:
         return f"{min(vals):{fmt}}" if min(vals) == max(vals) else f"{min(vals):{fmt}}-{max(vals):{fmt}}"
 
     lanes = sorted({int(c.get("lanes", 3)) for c in configs})
-    return (f"{len(configs)} simulated recordings (samllm simulate): {'/'.join(map(str, lanes))} lanes, lane width "
-            f"{span('lane_width', 3.75)} m, flow {span('flow', 2400)} veh/h, trucks {span('truck_share', 0.2)}, "
-            f"position noise {span('position_noise', 0.0)} m, seeds {span('seed', 0)}")
+    return (
+        f"{len(configs)} simulated recordings (samllm simulate): {'/'.join(map(str, lanes))} lanes, lane width "
+        f"{span('lane_width', 3.75)} m, flow {span('flow', 2400)} veh/h, trucks {span('truck_share', 0.2)}, "
+        f"position noise {span('position_noise', 0.0)} m, seeds {span('seed', 0)}"
+    )

@@ -19,4 +19,6 @@ def sample_dir() -> Path:
     for folder in (here / "sample", here.parent / "sample"):
         if (folder / "01_tracks.csv.gz").is_file():
             return folder
-    raise SourceError("the embedded sample is not installed (reinstall samllm: pip install samllm)", here / "sample")
+    raise SourceError(
+        "the embedded sample is not installed (reinstall samllm: pip install samllm)", here / "sample"
+    )

@@ -83,7 +83,9 @@ def vehicle_entities(tracks: pa.Table, agent_class: dict[int, str], ns: np.ndarr
     lane = tracks.column("lane_id")
     lane_text = pc.fill_null(lane.cast(pa.string()), "-")
     agent_text = pa.array(agent).cast(pa.string())
-    label = pc.binary_join_element_wise(pa.scalar('"'), agent_text, pa.scalar(" L"), lane_text, pa.scalar('"'), "")
+    label = pc.binary_join_element_wise(
+        pa.scalar('"'), agent_text, pa.scalar(" L"), lane_text, pa.scalar('"'), ""
+    )
     return template(
         _VEHICLE,
         ts=time_json_column(ns),

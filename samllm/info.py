@@ -31,7 +31,8 @@ def summarize(rec: Recording) -> dict[str, Any]:
         "agents": rec.agents.num_rows,
         "agents_by_class": dict(sorted(classes.items())),
         "carriageways": {
-            cw: {"lanes": len(w), "mean_lane_width_m": round(float(np.mean(w)), 3)} for cw, w in sorted(per_cw.items())
+            cw: {"lanes": len(w), "mean_lane_width_m": round(float(np.mean(w)), 3)}
+            for cw, w in sorted(per_cw.items())
         },
         "lanes_inferred": bool(rec.meta.get("lanes_inferred", False)),
         "lane_changes": int(changes.sum()),
@@ -76,7 +77,8 @@ def format_summary(s: dict[str, Any], channels: list[dict[str, Any]] | None = No
         f"  agents      {s['agents']}: " + ", ".join(f"{n} {c}" for c, n in s["agents_by_class"].items()),
         "  lanes       "
         + "; ".join(
-            f"carriageway {cw}: {v['lanes']} lanes, {v['mean_lane_width_m']:.2f} m" for cw, v in s["carriageways"].items()
+            f"carriageway {cw}: {v['lanes']} lanes, {v['mean_lane_width_m']:.2f} m"
+            for cw, v in s["carriageways"].items()
         )
         + (" (inferred)" if s["lanes_inferred"] else ""),
         f"  lane changes {s['lane_changes']} by {s['agents_with_lane_change']} agents",
@@ -85,5 +87,7 @@ def format_summary(s: dict[str, Any], channels: list[dict[str, Any]] | None = No
         lines.append("  channels")
         width = max(len(c["topic"]) for c in channels)
         for c in channels:
-            lines.append(f"    {c['topic']:<{width}}  {c['messages']:>7} msgs  {c['schema']} ({c['encoding']})")
+            lines.append(
+                f"    {c['topic']:<{width}}  {c['messages']:>7} msgs  {c['schema']} ({c['encoding']})"
+            )
     return "\n".join(lines)

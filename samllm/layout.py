@@ -39,21 +39,38 @@ def foxglove_layout() -> dict[str, Any]:
         "followTf": FRAME_ID,  # the display frame: everything samllm draws is in `map`
         "followMode": "follow-none",
         "cameraState": {
-            "perspective": False, "distance": 250, "phi": 0.01, "thetaOffset": 0, "target": [0, 0, 0],
-            "targetOffset": [0, 0, 0], "targetOrientation": [0, 0, 0, 1], "fovy": 45, "near": 0.5, "far": 5000,
-        },  # fmt: skip
+            "perspective": False,
+            "distance": 250,
+            "phi": 0.01,
+            "thetaOffset": 0,
+            "target": [0, 0, 0],
+            "targetOffset": [0, 0, 0],
+            "targetOrientation": [0, 0, 0, 1],
+            "fovy": 45,
+            "near": 0.5,
+            "far": 5000,
+        },
         "scene": {"enableStats": False, "backgroundColor": "#15181d", "transforms": {"editable": False}},
         "transforms": {},
         "topics": {SCENE_TOPIC: {"visible": True}, PREDICTION_SCENE_TOPIC: {"visible": True}},
         "layers": {},
-        "publish": {"type": "point", "poseTopic": "/move_base_simple/goal", "pointTopic": "/clicked_point",
-                    "poseEstimateTopic": "/initialpose"},  # fmt: skip
+        "publish": {
+            "type": "point",
+            "poseTopic": "/move_base_simple/goal",
+            "pointTopic": "/clicked_point",
+            "poseEstimateTopic": "/initialpose",
+        },
         "imageMode": {},
     }
     plot = {
         "paths": [
-            {"value": f"{METRICS_TOPIC}.{field}", "enabled": True, "timestampMethod": "receiveTime", "label": label,
-             "color": colour}  # fmt: skip
+            {
+                "value": f"{METRICS_TOPIC}.{field}",
+                "enabled": True,
+                "timestampMethod": "receiveTime",
+                "label": label,
+                "color": colour,
+            }
             for field, label, colour in PLOTTED_METRICS
         ],
         "title": "running errors (m)",
@@ -66,11 +83,19 @@ def foxglove_layout() -> dict[str, Any]:
         "minYValue": 0,
     }
     log = {"searchTerms": [], "minLogLevel": 1, "topicToRender": REASONING_TOPIC}
-    raw = {"topicPath": PREDICTION_TOPIC, "diffEnabled": False, "diffMethod": "custom", "diffTopicPath": "",
-           "showFullMessageForDiff": False}  # fmt: skip
+    raw = {
+        "topicPath": PREDICTION_TOPIC,
+        "diffEnabled": False,
+        "diffMethod": "custom",
+        "diffTopicPath": "",
+        "showFullMessageForDiff": False,
+    }
     return {
         "configById": {
-            "3D!samllm": three_d, "Plot!samllm": plot, "RosOut!samllm": log, "RawMessages!samllm": raw,
+            "3D!samllm": three_d,
+            "Plot!samllm": plot,
+            "RosOut!samllm": log,
+            "RawMessages!samllm": raw,
         },
         "globalVariables": {},
         "userNodes": {},
@@ -79,8 +104,12 @@ def foxglove_layout() -> dict[str, Any]:
             "first": "3D!samllm",
             "second": {
                 "first": "Plot!samllm",
-                "second": {"first": "RosOut!samllm", "second": "RawMessages!samllm", "direction": "row",
-                           "splitPercentage": 50},  # fmt: skip
+                "second": {
+                    "first": "RosOut!samllm",
+                    "second": "RawMessages!samllm",
+                    "direction": "row",
+                    "splitPercentage": 50,
+                },
                 "direction": "column",
                 "splitPercentage": 40,
             },

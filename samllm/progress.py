@@ -27,7 +27,9 @@ T = TypeVar("T")
 INTERVAL_ENV = "SAMLLM_PROGRESS_INTERVAL"
 DEFAULT_INTERVAL_S = 15.0
 #: The line printed off a terminal: no bar characters, which are noise in a log.
-LOG_FORMAT = "{desc}: {n_fmt}/{total_fmt} {percentage_text}[elapsed {elapsed}, ETA {remaining}, {rate_text}{postfix}]"
+LOG_FORMAT = (
+    "{desc}: {n_fmt}/{total_fmt} {percentage_text}[elapsed {elapsed}, ETA {remaining}, {rate_text}{postfix}]"
+)
 
 _quiet = False
 
@@ -85,7 +87,9 @@ class _LineWriter:
 class Progress(tqdm):
     """tqdm that prints log lines off a terminal (see the module docstring); use `progress_bar` to make one."""
 
-    def __init__(self, *args: Any, log_mode: bool = False, interval: float = DEFAULT_INTERVAL_S, **kwargs: Any):
+    def __init__(
+        self, *args: Any, log_mode: bool = False, interval: float = DEFAULT_INTERVAL_S, **kwargs: Any
+    ):
         self._log_mode = log_mode
         self._stop = threading.Event()
         self._ticker: threading.Thread | None = None
@@ -93,7 +97,9 @@ class Progress(tqdm):
         super().__init__(*args, **kwargs)
         if log_mode and interval > 0 and not self.disable:
             # A batch can take minutes: print a line every `interval` s even when nothing was updated.
-            self._ticker = threading.Thread(target=self._tick, args=(interval,), daemon=True, name="samllm-progress")
+            self._ticker = threading.Thread(
+                target=self._tick, args=(interval,), daemon=True, name="samllm-progress"
+            )
             self._ticker.start()
 
     @property
@@ -134,8 +140,15 @@ class Progress(tqdm):
         super().close()
 
 
-def progress_bar(desc: str, total: int | None = None, unit: str = "it", file: IO[str] | None = None,
-                 interval: float | None = None, disable: bool | None = None, initial: int = 0) -> Progress:  # fmt: skip
+def progress_bar(
+    desc: str,
+    total: int | None = None,
+    unit: str = "it",
+    file: IO[str] | None = None,
+    interval: float | None = None,
+    disable: bool | None = None,
+    initial: int = 0,
+) -> Progress:
     """A progress bar on `file` (default stderr): a bar on a terminal, timed log lines elsewhere.
 
     Args:
@@ -153,16 +166,32 @@ def progress_bar(desc: str, total: int | None = None, unit: str = "it", file: IO
     every = interval_s() if interval is None else interval
     hidden = _quiet if disable is None else disable
     if log_mode:
-        return Progress(total=total, desc=desc, unit=unit, file=_LineWriter(stream), log_mode=True,
-                        interval=every, mininterval=every, maxinterval=max(every, 10.0), miniters=1,
-                        bar_format=LOG_FORMAT, dynamic_ncols=False, ncols=None, disable=hidden,
-                        initial=initial, smoothing=0)  # fmt: skip
-    return Progress(total=total, desc=desc, unit=unit, file=stream, disable=hidden, initial=initial,
-                    dynamic_ncols=True)  # fmt: skip
+        return Progress(
+            total=total,
+            desc=desc,
+            unit=unit,
+            file=_LineWriter(stream),
+            log_mode=True,
+            interval=every,
+            mininterval=every,
+            maxinterval=max(every, 10.0),
+            miniters=1,
+            bar_format=LOG_FORMAT,
+            dynamic_ncols=False,
+            ncols=None,
+            disable=hidden,
+            initial=initial,
+            smoothing=0,
+        )
+    return Progress(
+        total=total, desc=desc, unit=unit, file=stream, disable=hidden, initial=initial, dynamic_ncols=True
+    )
 
 
 @contextmanager
-def counting_bar(desc: str, unit: str = "it", file: IO[str] | None = None) -> Iterator[Callable[[int, int], None]]:
+def counting_bar(
+    desc: str, unit: str = "it", file: IO[str] | None = None
+) -> Iterator[Callable[[int, int], None]]:
     """Yields `progress(n_done_since_last_call, total)`, the callback convention of `samllm.replay.replay`
     and `samllm.predictors.run.run_predict` (the total is known only once the work is listed)."""
     bar = progress_bar(desc, total=None, unit=unit, file=file)
@@ -182,8 +211,9 @@ def counting_bar(desc: str, unit: str = "it", file: IO[str] | None = None) -> It
         bar.close()
 
 
-def iterate(iterable: Iterable[T], desc: str, total: int | None = None, unit: str = "it",
-            file: IO[str] | None = None) -> Iterator[T]:  # fmt: skip
+def iterate(
+    iterable: Iterable[T], desc: str, total: int | None = None, unit: str = "it", file: IO[str] | None = None
+) -> Iterator[T]:
     """Yield from `iterable` with a progress bar that advances after each item is consumed."""
     bar = progress_bar(desc, total=total, unit=unit, file=file)
     try:

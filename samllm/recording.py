@@ -54,9 +54,11 @@ class Recording:
         if self.tracks.num_rows:
             lo, hi = pc.min_max(t).values()
             span = f", t {lo.as_py():.2f}-{hi.as_py():.2f} s"
-        return (f"Recording({self.recording_id!r}, source={self.meta.get('source')!r}, "
-                f"{self.agents.num_rows} agents, {self.tracks.num_rows} states, {self.num_frames} frames at "
-                f"{self.meta.get('frame_rate')} Hz{span}, {self.lanes.num_rows} lanes)")  # fmt: skip
+        return (
+            f"Recording({self.recording_id!r}, source={self.meta.get('source')!r}, "
+            f"{self.agents.num_rows} agents, {self.tracks.num_rows} states, {self.num_frames} frames at "
+            f"{self.meta.get('frame_rate')} Hz{span}, {self.lanes.num_rows} lanes)"
+        )
 
     @property
     def num_frames(self) -> int:
@@ -93,8 +95,10 @@ class Recording:
         ids = self.agents.column("agent_id").to_numpy()
         pos = int(np.searchsorted(ids, agent_id))
         if pos >= len(ids) or ids[pos] != agent_id:
-            raise KeyError(f"recording {self.recording_id}: no agent {agent_id!r} (ids {ids[0] if len(ids) else '-'}"
-                           f"..{ids[-1] if len(ids) else '-'})")  # fmt: skip
+            raise KeyError(
+                f"recording {self.recording_id}: no agent {agent_id!r} (ids {ids[0] if len(ids) else '-'}"
+                f"..{ids[-1] if len(ids) else '-'})"
+            )
         rows = np.flatnonzero(self.tracks.column("agent_id").to_numpy() == agent_id)
         tracks = self.tracks.take(pa.array(rows)) if len(rows) != self.tracks.num_rows else self.tracks
         return Recording(self.meta, tracks, self.agents.slice(pos, 1), self.lanes, self.extra_metadata)
@@ -129,7 +133,9 @@ class Recording:
         meta = schema.conform_record("recordings", self.meta, where)
         ctx0 = f"{where}: " if where else ""
         if not 0 < float(meta["frame_rate"]) <= 1000:
-            raise SchemaError(f"{ctx0}recordings.frame_rate must be in (0, 1000] Hz, got {meta['frame_rate']}")
+            raise SchemaError(
+                f"{ctx0}recordings.frame_rate must be in (0, 1000] Hz, got {meta['frame_rate']}"
+            )
         tracks = schema.conform("tracks", self.tracks, where)
         agents = schema.conform("agents", self.agents, where)
         lanes = schema.conform("lanes", self.lanes, where)

@@ -76,18 +76,24 @@ def _consistent_2pi_coef(w, d, v0):
 
 MODELS: dict[str, SamModel] = {
     "paper": SamModel(
-        "paper", np.pi / 2, _paper_coef,
+        "paper",
+        np.pi / 2,
+        _paper_coef,
         "the paper's eq. 3 verbatim: y = v0 t + (W - 2 v0 D)/pi sin(pi t / 2D); y'(0) = W/2D, y'(D) = v0",
     ),
     "consistent": SamModel(
-        "consistent", np.pi, _consistent_coef,
+        "consistent",
+        np.pi,
+        _consistent_coef,
         "y = W t/D + (v0 D - W)/pi sin(pi t / D); y(0)=0, y'(0)=v0, y''(0)=y''(D)=0, y(D)=W",
     ),
     "consistent_2pi": SamModel(
-        "consistent_2pi", 2 * np.pi, _consistent_2pi_coef,
+        "consistent_2pi",
+        2 * np.pi,
+        _consistent_2pi_coef,
         "y = W t/D + (v0 D - W)/(2 pi) sin(2 pi t / D); y(0)=0, y'(0)=y'(D)=v0, y''(0)=y''(D)=0, y(D)=W",
     ),
-}  # fmt: skip
+}
 
 
 def get_model(name: str) -> SamModel:
@@ -160,7 +166,9 @@ def longitudinal(params: np.ndarray, t: np.ndarray, vx0, derivative: int = 0) ->
     raise SamllmError(f"derivative must be 0, 1 or 2, got {derivative}")
 
 
-def evaluate(model: str, params: np.ndarray, t: np.ndarray, vx0, derivative: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def evaluate(
+    model: str, params: np.ndarray, t: np.ndarray, vx0, derivative: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """(x, y) of SAM trajectories in the target frame, each [n, m].
 
     Args:
@@ -244,7 +252,9 @@ def _basis(m: SamModel, d: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.nd
     return da[0] * tc + dc[0] * s, da[2] * tc + dc[2] * s
 
 
-def grid_start(model: str, t: np.ndarray, y: np.ndarray, bounds: np.ndarray | None = None, n_grid: int = 96) -> np.ndarray:
+def grid_start(
+    model: str, t: np.ndarray, y: np.ndarray, bounds: np.ndarray | None = None, n_grid: int = 96
+) -> np.ndarray:
     """Global start (W, D, v0) [n, 3]: for each D on a geometric grid, (W, v0) by linear least squares.
 
     Because y is linear in (W, v0) once D is fixed, the best (W, v0) for every grid D and every sample

@@ -64,8 +64,10 @@ def check_recording_id(value: object, where: str = "") -> str:
     ctx = f"{where}: " if where else ""
     pattern = load()["recording_id_pattern"]
     if not isinstance(value, str) or not re.fullmatch(pattern, value) or ".." in value:
-        raise SchemaError(f"{ctx}recording_id {value!r} is not a safe id: it must match {pattern} and not contain "
-                          "'..' (it names output files)")  # fmt: skip
+        raise SchemaError(
+            f"{ctx}recording_id {value!r} is not a safe id: it must match {pattern} and not contain "
+            "'..' (it names output files)"
+        )
     return value
 
 
@@ -91,9 +93,18 @@ def _registered_answer_fields(defined: set[str]) -> list[dict[str, Any]]:
     spells out): optional nullable strings, like theirs."""
     from samllm.prompts.formats import format_names, get_format
 
-    return [{"name": f"answer_{n}", "type": "string", "unit": None, "nullable": True, "optional": True,
-             "description": f"Assistant message, answer format {n}: {get_format(n).description}"}
-            for n in format_names() if f"answer_{n}" not in defined]  # fmt: skip
+    return [
+        {
+            "name": f"answer_{n}",
+            "type": "string",
+            "unit": None,
+            "nullable": True,
+            "optional": True,
+            "description": f"Assistant message, answer format {n}: {get_format(n).description}",
+        }
+        for n in format_names()
+        if f"answer_{n}" not in defined
+    ]
 
 
 def field_names(table: str, include_optional: bool = True) -> list[str]:

@@ -130,8 +130,11 @@ def open_recordings(path: Path | Sequence[Path], recordings: set[int] | None = N
         if len(parts) > 1:
             for p in parts:
                 if detect(p) != "rosbag":
-                    raise SourceError("several inputs are read as one recording only when all are ROS bags "
-                                      "(split bags); convert other sources one at a time", p)  # fmt: skip
+                    raise SourceError(
+                        "several inputs are read as one recording only when all are ROS bags "
+                        "(split bags); convert other sources one at a time",
+                        p,
+                    )
             src = _source("rosbag")
             return Opened("rosbag", src.count(parts, recordings, **opts), src.read(parts, recordings, **opts))
         path = parts[0]
@@ -149,8 +152,11 @@ def load_recording(path: Path, **opts: Any) -> Recording:
     """
     opened = open_recordings(path, **opts)
     if len(opened) != 1:
-        raise SourceError(f"holds {len(opened)} recordings; name one of them (replay and load read one at a time, "
-                          "e.g. data/01 for a highD recording)", path)  # fmt: skip
+        raise SourceError(
+            f"holds {len(opened)} recordings; name one of them (replay and load read one at a time, "
+            "e.g. data/01 for a highD recording)",
+            path,
+        )
     return next(iter(opened))
 
 
@@ -217,10 +223,16 @@ class RosbagSource:
 
     def count(self, path: Path | Sequence[Path], recordings: set[int] | None = None, **opts: Any) -> int:
         # A bag's recordings are its object topics; counting them means reading the bag (cached for read).
-        self._cache: tuple[Any, dict[str, Any], list[Recording]] | None = (path, opts, self._read(path, **opts))
+        self._cache: tuple[Any, dict[str, Any], list[Recording]] | None = (
+            path,
+            opts,
+            self._read(path, **opts),
+        )
         return len(self._cache[2])
 
-    def read(self, path: Path | Sequence[Path], recordings: set[int] | None = None, **opts: Any) -> Iterator[Recording]:
+    def read(
+        self, path: Path | Sequence[Path], recordings: set[int] | None = None, **opts: Any
+    ) -> Iterator[Recording]:
         cached = getattr(self, "_cache", None)
         self._cache = None
         if cached is not None and cached[0] == path and cached[1] == opts:

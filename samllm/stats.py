@@ -34,9 +34,20 @@ DEFAULT_THRESHOLD = 0.05  # m/s
 PEAK_SEARCH = 1.0  # s either side of the crossing in which the peak lateral speed is looked for
 
 EVENT_FIELDS = (
-    "agent_id", "frame", "t_cross", "direction", "carriageway", "from_lane", "to_lane", "complete",
-    "duration", "duration_5_95", "displacement", "peak_lat_speed", "sample_complete",
-)  # fmt: skip
+    "agent_id",
+    "frame",
+    "t_cross",
+    "direction",
+    "carriageway",
+    "from_lane",
+    "to_lane",
+    "complete",
+    "duration",
+    "duration_5_95",
+    "displacement",
+    "peak_lat_speed",
+    "sample_complete",
+)
 
 
 def lane_change_events(
@@ -83,7 +94,9 @@ def lane_change_events(
     ev: dict[str, list] = {k: [] for k in EVENT_FIELDS}
     fps = rec.frame_rate
     search = int(round(PEAK_SEARCH * fps))
-    for i, intention, t_cross in zip(cur.tolist(), changes.intention.tolist(), changes.t_ins.tolist(), strict=True):
+    for i, intention, t_cross in zip(
+        cur.tolist(), changes.intention.tolist(), changes.t_ins.tolist(), strict=True
+    ):
         j = i - 1  # the last frame in the old lane (consecutive frames)
         d = 1 if intention == LEFT else -1
         cw = int(carriageway[i])
@@ -107,15 +120,37 @@ def lane_change_events(
                 if disp > 0:
                     d595 = float(tt[np.argmax(path >= 0.95 * disp)] - tt[np.argmax(path >= 0.05 * disp)])
         for k, v in (
-            ("agent_id", int(agent[i])), ("frame", int(frame[i])), ("t_cross", float(t_cross)), ("direction", d),
-            ("carriageway", cw), ("from_lane", int(lane[j])), ("to_lane", int(lane[i])), ("complete", complete),
-            ("duration", duration), ("duration_5_95", d595), ("displacement", disp), ("peak_lat_speed", vpeak),
-            ("sample_complete", bool(t_cross - t[s0] >= history - 1e-9 and t[s1 - 1] - t_cross >= horizon - 1e-9)),
-        ):  # fmt: skip
+            ("agent_id", int(agent[i])),
+            ("frame", int(frame[i])),
+            ("t_cross", float(t_cross)),
+            ("direction", d),
+            ("carriageway", cw),
+            ("from_lane", int(lane[j])),
+            ("to_lane", int(lane[i])),
+            ("complete", complete),
+            ("duration", duration),
+            ("duration_5_95", d595),
+            ("displacement", disp),
+            ("peak_lat_speed", vpeak),
+            (
+                "sample_complete",
+                bool(t_cross - t[s0] >= history - 1e-9 and t[s1 - 1] - t_cross >= horizon - 1e-9),
+            ),
+        ):
             ev[k].append(v)
     types = {"complete": bool, "sample_complete": bool, "direction": np.int8}
-    return {k: np.asarray(v, dtype=types.get(k, np.float64 if k in ("t_cross", "duration", "duration_5_95",
-            "displacement", "peak_lat_speed") else np.int64)) for k, v in ev.items()}  # fmt: skip
+    return {
+        k: np.asarray(
+            v,
+            dtype=types.get(
+                k,
+                np.float64
+                if k in ("t_cross", "duration", "duration_5_95", "displacement", "peak_lat_speed")
+                else np.int64,
+            ),
+        )
+        for k, v in ev.items()
+    }
 
 
 def _percentiles(v: np.ndarray) -> dict[str, float | None]:
@@ -123,11 +158,19 @@ def _percentiles(v: np.ndarray) -> dict[str, float | None]:
     if not len(v):
         return {"median": None, "p5": None, "p95": None, "n": 0}
     p5, med, p95 = np.percentile(v, [5, 50, 95])
-    return {"median": round(float(med), 3), "p5": round(float(p5), 3), "p95": round(float(p95), 3), "n": int(len(v))}
+    return {
+        "median": round(float(med), 3),
+        "p5": round(float(p5), 3),
+        "p95": round(float(p95), 3),
+        "n": int(len(v)),
+    }
 
 
 def lane_change_stats(
-    recordings: Iterable[Recording], threshold: float = DEFAULT_THRESHOLD, history: float = 2.0, horizon: float = 4.0
+    recordings: Iterable[Recording],
+    threshold: float = DEFAULT_THRESHOLD,
+    history: float = 2.0,
+    horizon: float = 4.0,
 ) -> dict:
     """Lane-change statistics pooled over `recordings` (definitions in the module docstring).
 
@@ -145,12 +188,14 @@ def lane_change_stats(
         n_rec += 1
         ag = rec.agents
         n_veh += ag.num_rows
-        vis.append((ag.column("last_frame").to_numpy() - ag.column("first_frame").to_numpy() + 1) / rec.frame_rate)
+        vis.append(
+            (ag.column("last_frame").to_numpy() - ag.column("first_frame").to_numpy() + 1) / rec.frame_rate
+        )
         ev = lane_change_events(rec, threshold, history, horizon)
         ids_changing += len(np.unique(ev["agent_id"]))
         events.append(ev)
     ev = {k: np.concatenate([e[k] for e in events]) if events else np.zeros(0) for k in EVENT_FIELDS}
-    per_vehicle = (lambda n: round(n / n_veh, 4) if n_veh else None)  # noqa: E731
+    per_vehicle = lambda n: round(n / n_veh, 4) if n_veh else None  # noqa: E731
     d, cw = ev["direction"], ev["carriageway"]
     comp, samp = ev["complete"].astype(bool), ev["sample_complete"].astype(bool)
 
@@ -165,12 +210,17 @@ def lane_change_stats(
         "horizon_s": horizon,
         "visibility_s": _percentiles(np.concatenate(vis) if vis else np.zeros(0)),
         "lane_changes": {
-            "total": int(len(d)), "left": int(np.sum(d > 0)), "right": int(np.sum(d < 0)),
-            "by_carriageway": by_cw(np.ones(len(d), dtype=bool)), "per_vehicle": per_vehicle(len(d)),
+            "total": int(len(d)),
+            "left": int(np.sum(d > 0)),
+            "right": int(np.sum(d < 0)),
+            "by_carriageway": by_cw(np.ones(len(d), dtype=bool)),
+            "per_vehicle": per_vehicle(len(d)),
             "vehicles_changing_share": per_vehicle(ids_changing),
         },
         "complete": {
-            "count": int(comp.sum()), "left": int(np.sum(comp & (d > 0))), "right": int(np.sum(comp & (d < 0))),
+            "count": int(comp.sum()),
+            "left": int(np.sum(comp & (d > 0))),
+            "right": int(np.sum(comp & (d < 0))),
             "per_vehicle": per_vehicle(int(comp.sum())),
             "duration_s": _percentiles(ev["duration"][comp]),
             "duration_5_95_s": _percentiles(ev["duration_5_95"][comp]),
@@ -178,10 +228,13 @@ def lane_change_stats(
             "peak_lat_speed_mps": _percentiles(ev["peak_lat_speed"][comp]),
         },
         "sample_complete": {
-            "count": int(samp.sum()), "left": int(np.sum(samp & (d > 0))), "right": int(np.sum(samp & (d < 0))),
-            "by_carriageway": by_cw(samp), "per_vehicle": per_vehicle(int(samp.sum())),
+            "count": int(samp.sum()),
+            "left": int(np.sum(samp & (d > 0))),
+            "right": int(np.sum(samp & (d < 0))),
+            "by_carriageway": by_cw(samp),
+            "per_vehicle": per_vehicle(int(samp.sum())),
         },
-    }  # fmt: skip
+    }
 
 
 def format_stats(s: dict) -> str:

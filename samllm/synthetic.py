@@ -100,7 +100,9 @@ def write_synthetic_highd(
             vy = np.where(inside, w / d * (1 - np.cos(2 * np.pi * tau / d)), 0.0)
             ay = np.where(inside, 2 * np.pi * w / d**2 * np.sin(2 * np.pi * tau / d), 0.0)
             changes = 1
-        first_lane_id = 2 if direction == 1 else n_lanes + 3  # highD laneId of the top lane of the carriageway
+        first_lane_id = (
+            2 if direction == 1 else n_lanes + 3
+        )  # highD laneId of the top lane of the carriageway
         lane_id = first_lane_id + lane_idx
         frames = start + np.arange(n)
         x_csv = np.round(xc - length / 2, 2)
@@ -114,34 +116,80 @@ def write_synthetic_highd(
         zeros = np.zeros(n)
         rows.append(
             {
-                "frame": frames, "id": np.full(n, vid), "x": x_csv, "y": y_csv,
-                "width": np.full(n, length), "height": np.full(n, width),
-                "xVelocity": np.round(vx, 2), "yVelocity": np.round(vy, 4),
-                "xAcceleration": np.round(sign * a_long, 4), "yAcceleration": np.round(ay, 4),
+                "frame": frames,
+                "id": np.full(n, vid),
+                "x": x_csv,
+                "y": y_csv,
+                "width": np.full(n, length),
+                "height": np.full(n, width),
+                "xVelocity": np.round(vx, 2),
+                "yVelocity": np.round(vy, 4),
+                "xAcceleration": np.round(sign * a_long, 4),
+                "yAcceleration": np.round(ay, 4),
                 "frontSightDistance": np.round(np.abs((0 if direction == 1 else road_length) - xc), 2),
                 "backSightDistance": np.round(np.abs((road_length if direction == 1 else 0) - xc), 2),
-                "dhw": zeros, "thw": zeros, "ttc": zeros, "precedingXVelocity": zeros,
-                **{k: np.zeros(n, dtype=np.int64) for k in (
-                    "precedingId", "followingId", "leftPrecedingId", "leftAlongsideId", "leftFollowingId",
-                    "rightPrecedingId", "rightAlongsideId", "rightFollowingId")},
+                "dhw": zeros,
+                "thw": zeros,
+                "ttc": zeros,
+                "precedingXVelocity": zeros,
+                **{
+                    k: np.zeros(n, dtype=np.int64)
+                    for k in (
+                        "precedingId",
+                        "followingId",
+                        "leftPrecedingId",
+                        "leftAlongsideId",
+                        "leftFollowingId",
+                        "rightPrecedingId",
+                        "rightAlongsideId",
+                        "rightFollowingId",
+                    )
+                },
                 "laneId": lane_id,
             }
-        )  # fmt: skip
+        )
         metas.append(
-            (vid, length, width, int(frames[0]), int(frames[-1]), n, "Truck" if truck else "Car", direction,
-             round(float(dist[-1]), 2), round(float(vx.min()), 2), round(float(vx.max()), 2), round(float(vx.mean()), 2),
-             -1, -1, -1, changes)
-        )  # fmt: skip
+            (
+                vid,
+                length,
+                width,
+                int(frames[0]),
+                int(frames[-1]),
+                n,
+                "Truck" if truck else "Car",
+                direction,
+                round(float(dist[-1]), 2),
+                round(float(vx.min()), 2),
+                round(float(vx.max()), 2),
+                round(float(vx.mean()), 2),
+                -1,
+                -1,
+                -1,
+                changes,
+            )
+        )
     cols = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
     _write_csv(outdir / f"{rid}_tracks.csv", TRACKS_HEADER, cols)
     meta_cols = {name: [m[i] for m in metas] for i, name in enumerate(TRACKS_META_HEADER.split(","))}
     _write_csv(outdir / f"{rid}_tracksMeta.csv", TRACKS_META_HEADER, meta_cols)
     n_trucks = sum(1 for m in metas if m[6] == "Truck")
     rec = [
-        recording_id, frame_rate, 1, -1, "09.2017", "Tue", "08:38", round((num_frames - 1) / frame_rate, 2),
-        round(sum(m[8] for m in metas), 2), round(sum(m[5] for m in metas) / frame_rate, 2), len(metas),
-        len(metas) - n_trucks, n_trucks, ";".join(f"{v:.2f}" for v in UPPER), ";".join(f"{v:.2f}" for v in LOWER),
-    ]  # fmt: skip
+        recording_id,
+        frame_rate,
+        1,
+        -1,
+        "09.2017",
+        "Tue",
+        "08:38",
+        round((num_frames - 1) / frame_rate, 2),
+        round(sum(m[8] for m in metas), 2),
+        round(sum(m[5] for m in metas) / frame_rate, 2),
+        len(metas),
+        len(metas) - n_trucks,
+        n_trucks,
+        ";".join(f"{v:.2f}" for v in UPPER),
+        ";".join(f"{v:.2f}" for v in LOWER),
+    ]
     (outdir / f"{rid}_recordingMeta.csv").write_text(
         RECORDING_META_HEADER + "\n" + ",".join(str(v) for v in rec) + "\n", encoding="utf-8"
     )

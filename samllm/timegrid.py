@@ -99,8 +99,10 @@ class TimeGrid:
             raise SamllmError(f"{where + ': ' if where else ''}{exc}") from None
 
     def describe(self) -> str:
-        return (f"history {self.history_s:g} s every {self.history_step_s:g} s, gap {self.gap_s:g} s, "
-                f"horizon {self.horizon_s:g} s")  # fmt: skip
+        return (
+            f"history {self.history_s:g} s every {self.history_step_s:g} s, gap {self.gap_s:g} s, "
+            f"horizon {self.horizon_s:g} s"
+        )
 
 
 DEFAULT = TimeGrid()
@@ -113,6 +115,8 @@ def check_same(expected: TimeGrid, got: TimeGrid, what: str) -> None:
         SamllmError: naming both grids.
     """
     if expected != got:
-        raise SamllmError(f"{what}: the samples were cut with {got.describe()}, but the model was trained with "
-                          f"{expected.describe()}; cut the samples with the model's grid (samllm dataset --history, "
-                          "--gap, --horizon; replay uses the adapter's grid) or use a model trained on this grid")  # fmt: skip
+        raise SamllmError(
+            f"{what}: the samples were cut with {got.describe()}, but the model was trained with "
+            f"{expected.describe()}; cut the samples with the model's grid (samllm dataset --history, "
+            "--gap, --horizon; replay uses the adapter's grid) or use a model trained on this grid"
+        )

@@ -41,8 +41,14 @@ def stack_at(preds: list, times: np.ndarray) -> np.ndarray:
     if not preds:
         return out
     ref = np.asarray(preds[0].traj_t, dtype=float)
-    same = np.array([p.traj_xy is not None and len(p.traj_t) == len(ref) and
-                     (p.traj_t is preds[0].traj_t or np.array_equal(p.traj_t, ref)) for p in preds])  # fmt: skip
+    same = np.array(
+        [
+            p.traj_xy is not None
+            and len(p.traj_t) == len(ref)
+            and (p.traj_t is preds[0].traj_t or np.array_equal(p.traj_t, ref))
+            for p in preds
+        ]
+    )
     if same.any() and len(ref) > 1:
         full = np.stack([np.asarray(preds[i].traj_xy, dtype=float) for i in np.flatnonzero(same)])
         out[same] = lerp_at(ref, full, times)
@@ -84,7 +90,9 @@ def truth_at(truth: pa.Table, times: np.ndarray) -> np.ndarray:
     return out
 
 
-def to_map(x: np.ndarray, y: np.ndarray, ox: np.ndarray, oy: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def to_map(
+    x: np.ndarray, y: np.ndarray, ox: np.ndarray, oy: np.ndarray, yaw: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Target-frame points (n, k) of targets with origins (ox, oy) and axes at yaw (n,) into the map frame."""
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     return ox[:, None] + c * x - s * y, oy[:, None] + s * x + c * y

@@ -30,16 +30,22 @@ from samllm.lanes import count_lane_changes
 from samllm.recording import Recording
 
 NEIGHBOURS = {  # column -> (lane offset towards the driver's left, side)
-    "preceding_id": (0, "ahead"), "following_id": (0, "behind"),
-    "left_preceding_id": (1, "ahead"), "left_alongside_id": (1, "alongside"), "left_following_id": (1, "behind"),
-    "right_preceding_id": (-1, "ahead"), "right_alongside_id": (-1, "alongside"),
+    "preceding_id": (0, "ahead"),
+    "following_id": (0, "behind"),
+    "left_preceding_id": (1, "ahead"),
+    "left_alongside_id": (1, "alongside"),
+    "left_following_id": (1, "behind"),
+    "right_preceding_id": (-1, "ahead"),
+    "right_alongside_id": (-1, "alongside"),
     "right_following_id": (-1, "behind"),
-}  # fmt: skip
+}
 EPS = 1e-6  # m: boxes closer than this touch rather than overlap (positions are sums of cm-rounded values)
 VX_TOLERANCE = 0.015  # m/s: values are rounded to cm/s in highD files
 
 
-def _examples(mask: np.ndarray, frame: np.ndarray, agent: np.ndarray, other: np.ndarray | None = None, n: int = 3) -> str:
+def _examples(
+    mask: np.ndarray, frame: np.ndarray, agent: np.ndarray, other: np.ndarray | None = None, n: int = 3
+) -> str:
     idx = np.flatnonzero(mask)[:n]
     if other is None:
         return ", ".join(f"frame {frame[k]} agent {agent[k]}" for k in idx)
@@ -83,7 +89,9 @@ def inspect_recording(rec: Recording) -> CheckResult:
             v = tr.column(col).to_numpy(zero_copy_only=False).astype(np.float64)
             bad = ~np.isfinite(v) & ~np.asarray(tr.column(col).is_null())
             if bad.any():
-                problems.append(f"tracks.{col}: {int(bad.sum())} non-finite value(s) (e.g. {_examples(bad, frame, agent)})")
+                problems.append(
+                    f"tracks.{col}: {int(bad.sum())} non-finite value(s) (e.g. {_examples(bad, frame, agent)})"
+                )
 
     # Meta counts.
     if meta.get("num_agents") is not None and int(meta["num_agents"]) != ag.num_rows:
@@ -91,15 +99,24 @@ def inspect_recording(rec: Recording) -> CheckResult:
     in_tracks = np.unique(agent)
     no_rows = np.setdiff1d(ids, in_tracks)
     if len(no_rows):
-        problems.append(f"agents: {len(no_rows)} agent(s) have no rows in tracks (e.g. {no_rows[:3].tolist()})")
+        problems.append(
+            f"agents: {len(no_rows)} agent(s) have no rows in tracks (e.g. {no_rows[:3].tolist()})"
+        )
     if len(frame):
         first = int(meta.get("first_frame", frame.min()))
         span = int(frame.max()) - first + 1
         if meta.get("num_frames") is not None and int(meta["num_frames"]) != span:
-            problems.append(f"recordings.num_frames is {meta['num_frames']} but tracks span frames {first}..{frame.max()} ({span})")
-        if meta.get("duration") is not None and abs(float(meta["duration"]) - (span - 1) / rec.frame_rate) > 1e-6:
-            problems.append(f"recordings.duration is {meta['duration']} s but (num_frames - 1) / frame_rate is "
-                            f"{(span - 1) / rec.frame_rate} s")  # fmt: skip
+            problems.append(
+                f"recordings.num_frames is {meta['num_frames']} but tracks span frames {first}..{frame.max()} ({span})"
+            )
+        if (
+            meta.get("duration") is not None
+            and abs(float(meta["duration"]) - (span - 1) / rec.frame_rate) > 1e-6
+        ):
+            problems.append(
+                f"recordings.duration is {meta['duration']} s but (num_frames - 1) / frame_rate is "
+                f"{(span - 1) / rec.frame_rate} s"
+            )
 
     # Agents against tracks.
     order = np.lexsort((frame, agent))
@@ -108,32 +125,49 @@ def inspect_recording(rec: Recording) -> CheckResult:
     ends = np.r_[starts[1:], len(a_s)]
     uid = a_s[starts]
     pos = np.searchsorted(ids, uid)
-    known = (pos < len(ids)) & (ids[np.minimum(pos, len(ids) - 1)] == uid) if len(ids) else np.zeros(len(uid), bool)
+    known = (
+        (pos < len(ids)) & (ids[np.minimum(pos, len(ids) - 1)] == uid)
+        if len(ids)
+        else np.zeros(len(uid), bool)
+    )
     for col, values in (("first_frame", f_s[starts]), ("last_frame", f_s[ends - 1] if len(ends) else ends)):
         got = ag.column(col).to_numpy().astype(np.int64)[pos[known]]
         bad = got != values[known]
         if bad.any():
             k = np.flatnonzero(bad)[:3]
-            problems.append(f"agents.{col} disagrees with tracks for {int(bad.sum())} agent(s): "
-                            + ", ".join(f"agent {uid[known][i]}: {got[i]} vs {values[known][i]}" for i in k))  # fmt: skip
+            problems.append(
+                f"agents.{col} disagrees with tracks for {int(bad.sum())} agent(s): "
+                + ", ".join(f"agent {uid[known][i]}: {got[i]} vs {values[known][i]}" for i in k)
+            )
     gap = (a_s[1:] == a_s[:-1]) & (np.diff(f_s) != 1)
     if gap.any():
         k = np.flatnonzero(gap)[:3]
-        problems.append(f"tracks: {int(gap.sum())} gap(s) in a track's frames: "
-                        + ", ".join(f"agent {a_s[i]} frame {f_s[i]} -> {f_s[i + 1]}" for i in k))  # fmt: skip
+        problems.append(
+            f"tracks: {int(gap.sum())} gap(s) in a track's frames: "
+            + ", ".join(f"agent {a_s[i]} frame {f_s[i]} -> {f_s[i + 1]}" for i in k)
+        )
     lane = tr.column("lane_id").fill_null(0).to_numpy().astype(np.int64)
     changes = count_lane_changes(agent, frame, lane)
     nlc = ag.column("num_lane_changes").to_numpy()
-    bad = [(int(a), int(n), changes.get(int(a), 0)) for a, n in zip(ids, nlc, strict=True) if changes.get(int(a), 0) != n]
+    bad = [
+        (int(a), int(n), changes.get(int(a), 0))
+        for a, n in zip(ids, nlc, strict=True)
+        if changes.get(int(a), 0) != n
+    ]
     if bad:
-        problems.append(f"agents.num_lane_changes disagrees with lane_id changes for {len(bad)} agent(s): "
-                        + ", ".join(f"agent {a}: {n} vs {c}" for a, n, c in bad[:3]))  # fmt: skip
+        problems.append(
+            f"agents.num_lane_changes disagrees with lane_id changes for {len(bad)} agent(s): "
+            + ", ".join(f"agent {a}: {n} vs {c}" for a, n, c in bad[:3])
+        )
 
     # Geometry per row, for the neighbour and gap checks.
     cw_agent = ag.column("driving_direction").to_numpy().astype(np.int64)
     row_pos = np.clip(np.searchsorted(ids, agent), 0, max(len(ids) - 1, 0))
     cw = cw_agent[row_pos] if len(ids) else np.zeros(len(agent), np.int64)
-    travel = {int(r["carriageway"]): int(r["travel_direction"]) for r in rec.lanes.select(["carriageway", "travel_direction"]).to_pylist()}
+    travel = {
+        int(r["carriageway"]): int(r["travel_direction"])
+        for r in rec.lanes.select(["carriageway", "travel_direction"]).to_pylist()
+    }
     td = np.array([travel.get(int(c), 1) for c in range(int(cw.max()) + 1)])[cw] if len(cw) else np.zeros(0)
     s = tr.column("x").to_numpy() * td
     half = tr.column("length").to_numpy() / 2.0
@@ -164,8 +198,10 @@ def inspect_recording(rec: Recording) -> CheckResult:
         if (~found).any():
             m = np.zeros(len(frame), bool)
             m[rows[~found]] = True
-            problems.append(f"tracks.{col}: {int((~found).sum())} row(s) name an agent with no row in that frame "
-                            f"(e.g. {_examples(m, frame, agent, nb)})")  # fmt: skip
+            problems.append(
+                f"tracks.{col}: {int((~found).sum())} row(s) name an agent with no row in that frame "
+                f"(e.g. {_examples(m, frame, agent, nb)})"
+            )
         rows = rows[found]
         other = key_order[p[found]]
         wrong_cw = cw[other] != cw[rows]
@@ -185,27 +221,44 @@ def inspect_recording(rec: Recording) -> CheckResult:
             m = np.zeros(len(frame), bool)
             m[rows[artefact]] = True
             lane_word = "same" if offset == 0 else ("left" if offset > 0 else "right")
-            warnings.append(f"tracks.{col}: {int(artefact.sum())} row(s) where the neighbour is not on the {lane_word} "
-                            f"lane by lane_id but one of the two rides a lane marking (lane-assignment artefact; e.g. "
-                            f"{_examples(m, frame, agent, nb)})")  # fmt: skip
+            warnings.append(
+                f"tracks.{col}: {int(artefact.sum())} row(s) where the neighbour is not on the {lane_word} "
+                f"lane by lane_id but one of the two rides a lane marking (lane-assignment artefact; e.g. "
+                f"{_examples(m, frame, agent, nb)})"
+            )
         wrong_lane &= ~artefact
-        for bad_m, what in ((wrong_cw, "is on another carriageway"),
-                            (wrong_lane, f"is not on the {'same' if offset == 0 else ('left' if offset > 0 else 'right')} lane"),
-                            (wrong_side, {"ahead": "is not ahead", "behind": "is not behind",
-                                          "alongside": "does not overlap along the road"}[side])):  # fmt: skip
+        for bad_m, what in (
+            (wrong_cw, "is on another carriageway"),
+            (
+                wrong_lane,
+                f"is not on the {'same' if offset == 0 else ('left' if offset > 0 else 'right')} lane",
+            ),
+            (
+                wrong_side,
+                {
+                    "ahead": "is not ahead",
+                    "behind": "is not behind",
+                    "alongside": "does not overlap along the road",
+                }[side],
+            ),
+        ):
             if bad_m.any():
                 m = np.zeros(len(frame), bool)
                 m[rows[bad_m]] = True
-                problems.append(f"tracks.{col}: {int(bad_m.sum())} row(s) where the neighbour {what} "
-                                f"(e.g. {_examples(m, frame, agent, nb)})")  # fmt: skip
+                problems.append(
+                    f"tracks.{col}: {int(bad_m.sum())} row(s) where the neighbour {what} "
+                    f"(e.g. {_examples(m, frame, agent, nb)})"
+                )
         if col == "preceding_id" and "preceding_vx" in names:
             pvx = tr.column("preceding_vx").to_numpy(zero_copy_only=False)[rows].astype(np.float64)
             bad_v = np.isfinite(pvx) & (np.abs(pvx - vx[other]) > VX_TOLERANCE)
             if bad_v.any():
                 m = np.zeros(len(frame), bool)
                 m[rows[bad_v]] = True
-                problems.append(f"tracks.preceding_vx: {int(bad_v.sum())} row(s) differ from the preceding "
-                                f"vehicle's vx (e.g. {_examples(m, frame, agent)})")  # fmt: skip
+                problems.append(
+                    f"tracks.preceding_vx: {int(bad_v.sum())} row(s) differ from the preceding "
+                    f"vehicle's vx (e.g. {_examples(m, frame, agent)})"
+                )
 
     # Gaps.
     if "dhw" in names:
@@ -214,8 +267,10 @@ def inspect_recording(rec: Recording) -> CheckResult:
         if neg.any():
             # Boxes that really intersect are reported below as errors; a negative source headway by itself
             # comes from the source's lane assignment (its "preceding" vehicle rides the marking beside).
-            warnings.append(f"tracks.dhw: {int(neg.sum())} negative gap(s) in the source's headways (lane-assignment "
-                            f"artefact unless the boxes intersect; e.g. {_examples(neg, frame, agent)})")  # fmt: skip
+            warnings.append(
+                f"tracks.dhw: {int(neg.sum())} negative gap(s) in the source's headways (lane-assignment "
+                f"artefact unless the boxes intersect; e.g. {_examples(neg, frame, agent)})"
+            )
     problems += _intersections(frame, agent, cw, s, lat, half, half_w)
     on_lane = np.flatnonzero(lane != 0)
     if len(on_lane):
@@ -227,20 +282,28 @@ def inspect_recording(rec: Recording) -> CheckResult:
         beside = overlap & (np.abs(lat[b] - lat[a]) >= half_w[a] + half_w[b] - EPS)
         if beside.any():
             k = np.flatnonzero(beside)[:3]
-            warnings.append(f"tracks: {int(beside.sum())} pair(s) of boxes overlap along the road on one lane but "
-                            "side by side (a vehicle riding a marking: lane-assignment artefact), e.g. "
-                            + ", ".join(f"frame {frame[o[i]]} agents {agent[o[i]]}/{agent[o[i + 1]]}" for i in k))  # fmt: skip
+            warnings.append(
+                f"tracks: {int(beside.sum())} pair(s) of boxes overlap along the road on one lane but "
+                "side by side (a vehicle riding a marking: lane-assignment artefact), e.g. "
+                + ", ".join(f"frame {frame[o[i]]} agents {agent[o[i]]}/{agent[o[i + 1]]}" for i in k)
+            )
 
     # Source lane ids against the computed ones.
     if "src_lane_id" in names:
         src = tr.column("src_lane_id").fill_null(-1).to_numpy().astype(np.int64)
         m = (lane != 0) & (src >= 0)
-        pairs = np.unique(np.stack([cw[m], src[m], lane[m]], axis=1), axis=0) if m.any() else np.zeros((0, 3), int)
+        pairs = (
+            np.unique(np.stack([cw[m], src[m], lane[m]], axis=1), axis=0)
+            if m.any()
+            else np.zeros((0, 3), int)
+        )
         for c in np.unique(pairs[:, 0]):
             pc_ = pairs[pairs[:, 0] == c]
             if len(np.unique(pc_[:, 1])) != len(pc_) or len(np.unique(pc_[:, 2])) != len(pc_):
-                problems.append(f"tracks.src_lane_id does not map one-to-one to lane_id on carriageway {c}: pairs "
-                                + ", ".join(f"{a}->{b}" for _, a, b in pc_[:8]))  # fmt: skip
+                problems.append(
+                    f"tracks.src_lane_id does not map one-to-one to lane_id on carriageway {c}: pairs "
+                    + ", ".join(f"{a}->{b}" for _, a, b in pc_[:8])
+                )
     return CheckResult(problems, warnings)
 
 
@@ -266,7 +329,11 @@ def _intersections(frame, agent, cw, s, lat, half, half_w) -> list[str]:
         close = same & (so[k:] - so[:-k] < reach)
         if not close.any():
             break
-        hit = close & (so[k:] - so[:-k] < ho[k:] + ho[:-k] - EPS) & (np.abs(lo[k:] - lo[:-k]) < wo[k:] + wo[:-k] - EPS)
+        hit = (
+            close
+            & (so[k:] - so[:-k] < ho[k:] + ho[:-k] - EPS)
+            & (np.abs(lo[k:] - lo[:-k]) < wo[k:] + wo[:-k] - EPS)
+        )
         idx = np.flatnonzero(hit)
         found_a.append(o[idx])
         found_b.append(o[idx + k])
@@ -275,9 +342,11 @@ def _intersections(frame, agent, cw, s, lat, half, half_w) -> list[str]:
     if not len(a):
         return []
     first = np.argsort(frame[a], kind="stable")[:3]
-    return [f"tracks: {len(a)} pair(s) of boxes intersect (overlap along and across the road in one frame: "
-            "physically impossible), e.g. " + ", ".join(f"frame {frame[a[i]]} agents {agent[a[i]]}/{agent[b[i]]}"
-                                                        for i in first)]  # fmt: skip
+    return [
+        f"tracks: {len(a)} pair(s) of boxes intersect (overlap along and across the road in one frame: "
+        "physically impossible), e.g. "
+        + ", ".join(f"frame {frame[a[i]]} agents {agent[a[i]]}/{agent[b[i]]}" for i in first)
+    ]
 
 
 def _straddles_marking(rec: Recording, cw, lane, x, y, half_w) -> np.ndarray:
@@ -320,15 +389,27 @@ def inspect_highd(path: Path) -> CheckResult:
         except SamllmError as exc:
             problems.append(f"{rid}: {exc}")
             continue
-        tmeta = read_typed_csv(files.tracks_meta, {"id": pa.int64(), "numLaneChanges": pa.int64()}, optional=set())
-        raw = read_typed_csv(files.tracks, {"frame": pa.int64(), "id": pa.int64(), "laneId": pa.int64()}, optional=set())
-        changes = count_lane_changes(raw.column("id").to_numpy(), raw.column("frame").to_numpy(), raw.column("laneId").to_numpy())
-        bad = [(int(i), int(n), changes.get(int(i), 0)) for i, n in
-               zip(tmeta.column("id").to_numpy(), tmeta.column("numLaneChanges").to_numpy(), strict=True)
-               if changes.get(int(i), 0) != n]  # fmt: skip
+        tmeta = read_typed_csv(
+            files.tracks_meta, {"id": pa.int64(), "numLaneChanges": pa.int64()}, optional=set()
+        )
+        raw = read_typed_csv(
+            files.tracks, {"frame": pa.int64(), "id": pa.int64(), "laneId": pa.int64()}, optional=set()
+        )
+        changes = count_lane_changes(
+            raw.column("id").to_numpy(), raw.column("frame").to_numpy(), raw.column("laneId").to_numpy()
+        )
+        bad = [
+            (int(i), int(n), changes.get(int(i), 0))
+            for i, n in zip(
+                tmeta.column("id").to_numpy(), tmeta.column("numLaneChanges").to_numpy(), strict=True
+            )
+            if changes.get(int(i), 0) != n
+        ]
         if bad:
-            problems.append(f"{rid}: {files.tracks_meta.name}: numLaneChanges disagrees with laneId changes for "
-                            f"{len(bad)} vehicle(s): " + ", ".join(f"id {i}: {n} vs {c}" for i, n, c in bad[:3]))  # fmt: skip
+            problems.append(
+                f"{rid}: {files.tracks_meta.name}: numLaneChanges disagrees with laneId changes for "
+                f"{len(bad)} vehicle(s): " + ", ".join(f"id {i}: {n} vs {c}" for i, n, c in bad[:3])
+            )
         res = inspect_recording(rec)
         problems += [f"{rid}: {p}" for p in res.errors]
         warnings += [f"{rid}: {p}" for p in res.warnings]

@@ -12,7 +12,9 @@ from samllm.synthetic import write_synthetic_highd
 @pytest.fixture(scope="session")
 def synthetic_prefix(tmp_path_factory) -> Path:
     """A 40-vehicle, 2,000-frame synthetic highD recording (id 01) with lane changes in both directions."""
-    return write_synthetic_highd(tmp_path_factory.mktemp("synthetic"), num_vehicles=40, num_frames=2000, seed=3)
+    return write_synthetic_highd(
+        tmp_path_factory.mktemp("synthetic"), num_vehicles=40, num_frames=2000, seed=3
+    )
 
 
 @pytest.fixture(scope="session")

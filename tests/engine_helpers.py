@@ -10,8 +10,22 @@ from pathlib import Path
 from typing import Any
 
 #: Fields that hold wall-clock measurements (they differ between any two runs, engine or not).
-TIMING_KEYS = frozenset({"latency_s", "latency_ms", "predict_s", "total_s", "s_per_prediction", "mean_latency_s", "time_per_sample_s",
-                         "latency_mean_s", "latency_p50_s", "latency_p90_s", "latency_max_s", "elapsed_s"})  # fmt: skip
+TIMING_KEYS = frozenset(
+    {
+        "latency_s",
+        "latency_ms",
+        "predict_s",
+        "total_s",
+        "s_per_prediction",
+        "mean_latency_s",
+        "time_per_sample_s",
+        "latency_mean_s",
+        "latency_p50_s",
+        "latency_p90_s",
+        "latency_max_s",
+        "elapsed_s",
+    }
+)
 
 
 def _strip(value: Any) -> Any:
@@ -39,8 +53,17 @@ def mcap_content(path: Path) -> dict[str, Any]:
         meta = []
         for m in reader.iter_metadata():
             meta.append((m.name, {k: _decoded(v.encode()) for k, v in m.metadata.items()}))
-        msgs = [(ch.topic, sch.name if sch else None, msg.log_time, msg.publish_time, msg.sequence, _decoded(msg.data))
-                for sch, ch, msg in reader.iter_messages(log_time_order=False)]  # fmt: skip
+        msgs = [
+            (
+                ch.topic,
+                sch.name if sch else None,
+                msg.log_time,
+                msg.publish_time,
+                msg.sequence,
+                _decoded(msg.data),
+            )
+            for sch, ch, msg in reader.iter_messages(log_time_order=False)
+        ]
     return {"metadata": meta, "messages": msgs}
 
 
@@ -55,12 +78,19 @@ def mcap_digest(path: Path) -> str:
     with open(path, "rb") as fh:
         reader = make_reader(fh)
         for m in reader.iter_metadata():
-            h.update(json.dumps([m.name, {k: _decoded(v.encode()) for k, v in m.metadata.items()}],
-                                sort_keys=True).encode())  # fmt: skip
+            h.update(
+                json.dumps(
+                    [m.name, {k: _decoded(v.encode()) for k, v in m.metadata.items()}], sort_keys=True
+                ).encode()
+            )
         for sch, ch, msg in reader.iter_messages(log_time_order=False):
             head = [ch.topic, sch.name if sch else None, msg.log_time, msg.publish_time, msg.sequence]
             h.update(json.dumps(head).encode())
-            h.update(json.dumps(_decoded(msg.data), sort_keys=True).encode() if ch.topic.startswith("/samllm/") else msg.data)
+            h.update(
+                json.dumps(_decoded(msg.data), sort_keys=True).encode()
+                if ch.topic.startswith("/samllm/")
+                else msg.data
+            )
     return h.hexdigest()
 
 

@@ -31,8 +31,23 @@ def write_tiny(outdir: Path, rid: str = "07") -> Path:
     outdir.mkdir(parents=True, exist_ok=True)
     rows = [TRACKS_HEADER]
     for k in range(5):
-        rows.append(tracks_row(1 + k, 1, round(100.0 - 1.2 * k, 2), 13.0, 4.0, 2.0, -30.0, 0.5, 0.1, 0.2,
-                               lane=3, preceding=2 if k == 0 else 0, dhw=25.0 if k == 0 else 0.0))  # fmt: skip
+        rows.append(
+            tracks_row(
+                1 + k,
+                1,
+                round(100.0 - 1.2 * k, 2),
+                13.0,
+                4.0,
+                2.0,
+                -30.0,
+                0.5,
+                0.1,
+                0.2,
+                lane=3,
+                preceding=2 if k == 0 else 0,
+                dhw=25.0 if k == 0 else 0.0,
+            )
+        )
     for k in range(5):
         rows.append(tracks_row(3 + k, 2, round(50.0 + 1.0 * k, 2), 33.0, 15.0, 2.5, 25.0, 0.0, lane=8))
     (outdir / f"{rid}_tracks.csv").write_text("\n".join(rows) + "\n")

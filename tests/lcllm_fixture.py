@@ -1,5 +1,5 @@
-'''Hand-written scenes in LC-LLM's released format (shape: ../shared/reference/lc-llm.md), every number
-typed here, none taken from any dataset. SCENES are whole records; EXPECTED what each must parse into.'''
+"""Hand-written scenes in LC-LLM's released format (shape: ../shared/reference/lc-llm.md), every number
+typed here, none taken from any dataset. SCENES are whole records; EXPECTED what each must parse into."""
 
 from __future__ import annotations
 
@@ -86,21 +86,66 @@ RECORDS = [record(s, a) for s, a in zip(SCENES, ANSWERS, strict=True)]
 
 #: What the importer must read (SI units: km/h / 3.6, LC-LLM's ax in km/h per s / 3.6).
 EXPECTED = [
-    {"intention": 1, "num_lanes": 3, "lane_position": "middle", "lane_id": 2, "class": "car", "width": 1.9,
-     "length": 4.6, "vx": 25.0, "vy": 0.7, "ax": 0.5, "ay": None,
-     "hist_x": [-50.0, -40.0, -30.0, -20.0, -10.0, 0.0], "hist_y": [-0.6, -0.45, -0.32, -0.2, -0.09, 0.0],
-     "nb": {"ahead": ("truck", 23.0, 21, 21), "behind": ("car", 26.5, 35, -35), "left_front": ("car", 33.0, 64, 64),
-            "left": ("car", 29.0, 3, None), "right_rear": ("truck", 22.0, 110, -110)},
-     "ans4_x": [25.1, 50.35, 75.7, 101.12], "ans4_y": [0.82, 1.95, 2.95, 3.41]},
-    {"intention": 2, "num_lanes": 4, "lane_position": "middle", "lane_id": None, "class": "truck", "width": 2.5,
-     "length": 16.2, "vx": 35.0, "vy": -0.1, "ax": -0.2, "ay": None,
-     "hist_x": [-70.14, -56.08, -42.05, -28.02, -14.01, 0.0], "hist_y": [0.05, 0.06, 0.03, -0.0, -0.02, 0.0],
-     "nb": {"right": ("car", 34.0, 6, None)},
-     "ans4_x": [34.95, 69.8, 104.52, 139.1], "ans4_y": [-0.21, -0.98, -2.2, -3.05]},
-    {"intention": 0, "num_lanes": 2, "lane_position": "rightmost", "lane_id": 1, "class": "car", "width": 1.8,
-     "length": 4.2, "vx": 28.0, "vy": -0.0, "ax": 0.0, "ay": 0.0,
-     "hist_x": [-56.0, -44.8, -33.6, -22.4, -11.2, 0.0], "hist_y": [0.1, -0.08, 0.12, -0.05, 0.07, 0.0],
-     "nb": {}, "ans4_x": [28.0, 56.0, 84.0, 112.0], "ans4_y": [0.01, -0.02, 0.03, 0.0]},
+    {
+        "intention": 1,
+        "num_lanes": 3,
+        "lane_position": "middle",
+        "lane_id": 2,
+        "class": "car",
+        "width": 1.9,
+        "length": 4.6,
+        "vx": 25.0,
+        "vy": 0.7,
+        "ax": 0.5,
+        "ay": None,
+        "hist_x": [-50.0, -40.0, -30.0, -20.0, -10.0, 0.0],
+        "hist_y": [-0.6, -0.45, -0.32, -0.2, -0.09, 0.0],
+        "nb": {
+            "ahead": ("truck", 23.0, 21, 21),
+            "behind": ("car", 26.5, 35, -35),
+            "left_front": ("car", 33.0, 64, 64),
+            "left": ("car", 29.0, 3, None),
+            "right_rear": ("truck", 22.0, 110, -110),
+        },
+        "ans4_x": [25.1, 50.35, 75.7, 101.12],
+        "ans4_y": [0.82, 1.95, 2.95, 3.41],
+    },
+    {
+        "intention": 2,
+        "num_lanes": 4,
+        "lane_position": "middle",
+        "lane_id": None,
+        "class": "truck",
+        "width": 2.5,
+        "length": 16.2,
+        "vx": 35.0,
+        "vy": -0.1,
+        "ax": -0.2,
+        "ay": None,
+        "hist_x": [-70.14, -56.08, -42.05, -28.02, -14.01, 0.0],
+        "hist_y": [0.05, 0.06, 0.03, -0.0, -0.02, 0.0],
+        "nb": {"right": ("car", 34.0, 6, None)},
+        "ans4_x": [34.95, 69.8, 104.52, 139.1],
+        "ans4_y": [-0.21, -0.98, -2.2, -3.05],
+    },
+    {
+        "intention": 0,
+        "num_lanes": 2,
+        "lane_position": "rightmost",
+        "lane_id": 1,
+        "class": "car",
+        "width": 1.8,
+        "length": 4.2,
+        "vx": 28.0,
+        "vy": -0.0,
+        "ax": 0.0,
+        "ay": 0.0,
+        "hist_x": [-56.0, -44.8, -33.6, -22.4, -11.2, 0.0],
+        "hist_y": [0.1, -0.08, 0.12, -0.05, 0.07, 0.0],
+        "nb": {},
+        "ans4_x": [28.0, 56.0, 84.0, 112.0],
+        "ans4_y": [0.01, -0.02, 0.03, 0.0],
+    },
 ]
 
 

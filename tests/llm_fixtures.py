@@ -62,13 +62,31 @@ def sample_row(i: int, intention: int, vx: float = 30.0, seed: int = 0) -> dict:
         vy = 0.0
     hist_t = np.round(np.arange(-5, 1) * 0.4, 9)
     row = {
-        "sample_id": f"1-{i}-{intention}", "recording_id": "1", "agent_id": i, "t_ins": 10.0 + i,
-        "intention": intention, "split": "test", "class": "car", "length": 4.5, "width": 1.9,
-        "num_lanes": 3, "lane_position": "middle", "vx": vx, "vy": vy, "ax": 0.0, "ay": 0.0,
-        "hist_t": hist_t.tolist(), "hist_x": (vx * hist_t).tolist(), "hist_y": (vy * hist_t * 0.5).tolist(),
-        "gt_t": gt_t.tolist(), "gt_x": gx.tolist(), "gt_y": gy.tolist(),
-        "ans4_x": gx[24::25].tolist(), "ans4_y": gy[24::25].tolist(),
-        "ans20_x": gx[4::5].tolist(), "ans20_y": gy[4::5].tolist(),
+        "sample_id": f"1-{i}-{intention}",
+        "recording_id": "1",
+        "agent_id": i,
+        "t_ins": 10.0 + i,
+        "intention": intention,
+        "split": "test",
+        "class": "car",
+        "length": 4.5,
+        "width": 1.9,
+        "num_lanes": 3,
+        "lane_position": "middle",
+        "vx": vx,
+        "vy": vy,
+        "ax": 0.0,
+        "ay": 0.0,
+        "hist_t": hist_t.tolist(),
+        "hist_x": (vx * hist_t).tolist(),
+        "hist_y": (vy * hist_t * 0.5).tolist(),
+        "gt_t": gt_t.tolist(),
+        "gt_x": gx.tolist(),
+        "gt_y": gy.tolist(),
+        "ans4_x": gx[24::25].tolist(),
+        "ans4_y": gy[24::25].tolist(),
+        "ans20_x": gx[4::5].tolist(),
+        "ans20_y": gy[4::5].tolist(),
     }
     for k, key in enumerate(("W", "D", "v0", "dvx")):
         row[f"sam_{key}"] = None if params is None else float(params[0, k])

@@ -32,16 +32,26 @@ MAP_TO_ODOM = ((5.0, -3.0), 0.1)  # translation (m), yaw (rad)
 BASE_TO_RADAR = ((1.5, 0.0), 0.0)
 TOPICS = {
     "derived": ("/carla/objects", "derived_object_msgs/msg/ObjectArray"),
-    "autoware": ("/perception/object_recognition/tracking/objects", "autoware_perception_msgs/msg/TrackedObjects"),
-    "autoware_auto": ("/perception/object_recognition/tracking/objects", "autoware_auto_perception_msgs/msg/TrackedObjects"),
-}  # fmt: skip
+    "autoware": (
+        "/perception/object_recognition/tracking/objects",
+        "autoware_perception_msgs/msg/TrackedObjects",
+    ),
+    "autoware_auto": (
+        "/perception/object_recognition/tracking/objects",
+        "autoware_auto_perception_msgs/msg/TrackedObjects",
+    ),
+}
 DERIVED_CLASS = {"car": 6, "truck": 7, "motorcycle": 8, "bicycle": 5, "pedestrian": 4}
 AUTOWARE_CLASS = {"car": 1, "truck": 2, "bus": 3, "motorcycle": 5, "bicycle": 6, "pedestrian": 7}
 
 
-def known_recording(tmp: Path, num_vehicles: int = 16, num_frames: int = 400, seed: int = 3, **kw) -> Recording:
+def known_recording(
+    tmp: Path, num_vehicles: int = 16, num_frames: int = 400, seed: int = 3, **kw
+) -> Recording:
     """The embedded synthetic highD sample, read with the highD converter: every value is known."""
-    prefix = write_synthetic_highd(Path(tmp) / "highd", num_vehicles=num_vehicles, num_frames=num_frames, seed=seed, **kw)
+    prefix = write_synthetic_highd(
+        Path(tmp) / "highd", num_vehicles=num_vehicles, num_frames=num_frames, seed=seed, **kw
+    )
     return read_recording(find_recordings(prefix)[0])
 
 
@@ -81,7 +91,9 @@ class _Writer:
         elif self.ros1:
             self.conns[topic] = self.w.add_connection(topic, msgtype, msgdef=msgdef, md5sum="0" * 32)
         else:
-            self.conns[topic] = self.w.add_connection(topic, msgtype, msgdef=msgdef, rihs01="RIHS01_" + "0" * 64)
+            self.conns[topic] = self.w.add_connection(
+                topic, msgtype, msgdef=msgdef, rihs01="RIHS01_" + "0" * 64
+            )
 
     def write(self, topic: str, log_ns: int, msg: object, msgtype: str) -> None:
         raw = self.ts.serialize_ros1(msg, msgtype) if self.ros1 else self.ts.serialize_cdr(msg, msgtype)
@@ -104,8 +116,12 @@ class _Msgs:
         return self.ts.types[name]
 
     def header(self, stamp_ns: int, frame: str):
-        kw = {"stamp": self.T("builtin_interfaces/msg/Time")(sec=int(stamp_ns // 10**9), nanosec=int(stamp_ns % 10**9)),
-              "frame_id": frame}  # fmt: skip
+        kw = {
+            "stamp": self.T("builtin_interfaces/msg/Time")(
+                sec=int(stamp_ns // 10**9), nanosec=int(stamp_ns % 10**9)
+            ),
+            "frame_id": frame,
+        }
         if self.ros1:
             kw["seq"] = 0
         return self.T("std_msgs/msg/Header")(**kw)
@@ -116,7 +132,9 @@ class _Msgs:
     def pose(self, x: float, y: float, yaw: float):
         return self.T("geometry_msgs/msg/Pose")(
             position=self.T("geometry_msgs/msg/Point")(x=float(x), y=float(y), z=0.0),
-            orientation=self.T("geometry_msgs/msg/Quaternion")(x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2))),
+            orientation=self.T("geometry_msgs/msg/Quaternion")(
+                x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2))
+            ),
         )
 
     def twist(self, vx: float, vy: float):
@@ -127,12 +145,15 @@ class _Msgs:
 
     def transform(self, stamp_ns: int, parent: str, child: str, x: float, y: float, yaw: float):
         return self.T("geometry_msgs/msg/TransformStamped")(
-            header=self.header(stamp_ns, parent), child_frame_id=child,
+            header=self.header(stamp_ns, parent),
+            child_frame_id=child,
             transform=self.T("geometry_msgs/msg/Transform")(
                 translation=self.vec(x, y),
-                rotation=self.T("geometry_msgs/msg/Quaternion")(x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2))),
+                rotation=self.T("geometry_msgs/msg/Quaternion")(
+                    x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2))
+                ),
             ),
-        )  # fmt: skip
+        )
 
 
 def write_bag(
@@ -173,7 +194,11 @@ def write_bag(
     frames = np.asarray(tr["frame"])
     t_of = (frames - frames.min()) / rate
     obj_frame = {"map": "map", "ego": "base_link", "tf": "radar", "none": "base_link"}[frame]
-    cols = {k: np.asarray(v) for k, v in tr.items() if k in ("agent_id", "x", "y", "vx", "vy", "ax", "ay", "heading", "length", "width")}
+    cols = {
+        k: np.asarray(v)
+        for k, v in tr.items()
+        if k in ("agent_id", "x", "y", "vx", "vy", "ax", "ay", "heading", "length", "width")
+    }
     for name, ty, text in extra:
         w.add(name, ty, text)
     for name, key in empty_topics:
@@ -189,25 +214,39 @@ def write_bag(
             for k in range(len(te)):
                 stamp = STAMP0_NS + int(round(te[k] * 1e9))
                 msg = m.T("nav_msgs/msg/Odometry")(
-                    header=m.header(stamp, "map"), child_frame_id="base_link",
-                    pose=m.T("geometry_msgs/msg/PoseWithCovariance")(pose=m.pose(ex[k], ey[k], eyaw[k]), covariance=cov),
-                    twist=m.T("geometry_msgs/msg/TwistWithCovariance")(twist=m.twist(30.0, 0.0), covariance=cov),
-                )  # fmt: skip
+                    header=m.header(stamp, "map"),
+                    child_frame_id="base_link",
+                    pose=m.T("geometry_msgs/msg/PoseWithCovariance")(
+                        pose=m.pose(ex[k], ey[k], eyaw[k]), covariance=cov
+                    ),
+                    twist=m.T("geometry_msgs/msg/TwistWithCovariance")(
+                        twist=m.twist(30.0, 0.0), covariance=cov
+                    ),
+                )
                 w.write("/localization/kinematic_state", stamp + LOG_DELAY_NS, msg, "nav_msgs/msg/Odometry")
         else:
             w.add("/tf_static", "tf2_msgs/msg/TFMessage")
             w.add("/tf", "tf2_msgs/msg/TFMessage")
             (ox, oy), oyaw = MAP_TO_ODOM
             (rx, ry), ryaw = BASE_TO_RADAR
-            static = m.T("tf2_msgs/msg/TFMessage")(transforms=[
-                m.transform(STAMP0_NS, "map", "odom", ox, oy, oyaw), m.transform(STAMP0_NS, "base_link", "radar", rx, ry, ryaw)])
+            static = m.T("tf2_msgs/msg/TFMessage")(
+                transforms=[
+                    m.transform(STAMP0_NS, "map", "odom", ox, oy, oyaw),
+                    m.transform(STAMP0_NS, "base_link", "radar", rx, ry, ryaw),
+                ]
+            )
             w.write("/tf_static", STAMP0_NS - 10**9, static, "tf2_msgs/msg/TFMessage")
             c, s = np.cos(-oyaw), np.sin(-oyaw)
             for k in range(len(te)):
                 stamp = STAMP0_NS + int(round(te[k] * 1e9))
                 dx, dy = ex[k] - ox, ey[k] - oy
-                msg = m.T("tf2_msgs/msg/TFMessage")(transforms=[
-                    m.transform(stamp, "odom", "base_link", c * dx - s * dy, s * dx + c * dy, eyaw[k] - oyaw)])
+                msg = m.T("tf2_msgs/msg/TFMessage")(
+                    transforms=[
+                        m.transform(
+                            stamp, "odom", "base_link", c * dx - s * dy, s * dx + c * dy, eyaw[k] - oyaw
+                        )
+                    ]
+                )
                 w.write("/tf", stamp + LOG_DELAY_NS, msg, "tf2_msgs/msg/TFMessage")
     # Object positions in the object frame.
     px, py, pyaw = cols["x"], cols["y"], cols["heading"]
@@ -239,7 +278,7 @@ def write_bag(
     if stamp_swap is not None:
         logs[stamp_swap], logs[stamp_swap + 1] = logs[stamp_swap + 1], logs[stamp_swap]
     for i in range(len(bounds) - 1):
-        idx = order[bounds[i]:bounds[i + 1]]
+        idx = order[bounds[i] : bounds[i + 1]]
         stamp = stamps[i]
         objs = []
         for r in idx:
@@ -249,11 +288,22 @@ def write_bag(
                 kw = {"type": 1, "dimensions": np.array([cols["length"][r], cols["width"][r], 1.5])}
                 if "polygon" in [f[0] for f in ts.fielddefs["shape_msgs/msg/SolidPrimitive"][1]]:
                     kw["polygon"] = poly
-                objs.append(m.T("derived_object_msgs/msg/Object")(
-                    header=m.header(stamp, obj_frame), id=int(cols["agent_id"][r]), detection_level=1,
-                    object_classified=True, pose=m.pose(px[r], py[r], pyaw[r]), twist=m.twist(pvx[r], pvy[r]),
-                    accel=m.accel(pax[r], pay[r]), polygon=poly, shape=m.T("shape_msgs/msg/SolidPrimitive")(**kw),
-                    classification=DERIVED_CLASS.get(a["class"], 0), classification_certainty=255, classification_age=1))  # fmt: skip
+                objs.append(
+                    m.T("derived_object_msgs/msg/Object")(
+                        header=m.header(stamp, obj_frame),
+                        id=int(cols["agent_id"][r]),
+                        detection_level=1,
+                        object_classified=True,
+                        pose=m.pose(px[r], py[r], pyaw[r]),
+                        twist=m.twist(pvx[r], pvy[r]),
+                        accel=m.accel(pax[r], pay[r]),
+                        polygon=poly,
+                        shape=m.T("shape_msgs/msg/SolidPrimitive")(**kw),
+                        classification=DERIVED_CLASS.get(a["class"], 0),
+                        classification_certainty=255,
+                        classification_age=1,
+                    )
+                )
             else:
                 pkg = ty.split("/")[0]
                 # Autoware: twist and acceleration in the object's own frame.
@@ -262,18 +312,36 @@ def write_bag(
                 bax, bay = c * cols["ax"][r] - s * cols["ay"][r], s * cols["ax"][r] + c * cols["ay"][r]
                 cov = np.zeros(36)
                 uuid = np.frombuffer(int(cols["agent_id"][r]).to_bytes(16, "big"), np.uint8).copy()
-                objs.append(m.T(f"{pkg}/msg/TrackedObject")(
-                    object_id=m.T("unique_identifier_msgs/msg/UUID")(uuid=uuid), existence_probability=0.9,
-                    classification=[m.T(f"{pkg}/msg/ObjectClassification")(label=0, probability=0.2),
-                                    m.T(f"{pkg}/msg/ObjectClassification")(label=AUTOWARE_CLASS.get(a["class"], 0), probability=0.8)],
-                    kinematics=m.T(f"{pkg}/msg/TrackedObjectKinematics")(
-                        pose_with_covariance=m.T("geometry_msgs/msg/PoseWithCovariance")(pose=m.pose(px[r], py[r], pyaw[r]), covariance=cov),
-                        orientation_availability=2,
-                        twist_with_covariance=m.T("geometry_msgs/msg/TwistWithCovariance")(twist=m.twist(bvx, bvy), covariance=cov),
-                        acceleration_with_covariance=m.T("geometry_msgs/msg/AccelWithCovariance")(accel=m.accel(bax, bay), covariance=cov),
-                        is_stationary=False),
-                    shape=m.T(f"{pkg}/msg/Shape")(type=0, footprint=m.T("geometry_msgs/msg/Polygon")(points=[]),
-                                                  dimensions=m.vec(cols["length"][r], cols["width"][r], 1.5))))  # fmt: skip
+                objs.append(
+                    m.T(f"{pkg}/msg/TrackedObject")(
+                        object_id=m.T("unique_identifier_msgs/msg/UUID")(uuid=uuid),
+                        existence_probability=0.9,
+                        classification=[
+                            m.T(f"{pkg}/msg/ObjectClassification")(label=0, probability=0.2),
+                            m.T(f"{pkg}/msg/ObjectClassification")(
+                                label=AUTOWARE_CLASS.get(a["class"], 0), probability=0.8
+                            ),
+                        ],
+                        kinematics=m.T(f"{pkg}/msg/TrackedObjectKinematics")(
+                            pose_with_covariance=m.T("geometry_msgs/msg/PoseWithCovariance")(
+                                pose=m.pose(px[r], py[r], pyaw[r]), covariance=cov
+                            ),
+                            orientation_availability=2,
+                            twist_with_covariance=m.T("geometry_msgs/msg/TwistWithCovariance")(
+                                twist=m.twist(bvx, bvy), covariance=cov
+                            ),
+                            acceleration_with_covariance=m.T("geometry_msgs/msg/AccelWithCovariance")(
+                                accel=m.accel(bax, bay), covariance=cov
+                            ),
+                            is_stationary=False,
+                        ),
+                        shape=m.T(f"{pkg}/msg/Shape")(
+                            type=0,
+                            footprint=m.T("geometry_msgs/msg/Polygon")(points=[]),
+                            dimensions=m.vec(cols["length"][r], cols["width"][r], 1.5),
+                        ),
+                    )
+                )
         msg = m.T(ty)(header=m.header(stamp, obj_frame), objects=objs)
         w.write(name, logs[i], msg, ty)
     for name, _ty, _ in extra:
@@ -292,8 +360,11 @@ def _write_odometry(w, m, rec, cols, px, py, pyaw, t_of) -> None:
             bvx, bvy = c * cols["vx"][r] - s * cols["vy"][r], s * cols["vx"][r] + c * cols["vy"][r]
             stamp = STAMP0_NS + int(round(t_of[r] * 1e9))
             msg = m.T("nav_msgs/msg/Odometry")(
-                header=m.header(stamp, "map"), child_frame_id=f"vehicle_{int(aid)}",
-                pose=m.T("geometry_msgs/msg/PoseWithCovariance")(pose=m.pose(px[r], py[r], pyaw[r]), covariance=cov),
+                header=m.header(stamp, "map"),
+                child_frame_id=f"vehicle_{int(aid)}",
+                pose=m.T("geometry_msgs/msg/PoseWithCovariance")(
+                    pose=m.pose(px[r], py[r], pyaw[r]), covariance=cov
+                ),
                 twist=m.T("geometry_msgs/msg/TwistWithCovariance")(twist=m.twist(bvx, bvy), covariance=cov),
-            )  # fmt: skip
+            )
             w.write(topic, stamp + LOG_DELAY_NS, msg, "nav_msgs/msg/Odometry")

@@ -20,7 +20,9 @@ def rec(synthetic_recording):
 def test_len_repr_and_to_pandas(rec):
     assert len(rec) == rec.tracks.num_rows > 1000
     text = repr(rec)
-    assert text.startswith(f"Recording('{rec.recording_id}', source=") and "\n" not in text and len(text) < 200
+    assert (
+        text.startswith(f"Recording('{rec.recording_id}', source=") and "\n" not in text and len(text) < 200
+    )
     assert f"{rec.agents.num_rows} agents, {rec.tracks.num_rows} states" in text
     assert f"{rec.num_frames} frames" in text and rec.num_frames == len(np.unique(rec.tracks.column("frame")))
     df = rec.to_pandas()
@@ -51,7 +53,10 @@ def test_window_is_a_zero_copy_slice(rec):
     full_t = rec.tracks.column("t").to_numpy()
     assert len(w) == int(((full_t >= 10.0) & (full_t < 20.0)).sum())
     # The same Arrow buffer, at an offset: no copy of the states.
-    assert w.tracks.column("x").chunks[0].buffers()[1].address == rec.tracks.column("x").chunks[0].buffers()[1].address
+    assert (
+        w.tracks.column("x").chunks[0].buffers()[1].address
+        == rec.tracks.column("x").chunks[0].buffers()[1].address
+    )
     assert set(w.agents.column("agent_id").to_pylist()) == set(w.tracks.column("agent_id").to_pylist())
     w.validated()
     assert len(rec.window(1e6, 2e6)) == 0
@@ -72,8 +77,12 @@ def sample_rows(rec):
 
 @pytest.mark.parametrize("kind", ["list", "table", "batch", "dataframe"])
 def test_predictors_take_tables_and_dataframes(sample_rows, kind):
-    given = {"list": sample_rows.to_pylist(), "table": sample_rows,
-             "batch": sample_rows.combine_chunks().to_batches()[0], "dataframe": sample_rows.to_pandas()}[kind]  # fmt: skip
+    given = {
+        "list": sample_rows.to_pylist(),
+        "table": sample_rows,
+        "batch": sample_rows.combine_chunks().to_batches()[0],
+        "dataframe": sample_rows.to_pandas(),
+    }[kind]
     want = get_predictor("cv").predict(sample_rows.to_pylist())
     got = get_predictor("cv").predict(given)
     assert len(got) == len(want) == 6
@@ -96,7 +105,9 @@ def test_missing_source_is_a_file_not_found_error(tmp_path):
         load_recording(missing)
     err = info.value
     assert isinstance(err, SourceNotFound) and isinstance(err, SourceError) and isinstance(err, OSError)
-    assert err.filename == str(missing) and err.errno == 2 and str(err) == f"{missing}: no such file or folder"
+    assert (
+        err.filename == str(missing) and err.errno == 2 and str(err) == f"{missing}: no such file or folder"
+    )
     from samllm.converters.highd import read_recording  # noqa: F401
     from samllm.store.mcap_reader import read_mcap
 

@@ -40,13 +40,16 @@ def test_save_load_round_trip_keeps_unknown_fields(tmp_path):
     assert AdapterCard.load(folder) == card
 
 
-@pytest.mark.parametrize("field,value,message", [
-    ("format", 3, "format 3 is not one of"),
-    ("config", [], "field 'config' must be a dict"),
-    ("samllm_adapter_version", 7, "samllm_adapter_version 7"),
-    ("time_grid", {"horizon_s": 0}, "horizon_s must be positive"),
-    ("sam_model", "nope", "sam_model 'nope'"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "field,value,message",
+    [
+        ("format", 3, "format 3 is not one of"),
+        ("config", [], "field 'config' must be a dict"),
+        ("samllm_adapter_version", 7, "samllm_adapter_version 7"),
+        ("time_grid", {"horizon_s": 0}, "horizon_s must be positive"),
+        ("sam_model", "nope", "sam_model 'nope'"),
+    ],
+)
 def test_a_wrong_field_is_named(tmp_path, field, value, message):
     folder = tmp_path / "a"
     shutil.copytree(SHIPPED, folder)

@@ -16,8 +16,13 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def samllm(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "samllm.cli.main", *map(str, args)], capture_output=True,
-                          text=True, cwd=cwd, timeout=300)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "samllm.cli.main", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
 
 
 def test_convert_writes_the_documented_layout(tmp_path):
@@ -26,7 +31,11 @@ def test_convert_writes_the_documented_layout(tmp_path):
     assert res.returncode == 0, res.stderr
     out = tmp_path / "out"
     assert sorted(p.name for p in (out / "07").iterdir()) == [
-        "agents.parquet", "lanes.parquet", "recording.json", "tracks.parquet"]  # fmt: skip
+        "agents.parquet",
+        "lanes.parquet",
+        "recording.json",
+        "tracks.parquet",
+    ]
     assert (out / "07.mcap").is_file()
     assert sorted(p.name for p in out.iterdir()) == ["07", "07.mcap"]  # no temporary leftovers
 
@@ -126,8 +135,12 @@ def test_info_check_on_the_sample_and_a_planted_error(tmp_path):
     assert res.stdout.count("check       ok") == 2
     prefix = write_tiny(tmp_path / "raw")
     meta = prefix.parent / "07_tracksMeta.csv"
-    meta.write_text(meta.read_text().replace("1,4.0,2.0,1,5,5,Car,1,4.8,-30.0,-30.0,-30.0,25.0,1.2,9.5,0",
-                                             "1,4.0,2.0,1,5,5,Car,1,4.8,-30.0,-30.0,-30.0,25.0,1.2,9.5,2"))  # fmt: skip
+    meta.write_text(
+        meta.read_text().replace(
+            "1,4.0,2.0,1,5,5,Car,1,4.8,-30.0,-30.0,-30.0,25.0,1.2,9.5,0",
+            "1,4.0,2.0,1,5,5,Car,1,4.8,-30.0,-30.0,-30.0,25.0,1.2,9.5,2",
+        )
+    )
     res = samllm("info", prefix, "--check")
     assert res.returncode == 1
     assert "numLaneChanges disagrees with laneId changes" in res.stdout and "id 1: 2 vs 0" in res.stdout

@@ -7,8 +7,10 @@ from samllm.prompts import parse_answer
 
 torch = pytest.importorskip("torch")
 
-HEAD = ('Thought:\n- Notable features: Ahead is free\n- Potential behavior: Normal Keep lane\nFinal Answer:\n'
-        '- Intention: "0: Keep lane"\n- Trajectory: "[')
+HEAD = (
+    "Thought:\n- Notable features: Ahead is free\n- Potential behavior: Normal Keep lane\nFinal Answer:\n"
+    '- Intention: "0: Keep lane"\n- Trajectory: "['
+)
 
 
 def points(n: int) -> str:
@@ -22,7 +24,9 @@ def tok():
     return build_tokenizer()
 
 
-def decode_with(tok, constraint, reference: str, fallback: str = ")", width: int = 3, max_steps: int = 400) -> str:
+def decode_with(
+    tok, constraint, reference: str, fallback: str = ")", width: int = 3, max_steps: int = 400
+) -> str:
     """Greedy decoding by a scripted "model" that wants the tokens of `reference` (score 10) and likes
     `fallback` second (score 5); the constraint's processor edits its scores at every step."""
     want = tok(reference, add_special_tokens=False).input_ids
@@ -54,7 +58,7 @@ def test_an_answer_running_past_k_points_is_closed_at_k(tok):
 def test_an_answer_closing_early_is_kept_open_until_k(tok):
     # the model wants to close after 2 points; closing is forbidden, so it writes its second choice
     text = decode_with(tok, PointCount(tok, 4), HEAD + points(2) + ']"', fallback="), (")
-    tail = text[len(HEAD):]
+    tail = text[len(HEAD) :]
     assert tail.startswith(points(2)) and "]" not in tail[: len(points(2)) + 2]
 
 

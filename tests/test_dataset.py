@@ -23,7 +23,9 @@ from samllm.synthetic import write_synthetic_highd
 def raw(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("raw")
     for rid in (1, 2, 3, 4):
-        write_synthetic_highd(folder, recording_id=rid, num_vehicles=70, num_frames=3000, lane_change_share=0.4, seed=rid)
+        write_synthetic_highd(
+            folder, recording_id=rid, num_vehicles=70, num_frames=3000, lane_change_share=0.4, seed=rid
+        )
     return folder
 
 
@@ -43,7 +45,8 @@ def test_cli_writes_samples_jsonl_and_stats(raw, tmp_path, capsys):
     stats = json.loads((out / "stats.json").read_text())
     assert stats["samples"] == table.num_rows > 50
     assert stats["by_intention"]["keep"] == pytest.approx(
-        (stats["by_intention"]["left"] + stats["by_intention"]["right"]) * 1836 / 930, abs=4)
+        (stats["by_intention"]["left"] + stats["by_intention"]["right"]) * 1836 / 930, abs=4
+    )
     assert stats["fit_report"]["best"] == "consistent"
     rep = stats["fit_report"]["models"]
     assert rep["consistent"]["held_out_mean_rmse_m"] < rep["paper"]["held_out_mean_rmse_m"]
@@ -57,8 +60,16 @@ def test_cli_writes_samples_jsonl_and_stats(raw, tmp_path, capsys):
         for split in ("train", "val", "test"):
             for line in (out / "jsonl" / fmt / f"{split}.jsonl").read_text().splitlines():
                 obj = json.loads(line)
-                assert set(obj) == {"sample_id", "recording_id", "agent_id", "t_ins", "intention", "format",
-                                    "prompt_style", "messages"}
+                assert set(obj) == {
+                    "sample_id",
+                    "recording_id",
+                    "agent_id",
+                    "t_ins",
+                    "intention",
+                    "format",
+                    "prompt_style",
+                    "messages",
+                }
                 assert obj["prompt_style"] == "samllm"
                 assert rec_split[obj["recording_id"]] == split and obj["format"] == fmt
                 assert [m["role"] for m in obj["messages"]] == ["system", "user", "assistant"]
@@ -73,7 +84,9 @@ def test_same_seed_same_dataset_other_seed_other_keep_samples(raw, tmp_path):
         assert run("dataset", str(raw), str(tmp_path / name), "--seed", seed) == 0
     a, b, c = (pq.read_table(tmp_path / n / "samples.parquet") for n in "abc")
     assert a.equals(b)
-    assert (tmp_path / "a/jsonl/sam/train.jsonl").read_bytes() == (tmp_path / "b/jsonl/sam/train.jsonl").read_bytes()
+    assert (tmp_path / "a/jsonl/sam/train.jsonl").read_bytes() == (
+        tmp_path / "b/jsonl/sam/train.jsonl"
+    ).read_bytes()
     assert set(a["sample_id"].to_pylist()) != set(c["sample_id"].to_pylist())
 
 
@@ -123,9 +136,19 @@ def test_simulation_summary_names_the_simulator_settings(tmp_path):
 
     assert simulation_summary(tmp_path) is None
     for rid, lanes, noise in ((31, 2, 0.05), (32, 4, 0.2)):
-        cfg = {"lanes": lanes, "lane_width": 3.5, "flow": 2000.0, "truck_share": 0.3, "position_noise": noise,
-               "seed": 7000 + rid}  # fmt: skip
+        cfg = {
+            "lanes": lanes,
+            "lane_width": 3.5,
+            "flow": 2000.0,
+            "truck_share": 0.3,
+            "position_noise": noise,
+            "seed": 7000 + rid,
+        }
         (tmp_path / f"{rid}_simulation.json").write_text(json.dumps({"config": cfg}))
     (tmp_path / "33_simulation.json").write_text("{not json")
     text = simulation_summary(tmp_path)
-    assert text.startswith("2 simulated recordings") and "2/4 lanes" in text and "position noise 0.05-0.2 m" in text
+    assert (
+        text.startswith("2 simulated recordings")
+        and "2/4 lanes" in text
+        and "position noise 0.05-0.2 m" in text
+    )

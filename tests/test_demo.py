@@ -16,8 +16,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def run(*args, cwd=None, env=None, timeout=900, exe=None):
     cmd = [exe or sys.executable, "-m", "samllm", *map(str, args)]
-    return subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, env={**os.environ, **(env or {})},
-                          timeout=timeout)  # fmt: skip
+    return subprocess.run(
+        cmd, capture_output=True, text=True, cwd=cwd, env={**os.environ, **(env or {})}, timeout=timeout
+    )
 
 
 def test_python_m_samllm_help():
@@ -36,13 +37,18 @@ def test_sample_is_package_data():
     names = {p.name for p in folder.iterdir()}
     assert {"01_tracks.csv.gz", "02_tracksMeta.csv.gz", "01_simulation.json"} <= names
     pyproject = (ROOT / "pyproject.toml").read_text()
-    assert '"samllm.sample" = "sample"' in pyproject and '"samllm.sample" = ["*.csv.gz", "*.json", "*.md"]' in pyproject
+    assert (
+        '"samllm.sample" = "sample"' in pyproject
+        and '"samllm.sample" = ["*.csv.gz", "*.json", "*.md"]' in pyproject
+    )
 
 
 @pytest.mark.slow  # > 5 s (the durations list of a full run)
 def test_demo_with_the_baselines(tmp_path):
     out = tmp_path / "d"
-    res = run("demo", out, "--limit", "2", "--predictor", "cv", "--no-plots", env={"SAMLLM_PROGRESS_INTERVAL": "0"})
+    res = run(
+        "demo", out, "--limit", "2", "--predictor", "cv", "--no-plots", env={"SAMLLM_PROGRESS_INTERVAL": "0"}
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     assert sorted(p.name for p in (out / "replay").iterdir()) == ["01_cv.mcap", "02_cv.mcap"]
     assert (out / "converted" / "01.mcap").is_file() and (out / "dataset" / "samples.parquet").is_file()
@@ -50,8 +56,15 @@ def test_demo_with_the_baselines(tmp_path):
     assert [r["predictor"] for r in report] == ["cv"] and report[0]["samples"] == 4  # 2 per recording
     summary = json.loads((out / "demo.json").read_text())
     assert summary["limit"] == 2 and summary["predictors"] == ["cv"]
-    assert [s["step"] for s in summary["steps"]] == ["convert", "check", "check", "dataset", "replay", "replay",
-                                                     "evaluate"]  # fmt: skip
+    assert [s["step"] for s in summary["steps"]] == [
+        "convert",
+        "check",
+        "check",
+        "dataset",
+        "replay",
+        "replay",
+        "evaluate",
+    ]
     assert "$ samllm replay" in res.stderr and "replay (cv): 2/2 (100 %)" in res.stderr
     # A rerun replaces its own outputs ...
     again = run("demo", out, "--limit", "1", "--predictor", "ca", "--no-plots")
@@ -60,7 +73,11 @@ def test_demo_with_the_baselines(tmp_path):
     # ... but never a folder holding someone else's files.
     (out / "notes.txt").write_text("mine")
     refused = run("demo", out, "--limit", "1", "--predictor", "ca")
-    assert refused.returncode == 2 and "notes.txt" in refused.stderr and (out / "notes.txt").read_text() == "mine"
+    assert (
+        refused.returncode == 2
+        and "notes.txt" in refused.stderr
+        and (out / "notes.txt").read_text() == "mine"
+    )
     assert (out / "replay" / "01_ca.mcap").is_file()
 
 
@@ -69,25 +86,59 @@ def test_demo_from_an_installed_wheel(tmp_path):
     """Build the wheel, install it (no deps) into a fresh venv that borrows this venv's dependencies, run
     `samllm demo --limit 2` outside the source tree: the sample and the adapter must come from the wheel."""
     wheels = tmp_path / "wheels"
-    build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w",
-                            str(wheels), str(ROOT)], capture_output=True, text=True, timeout=600)  # fmt: skip
+    build = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(wheels),
+            str(ROOT),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert build.returncode == 0, build.stderr
     wheel = next(wheels.glob("samllm-*.whl"))
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=300)
     py = venv / "bin" / "python"
-    site = Path(subprocess.run([py, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                               capture_output=True, text=True, check=True).stdout.strip())  # fmt: skip
+    site = Path(
+        subprocess.run(
+            [py, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    )
     # Only the dependencies: a .pth naming this venv's site-packages (its own .pth files, among them the
     # editable samllm's finder, are not processed from there).
     (site / "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
-    inst = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "-q",
-                           str(wheel)], capture_output=True, text=True, timeout=600)  # fmt: skip
+    inst = subprocess.run(
+        [sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "-q", str(wheel)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert inst.returncode == 0, inst.stderr
     work = tmp_path / "elsewhere"
     work.mkdir()
-    where = subprocess.run([py, "-c", "import samllm.embedded_sample as e, samllm; print(samllm.__file__); "
-                            "print(e.sample_dir())"], capture_output=True, text=True, cwd=work, check=True)  # fmt: skip
+    where = subprocess.run(
+        [
+            py,
+            "-c",
+            "import samllm.embedded_sample as e, samllm; print(samllm.__file__); print(e.sample_dir())",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=work,
+        check=True,
+    )
     mod, sample = where.stdout.split()
     assert str(ROOT) not in mod and str(ROOT) not in sample and sample.endswith("samllm/sample")
     res = run("demo", "out", "--limit", "2", "--no-plots", cwd=work, exe=str(py), timeout=3000)

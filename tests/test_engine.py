@@ -17,8 +17,13 @@ from tests.engine_helpers import mcap_content, tree_bytes
 
 
 def samllm(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "samllm.cli.main", *map(str, args)], capture_output=True,
-                          text=True, timeout=300, env=env)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "samllm.cli.main", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +48,9 @@ def _add_state(state: int, x: int) -> int:
 def test_local_engine_keeps_order_and_isolates_a_failure():
     seen: list[str] = []
     with get_engine("local") as engine:
-        out = engine.map(_square, [Task(str(i), (i,)) for i in range(1, 6)], on_result=lambda o: seen.append(o.name))
+        out = engine.map(
+            _square, [Task(str(i), (i,)) for i in range(1, 6)], on_result=lambda o: seen.append(o.name)
+        )
     assert [o.value for o in out] == [1, 4, None, 16, 25]
     assert [o.name for o in out if not o.ok] == ["3"] and out[2].error == "recording 3 is bad"
     assert seen == ["1", "2", "3", "4", "5"]
@@ -79,8 +86,10 @@ def test_ray_engine_without_ray_names_the_extra(monkeypatch):
 
 
 def test_cli_engine_ray_without_ray_is_exit_2(tmp_path, raw3):
-    code = ("import sys; sys.modules['ray'] = None; from samllm.cli.main import main; "
-            f"main(['convert', {str(raw3)!r}, {str(tmp_path / 'out')!r}, '--engine', 'ray'])")  # fmt: skip
+    code = (
+        "import sys; sys.modules['ray'] = None; from samllm.cli.main import main; "
+        f"main(['convert', {str(raw3)!r}, {str(tmp_path / 'out')!r}, '--engine', 'ray'])"
+    )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "[ray]" in res.stderr and "not installed" in res.stderr
     assert not (tmp_path / "out").exists()
@@ -97,7 +106,11 @@ def test_convert_failed_recording_is_named_others_written_exit_1(tmp_path, raw3)
     bad.write_text("\n".join(lines) + "\n")
     res = samllm("convert", src, tmp_path / "out", "--to", "mcap")
     assert res.returncode == 1, res.stderr
-    assert "1 of 3 recording(s) failed" in res.stderr and "  02: " in res.stderr and "02_tracks.csv" in res.stderr
+    assert (
+        "1 of 3 recording(s) failed" in res.stderr
+        and "  02: " in res.stderr
+        and "02_tracks.csv" in res.stderr
+    )
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["01.mcap", "03.mcap"]
 
 

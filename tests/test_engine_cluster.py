@@ -34,7 +34,9 @@ def test_node_removed_mid_run_still_finishes_with_local_output(tmp_path, monkeyp
 
     if ray.is_initialized():
         ray.shutdown()
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
+    monkeypatch.setenv(
+        "PYTHONPATH", os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
+    )
     monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
     try:
@@ -49,8 +51,11 @@ def test_node_removed_mid_run_still_finishes_with_local_output(tmp_path, monkeyp
 
         with get_engine("ray", address=cluster.address, workers=2) as engine:
             assert engine.cluster_cpus() == 2.0
-            out = engine.map(slow, [Task(t.name, (1.5, convert_one, *t.args)) for t in tasks(tmp_path / "ray")],
-                             on_result=on_result)  # fmt: skip
+            out = engine.map(
+                slow,
+                [Task(t.name, (1.5, convert_one, *t.args)) for t in tasks(tmp_path / "ray")],
+                on_result=on_result,
+            )
             alive = [n for n in ray.nodes() if n["Alive"]]
         assert removed and len(alive) == 1
         assert [o.name for o in out] == ["01", "02", "03", "04", "05", "06"]

@@ -19,8 +19,14 @@ from samllm.synthetic import write_synthetic_highd  # noqa: E402
 from tests.engine_helpers import kill_once, kill_once_stateful, mcap_content, tree_bytes  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-TINY_LLM = {"adapter": "none", "model": "tiny-random-llama", "format": "sam", "dtype": "float32",
-            "max_new_tokens": 8, "retries": 0}  # fmt: skip
+TINY_LLM = {
+    "adapter": "none",
+    "model": "tiny-random-llama",
+    "format": "sam",
+    "dtype": "float32",
+    "max_new_tokens": 8,
+    "retries": 0,
+}
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -31,7 +37,13 @@ def local_ray():
     old = os.environ.get("PYTHONPATH")
     os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), old) if p)
     os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
-    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
+    ray.init(
+        address="local",
+        num_cpus=2,
+        include_dashboard=False,
+        log_to_driver=False,
+        _node_ip_address="127.0.0.1",
+    )
     yield
     ray.shutdown()
     if old is None:
@@ -61,7 +73,21 @@ def test_convert_and_dataset_are_byte_identical(tmp_path, raw3):
     assert len(loc) == 3 * 5 and tree_bytes(tmp_path / "ray") == loc  # 3 x (4 Parquet files + 1 MCAP)
 
     assert run("-q", "dataset", tmp_path / "loc", tmp_path / "dl", "--seed", "5") == 0
-    assert run("-q", "dataset", tmp_path / "ray", tmp_path / "dr", "--seed", "5", "--engine", "ray", "--workers", "2") == 0
+    assert (
+        run(
+            "-q",
+            "dataset",
+            tmp_path / "ray",
+            tmp_path / "dr",
+            "--seed",
+            "5",
+            "--engine",
+            "ray",
+            "--workers",
+            "2",
+        )
+        == 0
+    )
     dl = tree_bytes(tmp_path / "dl")
     assert "samples.parquet" in dl and tree_bytes(tmp_path / "dr") == dl
 
@@ -73,8 +99,23 @@ def test_replay_cv_and_tiny_llm_identical(tmp_path, raw3):
     conv = tmp_path / "conv"
     assert run("-q", "convert", raw3, conv, "--to", "mcap") == 0
     assert run("-q", "replay", conv, tmp_path / "cl/", "--predictor", "cv", "--mode", "stream") == 0
-    assert run("-q", "replay", conv, tmp_path / "cr/", "--predictor", "cv", "--mode", "stream", "--engine", "ray",
-               "--workers", "2") == 0  # fmt: skip
+    assert (
+        run(
+            "-q",
+            "replay",
+            conv,
+            tmp_path / "cr/",
+            "--predictor",
+            "cv",
+            "--mode",
+            "stream",
+            "--engine",
+            "ray",
+            "--workers",
+            "2",
+        )
+        == 0
+    )
     for rid in ("01", "02", "03"):
         a = mcap_content(tmp_path / "cl" / f"{rid}.mcap")
         assert len(a["messages"]) > 500 and mcap_content(tmp_path / "cr" / f"{rid}.mcap") == a
@@ -103,7 +144,9 @@ def test_killed_task_worker_and_killed_actor_still_give_local_output(tmp_path, r
         engine.map(convert_one, tasks(tmp_path / "loc"))
     with get_engine("ray", workers=2) as engine:
         marker = str(tmp_path / "killed-task")
-        out = engine.map(kill_once, [Task(t.name, (marker, convert_one, *t.args)) for t in tasks(tmp_path / "ray")])
+        out = engine.map(
+            kill_once, [Task(t.name, (marker, convert_one, *t.args)) for t in tasks(tmp_path / "ray")]
+        )
     assert all(o.ok for o in out), [o.error for o in out]
     assert Path(marker).is_file()  # one worker did die
     assert tree_bytes(tmp_path / "ray") == tree_bytes(tmp_path / "loc")
@@ -117,9 +160,14 @@ def test_killed_task_worker_and_killed_actor_still_give_local_output(tmp_path, r
         engine.map(replay_one, [Task(log.stem, a) for log, a in zip(logs, args, strict=True)], setup=setup)
     marker = str(tmp_path / "killed-actor")
     with get_engine("ray", workers=2) as engine:
-        out = engine.map(kill_once_stateful, [Task(log.stem, (marker, replay_one, log, tmp_path / "rr" / log.name,
-                                                              *a[2:])) for log, a in zip(logs, args, strict=True)],
-                         setup=setup)  # fmt: skip
+        out = engine.map(
+            kill_once_stateful,
+            [
+                Task(log.stem, (marker, replay_one, log, tmp_path / "rr" / log.name, *a[2:]))
+                for log, a in zip(logs, args, strict=True)
+            ],
+            setup=setup,
+        )
     assert all(o.ok for o in out), [o.error for o in out]
     assert Path(marker).is_file()
     for log in logs:

@@ -20,8 +20,16 @@ def make_set(name="p"):
     pr[1, :, 1] -= [0.3, 0.3, 0.3, 0.3]
     pr[2, :, 0] += [1.0, 2.0, 2.0, 4.0]  # left: longitudinal errors only
     pr[3] = np.nan  # unparsed: no trajectory
-    return EvalSet(name, true, pred, pr, gt, latency_s=np.array([0.1, 0.2, 0.3, 0.4]),
-                   tokens=np.array([10, 12, 14, 0]), parse_ok=np.array([True, True, True, False]))  # fmt: skip
+    return EvalSet(
+        name,
+        true,
+        pred,
+        pr,
+        gt,
+        latency_s=np.array([0.1, 0.2, 0.3, 0.4]),
+        tokens=np.array([10, 12, 14, 0]),
+        parse_ok=np.array([True, True, True, False]),
+    )
 
 
 def test_metrics_match_hand_computation():
@@ -54,8 +62,13 @@ def test_gates():
     with pytest.raises(SamllmError, match="needs a number"):
         parse_gates("acc=high")
     # Each of these would let a CI run pass without its check.
-    for text, match in (("acc=nan", "finite"), ("lat4=inf", "finite"), ("acc=0.9,acc=0.1", "given twice"),
-                        ("", "empty gate list"), ("  ", "empty gate list")):  # fmt: skip
+    for text, match in (
+        ("acc=nan", "finite"),
+        ("lat4=inf", "finite"),
+        ("acc=0.9,acc=0.1", "given twice"),
+        ("", "empty gate list"),
+        ("  ", "empty gate list"),
+    ):
         with pytest.raises(SamllmError, match=match):
             parse_gates(text)
     assert parse_gates(None) == {}

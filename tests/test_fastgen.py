@@ -76,8 +76,17 @@ class Scripted:
 
 
 def _run(tiny, prompts, speed, constraint, **kw):
-    return generate(tiny.model, tiny.tokenizer, prompts, max_new_tokens=kw.pop("max_new_tokens", 30), batch_size=3,
-                    probe_ids=[5, 6, 7], constraint=constraint, speedups=speed, **kw)
+    return generate(
+        tiny.model,
+        tiny.tokenizer,
+        prompts,
+        max_new_tokens=kw.pop("max_new_tokens", 30),
+        batch_size=3,
+        probe_ids=[5, 6, 7],
+        constraint=constraint,
+        speedups=speed,
+        **kw,
+    )
 
 
 def _same(a, b) -> None:
@@ -89,7 +98,9 @@ def _same(a, b) -> None:
         assert x.prompt_tokens == y.prompt_tokens
 
 
-@pytest.mark.parametrize(("fmt", "constraint"), [("sam", "grammar"), ("sam_cv", "grammar"), ("sam_cv", "scripted")])
+@pytest.mark.parametrize(
+    ("fmt", "constraint"), [("sam", "grammar"), ("sam_cv", "grammar"), ("sam_cv", "scripted")]
+)
 @pytest.mark.slow  # > 5 s (the durations list of a full run)
 def test_optimised_greedy_answers_are_byte_identical_to_plain(tiny, fmt, constraint):
     """7 prompts of mixed lengths in batches of 3 (a partial last batch): each optimisation alone and all
@@ -123,8 +134,15 @@ def test_plain_decoder_matches_transformers_generate(tiny):
     prompts = [build_prompt_messages(r, "sam") for r in mixed_rows(5)]
     con = AnswerGrammar(tiny.tokenizer, "sam")
     ours = _run(tiny, prompts, PLAIN, con)
-    ref = generate_hf(tiny.model, tiny.tokenizer, prompts, max_new_tokens=30, batch_size=3, probe_ids=[5, 6, 7],
-                      constraint=con)
+    ref = generate_hf(
+        tiny.model,
+        tiny.tokenizer,
+        prompts,
+        max_new_tokens=30,
+        batch_size=3,
+        probe_ids=[5, 6, 7],
+        constraint=con,
+    )
     _same(ours, ref)
 
 
@@ -147,9 +165,11 @@ def test_prompts_that_do_not_fit_the_shared_prefix_are_still_right(tiny, monkeyp
     fall back to a whole prefill), mixed in one call with prompts that use the prefix."""
     rows = mixed_rows(4)
     sam = [build_prompt_messages(r, "sam") for r in rows]
-    odd = [[{"role": "user", "content": "vx = 110 km/h"}],
-           [{"role": "system", "content": sam[0][0]["content"]}, {"role": "user", "content": ""}],
-           [{"role": "system", "content": "Short."}, {"role": "user", "content": "x"}]]
+    odd = [
+        [{"role": "user", "content": "vx = 110 km/h"}],
+        [{"role": "system", "content": sam[0][0]["content"]}, {"role": "user", "content": ""}],
+        [{"role": "system", "content": "Short."}, {"role": "user", "content": "x"}],
+    ]
     prompts = [sam[0], odd[0], sam[1], odd[1], odd[2], sam[2], sam[3]]
     plain = _run(tiny, prompts, PLAIN, Scripted(tiny.tokenizer))
     _same(_run(tiny, prompts, Speedups(), Scripted(tiny.tokenizer)), plain)
@@ -206,14 +226,37 @@ def test_predictor_sorts_a_run_and_restores_its_order(tiny):
     from samllm.predictors.llm import LLMPredictor
 
     rows = mixed_rows(6)
-    fast = LLMPredictor(adapter="none", model=TINY_MODEL, format="sam", dtype="float32", retries=1,
-                        max_new_tokens=24, batch_size=2)
-    plain = LLMPredictor(adapter="none", model=TINY_MODEL, format="sam", dtype="float32", retries=1,
-                         max_new_tokens=24, batch_size=2, prefix_cache=False, fast_forward=False, sort=False)
+    fast = LLMPredictor(
+        adapter="none",
+        model=TINY_MODEL,
+        format="sam",
+        dtype="float32",
+        retries=1,
+        max_new_tokens=24,
+        batch_size=2,
+    )
+    plain = LLMPredictor(
+        adapter="none",
+        model=TINY_MODEL,
+        format="sam",
+        dtype="float32",
+        retries=1,
+        max_new_tokens=24,
+        batch_size=2,
+        prefix_cache=False,
+        fast_forward=False,
+        sort=False,
+    )
     order = fast.batch_order(rows)
     assert sorted(order) == list(range(6)) and order != list(range(6))
-    lengths = [fast.loaded.tokenizer(fast.loaded.tokenizer.apply_chat_template(
-        build_prompt_messages(rows[i], "sam"), add_generation_prompt=True, tokenize=False)).input_ids for i in order]
+    lengths = [
+        fast.loaded.tokenizer(
+            fast.loaded.tokenizer.apply_chat_template(
+                build_prompt_messages(rows[i], "sam"), add_generation_prompt=True, tokenize=False
+            )
+        ).input_ids
+        for i in order
+    ]
     assert [len(x) for x in lengths] == sorted(len(x) for x in lengths)
     assert plain.batch_order(rows) is None
     a, b = fast.predict(rows), plain.predict(rows)
@@ -228,10 +271,12 @@ def test_int8_quantisation_runs_on_cpu_and_is_refused_elsewhere():
     from samllm.errors import SamllmError
     from samllm.predictors.llm import LLMPredictor
 
-    q = LLMPredictor(adapter="none", model=TINY_MODEL, format="sam", retries=0, max_new_tokens=8, quantize="int8")
+    q = LLMPredictor(
+        adapter="none", model=TINY_MODEL, format="sam", retries=0, max_new_tokens=8, quantize="int8"
+    )
     assert q.describe()["config"]["quantize"] == "int8" and q.loaded.dtype == "float32"
     assert "quantized.dynamic" in type(q.loaded.model.model.layers[0].self_attn.q_proj).__module__
-    pred, = q.predict([sample_row(0, 0)])
+    (pred,) = q.predict([sample_row(0, 0)])
     assert 1 <= pred.tokens <= 8
     with pytest.raises(SamllmError, match="float32"):
         LLMPredictor(adapter="none", model=TINY_MODEL, format="sam", dtype="bfloat16", quantize="int8")
@@ -289,8 +334,18 @@ def test_cli_speed_options_reach_the_predictor(command, monkeypatch, tmp_path):
         monkeypatch.setattr(run_mod, "run_predict", fake)
         ds = tmp_path / "samples.parquet"
         ds.write_bytes(b"")
-        r = CliRunner().invoke(main, ["predict", str(ds), "-o", str(tmp_path / "p.parquet"), "--no-prefix-cache",
-                                      "--quantize", "int8"])
+        r = CliRunner().invoke(
+            main,
+            [
+                "predict",
+                str(ds),
+                "-o",
+                str(tmp_path / "p.parquet"),
+                "--no-prefix-cache",
+                "--quantize",
+                "int8",
+            ],
+        )
         assert r.exit_code == 0, r.output
         assert got["prefix_cache"] is False and got["fast_forward"] is True and got["sort"] is True
         assert got["quantize"] == "int8"

@@ -20,8 +20,18 @@ from samllm.finetune.data import IGNORE, batch_order, encode, read_jsonl  # noqa
 from samllm.finetune.train import lr_at  # noqa: E402
 from samllm.models import TINY_MODEL, ModelConfig, load_base  # noqa: E402
 
-CFG = dict(model=TINY_MODEL, dtype="float32", rank=8, alpha=16, lr=5e-3, epochs=3, batch_size=4,
-           checkpoint_every=5, eval_generate=2, eval_max_new_tokens=8)
+CFG = dict(
+    model=TINY_MODEL,
+    dtype="float32",
+    rank=8,
+    alpha=16,
+    lr=5e-3,
+    epochs=3,
+    batch_size=4,
+    checkpoint_every=5,
+    eval_generate=2,
+    eval_max_new_tokens=8,
+)
 
 
 @pytest.fixture(scope="module")
@@ -38,8 +48,11 @@ def trained(dataset, tmp_path_factory):
 
 def test_encode_masks_prompt_and_appends_eos():
     tok = load_base(ModelConfig(TINY_MODEL, dtype="float32")).tokenizer
-    msgs = [{"role": "system", "content": "S"}, {"role": "user", "content": "U"},
-            {"role": "assistant", "content": "Intention: 1"}]
+    msgs = [
+        {"role": "system", "content": "S"},
+        {"role": "user", "content": "U"},
+        {"role": "assistant", "content": "Intention: 1"},
+    ]
     ids, n_prompt = encode(tok, msgs, 512)
     prompt = tok.apply_chat_template(msgs[:2], add_generation_prompt=True, tokenize=False)
     assert ids[:n_prompt] == tok(prompt, add_special_tokens=False).input_ids
@@ -50,7 +63,9 @@ def test_encode_masks_prompt_and_appends_eos():
 
 def test_read_jsonl_errors_name_line_and_field(tmp_path):
     p = tmp_path / "train.jsonl"
-    p.write_text('{"messages": [{"role": "user", "content": "a"}, {"role": "assistant", "content": "b"}]}\n{bad\n')
+    p.write_text(
+        '{"messages": [{"role": "user", "content": "a"}, {"role": "assistant", "content": "b"}]}\n{bad\n'
+    )
     with pytest.raises(SourceError, match=r"train.jsonl:2: invalid JSON"):
         read_jsonl(p)
     p.write_text('{"messages": [{"role": "user", "content": "a"}, {"role": "user", "content": "b"}]}\n')
@@ -101,7 +116,10 @@ def test_resume_from_checkpoint_reproduces_the_uninterrupted_run(trained, tmp_pa
     ds = read_meta(out)["dataset"]["path"]
     meta = finetune(ds, resumed, FinetuneConfig(), resume=True, progress=False)
     assert meta["config"]["rank"] == 8  # the checkpoint's config, not the default passed in
-    a, b = load_file(str(out / "adapter_model.safetensors")), load_file(str(resumed / "adapter_model.safetensors"))
+    a, b = (
+        load_file(str(out / "adapter_model.safetensors")),
+        load_file(str(resumed / "adapter_model.safetensors")),
+    )
     assert a.keys() == b.keys()
     assert max(float((a[k].float() - b[k].float()).abs().max()) for k in a) == 0.0
 
@@ -150,8 +168,12 @@ def test_adapter_integrity_is_checked_before_loading(trained, tmp_path):
     cases = [
         (dict(weights=scaled), "adapter_sha256 is .* hashes to"),
         (dict(weights=lambda p: p.write_bytes(p.read_bytes()[:100])), "adapter_sha256"),
-        (dict(weights=lambda p: p.write_bytes(p.read_bytes()[:100]), card=lambda m: m.pop("adapter_sha256")),
-         "not a readable safetensors file"),
+        (
+            dict(
+                weights=lambda p: p.write_bytes(p.read_bytes()[:100]), card=lambda m: m.pop("adapter_sha256")
+            ),
+            "not a readable safetensors file",
+        ),
         (dict(peft=lambda m: m.update(target_modules=["gate_proj"])), "target_modules is"),
         (dict(peft=lambda m: m.update(r=4)), "r is 4 but the card's rank is"),
         (dict(card=lambda m: m.update(format="lc99")), "format 'lc99' is not one of"),
@@ -217,8 +239,16 @@ def test_shared_system_prefix_gives_the_same_loss_and_gradients():
     prefix = shared_prefix(base.tokenizer, rows, examples)
     assert prefix is not None and 100 < len(prefix) < min(e.n_prompt for e in examples)
     torch.manual_seed(0)
-    model = get_peft_model(base.model, LoraConfig(r=4, lora_alpha=8, lora_dropout=0.0, init_lora_weights=False,
-                                                  target_modules=["q_proj", "k_proj", "v_proj", "o_proj"]))
+    model = get_peft_model(
+        base.model,
+        LoraConfig(
+            r=4,
+            lora_alpha=8,
+            lora_dropout=0.0,
+            init_lora_weights=False,
+            target_modules=["q_proj", "k_proj", "v_proj", "o_proj"],
+        ),
+    )
     ids, mask, labels = collate(examples, base.tokenizer.pad_token_id)
     results = []
     for pre in (None, torch.tensor([prefix])):
@@ -230,7 +260,9 @@ def test_shared_system_prefix_gives_the_same_loss_and_gradients():
     (l0, n0, g0), (l1, n1, g1) = results
     assert n0 == n1 and l1 == pytest.approx(l0, rel=1e-5)
     assert float((g0 - g1).abs().max()) <= 1e-5 * float(g0.abs().max()) * 10
-    other = rows[:1] + [{"sample_id": "z", "messages": [{"role": "system", "content": "other"}, *rows[1]["messages"][1:]]}]
+    other = rows[:1] + [
+        {"sample_id": "z", "messages": [{"role": "system", "content": "other"}, *rows[1]["messages"][1:]]}
+    ]
     ex2, _ = encode_all(base.tokenizer, other, 4096)
     assert shared_prefix(base.tokenizer, other, ex2) is None
 
@@ -240,8 +272,24 @@ def test_finetune_cli_trains_and_reports_errors(dataset, tmp_path):
 
     out = tmp_path / "cli"
     with pytest.raises(SystemExit) as exc:
-        main(["finetune", str(dataset), str(out), "--model", TINY_MODEL, "--dtype", "float32", "--rank", "4",
-              "--max-steps", "2", "--eval-generate", "0", "--no-progress"])
+        main(
+            [
+                "finetune",
+                str(dataset),
+                str(out),
+                "--model",
+                TINY_MODEL,
+                "--dtype",
+                "float32",
+                "--rank",
+                "4",
+                "--max-steps",
+                "2",
+                "--eval-generate",
+                "0",
+                "--no-progress",
+            ]
+        )
     assert exc.value.code == 0
     meta = read_meta(out)
     assert meta["training"]["steps"] == 2 and meta["config"]["rank"] == 4 and meta["config"]["max_steps"] == 2
@@ -256,13 +304,22 @@ def test_warm_started_stages_keep_the_whole_lineage(dataset, trained, tmp_path):
     from samllm.finetune.adapter import read_meta, training_stages, training_total
 
     out1, meta1 = trained
-    s2 = finetune(dataset, tmp_path / "s2", FinetuneConfig(**{**CFG, "init_adapter": str(out1)}), progress=False)
-    s3 = finetune(dataset, tmp_path / "s3", FinetuneConfig(**{**CFG, "init_adapter": str(tmp_path / "s2")}),
-                  progress=False)
+    s2 = finetune(
+        dataset, tmp_path / "s2", FinetuneConfig(**{**CFG, "init_adapter": str(out1)}), progress=False
+    )
+    s3 = finetune(
+        dataset,
+        tmp_path / "s3",
+        FinetuneConfig(**{**CFG, "init_adapter": str(tmp_path / "s2")}),
+        progress=False,
+    )
     assert read_meta(tmp_path / "s3") == s3
     stages = training_stages(s3)
-    assert [st["finished"] for st in stages] == [meta1["training"]["finished"], s2["training"]["finished"],
-                                                 s3["training"]["finished"]]
+    assert [st["finished"] for st in stages] == [
+        meta1["training"]["finished"],
+        s2["training"]["finished"],
+        s3["training"]["finished"],
+    ]
     tot = training_total(s3)
     assert tot["stages"] == 3 and tot["steps"] == 3 * meta1["training"]["steps"]
     assert tot["cpu_hours"] == pytest.approx(sum(st["cpu_hours"] for st in stages))

@@ -18,8 +18,11 @@ from samllm.prompts.render import system_text
 
 @pytest.fixture()
 def sam20():
-    register_format(AnswerFormat("sam20", 1, 20, sam=True, max_new_tokens=512,
-                                 description="SAM parameters, or 20 keep-lane points"))  # fmt: skip
+    register_format(
+        AnswerFormat(
+            "sam20", 1, 20, sam=True, max_new_tokens=512, description="SAM parameters, or 20 keep-lane points"
+        )
+    )
     yield get_format("sam20")
     unregister_format("sam20")
 
@@ -42,11 +45,17 @@ def test_a_registered_format_is_written_parsed_and_decoded(sam20, synthetic_pref
     for r in keep:
         parsed = parse_answer(r["answer_sam20"], "sam20")
         assert parsed.ok and parsed.points.shape == (20, 2), parsed.reason
-        truth = np.column_stack([np.interp(times, r["gt_t"], r["gt_x"]), np.interp(times, r["gt_t"], r["gt_y"])])
+        truth = np.column_stack(
+            [np.interp(times, r["gt_t"], r["gt_x"]), np.interp(times, r["gt_t"], r["gt_y"])]
+        )
         np.testing.assert_allclose(trajectory_at(parsed, times, r["vx"]), truth, atol=0.006)
     for r in lc:
         parsed = parse_answer(r["answer_sam20"], "sam20")
-        assert parsed.ok and parsed.sam_params is not None and parsed.sam_params["W"] == pytest.approx(r["sam_W"], abs=0.006)
+        assert (
+            parsed.ok
+            and parsed.sam_params is not None
+            and parsed.sam_params["W"] == pytest.approx(r["sam_W"], abs=0.006)
+        )
 
 
 def test_the_other_layers_accept_it(sam20):

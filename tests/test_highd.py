@@ -72,7 +72,9 @@ def test_lanes_numbered_from_the_drivers_right(tiny):
 
 def test_tracks_sorted_by_frame_then_agent(tiny):
     rec = read(tiny)
-    keys = list(zip(rec.tracks.column("frame").to_pylist(), rec.tracks.column("agent_id").to_pylist(), strict=True))
+    keys = list(
+        zip(rec.tracks.column("frame").to_pylist(), rec.tracks.column("agent_id").to_pylist(), strict=True)
+    )
     assert keys == sorted(keys) and len(keys) == 10
     assert rec.meta["num_frames"] == 7 and rec.meta["duration"] == pytest.approx(0.24)
     assert rec.meta["speed_limit"] == pytest.approx(33.33) and rec.meta["location_id"] == 2
@@ -194,7 +196,9 @@ def test_tracks_meta_driving_direction_disagrees(tiny):
 
 def test_recording_meta_class_counts_disagree(tiny):
     edit(tiny.parent / "07_tracksMeta.csv", ",Truck,2,", ",Car,2,")
-    expect_error(tiny, "numCars is 1 but tracksMeta has 2", column="numCars", file_suffix="07_recordingMeta.csv")
+    expect_error(
+        tiny, "numCars is 1 but tracksMeta has 2", column="numCars", file_suffix="07_recordingMeta.csv"
+    )
 
 
 def test_unknown_class(tiny):

@@ -13,8 +13,9 @@ from samllm.synthetic import write_synthetic_highd
 
 
 def samllm(*args):
-    return subprocess.run([sys.executable, "-m", "samllm", *map(str, args)], capture_output=True, text=True,
-                          timeout=300)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "samllm", *map(str, args)], capture_output=True, text=True, timeout=300
+    )
 
 
 def strict(text: str):

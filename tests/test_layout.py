@@ -42,12 +42,15 @@ def replays(synthetic_recording, tmp_path_factory):
 
 
 def test_layout_command_prints_the_layout(tmp_path):
-    res = subprocess.run([sys.executable, "-m", "samllm", "layout"], capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [sys.executable, "-m", "samllm", "layout"], capture_output=True, text=True, timeout=120
+    )
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout) == foxglove_layout()
     out = tmp_path / "samllm.json"
-    res = subprocess.run([sys.executable, "-m", "samllm", "layout", "--out", out], capture_output=True, text=True,
-                         timeout=120)  # fmt: skip
+    res = subprocess.run(
+        [sys.executable, "-m", "samllm", "layout", "--out", out], capture_output=True, text=True, timeout=120
+    )
     assert res.returncode == 0 and json.loads(out.read_text()) == foxglove_layout()
 
 
@@ -102,12 +105,22 @@ def test_metadata_values_written_before_the_rule_still_read():
     from samllm.store.metadata import decode, decode_text, encode
 
     assert encode({"predictor": "cv", "n": 98, "cfg": {"h": 4.0}, "none": None}) == {
-        "predictor": '"cv"', "n": "98", "cfg": '{"h": 4.0}', "none": "null"}
-    assert decode({"predictor": "cv", "mode": '"events"', "n": "98"}) == {"predictor": "cv", "mode": "events", "n": 98}
+        "predictor": '"cv"',
+        "n": "98",
+        "cfg": '{"h": 4.0}',
+        "none": "null",
+    }
+    assert decode({"predictor": "cv", "mode": '"events"', "n": "98"}) == {
+        "predictor": "cv",
+        "mode": "events",
+        "n": 98,
+    }
     # rosbag.* records hold strings: plain text in old files, JSON-quoted now.
     assert decode_text('"map"') == "map" and decode_text("map") == "map"
     assert decode_text("1234") == "1234" and decode_text('{"rows": []}') == '{"rows": []}'
     assert decode_text(json.dumps('{"rows": []}')) == '{"rows": []}'
     # Never a bare NaN (not JSON) in a metadata value: null instead.
     assert encode({"bad": float("nan"), "nested": {"x": [1.0, float("inf")]}}) == {
-        "bad": "null", "nested": '{"x": [1.0, null]}'}
+        "bad": "null",
+        "nested": '{"x": [1.0, null]}',
+    }

@@ -43,12 +43,16 @@ def test_every_field_read_from_the_text(imported, k):
     for name in ("hist_x", "hist_y", "ans4_x", "ans4_y"):
         np.testing.assert_allclose(row[name], want[name], atol=1e-12, err_msg=name)
     assert row["hist_t"] == [-2.0, -1.6, -1.2, -0.8, -0.4, 0.0]
-    assert row["gt_t"] == [1.0, 2.0, 3.0, 4.0] and row["gt_x"] == row["ans4_x"] and row["gt_y"] == row["ans4_y"]
+    assert (
+        row["gt_t"] == [1.0, 2.0, 3.0, 4.0] and row["gt_x"] == row["ans4_x"] and row["gt_y"] == row["ans4_y"]
+    )
     for slot in SLOTS:
         got = tuple(row[slot_column(slot, f)] for f in ("class", "vx", "dist", "dx"))
         if slot in want["nb"]:
             cls, vx, dist, dx = want["nb"][slot]
-            assert got[0] == cls and got[1] == pytest.approx(vx, abs=1e-12) and got[2] == dist and got[3] == dx
+            assert (
+                got[0] == cls and got[1] == pytest.approx(vx, abs=1e-12) and got[2] == dist and got[3] == dx
+            )
         else:
             assert got == (None, None, None, None), slot
         assert row[slot_column(slot, "id")] is None and row[slot_column(slot, "dy")] is None
@@ -100,15 +104,18 @@ def _broken(k: int, old: str, new: str) -> list[str]:
     return recs
 
 
-@pytest.mark.parametrize("old,new,what", [
-    ("vx=126.00, vy=-0.36", "vx=fast, vy=-0.36", "scene line 3: not a line of LC-LLM's scene format"),
-    ("(-14.01,-0.02), (0.0,0.0)", "(0.0,0.0)", "5 historical positions, expected 6"),
-    ('"2: Right lane change"', '"2: Left lane change"', "intention '2' with label 'Left lane change'"),
-    ("(104.52,-2.20), (139.10,-3.05)]", "(104.52,-2.20)]", "3 points, expected 4"),
-    ("(139.10,-3.05)]", "]", "answer trajectory: expected [(x,y), ...]"),
-    ("Right side: a car", "Right middle: a car", "scene line 9: unknown slot 'Right middle'"),
-    ("  - Type: Truck, with width of 2.50 m and length of 16.20 m\n", "", "lacks its type line"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "old,new,what",
+    [
+        ("vx=126.00, vy=-0.36", "vx=fast, vy=-0.36", "scene line 3: not a line of LC-LLM's scene format"),
+        ("(-14.01,-0.02), (0.0,0.0)", "(0.0,0.0)", "5 historical positions, expected 6"),
+        ('"2: Right lane change"', '"2: Left lane change"', "intention '2' with label 'Left lane change'"),
+        ("(104.52,-2.20), (139.10,-3.05)]", "(104.52,-2.20)]", "3 points, expected 4"),
+        ("(139.10,-3.05)]", "]", "answer trajectory: expected [(x,y), ...]"),
+        ("Right side: a car", "Right middle: a car", "scene line 9: unknown slot 'Right middle'"),
+        ("  - Type: Truck, with width of 2.50 m and length of 16.20 m\n", "", "lacks its type line"),
+    ],
+)
 def test_a_malformed_scene_names_file_line_and_field(tmp_path, capsys, old, new, what):
     path = write_json(tmp_path / "bad.json", _broken(1, old, new))
     with pytest.raises(SourceError) as exc:
@@ -127,13 +134,19 @@ def test_skip_bad_keeps_the_good_scenes(tmp_path, capsys):
     assert pq.read_table(tmp_path / "out" / "samples.parquet").column("agent_id").to_pylist() == [0, 2]
 
 
-@pytest.mark.parametrize("text,what", [
-    ('[{"text": "x"}', "not a Llama-2 chat record"),
-    ('[{"text": ' + json.dumps(RECORDS[0]) + "}", "not closed"),
-    ('[{"txt": "x"}]', "expected an object with a 'text' string"),
-    ("", "empty file"),
-    ("[" + json.dumps({"text": RECORDS[0]}) + " " + json.dumps({"text": RECORDS[1]}) + "]", "expected ',' or ']'"),
-])
+@pytest.mark.parametrize(
+    "text,what",
+    [
+        ('[{"text": "x"}', "not a Llama-2 chat record"),
+        ('[{"text": ' + json.dumps(RECORDS[0]) + "}", "not closed"),
+        ('[{"txt": "x"}]', "expected an object with a 'text' string"),
+        ("", "empty file"),
+        (
+            "[" + json.dumps({"text": RECORDS[0]}) + " " + json.dumps({"text": RECORDS[1]}) + "]",
+            "expected ',' or ']'",
+        ),
+    ],
+)
 def test_malformed_json(tmp_path, text, what):
     path = tmp_path / "f.json"
     path.write_text(text)

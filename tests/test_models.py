@@ -63,9 +63,13 @@ def test_local_folder_loads_and_missing_model_errors(tiny, tmp_path):
 
 def test_batched_generation_matches_single(tiny):
     """Left padding must not change greedy answers: batch of prompts of different lengths == one by one."""
-    prompts = [[{"role": "user", "content": "vx = 110 km/h"}],
-               [{"role": "system", "content": "Predict."}, {"role": "user", "content": "a much longer prompt " * 5}]]
-    batched = generate(tiny.model, tiny.tokenizer, prompts, max_new_tokens=6, batch_size=2, probe_ids=[1, 2, 3])
+    prompts = [
+        [{"role": "user", "content": "vx = 110 km/h"}],
+        [{"role": "system", "content": "Predict."}, {"role": "user", "content": "a much longer prompt " * 5}],
+    ]
+    batched = generate(
+        tiny.model, tiny.tokenizer, prompts, max_new_tokens=6, batch_size=2, probe_ids=[1, 2, 3]
+    )
     tiny.tokenizer.padding_side = "left"
     single = [generate(tiny.model, tiny.tokenizer, [p], max_new_tokens=6, batch_size=1)[0] for p in prompts]
     assert [g.token_ids for g in batched] == [g.token_ids for g in single]
@@ -94,11 +98,16 @@ def test_real_default_model_trains_one_step_and_generates(tmp_path):
     assert base.model.config.num_hidden_layers == 30
     assert (base.folder / "samllm_base.json").is_file()
     base.tokenizer.padding_side = "left"
-    out = generate(base.model, base.tokenizer, [[{"role": "user", "content": "What is the capital of France?"}]],
-                   max_new_tokens=12)[0]
+    out = generate(
+        base.model,
+        base.tokenizer,
+        [[{"role": "user", "content": "What is the capital of France?"}]],
+        max_new_tokens=12,
+    )[0]
     assert "Paris" in out.text
-    model = get_peft_model(base.model, LoraConfig(r=8, lora_alpha=16, target_modules=["q_proj", "v_proj"],
-                                                  task_type="CAUSAL_LM"))
+    model = get_peft_model(
+        base.model, LoraConfig(r=8, lora_alpha=16, target_modules=["q_proj", "v_proj"], task_type="CAUSAL_LM")
+    )
     msgs = [{"role": "user", "content": "Intention?"}, {"role": "assistant", "content": "Intention: 1"}]
     ids, prompt_len = encode(base.tokenizer, msgs, 256)
     from samllm.finetune.data import Example
@@ -131,8 +140,12 @@ def test_cached_default_survives_a_reinstall_but_not_a_new_file(monkeypatch, tmp
     dest = embedded.cached_folder()
     dest.mkdir(parents=True)
     st = gguf.stat()
-    record = {"gguf_sha256": embedded.file_sha256(gguf), "gguf_size": st.st_size, "gguf_mtime_ns": st.st_mtime_ns,
-              "conversion_version": embedded.CONVERSION_VERSION}
+    record = {
+        "gguf_sha256": embedded.file_sha256(gguf),
+        "gguf_size": st.st_size,
+        "gguf_mtime_ns": st.st_mtime_ns,
+        "conversion_version": embedded.CONVERSION_VERSION,
+    }
     (dest / "samllm_base.json").write_text(json.dumps(record))
     os.utime(gguf, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
     assert embedded.ensure_cached() == (dest, record["gguf_sha256"])

@@ -16,8 +16,9 @@ from samllm.store import load_recording
 
 
 def samllm(*args):
-    return subprocess.run([sys.executable, "-m", "samllm", *map(str, args)], capture_output=True, text=True,
-                          timeout=300)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "samllm", *map(str, args)], capture_output=True, text=True, timeout=300
+    )
 
 
 def split_bag(src, parts, at_ns):
@@ -30,8 +31,12 @@ def split_bag(src, parts, at_ns):
         conns = []
         for w in writers:
             w.open()
-            conns.append({c.id: w.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest)
-                          for c in reader.connections})  # fmt: skip
+            conns.append(
+                {
+                    c.id: w.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest)
+                    for c in reader.connections
+                }
+            )
         for conn, stamp, raw in reader.messages():
             k = 0 if stamp < at_ns else 1
             writers[k].write(conns[k][conn.id], stamp, raw)
@@ -80,7 +85,11 @@ def test_convert_command_takes_several_bags(bags):
 def test_several_inputs_must_all_be_bags(bags, synthetic_prefix, tmp_path):
     _d, rec, _full, parts = bags
     res = samllm("convert", parts[0], synthetic_prefix, tmp_path / "out")
-    assert res.returncode == 2 and "only when all are ROS bags" in res.stderr and str(synthetic_prefix) in res.stderr
+    assert (
+        res.returncode == 2
+        and "only when all are ROS bags" in res.stderr
+        and str(synthetic_prefix) in res.stderr
+    )
     ros1 = write_bag(rec, tmp_path / "b.bag", "ros1", "derived", "map")
     with pytest.raises(SourceError, match="must be of one kind"):
         read_bag([parts[0], ros1])
@@ -114,8 +123,17 @@ def test_topic_include_and_exclude(odometry_bag):
 def test_convert_exclude_topic_option(odometry_bag, tmp_path):
     rec, bag = odometry_bag
     ids = sorted(rec.agents.column("agent_id").to_pylist())
-    res = samllm("convert", bag, tmp_path / "out", "--exclude-topic", f"/vehicle_{ids[-1]}/odom",
-                 "--recording-id", "odo", "--to", "parquet")  # fmt: skip
+    res = samllm(
+        "convert",
+        bag,
+        tmp_path / "out",
+        "--exclude-topic",
+        f"/vehicle_{ids[-1]}/odom",
+        "--recording-id",
+        "odo",
+        "--to",
+        "parquet",
+    )
     assert res.returncode == 0, res.stderr
     assert load_recording(tmp_path / "out" / "odo").agents.num_rows == len(ids) - 1
     bad = samllm("convert", bag, tmp_path / "out2", "--topic", "/nothing/*")

@@ -25,8 +25,9 @@ OFFSETS = (0.0, 0.5, 1.0, 1.5, 2.0)
 
 @pytest.fixture(scope="module")
 def phased(tmp_path_factory):
-    prefix = write_synthetic_highd(tmp_path_factory.mktemp("phases"), num_vehicles=80, num_frames=4000,
-                                   lane_change_share=0.5, seed=4)  # fmt: skip
+    prefix = write_synthetic_highd(
+        tmp_path_factory.mktemp("phases"), num_vehicles=80, num_frames=4000, lane_change_share=0.5, seed=4
+    )
     rec = highd.read_recording(highd.find_recordings(prefix)[0])
     table, stats = build_recording_samples(rec, SampleConfig(lc_offsets=OFFSETS))
     return prefix, rec, table, stats

@@ -23,8 +23,8 @@ def test_traj_times_cover_4s_at_25hz_and_answer_times():
 
 def test_cv_and_ca_extrapolate_known_state():
     row = dict(sample_row(0, 0), vx=30.0, vy=0.5, ax=1.0, ay=-0.2)
-    cv, = get_predictor("cv").predict([row])
-    ca, = get_predictor("ca").predict([row])
+    (cv,) = get_predictor("cv").predict([row])
+    (ca,) = get_predictor("ca").predict([row])
     i4 = np.searchsorted(cv.traj_t, 4.0)
     assert cv.traj_xy[i4] == pytest.approx([120.0, 2.0])
     assert ca.traj_xy[i4] == pytest.approx([120.0 + 8.0, 2.0 - 1.6])
@@ -89,10 +89,33 @@ def test_mlp_model_files_are_never_unpickled(tmp_path):
 def test_predictions_table_round_trip_and_schema(tmp_path):
     t = traj_times()
     preds = [
-        Prediction("a", 1, [0.1, 0.8, 0.1], "sam", {"W": 1.7, "D": 2.5, "v0": 1.1, "dvx": 0.2}, None, t,
-                   np.column_stack([t, t * 0]), thought="th", raw_text="raw", tokens=42, latency_s=0.5),
-        Prediction("b", None, None, "points", None, None, t, np.zeros((len(t), 2)), parse_ok=False,
-                   parse_reason="line 4: expected 'Final Answer:'", attempts=3),
+        Prediction(
+            "a",
+            1,
+            [0.1, 0.8, 0.1],
+            "sam",
+            {"W": 1.7, "D": 2.5, "v0": 1.1, "dvx": 0.2},
+            None,
+            t,
+            np.column_stack([t, t * 0]),
+            thought="th",
+            raw_text="raw",
+            tokens=42,
+            latency_s=0.5,
+        ),
+        Prediction(
+            "b",
+            None,
+            None,
+            "points",
+            None,
+            None,
+            t,
+            np.zeros((len(t), 2)),
+            parse_ok=False,
+            parse_reason="line 4: expected 'Final Answer:'",
+            attempts=3,
+        ),
     ]
     out = write_predictions(tmp_path / "p.parquet", preds, "llm", {"predictor": "llm", "adapter_sha256": "x"})
     table = pq.read_table(out)
@@ -117,8 +140,14 @@ def tiny_adapter(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("llm")
     ds = write_dataset(root / "ds", n_train=8, n_val=2)
-    finetune(ds, root / "adapter", FinetuneConfig(model="tiny-random-llama", dtype="float32", rank=4, epochs=1,
-                                                  batch_size=4, eval_generate=0), progress=False)
+    finetune(
+        ds,
+        root / "adapter",
+        FinetuneConfig(
+            model="tiny-random-llama", dtype="float32", rank=4, epochs=1, batch_size=4, eval_generate=0
+        ),
+        progress=False,
+    )
     return root / "adapter"
 
 
@@ -154,7 +183,7 @@ def test_llm_valid_answer_rebuilds_sam_trajectory_and_reads_probs(tiny_adapter, 
         return [gen_mod.Generation(answer, ids, logits, 0.01, 10) for _ in prompts]
 
     monkeypatch.setattr(gen_mod, "generate", scripted)
-    pred, = p.predict(rows)
+    (pred,) = p.predict(rows)
     assert pred.parse_ok and pred.intention == 1 and pred.representation == "sam"
     assert pred.sam_params == {"W": 1.75, "D": 2.5, "v0": 1.2, "dvx": 0.5}
     x, y = sam.evaluate(sam.DEFAULT_MODEL, np.array([[1.75, 2.5, 1.2, 0.5]]), pred.traj_t, rows[0]["vx"])
@@ -177,7 +206,18 @@ def test_predict_cli_writes_predictions(tmp_path):
     back, desc = read_predictions(tmp_path / "p.parquet")
     assert [q.sample_id for q in back] == [r["sample_id"] for r in rows[:4]] and desc["predictor"] == "cv"
     with pytest.raises(SystemExit) as exc:
-        main(["predict", str(tmp_path), "--predictor", "cv", "--split", "val", "--out", str(tmp_path / "q.parquet")])
+        main(
+            [
+                "predict",
+                str(tmp_path),
+                "--predictor",
+                "cv",
+                "--split",
+                "val",
+                "--out",
+                str(tmp_path / "q.parquet"),
+            ]
+        )
     assert exc.value.code == 2
 
 
@@ -195,8 +235,10 @@ def test_shipped_adapter_predicts_a_lane_change():
     if default_adapter("sam") is None:
         pytest.skip("no shipped adapter in this checkout")
     p = get_predictor("llm", retries=1)
-    assert p.describe()["format"] in ("sam", "sam_cv") and p.describe()["adapter_sha256"].startswith("sha256:")
-    pred, = p.predict([sample_row(3, 1)])
+    assert p.describe()["format"] in ("sam", "sam_cv") and p.describe()["adapter_sha256"].startswith(
+        "sha256:"
+    )
+    (pred,) = p.predict([sample_row(3, 1)])
     assert pred.parse_ok, pred.parse_reason
     assert pred.tokens > 20 and pred.thought.startswith("Thought:")
     assert len(pred.traj_t) == 101 and np.isfinite(pred.traj_xy).all()
@@ -213,11 +255,17 @@ def test_shipped_adapters_are_package_data(tmp_path, monkeypatch):
 
     root = Path(__file__).resolve().parents[1]
     globs = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"][
-        "samllm.adapters"]
-    files = [p.relative_to(root / "adapters").as_posix() for p in (root / "adapters").rglob("*")
-             if p.is_file() and "__pycache__" not in p.parts and p.suffix != ".py"]
+        "samllm.adapters"
+    ]
+    files = [
+        p.relative_to(root / "adapters").as_posix()
+        for p in (root / "adapters").rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts and p.suffix != ".py"
+    ]
     assert any(f.endswith("adapter_model.safetensors") for f in files)
-    missed = [f for f in files if not any(fnmatch.fnmatch(f, g) and f.count("/") == g.count("/") for g in globs)]
+    missed = [
+        f for f in files if not any(fnmatch.fnmatch(f, g) and f.count("/") == g.count("/") for g in globs)
+    ]
     assert not missed, f"not in the wheel: {missed}"
     found = default_adapter("sam")
     assert found is not None and (found / "samllm_adapter.json").is_file()

@@ -19,8 +19,14 @@ LINE = re.compile(r"^replay \(cv\): (\d+)/(\d+) \((\d+) %\) \[elapsed \d\d:\d\d,
 
 def samllm(*args, env=None, cwd=None):
     full = {**os.environ, **(env or {})}
-    return subprocess.run([sys.executable, "-m", "samllm", *map(str, args)], capture_output=True, text=True,
-                          env=full, cwd=cwd, timeout=300)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "samllm", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=full,
+        cwd=cwd,
+        timeout=300,
+    )
 
 
 def test_rate_text_never_prints_zero_per_second():
@@ -42,7 +48,9 @@ def test_log_mode_prints_whole_lines_with_done_total_rate_and_eta():
     lines = buf.getvalue().splitlines()
     assert "\r" not in buf.getvalue() and all(lines)
     assert lines[0].startswith("work: 0/")
-    assert re.match(r"^work: 4/4 \(100 %\) \[elapsed 00:00, ETA 00:00, \d+\.\d steps/s\]$", lines[-1]), lines[-1]
+    assert re.match(r"^work: 4/4 \(100 %\) \[elapsed 00:00, ETA 00:00, \d+\.\d steps/s\]$", lines[-1]), lines[
+        -1
+    ]
     assert len(lines) <= 3  # the default interval (15 s) holds back the lines in between
 
 
@@ -55,7 +63,9 @@ def test_log_mode_ticks_during_one_long_step():
     bar.close()
     lines = buf.getvalue().splitlines()
     # A line per tick; repeats of the very same text (the same whole second) are printed once.
-    assert [line.split(", ETA")[0] for line in lines[:3]] == [f"slow: 0/2 (0 %) [elapsed 00:0{s}" for s in range(3)]
+    assert [line.split(", ETA")[0] for line in lines[:3]] == [
+        f"slow: 0/2 (0 %) [elapsed 00:0{s}" for s in range(3)
+    ]
     assert lines[-1].startswith("slow: 1/2 (50 %)") and "s/prediction" in lines[-1], lines[-1]
 
 
@@ -78,8 +88,16 @@ def one_recording(tmp_path_factory):
 
 def test_replay_through_a_pipe_prints_progress_lines(one_recording, tmp_path):
     out = tmp_path / "r.mcap"
-    res = samllm("replay", one_recording, out, "--predictor", "cv", "--batch-size", "2",
-                 env={"SAMLLM_PROGRESS_INTERVAL": "0"})  # fmt: skip
+    res = samllm(
+        "replay",
+        one_recording,
+        out,
+        "--predictor",
+        "cv",
+        "--batch-size",
+        "2",
+        env={"SAMLLM_PROGRESS_INTERVAL": "0"},
+    )
     assert res.returncode == 0, res.stderr
     lines = [m for m in (LINE.match(x) for x in res.stderr.splitlines()) if m]
     assert lines, res.stderr
@@ -109,16 +127,34 @@ def tiny_adapter(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("llm")
     ds = write_dataset(root / "ds", n_train=8, n_val=2)
-    finetune(ds, root / "adapter", FinetuneConfig(model="tiny-random-llama", dtype="float32", rank=4, epochs=1,
-                                                  batch_size=4, eval_generate=0), progress=False)  # fmt: skip
+    finetune(
+        ds,
+        root / "adapter",
+        FinetuneConfig(
+            model="tiny-random-llama", dtype="float32", rank=4, epochs=1, batch_size=4, eval_generate=0
+        ),
+        progress=False,
+    )
     return root / "adapter"
 
 
 @pytest.mark.slow  # > 5 s (the durations list of a full run)
 def test_llm_replay_prints_only_samllm_lines(one_recording, tiny_adapter, tmp_path):
     # transformers' own bars ("Loading weights ... it/s") and advisory warnings must not reach the log.
-    res = samllm("replay", one_recording, tmp_path / "r.mcap", "--predictor", "llm", "--adapter", tiny_adapter,
-                 "--limit", "2", "--dtype", "float32", env={"SAMLLM_PROGRESS_INTERVAL": "0"})  # fmt: skip
+    res = samllm(
+        "replay",
+        one_recording,
+        tmp_path / "r.mcap",
+        "--predictor",
+        "llm",
+        "--adapter",
+        tiny_adapter,
+        "--limit",
+        "2",
+        "--dtype",
+        "float32",
+        env={"SAMLLM_PROGRESS_INTERVAL": "0"},
+    )
     assert res.returncode == 0, res.stderr
     lines = res.stderr.splitlines()
     assert lines and all(line.startswith("replay (llm): ") for line in lines), res.stderr

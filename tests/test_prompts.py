@@ -35,11 +35,30 @@ def rows(tmp_path_factory):
 
 
 def _row(**kw):
-    base = {"sample_id": "s", "num_lanes": 3, "lane_position": "middle", "class": "car", "length": 4.5, "width": 1.8,
-            "vx": 30.0, "vy": 0.0, "ax": 0.0, "ay": 0.0, "hist_t": [-2.0, -1.6, -1.2, -0.8, -0.4, 0.0],
-            "hist_x": [-60.0, -48.0, -36.0, -24.0, -12.0, 0.0], "hist_y": [0.0] * 6, "intention": 0,
-            "ans4_x": [30.0, 60.0, 90.0, 120.0], "ans4_y": [0.0] * 4, "ans20_x": list(np.arange(1, 21) * 6.0),
-            "ans20_y": [0.0] * 20, "sam_W": None, "sam_D": None, "sam_v0": None, "sam_dvx": None}  # fmt: skip
+    base = {
+        "sample_id": "s",
+        "num_lanes": 3,
+        "lane_position": "middle",
+        "class": "car",
+        "length": 4.5,
+        "width": 1.8,
+        "vx": 30.0,
+        "vy": 0.0,
+        "ax": 0.0,
+        "ay": 0.0,
+        "hist_t": [-2.0, -1.6, -1.2, -0.8, -0.4, 0.0],
+        "hist_x": [-60.0, -48.0, -36.0, -24.0, -12.0, 0.0],
+        "hist_y": [0.0] * 6,
+        "intention": 0,
+        "ans4_x": [30.0, 60.0, 90.0, 120.0],
+        "ans4_y": [0.0] * 4,
+        "ans20_x": list(np.arange(1, 21) * 6.0),
+        "ans20_y": [0.0] * 20,
+        "sam_W": None,
+        "sam_D": None,
+        "sam_v0": None,
+        "sam_dvx": None,
+    }
     base.update(kw)
     return base
 
@@ -62,9 +81,14 @@ def test_render_parse_is_the_identity_on_every_generated_sample(rows):
             else:
                 cx, cy = ("ans20_x", "ans20_y") if fmt == "lc20" else ("ans4_x", "ans4_y")
                 pts = absolute_points(p, row["vx"])
-                if fmt == "sam_cv":  # x printed as the offset from constant velocity, so rounded after subtracting
-                    np.testing.assert_allclose(p.points[:, 0], [float(num(x - row["vx"] * t)) for x, t in
-                                                                zip(row[cx], (1, 2, 3, 4), strict=True)], atol=1e-9)  # fmt: skip
+                if (
+                    fmt == "sam_cv"
+                ):  # x printed as the offset from constant velocity, so rounded after subtracting
+                    np.testing.assert_allclose(
+                        p.points[:, 0],
+                        [float(num(x - row["vx"] * t)) for x, t in zip(row[cx], (1, 2, 3, 4), strict=True)],
+                        atol=1e-9,
+                    )
                     np.testing.assert_allclose(pts[:, 0], row[cx], atol=0.005 + 1e-9)
                 else:
                     np.testing.assert_allclose(pts[:, 0], [float(num(v)) for v in row[cx]], atol=1e-9)
@@ -77,7 +101,9 @@ def test_messages_shape_and_no_ground_truth_in_the_prompt(rows):
     row = next(r for r in rows if r["intention"] == 1)
     msgs = build_messages(row, "sam")
     assert [m["role"] for m in msgs] == ["system", "user", "assistant"]
-    prompt = build_prompt_messages({k: v for k, v in row.items() if not k.startswith(("gt_", "ans", "sam_", "intention"))}, "sam")
+    prompt = build_prompt_messages(
+        {k: v for k, v in row.items() if not k.startswith(("gt_", "ans", "sam_", "intention"))}, "sam"
+    )
     assert prompt == msgs[:2]
     assert "SAM:" in msgs[2]["content"] and "Trajectory" not in msgs[2]["content"]
     assert "three-lane highway" in msgs[1]["content"] and "(0.00,0.00)]" in msgs[1]["content"]
@@ -88,17 +114,41 @@ def test_messages_shape_and_no_ground_truth_in_the_prompt(rows):
     "text, reason",
     [
         ("", "empty answer"),
-        ("Final Answer:\n- Intention: \"0: Keep lane\"\n- Trajectory: \"[(1.00,0.00), (2.00,0.00), (3.00,0.00), (4.00,0.00)]\"", "line 1: expected 'Thought:'"),
+        (
+            'Final Answer:\n- Intention: "0: Keep lane"\n- Trajectory: "[(1.00,0.00), (2.00,0.00), (3.00,0.00), (4.00,0.00)]"',
+            "line 1: expected 'Thought:'",
+        ),
         ("Thought:\n- Notable features: x\nFinal Answer:", "Potential behavior"),
-        ("Thought:\n- Notable features: x\n- Potential behavior: y\n- Intention: \"0: Keep lane\"", "expected 'Final Answer:'"),
-        ("Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: \"3: Keep lane\"\n- Trajectory: \"[]\"", "is not 0, 1 or 2"),
-        ("Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: \"1: Keep lane\"\n- Trajectory: \"[]\"", "does not match"),
-        ("Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: \"0: Keep lane\"\n- Trajectory: \"[(1.00,0.00), (2.00,0.00)]\"", "needs 4 points, found 2"),
-        ("Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: \"0: Keep lane\"\n- Trajectory: \"[(1.00,0.00), (2.00,abc), (3,0), (4,0)]\"", "list '[(x,y), ...]' of numbers"),
-        ("Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: \"0: Keep lane\"\n- Trajectory: \"[(1,0), (2,0), (3,0), (4,0)]\"\nmore", "unexpected text after the answer"),
-        ("Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: \"0: Keep lane\"", "the text ends"),
+        (
+            'Thought:\n- Notable features: x\n- Potential behavior: y\n- Intention: "0: Keep lane"',
+            "expected 'Final Answer:'",
+        ),
+        (
+            'Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: "3: Keep lane"\n- Trajectory: "[]"',
+            "is not 0, 1 or 2",
+        ),
+        (
+            'Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: "1: Keep lane"\n- Trajectory: "[]"',
+            "does not match",
+        ),
+        (
+            'Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: "0: Keep lane"\n- Trajectory: "[(1.00,0.00), (2.00,0.00)]"',
+            "needs 4 points, found 2",
+        ),
+        (
+            'Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: "0: Keep lane"\n- Trajectory: "[(1.00,0.00), (2.00,abc), (3,0), (4,0)]"',
+            "list '[(x,y), ...]' of numbers",
+        ),
+        (
+            'Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: "0: Keep lane"\n- Trajectory: "[(1,0), (2,0), (3,0), (4,0)]"\nmore',
+            "unexpected text after the answer",
+        ),
+        (
+            'Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: "0: Keep lane"',
+            "the text ends",
+        ),
     ],
-)  # fmt: skip
+)
 def test_malformed_answers_report_the_reason(text, reason):
     p = parse_answer(text, "lc4")
     assert not p.ok and reason in p.reason
@@ -111,18 +161,29 @@ def test_sam_format_requires_parameters_for_lane_changes_and_points_for_keep():
     pts = '- Trajectory: "[(1.00,0.00), (2.00,0.00), (3.00,0.00), (4.00,0.00)]"'
     params = '- SAM: "W=1.85, D=2.50, v0=1.48, dvx=-0.12"'
     assert parse_answer(head + '- Intention: "1: Left lane change"\n' + params, "sam").sam_params == {
-        "W": 1.85, "D": 2.5, "v0": 1.48, "dvx": -0.12}  # fmt: skip
+        "W": 1.85,
+        "D": 2.5,
+        "v0": 1.48,
+        "dvx": -0.12,
+    }
     bad = parse_answer(head + '- Intention: "1: Left lane change"\n' + pts, "sam")
     assert not bad.ok and "needs '- SAM:" in bad.reason
     bad = parse_answer(head + '- Intention: "0: Keep lane"\n' + params, "sam")
     assert not bad.ok and "Trajectory" in bad.reason
-    bad = parse_answer(head + '- Intention: "2: Right lane change"\n- SAM: "W=1.85, D=0.00, v0=1.48, dvx=0.00"', "sam")
+    bad = parse_answer(
+        head + '- Intention: "2: Right lane change"\n- SAM: "W=1.85, D=0.00, v0=1.48, dvx=0.00"', "sam"
+    )
     assert not bad.ok and "D must be positive" in bad.reason
-    bad = parse_answer(head + '- Intention: "2: Right lane change"\n- SAM: "W=1.85, v0=1.48, dvx=0.00"', "sam")
+    bad = parse_answer(
+        head + '- Intention: "2: Right lane change"\n- SAM: "W=1.85, v0=1.48, dvx=0.00"', "sam"
+    )
     assert not bad.ok and "W=<num>" in bad.reason
     # Free spaces, CRLF and a missing thought (when allowed) are fine.
-    ok = parse_answer('Final Answer:\r\n- Intention: "0: Keep lane"\r\n- Trajectory: "[ (1,0),(2, 0) ,(3,0), (4,0) ]"  ', "lc4",
-                      require_thought=False)  # fmt: skip
+    ok = parse_answer(
+        'Final Answer:\r\n- Intention: "0: Keep lane"\r\n- Trajectory: "[ (1,0),(2, 0) ,(3,0), (4,0) ]"  ',
+        "lc4",
+        require_thought=False,
+    )
     assert ok.ok and ok.points[:, 0].tolist() == [1, 2, 3, 4]
 
 
@@ -131,16 +192,24 @@ def test_sam_cv_keep_lane_points_are_offsets_from_constant_velocity():
     text = answer_text(row, "sam_cv")
     assert text.endswith('- Trajectory: "[(0.10,0.01), (0.10,0.02), (-0.10,-0.01), (-0.10,0.00)]"')
     p = parse_answer(text, "sam_cv")
-    np.testing.assert_allclose(trajectory_at(p, np.array([1.0, 2.0, 3.0, 4.0]), 27.5)[:, 0], row["ans4_x"], atol=1e-9)
+    np.testing.assert_allclose(
+        trajectory_at(p, np.array([1.0, 2.0, 3.0, 4.0]), 27.5)[:, 0], row["ans4_x"], atol=1e-9
+    )
     assert "dx = x - vx*t" in system_text("sam_cv") and "dx" not in system_text("sam")
 
 
 def test_trajectory_at_rebuilds_points_and_sam_curves():
     head = "Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n"
-    p = parse_answer(head + '- Intention: "0: Keep lane"\n- Trajectory: "[(30.00,1.00), (60.00,2.00), (90.00,2.00), (120.00,2.00)]"', "lc4")
+    p = parse_answer(
+        head
+        + '- Intention: "0: Keep lane"\n- Trajectory: "[(30.00,1.00), (60.00,2.00), (90.00,2.00), (120.00,2.00)]"',
+        "lc4",
+    )
     xy = trajectory_at(p, [0.0, 0.5, 1.0, 2.5, 4.0, 5.0], 30.0)
     np.testing.assert_allclose(xy, [[0, 0], [15, 0.5], [30, 1], [75, 2], [120, 2], [150, 2]])
-    q = parse_answer(head + '- Intention: "1: Left lane change"\n- SAM: "W=1.85, D=2.50, v0=1.48, dvx=-0.12"', "sam")
+    q = parse_answer(
+        head + '- Intention: "1: Left lane change"\n- SAM: "W=1.85, D=2.50, v0=1.48, dvx=-0.12"', "sam"
+    )
     t = np.linspace(0, 4, 11)
     x, y = sam.evaluate("consistent", np.array([[1.85, 2.5, 1.48, -0.12]]), t, 30.0)
     np.testing.assert_allclose(trajectory_at(q, t, 30.0, model="consistent"), np.column_stack([x[0], y[0]]))
@@ -150,12 +219,28 @@ def test_chain_of_thought_rules():
     calm = _row()
     assert notable_features(calm) == ["Ahead is free", "Left front is free", "Right front is free"]
     assert potential_behavior(calm, 0) == "Normal Keep lane"
-    busy = _row(vy=0.5, ax=-1.5, ay=0.3, lane_position="rightmost", **{"class": "truck"},
-                nb_ahead_id=5, nb_ahead_vx=25.0, nb_ahead_dx=30.0, nb_left_front_id=6, nb_left_front_vx=35.0,
-                nb_left_front_dx=20.0)  # fmt: skip
+    busy = _row(
+        vy=0.5,
+        ax=-1.5,
+        ay=0.3,
+        lane_position="rightmost",
+        **{"class": "truck"},
+        nb_ahead_id=5,
+        nb_ahead_vx=25.0,
+        nb_ahead_dx=30.0,
+        nb_left_front_id=6,
+        nb_left_front_vx=35.0,
+        nb_left_front_dx=20.0,
+    )
     feats = notable_features(busy)
     assert feats[:2] == ["lateral speed vy = 1.80 km/h (moving left)", "ax = -1.50 m/s^2 (decelerating)"]
-    assert {"Ahead is block", "Left front is free", "No right lane", "Driving on the rightmost lane", "Target is a truck"} <= set(feats)
+    assert {
+        "Ahead is block",
+        "Left front is free",
+        "No right lane",
+        "Driving on the rightmost lane",
+        "Target is a truck",
+    } <= set(feats)
     assert potential_behavior(busy, 1) == "Change to the left lane for overtaking"
     assert potential_behavior(busy, 0) == "Following and Keep lane"
     assert notable_features(_row(vy=0.39, ax=0.99)) == notable_features(calm)  # below both thresholds
@@ -172,8 +257,11 @@ def test_output_sizes(rows):
     assert output_size(lc["answer_sam"])["numbers"] == 4
     assert output_size(lc["answer_lc4"])["numbers"] == 8
     assert output_size(lc["answer_lc20"])["numbers"] == 40
-    rep = size_report({f: [r[f"answer_{f}"] for r in rows] for f in FORMATS}, [r["intention"] for r in rows],
-                      tokenizer=lambda s: s.split())  # fmt: skip
+    rep = size_report(
+        {f: [r[f"answer_{f}"] for r in rows] for f in FORMATS},
+        [r["intention"] for r in rows],
+        tokenizer=lambda s: s.split(),
+    )
     assert rep["sam"]["lane_change_numbers_saved_vs_lc20"] == pytest.approx(0.9)
     assert rep["sam"]["lane_change_numbers_saved_vs_lc4"] == pytest.approx(0.5)
     assert rep["sam"]["numbers_keep"] == 8

@@ -24,12 +24,17 @@ def run(*args: str) -> int:
     return exc.value.code
 
 
-def _write(outdir: Path, rid: str, tracks: list[str], metas: list[str], upper: str = UPPER, lower: str = LOWER) -> Path:
+def _write(
+    outdir: Path, rid: str, tracks: list[str], metas: list[str], upper: str = UPPER, lower: str = LOWER
+) -> Path:
     """A highD recording from tracks and tracksMeta rows (all vehicles cars)."""
     outdir.mkdir(parents=True, exist_ok=True)
     (outdir / f"{rid}_tracks.csv").write_text("\n".join([TRACKS_HEADER, *tracks]) + "\n")
     (outdir / f"{rid}_tracksMeta.csv").write_text("\n".join([TRACKS_META_HEADER, *metas]) + "\n")
-    rec = [RECORDING_META_HEADER, f"{int(rid)},25,2,33.33,09.2017,Tue,08:38,0.28,8.8,0.4,{len(metas)},{len(metas)},0,{upper},{lower}"]
+    rec = [
+        RECORDING_META_HEADER,
+        f"{int(rid)},25,2,33.33,09.2017,Tue,08:38,0.28,8.8,0.4,{len(metas)},{len(metas)},0,{upper},{lower}",
+    ]
     (outdir / f"{rid}_recordingMeta.csv").write_text("\n".join(rec) + "\n")
     return outdir / rid
 
@@ -49,7 +54,9 @@ def write_early_changer(outdir: Path, rid: str = "05") -> Path:
     for k in range(200):  # vehicle 2: frames 1..200
         yc = 34.0 - 0.08 * min(k, 50)
         vy = -2.0 if k < 50 else 0.0
-        tracks.append(tracks_row(1 + k, 2, round(10.0 + 1.0 * k, 2), round(yc - 1.0, 2), 4.0, 2.0, 25.0, vy, lane=7))
+        tracks.append(
+            tracks_row(1 + k, 2, round(10.0 + 1.0 * k, 2), round(yc - 1.0, 2), 4.0, 2.0, 25.0, vy, lane=7)
+        )
     tracks.sort(key=lambda r: (int(r.split(",")[0]), int(r.split(",")[1])))
     metas = [
         "1,4.0,2.0,100,200,101,Car,1,3.6,-30.0,-30.0,-30.0,-1,-1,-1,0",
@@ -78,7 +85,14 @@ def test_every_index_lookup_stays_on_its_own_vehicle(synthetic_recording):
     apos = np.arange(len(index.agent_ids))
     first = synthetic_recording.agents.column("first_frame").to_numpy()
     last = synthetic_recording.agents.column("last_frame").to_numpy()
-    for frames in (first - 1, last + 1, first - 60, last + 60, np.full(len(apos), -5), np.full(len(apos), 10**6)):
+    for frames in (
+        first - 1,
+        last + 1,
+        first - 60,
+        last + 60,
+        np.full(len(apos), -5),
+        np.full(len(apos), 10**6),
+    ):
         _row, found = index.rows(apos, frames)
         assert not found.any()
     row, found = index.rows(apos, first)
@@ -169,11 +183,15 @@ def write_marking_rider(outdir: Path, rid: str = "08", intersect: bool = False) 
     y2 = 30.4 if intersect else 29.8
     tracks = []
     for k in range(60):
-        row = tracks_row(1 + k, 1, round(10.0 + 1.0 * k, 2), 30.9, 4.0, 2.0, 25.0, 0.0, lane=2, preceding=2, dhw=-1.0)
+        row = tracks_row(
+            1 + k, 1, round(10.0 + 1.0 * k, 2), 30.9, 4.0, 2.0, 25.0, 0.0, lane=2, preceding=2, dhw=-1.0
+        )
         fields = row.split(",")
         fields[15] = "25.0"  # precedingXVelocity: vehicle 2's speed
         tracks.append(",".join(fields))
-        tracks.append(tracks_row(1 + k, 2, round(11.0 + 1.0 * k, 2), round(y2 - 1.0, 2), 4.0, 2.0, 25.0, 0.0, lane=2))
+        tracks.append(
+            tracks_row(1 + k, 2, round(11.0 + 1.0 * k, 2), round(y2 - 1.0, 2), 4.0, 2.0, 25.0, 0.0, lane=2)
+        )
     metas = [
         "1,4.0,2.0,1,60,60,Car,2,2.4,25.0,25.0,25.0,-1,-1,-1,0",
         "2,4.0,2.0,1,60,60,Car,2,2.4,25.0,25.0,25.0,-1,-1,-1,0",

@@ -19,9 +19,19 @@ class StandStill(Predictor):
         self.t = self.grid.traj_times()
 
     def predict(self, samples: list[dict]) -> list[Prediction]:
-        return [Prediction(sample_id=str(r["sample_id"]), intention=0, probs=None, representation="points",
-                           sam_params=None, points=None, traj_t=self.t.copy(),
-                           traj_xy=np.zeros((len(self.t), 2))) for r in samples]  # fmt: skip
+        return [
+            Prediction(
+                sample_id=str(r["sample_id"]),
+                intention=0,
+                probs=None,
+                representation="points",
+                sam_params=None,
+                points=None,
+                traj_t=self.t.copy(),
+                traj_xy=np.zeros((len(self.t), 2)),
+            )
+            for r in samples
+        ]
 
 
 @pytest.fixture()

@@ -62,10 +62,24 @@ class Spy(Predictor):
         for i, r in enumerate(samples):
             ok = i % 3 != 2
             xy = np.column_stack([r["vx"] * t, np.zeros_like(t)]) if ok else np.full((len(t), 2), np.nan)
-            out.append(Prediction(r["sample_id"], 0 if ok else None, [0.8, 0.1, 0.1] if ok else None, "points",
-                                  None, None, t, xy, thought="Thought: spy" if ok else None, raw_text="garbage",
-                                  tokens=5, latency_s=0.01, parse_ok=ok,
-                                  parse_reason=None if ok else "no Final Answer line"))  # fmt: skip
+            out.append(
+                Prediction(
+                    r["sample_id"],
+                    0 if ok else None,
+                    [0.8, 0.1, 0.1] if ok else None,
+                    "points",
+                    None,
+                    None,
+                    t,
+                    xy,
+                    thought="Thought: spy" if ok else None,
+                    raw_text="garbage",
+                    tokens=5,
+                    latency_s=0.01,
+                    parse_ok=ok,
+                    parse_reason=None if ok else "no Final Answer line",
+                )
+            )
         return out
 
 
@@ -102,8 +116,12 @@ def test_output_keeps_input_channels_and_adds_predictions(replayed):
     for topic, items in in_msgs.items():
         assert [m.data for _, m in msgs[topic]] == [m.data for _, m in items], topic
         assert [m.log_time for _, m in msgs[topic]] == [m.log_time for _, m in items]
-    assert set(msgs) == set(in_msgs) | {"/samllm/prediction", "/samllm/prediction/scene", "/samllm/reasoning",
-                                         "/samllm/metrics"}  # fmt: skip
+    assert set(msgs) == set(in_msgs) | {
+        "/samllm/prediction",
+        "/samllm/prediction/scene",
+        "/samllm/reasoning",
+        "/samllm/metrics",
+    }
     rep = {k: json.loads(v) for k, v in meta["samllm.replay"].items()}  # every metadata value is JSON
     assert rep["predictor"] == "spy" and rep["mode"] == "stream" and rep["predictions"] == res.predictions
     assert rep["schema_version"] >= 1 and isinstance(rep["sample_config"], dict)
@@ -179,7 +197,9 @@ def test_replay_file_decodes_with_the_typescript_reader(replayed):
     _, out, _, _ = replayed
     d = read_with_node(out, keep=5)
     topics = {c["topic"]: c for c in d["channels"]}
-    assert {"/samllm/prediction", "/samllm/prediction/scene", "/samllm/reasoning", "/samllm/metrics"} <= set(topics)
+    assert {"/samllm/prediction", "/samllm/prediction/scene", "/samllm/reasoning", "/samllm/metrics"} <= set(
+        topics
+    )
     for topic, msgs in d["messages"].items():
         sch = json.loads(topics[topic]["schema"])
         for m in msgs:
@@ -187,8 +207,12 @@ def test_replay_file_decodes_with_the_typescript_reader(replayed):
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "samllm.cli.main", *map(str, args)], capture_output=True,
-                          text=True, timeout=300)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "samllm.cli.main", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def test_replay_and_evaluate_cli_with_gates(synthetic_prefix, tmp_path):
@@ -197,8 +221,15 @@ def test_replay_and_evaluate_cli_with_gates(synthetic_prefix, tmp_path):
     assert "predictions at" in res.stdout and "intention accuracy" in res.stdout
     res = run_cli("replay", synthetic_prefix, tmp_path / "ca.mcap", "--predictor", "ca", "--limit", "10")
     assert res.returncode == 0, res.stderr
-    ok = run_cli("evaluate", tmp_path / "cv.mcap", tmp_path / "ca.mcap", "--out", tmp_path / "eval",
-                 "--fail-under", "acc=0.5")  # fmt: skip
+    ok = run_cli(
+        "evaluate",
+        tmp_path / "cv.mcap",
+        tmp_path / "ca.mcap",
+        "--out",
+        tmp_path / "eval",
+        "--fail-under",
+        "acc=0.5",
+    )
     assert ok.returncode == 0, ok.stderr
     assert "| cv |" in ok.stdout and "| ca |" in ok.stdout and "Table 2" in ok.stdout
     report = json.loads((tmp_path / "eval" / "report.json").read_text())
@@ -215,8 +246,12 @@ def test_stream_truth_matches_make_samples(synthetic_recording):
     from samllm.samples.make import make_samples
 
     inputs, truth, _ = stream_queries(synthetic_recording, every=1.2)
-    full = make_samples(synthetic_recording, inputs.column("agent_id").to_numpy(), inputs.column("t_ins").to_numpy(),
-                        with_future=True)  # fmt: skip
+    full = make_samples(
+        synthetic_recording,
+        inputs.column("agent_id").to_numpy(),
+        inputs.column("t_ins").to_numpy(),
+        with_future=True,
+    )
     assert truth.column("sample_id").equals(full.column("sample_id"))
     assert truth.column("intention").equals(full.column("intention").cast(pa.int8()))
     valid = full.column("gt_x").is_valid().to_numpy(zero_copy_only=False)
@@ -240,7 +275,9 @@ def file_order_log_times(path) -> list[int]:
 
 @pytest.mark.parametrize("source", ["mcap", "highd"])
 @pytest.mark.parametrize("mode", ["events", "stream"])
-def test_replay_writes_messages_in_log_time_order(synthetic_recording, synthetic_prefix, tmp_path, source, mode):
+def test_replay_writes_messages_in_log_time_order(
+    synthetic_recording, synthetic_prefix, tmp_path, source, mode
+):
     src = save_mcap(synthetic_recording, tmp_path / "in.mcap") if source == "mcap" else synthetic_prefix
     out = tmp_path / "out.mcap"
     res = replay(src, out, get_predictor("cv"), mode=mode, every=0.8)

@@ -146,8 +146,10 @@ def test_ros1_mcap_file(tmp_path, rec):
     assert np.array_equal(out.tracks.column("x").to_numpy(), ref.tracks.column("x").to_numpy())
 
 
-@pytest.mark.parametrize("storage,msgtype,frame", [("mcap", "autoware_auto", "ego"), ("ros1", "derived", "tf"),
-                                                   ("sqlite3", "derived", "tf")])  # fmt: skip
+@pytest.mark.parametrize(
+    "storage,msgtype,frame",
+    [("mcap", "autoware_auto", "ego"), ("ros1", "derived", "tf"), ("sqlite3", "derived", "tf")],
+)
 def test_ego_frame_objects_are_moved(tmp_path, rec, storage, msgtype, frame):
     path = write_bag(rec, _bag(tmp_path, storage), storage, msgtype, frame)
     (out,) = _read(path)
@@ -191,7 +193,9 @@ def test_lanes_file(tmp_path, rec):
 
 def test_bad_lanes_file(tmp_path, rec):
     lanes = tmp_path / "road.json"
-    lanes.write_text('{"carriageways": [{"id": 1, "travel_direction": 2, "markings": [0, 3.5]}]}', encoding="utf-8")
+    lanes.write_text(
+        '{"carriageways": [{"id": 1, "travel_direction": 2, "markings": [0, 3.5]}]}', encoding="utf-8"
+    )
     path = write_bag(rec, tmp_path / "b.bag", "ros1", "derived", "map")
     with pytest.raises(SourceError, match=r"road.json.*carriageways\[0\]\.travel_direction"):
         read_bag(path, lanes=lanes)
@@ -264,14 +268,25 @@ def test_several_object_topics_give_several_recordings(tmp_path, rec):
 
 # ---- hostile inputs --------------------------------------------------------------------------------
 
+
 def test_unparsable_definition_skips_only_that_topic(tmp_path, rec):
     # A service-event-like definition (contains ---) on a convertible type, and one on an unknown type.
     # (ROS 2 bags hold one definition per type, so the broken one is of another type than the good topic.)
     bad = "bool bool_value\n---\nbool bool_value\n"
-    path = write_bag(rec, tmp_path / "b", "sqlite3", "derived", "map", extra=[
-        ("/broken/objects", "autoware_perception_msgs/msg/TrackedObjects", bad),
-        ("/test_service/_service_event", "test_msgs/srv/BasicTypes_Event", bad)])  # fmt: skip
-    with pytest.warns(RosbagWarning, match=r"/broken/objects .*skipped: its message definition does not parse"):
+    path = write_bag(
+        rec,
+        tmp_path / "b",
+        "sqlite3",
+        "derived",
+        "map",
+        extra=[
+            ("/broken/objects", "autoware_perception_msgs/msg/TrackedObjects", bad),
+            ("/test_service/_service_event", "test_msgs/srv/BasicTypes_Event", bad),
+        ],
+    )
+    with pytest.warns(
+        RosbagWarning, match=r"/broken/objects .*skipped: its message definition does not parse"
+    ):
         recs = read_bag(path)
     (out,) = recs  # the good topic converted, the unknown type was never touched
     assert out.tracks.num_rows == rec.tracks.num_rows
@@ -279,8 +294,14 @@ def test_unparsable_definition_skips_only_that_topic(tmp_path, rec):
 
 def test_definition_that_does_not_match_the_data(tmp_path, rec):
     wrong = "std_msgs/Header header\nuint8 x\n"
-    path = write_bag(rec, tmp_path / "b", "mcap", "derived", "map", extra=[
-        ("/wrong/objects", "autoware_perception_msgs/msg/TrackedObjects", wrong)])  # fmt: skip
+    path = write_bag(
+        rec,
+        tmp_path / "b",
+        "mcap",
+        "derived",
+        "map",
+        extra=[("/wrong/objects", "autoware_perception_msgs/msg/TrackedObjects", wrong)],
+    )
     with pytest.warns(RosbagWarning, match=r"/wrong/objects .*skipped: .*has no field"):
         (out,) = read_bag(path)
     assert out.tracks.num_rows == rec.tracks.num_rows
@@ -298,7 +319,9 @@ def test_truncated_bag(tmp_path, rec, storage):
 
 
 def test_empty_topic(tmp_path, rec):
-    path = write_bag(rec, tmp_path / "b.bag", "ros1", "derived", "map", empty_topics=[("/empty/objects", "autoware")])
+    path = write_bag(
+        rec, tmp_path / "b.bag", "ros1", "derived", "map", empty_topics=[("/empty/objects", "autoware")]
+    )
     with pytest.raises(SourceError, match="'/empty/objects' has no messages"):
         read_bag(path, topic="/empty/objects")
     with pytest.warns(RosbagWarning, match="/empty/objects .*has no messages; skipped"):
@@ -319,7 +342,9 @@ def test_non_monotonic_stamps(tmp_path, rec):
 
 def test_missing_transform(tmp_path, rec):
     path = write_bag(rec, tmp_path / "b.bag", "ros1", "derived", "none")
-    with pytest.raises(SourceError, match=r"missing transform: topic /carla/objects has states in frame 'base_link'"):
+    with pytest.raises(
+        SourceError, match=r"missing transform: topic /carla/objects has states in frame 'base_link'"
+    ):
         read_bag(path)
 
 
@@ -340,7 +365,9 @@ def test_unresolvable_object_frame(tmp_path, rec):
                     o.header.frame_id = "lidar_rear"
                 raw = ts.serialize_ros1(msg, c.msgtype)
             w.write(conns[c.id], stamp, raw)
-    with pytest.raises(SourceError, match=r"cannot resolve frame 'lidar_rear' of topic /objects.*known frames: base_link"):
+    with pytest.raises(
+        SourceError, match=r"cannot resolve frame 'lidar_rear' of topic /objects.*known frames: base_link"
+    ):
         read_bag(other)
 
 
@@ -411,14 +438,21 @@ def _odom(ts):
     T = ts.types
     v = T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
     return T["nav_msgs/msg/Odometry"](
-        header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=1, nanosec=2), frame_id="map"),
+        header=T["std_msgs/msg/Header"](
+            stamp=T["builtin_interfaces/msg/Time"](sec=1, nanosec=2), frame_id="map"
+        ),
         child_frame_id="base_link",
-        pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=T["geometry_msgs/msg/Pose"](
-            position=T["geometry_msgs/msg/Point"](x=1.25, y=2.0, z=0.0),
-            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)), covariance=np.zeros(36)),
-        twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=T["geometry_msgs/msg/Twist"](linear=v, angular=v),
-                                                          covariance=np.zeros(36)),
-    )  # fmt: skip
+        pose=T["geometry_msgs/msg/PoseWithCovariance"](
+            pose=T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=1.25, y=2.0, z=0.0),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            ),
+            covariance=np.zeros(36),
+        ),
+        twist=T["geometry_msgs/msg/TwistWithCovariance"](
+            twist=T["geometry_msgs/msg/Twist"](linear=v, angular=v), covariance=np.zeros(36)
+        ),
+    )
 
 
 def test_copy_of_bag_folder_keeps_working(tmp_path, rec):

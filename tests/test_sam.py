@@ -83,8 +83,14 @@ def test_evaluate_is_batched_over_samples_and_times():
 
 def _true_params(model: str, n: int, rng: np.random.Generator) -> np.ndarray:
     sign = rng.choice([-1.0, 1.0], n)
-    p = np.column_stack([rng.uniform(1.0, 2.5, n) * sign, rng.uniform(1.5, 3.5, n), rng.uniform(0.5, 1.5, n) * sign,
-                         rng.uniform(-2, 2, n)])  # fmt: skip
+    p = np.column_stack(
+        [
+            rng.uniform(1.0, 2.5, n) * sign,
+            rng.uniform(1.5, 3.5, n),
+            rng.uniform(0.5, 1.5, n) * sign,
+            rng.uniform(-2, 2, n),
+        ]
+    )
     if model == "paper":  # v0 is the end speed there: small
         p[:, 2] = rng.uniform(0.0, 0.3, n) * sign
     return p

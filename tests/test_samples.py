@@ -52,7 +52,12 @@ def test_lane_change_events_at_the_interpolated_boundary_crossing(synth):
     # Positions are rounded to 1 cm in the CSV; at 1.5 m/s lateral speed that is < 10 ms.
     assert np.max(np.abs(err)) < 0.01
     # Interpolation matters: frames are 40 ms apart and the crossing falls between them.
-    assert np.mean(np.abs(np.round(np.array(list(got.values())) * 25) / 25 - np.array(list(got.values()))) > 1e-3) > 0.3
+    assert (
+        np.mean(
+            np.abs(np.round(np.array(list(got.values())) * 25) / 25 - np.array(list(got.values()))) > 1e-3
+        )
+        > 0.3
+    )
 
 
 def test_intention_from_the_drivers_point_of_view_in_both_directions(synth):
@@ -86,10 +91,18 @@ def test_target_frame_transform_for_both_directions(synth):
         assert row["drop_reason"] is None
         assert row["yaw"] == pytest.approx(yaw)
         assert row["vx"] > 20 and abs(row["vy"]) < 1e-9
-        assert row["hist_x"][0] < -40 and row["hist_x"][-1] == 0 and row["hist_y"] == pytest.approx([0.0] * 6, abs=1e-9)
+        assert (
+            row["hist_x"][0] < -40
+            and row["hist_x"][-1] == 0
+            and row["hist_y"] == pytest.approx([0.0] * 6, abs=1e-9)
+        )
         # History positions rebuilt into the map frame hit the track rows.
-        tr = rec.tracks.filter(pc.and_(pc.equal(rec.tracks["agent_id"], a["agent_id"]),
-                                       pc.equal(rec.tracks["frame"], a["first_frame"] + 10)))  # fmt: skip
+        tr = rec.tracks.filter(
+            pc.and_(
+                pc.equal(rec.tracks["agent_id"], a["agent_id"]),
+                pc.equal(rec.tracks["frame"], a["first_frame"] + 10),
+            )
+        )
         mx = row["origin_x"] + np.cos(yaw) * row["hist_x"][0] - np.sin(yaw) * row["hist_y"][0]
         assert mx == pytest.approx(tr["x"][0].as_py(), abs=1e-9)
 
@@ -144,9 +157,17 @@ def test_drop_reasons(synth):
     rec, _ = synth
     a = rec.agents.to_pylist()[0]
     t_first, t_last = (a["first_frame"] - 1) / 25.0, (a["last_frame"] - 1) / 25.0
-    tab = make_samples(rec, [a["agent_id"], a["agent_id"], 99999, a["agent_id"]],
-                       [t_first + 1.0, t_last - 1.0, 10.0, t_first + 2.5], True)  # fmt: skip
-    assert tab["drop_reason"].to_pylist()[:3] == ["history_outside_track", "horizon_outside_track", "unknown_agent"]
+    tab = make_samples(
+        rec,
+        [a["agent_id"], a["agent_id"], 99999, a["agent_id"]],
+        [t_first + 1.0, t_last - 1.0, 10.0, t_first + 2.5],
+        True,
+    )
+    assert tab["drop_reason"].to_pylist()[:3] == [
+        "history_outside_track",
+        "horizon_outside_track",
+        "unknown_agent",
+    ]
     tab2 = make_samples(rec, [a["agent_id"]], [t_last - 1.0], False)
     assert tab2["drop_reason"].to_pylist() == [None]
     assert "gt_x" not in tab2.column_names and tab2["intention"].to_pylist() == [None]
@@ -161,7 +182,7 @@ def test_without_future_no_row_after_t_is_read(synth):
     before = make_samples(rec, ids, t, False)
     # Scramble every row after the latest query frame: results must not change.
     tr = rec.tracks
-    future = (tr["frame"].to_numpy() > cut_frame)
+    future = tr["frame"].to_numpy() > cut_frame
     cols = {c: tr[c] for c in tr.column_names}
     for c in ("x", "y", "vx", "vy", "ax", "ay"):
         v = tr[c].to_numpy().copy()
@@ -183,55 +204,108 @@ def test_without_future_no_row_after_t_is_read(synth):
 
 # ---- neighbour slots on a hand-built scene ----
 
+
 def _scene(vehicles: list[tuple], frames: int = 61) -> Recording:
     """Vehicles (id, carriageway, lane index 1..3 from the right, x at the last frame (t = 2.4 s), speed along
     travel, length), constant speeds."""
     marks = [0.0, 3.5, 7.0, 10.5]
-    lanes = lanes_table(straight_lanes("T", 2, +1, [-m for m in marks], (-500, 500))
-                        + straight_lanes("T", 1, -1, [m + 20 for m in marks], (-500, 500)))  # fmt: skip
+    lanes = lanes_table(
+        straight_lanes("T", 2, +1, [-m for m in marks], (-500, 500))
+        + straight_lanes("T", 1, -1, [m + 20 for m in marks], (-500, 500))
+    )
     rows = []
     for f in range(1, frames + 1):
         for vid, cw, lane, x0, v, length in vehicles:
             sgn = 1 if cw == 2 else -1
             # Carriageway 2 drives towards +x below y = 0: lane 1 (rightmost) is the lowest y; 1 is mirrored.
             y = -10.5 + marks[lane - 1] + 1.75 if cw == 2 else 20 + marks[3 - lane] + 1.75
-            rows.append({"recording_id": "T", "frame": f, "t": (f - 1) / 25, "agent_id": vid, "x": x0 + sgn * v * (f - frames) / 25,
-                         "y": y, "vx": sgn * v, "vy": 0.0, "ax": 0.0, "ay": 0.0, "heading": 0.0 if sgn > 0 else np.pi,
-                         "length": length, "width": 1.8, "cw": cw})  # fmt: skip
+            rows.append(
+                {
+                    "recording_id": "T",
+                    "frame": f,
+                    "t": (f - 1) / 25,
+                    "agent_id": vid,
+                    "x": x0 + sgn * v * (f - frames) / 25,
+                    "y": y,
+                    "vx": sgn * v,
+                    "vy": 0.0,
+                    "ax": 0.0,
+                    "ay": 0.0,
+                    "heading": 0.0 if sgn > 0 else np.pi,
+                    "length": length,
+                    "width": 1.8,
+                    "cw": cw,
+                }
+            )
     rows.sort(key=lambda r: (r["frame"], r["agent_id"]))
     cw = np.array([r.pop("cw") for r in rows])
     tr = pa.Table.from_pylist(rows)
     lane_id = assign_lane_ids(tr["x"].to_numpy(), tr["y"].to_numpy(), cw, lanes)
     tr = tr.append_column("lane_id", pa.array(lane_id, pa.int16(), mask=lane_id == 0))
-    agents = pa.Table.from_pylist([
-        {"recording_id": "T", "agent_id": vid, "class": "truck" if length > 10 else "car", "length": length, "width": 1.8,
-         "driving_direction": cw, "first_frame": 1, "last_frame": frames, "num_lane_changes": 0}
-        for vid, cw, lane, x0, v, length in sorted(vehicles)])  # fmt: skip
-    meta = {"recording_id": "T", "source": "test", "source_path": None, "frame_rate": 25.0, "first_frame": 1,
-            "num_frames": frames, "duration": (frames - 1) / 25, "speed_limit": None, "location_id": None, "month": None,
-            "weekday": None, "start_time": None, "num_agents": len(vehicles), "lanes_inferred": False,
-            "schema_version": schema.version()}  # fmt: skip
+    agents = pa.Table.from_pylist(
+        [
+            {
+                "recording_id": "T",
+                "agent_id": vid,
+                "class": "truck" if length > 10 else "car",
+                "length": length,
+                "width": 1.8,
+                "driving_direction": cw,
+                "first_frame": 1,
+                "last_frame": frames,
+                "num_lane_changes": 0,
+            }
+            for vid, cw, lane, x0, v, length in sorted(vehicles)
+        ]
+    )
+    meta = {
+        "recording_id": "T",
+        "source": "test",
+        "source_path": None,
+        "frame_rate": 25.0,
+        "first_frame": 1,
+        "num_frames": frames,
+        "duration": (frames - 1) / 25,
+        "speed_limit": None,
+        "location_id": None,
+        "month": None,
+        "weekday": None,
+        "start_time": None,
+        "num_agents": len(vehicles),
+        "lanes_inferred": False,
+        "schema_version": schema.version(),
+    }
     return Recording(meta, tr, agents, lanes).validated()
 
 
 def test_neighbour_slots_on_a_hand_built_scene():
     # Target 1 in the middle lane at x = 0 driving towards +x at 30 m/s.
-    scene = _scene([
-        (1, 2, 2, 0.0, 30.0, 4.0),
-        (2, 2, 2, 40.0, 25.0, 4.0),     # ahead (nearest)
-        (3, 2, 2, 90.0, 35.0, 4.0),     # further ahead: not the slot
-        (4, 2, 2, -30.0, 32.0, 15.0),   # behind, a truck
-        (5, 2, 3, 3.0, 28.0, 4.0),      # left, overlapping boxes -> "left"
-        (6, 2, 3, 20.0, 33.0, 4.0),     # left front
-        (7, 2, 3, -150.0, 40.0, 4.0),   # left rear
-        (8, 2, 1, 250.0, 20.0, 4.0),    # right front but beyond 200 m -> empty
-        (9, 2, 1, -10.0, 31.0, 4.0),    # right rear (gap 6 m)
-        (10, 1, 2, 0.0, 30.0, 4.0),     # other carriageway: never a neighbour
-    ])  # fmt: skip
+    scene = _scene(
+        [
+            (1, 2, 2, 0.0, 30.0, 4.0),
+            (2, 2, 2, 40.0, 25.0, 4.0),  # ahead (nearest)
+            (3, 2, 2, 90.0, 35.0, 4.0),  # further ahead: not the slot
+            (4, 2, 2, -30.0, 32.0, 15.0),  # behind, a truck
+            (5, 2, 3, 3.0, 28.0, 4.0),  # left, overlapping boxes -> "left"
+            (6, 2, 3, 20.0, 33.0, 4.0),  # left front
+            (7, 2, 3, -150.0, 40.0, 4.0),  # left rear
+            (8, 2, 1, 250.0, 20.0, 4.0),  # right front but beyond 200 m -> empty
+            (9, 2, 1, -10.0, 31.0, 4.0),  # right rear (gap 6 m)
+            (10, 1, 2, 0.0, 30.0, 4.0),  # other carriageway: never a neighbour
+        ]
+    )
     row = make_samples(scene, [1], [2.4], False).to_pylist()[0]
     assert row["drop_reason"] is None and row["lane_position"] == "middle" and row["num_lanes"] == 3
-    expect = {"ahead": 2, "behind": 4, "left": 5, "left_front": 6, "left_rear": 7, "right_front": None,
-              "right": None, "right_rear": 9}  # fmt: skip
+    expect = {
+        "ahead": 2,
+        "behind": 4,
+        "left": 5,
+        "left_front": 6,
+        "left_rear": 7,
+        "right_front": None,
+        "right": None,
+        "right_rear": 9,
+    }
     assert {s: row[f"nb_{s}_id"] for s in expect} == expect
     assert row["nb_ahead_dx"] == pytest.approx(40.0) and row["nb_ahead_gap"] == pytest.approx(36.0)
     assert row["nb_ahead_vx"] == pytest.approx(25.0) and row["nb_behind_class"] == "truck"
@@ -242,12 +316,26 @@ def test_neighbour_slots_on_a_hand_built_scene():
 
 def test_neighbour_slots_mirror_for_the_other_direction():
     # Carriageway 1 drives towards -x: "ahead" is at lower x, "left" is the lane with the higher lane id.
-    scene = _scene([(1, 1, 1, 0.0, 30.0, 4.0), (2, 1, 1, -50.0, 20.0, 4.0), (3, 1, 2, 30.0, 30.0, 4.0),
-                    (4, 1, 2, -20.0, 30.0, 4.0)])  # fmt: skip
+    scene = _scene(
+        [
+            (1, 1, 1, 0.0, 30.0, 4.0),
+            (2, 1, 1, -50.0, 20.0, 4.0),
+            (3, 1, 2, 30.0, 30.0, 4.0),
+            (4, 1, 2, -20.0, 30.0, 4.0),
+        ]
+    )
     row = make_samples(scene, [1], [2.4], False).to_pylist()[0]
     assert row["lane_position"] == "rightmost" and row["yaw"] == pytest.approx(np.pi)
-    assert row["nb_ahead_id"] == 2 and row["nb_ahead_dx"] == pytest.approx(50.0) and row["nb_ahead_vx"] == pytest.approx(20.0)
-    assert row["nb_left_rear_id"] == 3 and row["nb_left_front_id"] == 4 and row["nb_left_rear_dy"] == pytest.approx(3.5)
+    assert (
+        row["nb_ahead_id"] == 2
+        and row["nb_ahead_dx"] == pytest.approx(50.0)
+        and row["nb_ahead_vx"] == pytest.approx(20.0)
+    )
+    assert (
+        row["nb_left_rear_id"] == 3
+        and row["nb_left_front_id"] == 4
+        and row["nb_left_rear_dy"] == pytest.approx(3.5)
+    )
     assert row["nb_right_front_id"] is None
 
 
@@ -261,9 +349,16 @@ def _sample_recordings() -> list:
         return []
 
 
-_PAIRS = {"ahead": "preceding_id", "behind": "following_id", "left_front": "left_preceding_id",
-          "left": "left_alongside_id", "left_rear": "left_following_id", "right_front": "right_preceding_id",
-          "right": "right_alongside_id", "right_rear": "right_following_id"}  # fmt: skip
+_PAIRS = {
+    "ahead": "preceding_id",
+    "behind": "following_id",
+    "left_front": "left_preceding_id",
+    "left": "left_alongside_id",
+    "left_rear": "left_following_id",
+    "right_front": "right_preceding_id",
+    "right": "right_alongside_id",
+    "right_rear": "right_following_id",
+}
 
 
 def _agreement(rec: Recording, source: dict[str, np.ndarray], n: int = 3000) -> dict[str, float]:
@@ -273,7 +368,9 @@ def _agreement(rec: Recording, source: dict[str, np.ndarray], n: int = 3000) -> 
     pick = rng.choice(tr.num_rows, size=min(n, tr.num_rows), replace=False)
     sub = tr.take(pa.array(pick))
     # highD has no 200 m limit: compare with an unlimited range.
-    out = make_samples(rec, sub["agent_id"].to_numpy(), sub["t"].to_numpy(), False, SampleConfig(neighbour_range_m=1e6))
+    out = make_samples(
+        rec, sub["agent_id"].to_numpy(), sub["t"].to_numpy(), False, SampleConfig(neighbour_range_m=1e6)
+    )
     ok = pc.is_null(out["drop_reason"]).to_numpy(zero_copy_only=False)
     res = {}
     for slot, col in _PAIRS.items():
@@ -289,19 +386,37 @@ def test_neighbour_slots_agree_with_highd_style_columns_computed_independently(s
 
     rec, _ = synth
     tr = rec.tracks
-    direction = rec.agents["driving_direction"].to_numpy()[np.searchsorted(rec.agents["agent_id"].to_numpy(), tr["agent_id"].to_numpy())]
-    cols = neighbours(tr["frame"].to_numpy(), tr["agent_id"].to_numpy(), tr["src_lane_id"].to_numpy(), direction,
-                      tr["x"].to_numpy(), tr["length"].to_numpy(), tr["vx"].to_numpy())  # fmt: skip
-    names = {"precedingId": "preceding_id", "followingId": "following_id", "leftPrecedingId": "left_preceding_id",
-             "leftAlongsideId": "left_alongside_id", "leftFollowingId": "left_following_id",
-             "rightPrecedingId": "right_preceding_id", "rightAlongsideId": "right_alongside_id",
-             "rightFollowingId": "right_following_id"}  # fmt: skip
+    direction = rec.agents["driving_direction"].to_numpy()[
+        np.searchsorted(rec.agents["agent_id"].to_numpy(), tr["agent_id"].to_numpy())
+    ]
+    cols = neighbours(
+        tr["frame"].to_numpy(),
+        tr["agent_id"].to_numpy(),
+        tr["src_lane_id"].to_numpy(),
+        direction,
+        tr["x"].to_numpy(),
+        tr["length"].to_numpy(),
+        tr["vx"].to_numpy(),
+    )
+    names = {
+        "precedingId": "preceding_id",
+        "followingId": "following_id",
+        "leftPrecedingId": "left_preceding_id",
+        "leftAlongsideId": "left_alongside_id",
+        "leftFollowingId": "left_following_id",
+        "rightPrecedingId": "right_preceding_id",
+        "rightAlongsideId": "right_alongside_id",
+        "rightFollowingId": "right_following_id",
+    }
     agree = _agreement(rec, {names[k]: v for k, v in cols.items() if k in names})
     for slot, (share, n) in agree.items():
         assert n > 0 and share > 0.99, f"{slot}: {share:.3f} of {n}"
 
 
-@pytest.mark.skipif(not _sample_recordings(), reason="the embedded sample/ recording (highD format with neighbour columns) is not there yet")
+@pytest.mark.skipif(
+    not _sample_recordings(),
+    reason="the embedded sample/ recording (highD format with neighbour columns) is not there yet",
+)
 def test_neighbour_slots_agree_with_highd_columns_on_the_sample():
     rec = highd.read_recording(_sample_recordings()[0])
     if "preceding_id" not in rec.tracks.column_names:

@@ -44,11 +44,15 @@ def test_lane_ids_agree_with_the_converter(lanes):
     g = geometry(SimConfig(lanes=lanes))
     rng = np.random.default_rng(1)
     up, lo = np.array(g.upper_markings), np.array(g.lower_markings)
-    y = np.r_[rng.uniform(up[0] + 0.01, up[-1], 500), up[1:-1], rng.uniform(lo[0] + 0.01, lo[-1], 500), lo[1:-1]]
+    y = np.r_[
+        rng.uniform(up[0] + 0.01, up[-1], 500), up[1:-1], rng.uniform(lo[0] + 0.01, lo[-1], 500), lo[1:-1]
+    ]
     d = np.r_[np.ones(500 + lanes - 1, int), np.full(500 + lanes - 1, 2)]
     src = g.lane_id(d, y)
-    lanes_t = lanes_table(straight_lanes("S", 1, -1, [-v for v in up], (0, 420))
-                          + straight_lanes("S", 2, 1, [-v for v in lo], (0, 420)))  # fmt: skip
+    lanes_t = lanes_table(
+        straight_lanes("S", 1, -1, [-v for v in up], (0, 420))
+        + straight_lanes("S", 2, 1, [-v for v in lo], (0, 420))
+    )
     unified = assign_lane_ids(np.full(len(y), 100.0), 0.0 - y, d, lanes_t)
     expected = np.where(d == 1, src - 1, 2 * lanes + 3 - src)  # highD laneId -> lane 1 = rightmost
     assert (unified == expected).all()
@@ -91,16 +95,28 @@ def _raw(cfg: SimConfig) -> tuple[RawStates, dict[str, VehicleType]]:
     x0 = cfg.window_start
     rows = []
     for k, (front0, v, y, angle) in enumerate(
-        [(x0 - 30.0, 30.0, -7.125, 90.0), (x0 - 38.0, 30.0, -7.125, 90.0),
-         (x0 + cfg.window + 10.0, -25.0, 10.875, 270.0)]  # fmt: skip
+        [
+            (x0 - 30.0, 30.0, -7.125, 90.0),
+            (x0 - 38.0, 30.0, -7.125, 90.0),
+            (x0 + cfg.window + 10.0, -25.0, 10.875, 270.0),
+        ]
     ):
         xs = front0 + v * t
         if k == 1:  # 8 m behind E0 until frame 200, then alongside it (shared lane)
             xs = np.where(f < 200, xs, xs + 8.0)
         rows.append((f, np.full(n, k), xs, np.full(n, y), np.full(n, angle), np.full(n, abs(v)), np.zeros(n)))
     cols = [np.concatenate(c) for c in zip(*rows, strict=True)]
-    raw = RawStates(frame=cols[0], vehicle=cols[1], x=cols[2], y=cols[3], angle=cols[4], speed=cols[5],
-                    accel=cols[6], vehicle_ids=["E0", "E1", "W0"], collisions=0)  # fmt: skip
+    raw = RawStates(
+        frame=cols[0],
+        vehicle=cols[1],
+        x=cols[2],
+        y=cols[3],
+        angle=cols[4],
+        speed=cols[5],
+        accel=cols[6],
+        vehicle_ids=["E0", "E1", "W0"],
+        collisions=0,
+    )
     types = {"E0": _vtype("c", 4.5, 1.8), "E1": _vtype("c2", 4.0, 1.9), "W0": _vtype("t", 16.0, 2.5, True)}
     return raw, types
 
@@ -114,7 +130,11 @@ def test_build_from_known_states(tmp_path):
     # E0's (4.5 m, front at -30 + 1.2 (f - 1)) from frame 30, E1's (4 m, 8 m behind E0) from frame 36.
     assert meta["id"].tolist() == [1, 2, 3]
     assert meta["initialFrame"].tolist() == [27, 30, 36]
-    assert meta["class"].tolist() == ["Truck", "Car", "Car"] and meta["drivingDirection"].tolist() == [1, 2, 2]
+    assert meta["class"].tolist() == ["Truck", "Car", "Car"] and meta["drivingDirection"].tolist() == [
+        1,
+        2,
+        2,
+    ]
     e0 = tr["id"] == 2
     assert tr["x"][e0][0] == pytest.approx(round(-30 + 1.2 * 29 - 4.5, 2))
     # Centre at SUMO y -7.125 -> image y0 - (-7.125) = 21.25 + 7.125; corner half a width above it.
@@ -191,8 +211,12 @@ def test_simulation_is_deterministic_by_seed(tmp_path):
     simulate(tmp_path / "c", SimConfig(minutes=0.5, warmup=40.0, seed=8, flow=3000.0))
     assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
     assert _digest(tmp_path / "a")["01_tracks.csv"] != _digest(tmp_path / "c")["01_tracks.csv"]
-    assert sorted(_digest(tmp_path / "a")) == ["01_recordingMeta.csv", "01_simulation.json", "01_tracks.csv",
-                                               "01_tracksMeta.csv"]  # fmt: skip
+    assert sorted(_digest(tmp_path / "a")) == [
+        "01_recordingMeta.csv",
+        "01_simulation.json",
+        "01_tracks.csv",
+        "01_tracksMeta.csv",
+    ]
     rec = read_recording(find_recordings(a.prefix)[0])
     assert rec.agents.num_rows == a.num_vehicles > 20 and a.collisions == 0
     assert check_highd(a.prefix) == []
@@ -201,7 +225,9 @@ def test_simulation_is_deterministic_by_seed(tmp_path):
 def test_a_vehicle_that_vanishes_and_returns_keeps_its_first_span():
     cfg = SimConfig(minutes=0.2, warmup=0, seed=1)
     raw, types = _raw(cfg)
-    keep = ~((raw.vehicle == 0) & (raw.frame >= 100) & (raw.frame < 110))  # E0 gone for 10 frames (a teleport)
+    keep = ~(
+        (raw.vehicle == 0) & (raw.frame >= 100) & (raw.frame < 110)
+    )  # E0 gone for 10 frames (a teleport)
     for name in ("frame", "vehicle", "x", "y", "angle", "speed", "accel"):
         setattr(raw, name, getattr(raw, name)[keep])
     tables = build(raw, types, geometry(cfg), cfg)
@@ -214,7 +240,13 @@ def test_a_vehicle_that_vanishes_and_returns_keeps_its_first_span():
 
 def test_geometry_of_four_lanes():
     g = geometry(SimConfig(lanes=4, lane_width=3.5))
-    assert g.upper_markings == (8.5, 12.0, 15.5, 19.0, 22.5) and g.lower_markings == (25.5, 29.0, 32.5, 36.0, 39.5)
+    assert g.upper_markings == (8.5, 12.0, 15.5, 19.0, 22.5) and g.lower_markings == (
+        25.5,
+        29.0,
+        32.5,
+        36.0,
+        39.5,
+    )
     d = np.array([1, 1, 1, 2, 2, 2])
     assert g.lane_id(d, np.array([9.0, 18.0, 22.4, 26.0, 33.0, 39.4])).tolist() == [2, 4, 5, 7, 9, 10]
 
@@ -249,11 +281,29 @@ def test_variety_settings_are_validated(kwargs, message):
 def test_ranges_from_lists_become_tuples_and_as_dict_records_only_changed_new_settings():
     cfg = SimConfig(car_tau=[0.6, 1.2])
     assert cfg.car_tau == (0.6, 1.2) and hash(cfg)
-    original = {"recording_id", "minutes", "seed", "lanes", "lane_width", "median", "flow", "truck_share", "window",
-                "road_length", "speed_limit", "warmup", "frame_rate", "car_types", "truck_types"}  # fmt: skip
+    original = {
+        "recording_id",
+        "minutes",
+        "seed",
+        "lanes",
+        "lane_width",
+        "median",
+        "flow",
+        "truck_share",
+        "window",
+        "road_length",
+        "speed_limit",
+        "warmup",
+        "frame_rate",
+        "car_types",
+        "truck_types",
+    }
     assert set(SimConfig().as_dict()) == original  # a default run's XX_simulation.json is unchanged
     d = SimConfig(car_tau=(0.6, 1.2), position_noise=0.1, speed_limit_signed=False).as_dict()
-    assert set(d) - original == {"car_tau", "position_noise", "speed_limit_signed"} and d["car_tau"] == [0.6, 1.2]
+    assert set(d) - original == {"car_tau", "position_noise", "speed_limit_signed"} and d["car_tau"] == [
+        0.6,
+        1.2,
+    ]
     assert SimConfig(**d) == SimConfig(car_tau=(0.6, 1.2), position_noise=0.1, speed_limit_signed=False)
 
 
@@ -270,8 +320,13 @@ def test_defaults_write_the_legacy_routes_network_and_tables(tmp_path, monkeypat
     from samllm.simulate import demand, network
 
     for (_seed, rid), digest in LEGACY_ROUTES_SHA256.items():
-        cfg = (SimConfig(minutes=0.5, warmup=40.0, seed=7, flow=3000.0) if rid == 1 else
-               SimConfig(lanes=2, lane_width=3.5, seed=5, minutes=1, warmup=30, truck_share=0.3, recording_id=7))  # fmt: skip
+        cfg = (
+            SimConfig(minutes=0.5, warmup=40.0, seed=7, flow=3000.0)
+            if rid == 1
+            else SimConfig(
+                lanes=2, lane_width=3.5, seed=5, minutes=1, warmup=30, truck_share=0.3, recording_id=7
+            )
+        )
         routes, _ = demand.write_routes(cfg, tmp_path)
         assert hashlib.sha256(routes.read_bytes()).hexdigest() == digest
     monkeypatch.setattr(network, "_sumo_binary", lambda name: "true")  # plain XML only, no netconvert
@@ -281,7 +336,9 @@ def test_defaults_write_the_legacy_routes_network_and_tables(tmp_path, monkeypat
     cfg = SimConfig(minutes=0.2, warmup=0, seed=1)
     raw, types = _raw(cfg)
     write_highd(build(raw, types, geometry(cfg), cfg), tmp_path / "out", 1)
-    data = b"".join((tmp_path / "out" / f"01_{k}.csv").read_bytes() for k in ("recordingMeta", "tracksMeta", "tracks"))
+    data = b"".join(
+        (tmp_path / "out" / f"01_{k}.csv").read_bytes() for k in ("recordingMeta", "tracksMeta", "tracks")
+    )
     assert hashlib.sha256(data).hexdigest() == LEGACY_BUILD_SHA256
 
 
@@ -292,7 +349,11 @@ def test_bottleneck_network_has_a_slow_stretch_past_the_window(tmp_path, monkeyp
     cfg = SimConfig(bottleneck_speed=8.0, lanes=4)
     network.write_network(cfg, tmp_path)
     edges = (tmp_path / "road.edg.xml").read_text()
-    assert 'id="Eb" from="eb" to="e1"' in edges and 'speed="8.0000"' in edges and edges.count('disallow="truck"') == 4
+    assert (
+        'id="Eb" from="eb" to="e1"' in edges
+        and 'speed="8.0000"' in edges
+        and edges.count('disallow="truck"') == 4
+    )
     nodes = (tmp_path / "road.nod.xml").read_text()
     assert f'id="eb" x="{cfg.window_start + cfg.window + 100.0}"' in nodes
     assert f'id="wb" x="{cfg.road_length - cfg.bottleneck_start}"' in nodes
@@ -369,8 +430,10 @@ def test_varied_config_is_deterministic_and_stays_in_its_ranges():
 
     assert varied_config(31, 7031) == varied_config(31, 7031)
     assert varied_config(31, 7031) != varied_config(31, 7032)
-    cfgs = [varied_config(1 + k % 99, seed, minutes=2.0, window=1000.0, road_length=4000.0) for k, seed in
-            enumerate(range(200))]  # fmt: skip
+    cfgs = [
+        varied_config(1 + k % 99, seed, minutes=2.0, window=1000.0, road_length=4000.0)
+        for k, seed in enumerate(range(200))
+    ]
     for c in cfgs:
         assert c.lanes in (2, 3, 4) and 3.0 <= c.lane_width <= 3.9 and 2.0 <= c.median <= 4.0
         kmh = round(c.speed_limit / KMH)
@@ -379,7 +442,11 @@ def test_varied_config_is_deterministic_and_stays_in_its_ranges():
         assert c.bottleneck_speed == 0 or 5.0 <= c.bottleneck_speed <= 10.0
         assert _in(c.car_max_speed_lat, 0.3, 1.3) and _in(c.truck_max_speed_lat, 0.3, 1.0)
         assert _in(c.car_tau, 0.5, 1.55) and _in(c.truck_tau, 0.8, 1.9)
-        assert _in(c.truck_speed, 19.5, 26.5) and _in(c.lc_cooperative, 0.2, 1.0) and _in(c.lc_assertive, 0.8, 2.7)
+        assert (
+            _in(c.truck_speed, 19.5, 26.5)
+            and _in(c.lc_cooperative, 0.2, 1.0)
+            and _in(c.lc_assertive, 0.8, 2.7)
+        )
         assert _in(c.car_lc_speed_gain, 0.3, 1.5) and _in(c.truck_lc_speed_gain, 1.0, 4.5)
         assert 0.05 <= c.position_noise <= 0.2 and 0.3 <= c.noise_corr_s <= 1.5
         mean_speed = c.car_speed_mean * c.speed_limit
@@ -388,7 +455,11 @@ def test_varied_config_is_deterministic_and_stays_in_its_ranges():
     # Every option is used: four-lane roads, unlimited roads, bottlenecks, the lowest lateral speeds.
     assert 0.12 < np.mean([c.lanes == 4 for c in cfgs]) < 0.3
     assert any(not c.speed_limit_signed for c in cfgs) and any(c.bottleneck_speed for c in cfgs)
-    assert min(c.car_max_speed_lat[0] for c in cfgs) < 0.35 and max(c.car_max_speed_lat[1] for c in cfgs) > 1.2 and min(c.car_tau[0] for c in cfgs) < 0.55
+    assert (
+        min(c.car_max_speed_lat[0] for c in cfgs) < 0.35
+        and max(c.car_max_speed_lat[1] for c in cfgs) > 1.2
+        and min(c.car_tau[0] for c in cfgs) < 0.55
+    )
     # On a road too short for it, no bottleneck is drawn.
     assert all(varied_config(1, s, road_length=1000.0, window=420.0).bottleneck_speed == 0 for s in range(50))
 
@@ -396,7 +467,9 @@ def test_varied_config_is_deterministic_and_stays_in_its_ranges():
 def test_varied_cli_refuses_options_it_draws_itself():
     from samllm.cli.main import cli
 
-    res = CliRunner().invoke(cli, ["simulate", "/tmp/never-written", "--varied", "--lanes", "2", "--flow", "900"])
+    res = CliRunner().invoke(
+        cli, ["simulate", "/tmp/never-written", "--varied", "--lanes", "2", "--flow", "900"]
+    )
     assert res.exit_code == 2 and "--flow" in res.output and "--lanes" in res.output
 
 
@@ -406,9 +479,22 @@ def test_four_lane_noisy_simulation_converts(tmp_path):
     from samllm.simulate import simulate
     from samllm.validate import inspect_highd
 
-    cfg = SimConfig(minutes=0.5, warmup=40.0, seed=11, lanes=4, lane_width=3.3, flow=3200.0, truck_share=0.3,
-                    position_noise=0.1, noise_corr_s=0.6, lc_cooperative=(0.3, 0.9), lc_assertive=(1.0, 2.0),
-                    car_max_speed_lat=(0.4, 0.9), car_tau=(0.6, 1.1), speed_limit=120 * 3.6 ** -1)  # fmt: skip
+    cfg = SimConfig(
+        minutes=0.5,
+        warmup=40.0,
+        seed=11,
+        lanes=4,
+        lane_width=3.3,
+        flow=3200.0,
+        truck_share=0.3,
+        position_noise=0.1,
+        noise_corr_s=0.6,
+        lc_cooperative=(0.3, 0.9),
+        lc_assertive=(1.0, 2.0),
+        car_max_speed_lat=(0.4, 0.9),
+        car_tau=(0.6, 1.1),
+        speed_limit=120 * 3.6**-1,
+    )
     res = simulate(tmp_path, cfg)
     rec = read_recording(find_recordings(res.prefix)[0])
     lanes = rec.lanes.to_pylist()
@@ -425,8 +511,23 @@ def test_varied_cli_simulates(tmp_path):
     pytest.importorskip("libsumo")
     from samllm.cli.main import cli
 
-    args = ["simulate", str(tmp_path), "--varied", "--seed", "7052", "--recording-id", "52", "--minutes", "0.3",
-            "--warmup", "0", "--window", "1000", "--road-length", "4000"]  # fmt: skip
+    args = [
+        "simulate",
+        str(tmp_path),
+        "--varied",
+        "--seed",
+        "7052",
+        "--recording-id",
+        "52",
+        "--minutes",
+        "0.3",
+        "--warmup",
+        "0",
+        "--window",
+        "1000",
+        "--road-length",
+        "4000",
+    ]
     res = CliRunner().invoke(cli, args)  # nobody drives 1.5 km (to the window) in 18 s
     assert res.exit_code != 0 and "no vehicle was inside the visible window" in str(res.exception)
     args[args.index("--warmup") + 1] = "70"
@@ -445,17 +546,39 @@ def test_noise_adds_no_lane_change_and_no_box_intersection():
     y = np.linspace(-1.0, 1.0, n)
     nx, ny = correlated_noise(rng, n, 0.2, 5.0), correlated_noise(rng, n, 0.2, 5.0)
     frame = np.arange(n)
-    sx, sy = shape_noise(nx, ny, 0.2, frame, np.ones(n, int), np.zeros(n), np.full(n, 4.5), y, np.full(n, 1.8),
-                         np.array([-3.75, 0.0, 3.75]))  # fmt: skip
+    sx, sy = shape_noise(
+        nx,
+        ny,
+        0.2,
+        frame,
+        np.ones(n, int),
+        np.zeros(n),
+        np.full(n, 4.5),
+        y,
+        np.full(n, 1.8),
+        np.array([-3.75, 0.0, 3.75]),
+    )
     assert np.sum(np.diff(np.sign(y + sy)) != 0) == 1
     assert np.abs(np.diff(sy)).max() <= np.abs(np.diff(ny)).max() + 0.01  # still smooth: no jumps
     assert np.abs(sy).max() <= 0.5 + 1e-9 and sy[:50].std() > 0.05  # full noise away from the marking
     # Two vehicles side by side (overlapping along the road), 0.3 m apart across it: never intersect.
     f2 = np.r_[frame, frame]
-    y2 = np.r_[np.full(n, -1.9), np.full(n, 0.2)]  # widths 1.8 and 2.0: lateral gap 0.2 - 0.9 + 1.9 - 1.0 = 0.2
+    y2 = np.r_[
+        np.full(n, -1.9), np.full(n, 0.2)
+    ]  # widths 1.8 and 2.0: lateral gap 0.2 - 0.9 + 1.9 - 1.0 = 0.2
     x2 = np.r_[np.zeros(n), np.full(n, 1.0)]
     n2x, n2y = np.r_[nx, nx[::-1]], np.r_[ny, -ny]  # opposite noise: the worst case
-    sx2, sy2 = shape_noise(n2x, n2y, 0.2, f2, np.ones(2 * n, int), x2, np.full(2 * n, 4.5), y2,
-                           np.r_[np.full(n, 1.8), np.full(n, 2.0)], np.array([-3.75, 0.0, 3.75]))  # fmt: skip
+    sx2, sy2 = shape_noise(
+        n2x,
+        n2y,
+        0.2,
+        f2,
+        np.ones(2 * n, int),
+        x2,
+        np.full(2 * n, 4.5),
+        y2,
+        np.r_[np.full(n, 1.8), np.full(n, 2.0)],
+        np.array([-3.75, 0.0, 3.75]),
+    )
     lat_gap = (y2[n:] + sy2[n:] - 1.0) - (y2[:n] + sy2[:n] + 0.9)
     assert lat_gap.min() >= 0.02 and np.abs(sy2).max() > 0.05

@@ -18,8 +18,9 @@ from samllm.store import load_recording
 
 
 def samllm(*args):
-    return subprocess.run([sys.executable, "-m", "samllm", *map(str, args)], capture_output=True, text=True,
-                          timeout=300)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "samllm", *map(str, args)], capture_output=True, text=True, timeout=300
+    )
 
 
 def mcap_times(path, topic):
@@ -37,9 +38,11 @@ def mcap_times(path, topic):
 def bag_header_stamps(bag, topic):
     with AnyReader([bag]) as reader:
         conns = [c for c in reader.connections if c.topic == topic]
-        return sorted(reader.deserialize(raw, c.msgtype).header.stamp.sec * 1_000_000_000
-                      + reader.deserialize(raw, c.msgtype).header.stamp.nanosec
-                      for c, _t, raw in reader.messages(connections=conns))  # fmt: skip
+        return sorted(
+            reader.deserialize(raw, c.msgtype).header.stamp.sec * 1_000_000_000
+            + reader.deserialize(raw, c.msgtype).header.stamp.nanosec
+            for c, _t, raw in reader.messages(connections=conns)
+        )
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +85,9 @@ def test_converted_mcap_keeps_the_bag_clock(converted):
 def test_replay_keeps_the_bag_clock(converted):
     d, bag, _ = converted
     out = d / "replay.mcap"
-    res = samllm("replay", d / "out" / "drive.mcap", out, "--predictor", "cv", "--mode", "stream", "--every", "1")
+    res = samllm(
+        "replay", d / "out" / "drive.mcap", out, "--predictor", "cv", "--mode", "stream", "--every", "1"
+    )
     assert res.returncode == 0, res.stderr
     origin = json.loads((d / "out" / "drive" / "recording.json").read_text())["time_origin_ns"]
     preds = mcap_times(out, "/samllm/prediction")

@@ -47,27 +47,55 @@ class ToyCsv:
         lane = assign_lane_ids(col["x"], col["y"], np.full(len(ids), 2), lanes)
         order = np.lexsort((ids, frame))
         n = len(order)
-        tracks = pa.table({
-            "recording_id": ["toy"] * n, "frame": pa.array(frame[order], pa.int32()), "t": col["t"][order],
-            "agent_id": ids[order], "x": col["x"][order], "y": col["y"][order], "vx": col["vx"][order],
-            "vy": col["vy"][order], "ax": np.zeros(n), "ay": np.zeros(n), "heading": np.zeros(n),
-            "length": np.full(n, 4.5), "width": np.full(n, 1.8),
-            "lane_id": pa.array(lane[order], pa.int16(), mask=lane[order] == 0),
-        })  # fmt: skip
+        tracks = pa.table(
+            {
+                "recording_id": ["toy"] * n,
+                "frame": pa.array(frame[order], pa.int32()),
+                "t": col["t"][order],
+                "agent_id": ids[order],
+                "x": col["x"][order],
+                "y": col["y"][order],
+                "vx": col["vx"][order],
+                "vy": col["vy"][order],
+                "ax": np.zeros(n),
+                "ay": np.zeros(n),
+                "heading": np.zeros(n),
+                "length": np.full(n, 4.5),
+                "width": np.full(n, 1.8),
+                "lane_id": pa.array(lane[order], pa.int16(), mask=lane[order] == 0),
+            }
+        )
         uid = np.unique(ids)
-        agents = pa.table({
-            "recording_id": ["toy"] * len(uid), "agent_id": uid, "class": ["car"] * len(uid),
-            "length": [4.5] * len(uid), "width": [1.8] * len(uid),
-            "driving_direction": pa.array([2] * len(uid), pa.int8()),
-            "first_frame": pa.array([int(frame[ids == a].min()) for a in uid], pa.int32()),
-            "last_frame": pa.array([int(frame[ids == a].max()) for a in uid], pa.int32()),
-            "num_lane_changes": pa.array([0] * len(uid), pa.int16()),
-        })  # fmt: skip
-        meta = {"recording_id": "toy", "source": "toy", "source_path": str(path), "speed_limit": None,
-                "location_id": None, "month": None, "weekday": None, "start_time": None, "frame_rate": 10.0,
-                "first_frame": int(frame.min()), "num_frames": int(frame.max() - frame.min() + 1),
-                "duration": float(col["t"].max() - col["t"].min()), "num_agents": len(uid), "lanes_inferred": False,
-                "schema_version": schema.version()}  # fmt: skip
+        agents = pa.table(
+            {
+                "recording_id": ["toy"] * len(uid),
+                "agent_id": uid,
+                "class": ["car"] * len(uid),
+                "length": [4.5] * len(uid),
+                "width": [1.8] * len(uid),
+                "driving_direction": pa.array([2] * len(uid), pa.int8()),
+                "first_frame": pa.array([int(frame[ids == a].min()) for a in uid], pa.int32()),
+                "last_frame": pa.array([int(frame[ids == a].max()) for a in uid], pa.int32()),
+                "num_lane_changes": pa.array([0] * len(uid), pa.int16()),
+            }
+        )
+        meta = {
+            "recording_id": "toy",
+            "source": "toy",
+            "source_path": str(path),
+            "speed_limit": None,
+            "location_id": None,
+            "month": None,
+            "weekday": None,
+            "start_time": None,
+            "frame_rate": 10.0,
+            "first_frame": int(frame.min()),
+            "num_frames": int(frame.max() - frame.min() + 1),
+            "duration": float(col["t"].max() - col["t"].min()),
+            "num_agents": len(uid),
+            "lanes_inferred": False,
+            "schema_version": schema.version(),
+        }
         yield Recording(meta, tracks, agents, lanes).validated(str(path))
 
 
@@ -96,7 +124,9 @@ def test_a_registered_source_is_detected_and_read_by_every_command(toy, tmp_path
         with pytest.raises(SystemExit) as exc:
             main(args)
         assert exc.value.code == 0, capsys.readouterr().err
-    assert (tmp_path / "out" / "toy.mcap").is_file() and (tmp_path / "out" / "toy" / "recording.json").is_file()
+    assert (tmp_path / "out" / "toy.mcap").is_file() and (
+        tmp_path / "out" / "toy" / "recording.json"
+    ).is_file()
     # The converted folder is read back by the built-in source; a folder of them by the folder source.
     assert detect(tmp_path / "out" / "toy") == "converted" and detect(tmp_path / "out") == "folder"
     assert len(open_recordings(tmp_path / "out")) == 1

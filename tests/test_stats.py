@@ -33,7 +33,9 @@ def _sam(t: np.ndarray, t0: float, y0: float, w: float) -> tuple[np.ndarray, np.
 
 def _recording(vehicles: list[dict]) -> Recording:
     """vehicles: dicts with id, cw (1|2), frames (first, last), t0 (lane change start, s, or None), y0, w."""
-    lanes = lanes_table(straight_lanes("T", 1, -1, UPPER, (0, 420)) + straight_lanes("T", 2, 1, LOWER, (0, 420)))
+    lanes = lanes_table(
+        straight_lanes("T", 1, -1, UPPER, (0, 420)) + straight_lanes("T", 2, 1, LOWER, (0, 420))
+    )
     rows = []
     for v in vehicles:
         frames = np.arange(v["frames"][0], v["frames"][1] + 1)
@@ -44,33 +46,72 @@ def _recording(vehicles: list[dict]) -> Recording:
             y, vy = np.full(len(t), v["y0"]), np.zeros(len(t))
         else:
             y, vy = _sam(t, v["t0"], v["y0"], v["w"])
-        rows.append({"frame": frames, "t": t, "agent_id": np.full(len(t), v["id"]), "x": x, "y": y,
-                     "vx": np.full(len(t), vx), "vy": vy, "cw": np.full(len(t), v["cw"])})  # fmt: skip
+        rows.append(
+            {
+                "frame": frames,
+                "t": t,
+                "agent_id": np.full(len(t), v["id"]),
+                "x": x,
+                "y": y,
+                "vx": np.full(len(t), vx),
+                "vy": vy,
+                "cw": np.full(len(t), v["cw"]),
+            }
+        )
     cols = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
     lane = assign_lane_ids(cols["x"], cols["y"], cols["cw"], lanes)
     order = np.lexsort((cols["agent_id"], cols["frame"]))
     n = len(order)
-    tracks = pa.table({
-        "recording_id": pa.array(["T"] * n), "frame": pa.array(cols["frame"][order], pa.int32()),
-        "t": cols["t"][order], "agent_id": cols["agent_id"][order], "x": cols["x"][order], "y": cols["y"][order],
-        "vx": cols["vx"][order], "vy": cols["vy"][order], "ax": np.zeros(n), "ay": np.zeros(n),
-        "heading": np.where(cols["vx"][order] > 0, 0.0, np.pi), "length": np.full(n, 4.5), "width": np.full(n, 1.8),
-        "lane_id": pa.array(lane[order], pa.int16(), mask=lane[order] == 0),
-    })  # fmt: skip
+    tracks = pa.table(
+        {
+            "recording_id": pa.array(["T"] * n),
+            "frame": pa.array(cols["frame"][order], pa.int32()),
+            "t": cols["t"][order],
+            "agent_id": cols["agent_id"][order],
+            "x": cols["x"][order],
+            "y": cols["y"][order],
+            "vx": cols["vx"][order],
+            "vy": cols["vy"][order],
+            "ax": np.zeros(n),
+            "ay": np.zeros(n),
+            "heading": np.where(cols["vx"][order] > 0, 0.0, np.pi),
+            "length": np.full(n, 4.5),
+            "width": np.full(n, 1.8),
+            "lane_id": pa.array(lane[order], pa.int16(), mask=lane[order] == 0),
+        }
+    )
     ids = [v["id"] for v in vehicles]
-    agents = pa.table({
-        "recording_id": ["T"] * len(ids), "agent_id": pa.array(ids, pa.int64()), "class": ["car"] * len(ids),
-        "length": [4.5] * len(ids), "width": [1.8] * len(ids),
-        "driving_direction": pa.array([v["cw"] for v in vehicles], pa.int8()),
-        "first_frame": pa.array([v["frames"][0] for v in vehicles], pa.int32()),
-        "last_frame": pa.array([v["frames"][1] for v in vehicles], pa.int32()),
-        "num_lane_changes": pa.array([0 if v.get("t0") is None else 1 for v in vehicles], pa.int16()),
-    })  # fmt: skip
+    agents = pa.table(
+        {
+            "recording_id": ["T"] * len(ids),
+            "agent_id": pa.array(ids, pa.int64()),
+            "class": ["car"] * len(ids),
+            "length": [4.5] * len(ids),
+            "width": [1.8] * len(ids),
+            "driving_direction": pa.array([v["cw"] for v in vehicles], pa.int8()),
+            "first_frame": pa.array([v["frames"][0] for v in vehicles], pa.int32()),
+            "last_frame": pa.array([v["frames"][1] for v in vehicles], pa.int32()),
+            "num_lane_changes": pa.array([0 if v.get("t0") is None else 1 for v in vehicles], pa.int16()),
+        }
+    )
     last = max(v["frames"][1] for v in vehicles)
-    meta = {"recording_id": "T", "source": "highD", "source_path": None, "speed_limit": None, "location_id": None,
-            "month": None, "weekday": None, "start_time": None, "frame_rate": FPS, "first_frame": 1, "num_frames": last,
-            "duration": (last - 1) / FPS, "num_agents": len(ids), "lanes_inferred": False,
-            "schema_version": schema.version()}  # fmt: skip
+    meta = {
+        "recording_id": "T",
+        "source": "highD",
+        "source_path": None,
+        "speed_limit": None,
+        "location_id": None,
+        "month": None,
+        "weekday": None,
+        "start_time": None,
+        "frame_rate": FPS,
+        "first_frame": 1,
+        "num_frames": last,
+        "duration": (last - 1) / FPS,
+        "num_agents": len(ids),
+        "lanes_inferred": False,
+        "schema_version": schema.version(),
+    }
     return Recording(meta, tracks, agents, lanes).validated("test")
 
 
@@ -114,7 +155,9 @@ def test_known_lane_changes_both_directions():
 def test_cut_off_and_short_horizon():
     ev = lane_change_events(_recording([CUT_OFF, SHORT_HORIZON]), threshold=THR)
     assert ev["complete"].tolist() == [False, True]
-    assert np.isnan(ev["duration"][0]) and ev["duration"][1] == pytest.approx(_expected_duration(), abs=1.01 / FPS)
+    assert np.isnan(ev["duration"][0]) and ev["duration"][1] == pytest.approx(
+        _expected_duration(), abs=1.01 / FPS
+    )
     # CUT_OFF starts at t = 5 s: 1 s of history only; SHORT_HORIZON ends at 9 s: 3 s of horizon.
     assert ev["sample_complete"].tolist() == [False, False]
     ev = lane_change_events(_recording([SHORT_HORIZON]), threshold=THR, horizon=3.0)
@@ -125,8 +168,14 @@ def test_pooled_stats_and_per_vehicle_figures():
     recs = [_recording([LEFT_CW2, RIGHT_CW1, KEEP]), _recording([CUT_OFF, KEEP])]
     s = lane_change_stats(recs, threshold=THR)
     assert s["recordings"] == 2 and s["vehicles"] == 5
-    assert s["lane_changes"] == {"total": 3, "left": 2, "right": 1, "by_carriageway": {"1": 1, "2": 2},
-                                 "per_vehicle": 0.6, "vehicles_changing_share": 0.6}  # fmt: skip
+    assert s["lane_changes"] == {
+        "total": 3,
+        "left": 2,
+        "right": 1,
+        "by_carriageway": {"1": 1, "2": 2},
+        "per_vehicle": 0.6,
+        "vehicles_changing_share": 0.6,
+    }
     assert s["complete"]["count"] == 2 and s["complete"]["left"] == 1 and s["complete"]["right"] == 1
     assert s["complete"]["displacement_m"]["median"] == pytest.approx(W, abs=0.01)
     assert s["sample_complete"]["count"] == 2
@@ -179,7 +228,9 @@ def test_same_figures_raw_and_converted(tmp_path):
     save_parquet(raw, tmp_path / "conv" / "01")
     runner = CliRunner()
     a = json.loads(runner.invoke(cli, ["stats", str(sample), "--recordings", "1", "--json"]).output)
-    b = json.loads(runner.invoke(cli, ["stats", str(tmp_path / "conv"), "--json"]).output)  # folder of folders
+    b = json.loads(
+        runner.invoke(cli, ["stats", str(tmp_path / "conv"), "--json"]).output
+    )  # folder of folders
     assert a == b and a["lane_changes"]["total"] == 52
 
 
@@ -208,7 +259,9 @@ def test_a_two_lane_jump_between_frames_is_no_lane_change_for_either(synthetic_r
     agent, frame = int(first.agent_id[0]), int(first.frame_before[0])
     tr = rec.tracks
     # That vehicle's lane id jumps by two at its first change (a lane-assignment glitch).
-    after = pc.and_(pc.equal(tr["agent_id"], agent), pc.greater(tr["frame"], frame)).to_numpy(zero_copy_only=False)
+    after = pc.and_(pc.equal(tr["agent_id"], agent), pc.greater(tr["frame"], frame)).to_numpy(
+        zero_copy_only=False
+    )
     lane = tr["lane_id"].to_numpy(zero_copy_only=False).astype(float)
     step = float(first.to_lane[0]) - float(first.from_lane[0])
     lane[after] += step

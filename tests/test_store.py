@@ -179,8 +179,13 @@ def node_reader_available() -> str | None:
 
 
 def read_with_node(path: Path, keep: int = 3) -> dict:
-    out = subprocess.run(["node", str(JS_DIR / "read_mcap.js"), str(path), str(keep)], capture_output=True,
-                         text=True, check=False, timeout=120)  # fmt: skip
+    out = subprocess.run(
+        ["node", str(JS_DIR / "read_mcap.js"), str(path), str(keep)],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout)
 

@@ -29,7 +29,20 @@ def run(*args: str) -> int:
 def ds6(synthetic_prefix, tmp_path_factory) -> Path:
     """A dataset cut with a 0.4 s gap and a 6 s horizon, lane changes fitted with the paper's SAM."""
     out = tmp_path_factory.mktemp("grid") / "ds6"
-    assert run("dataset", str(synthetic_prefix), str(out), "--gap", "0.4", "--horizon", "6", "--sam-model", "paper") == 0
+    assert (
+        run(
+            "dataset",
+            str(synthetic_prefix),
+            str(out),
+            "--gap",
+            "0.4",
+            "--horizon",
+            "6",
+            "--sam-model",
+            "paper",
+        )
+        == 0
+    )
     return out
 
 
@@ -75,8 +88,21 @@ def adapter6(ds6, tmp_path_factory) -> Path:
     from samllm.models import TINY_MODEL
 
     out = tmp_path_factory.mktemp("a6") / "adapter"
-    finetune(ds6, out, FinetuneConfig(model=TINY_MODEL, dtype="float32", rank=4, alpha=8, format="sam",
-                                      max_steps=1, batch_size=2, eval_generate=0), progress=False)  # fmt: skip
+    finetune(
+        ds6,
+        out,
+        FinetuneConfig(
+            model=TINY_MODEL,
+            dtype="float32",
+            rank=4,
+            alpha=8,
+            format="sam",
+            max_steps=1,
+            batch_size=2,
+            eval_generate=0,
+        ),
+        progress=False,
+    )
     return out
 
 
@@ -91,8 +117,10 @@ def test_an_adapter_records_its_grid_and_sam_variant_and_decodes_with_them(adapt
     p = LLMPredictor(adapter=adapter6, dtype="float32", device="cpu", retries=0)
     assert p.trained_grid == TimeGrid(gap_s=0.4, horizon_s=6.0) and p.sam_model == "paper"
     assert p.t[-1] == pytest.approx(6.4) and p.describe()["sam_model"] == "paper"
-    text = ('Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n'
-            '- Intention: "1: Left lane change"\n- SAM: "W=3.50, D=4.00, v0=0.20, dvx=0.50"')  # fmt: skip
+    text = (
+        "Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n"
+        '- Intention: "1: Left lane change"\n- SAM: "W=3.50, D=4.00, v0=0.20, dvx=0.50"'
+    )
     import dataclasses
 
     fields = {f.name: 0 for f in dataclasses.fields(Generation)}  # counters this test does not look at
@@ -115,11 +143,34 @@ def test_samples_of_another_grid_are_refused_and_replay_uses_the_adapters_grid(
     ds4 = tmp_path / "ds4"
     assert run("dataset", str(synthetic_prefix), str(ds4)) == 0
     with pytest.raises(SamllmError, match="horizon 4 s.*horizon 6 s"):
-        run_predict(ds4, "llm", tmp_path / "p.parquet", limit=1, adapter=adapter6, dtype="float32", device="cpu",
-                    retries=0, max_new_tokens=4)  # fmt: skip
+        run_predict(
+            ds4,
+            "llm",
+            tmp_path / "p.parquet",
+            limit=1,
+            adapter=adapter6,
+            dtype="float32",
+            device="cpu",
+            retries=0,
+            max_new_tokens=4,
+        )
     out = tmp_path / "r.mcap"
-    assert run("replay", str(synthetic_prefix), str(out), "--adapter", str(adapter6), "--dtype", "float32",
-               "--device", "cpu", "--limit", "2") == 0  # fmt: skip
+    assert (
+        run(
+            "replay",
+            str(synthetic_prefix),
+            str(out),
+            "--adapter",
+            str(adapter6),
+            "--dtype",
+            "float32",
+            "--device",
+            "cpu",
+            "--limit",
+            "2",
+        )
+        == 0
+    )
     from mcap.reader import make_reader
 
     with open(out, "rb") as fh:
@@ -138,9 +189,17 @@ def test_files_of_different_grids_are_never_pooled():
 
     def es(times):
         n = 2
-        return EvalSet(name="cv", true_intention=np.zeros(n, int), pred_intention=np.zeros(n, int),
-                       pred_xy=np.zeros((n, 4, 2)), true_xy=np.zeros((n, 4, 2)), latency_s=np.zeros(n),
-                       tokens=np.zeros(n), parse_ok=np.ones(n, bool), times=times)  # fmt: skip
+        return EvalSet(
+            name="cv",
+            true_intention=np.zeros(n, int),
+            pred_intention=np.zeros(n, int),
+            pred_xy=np.zeros((n, 4, 2)),
+            true_xy=np.zeros((n, 4, 2)),
+            latency_s=np.zeros(n),
+            tokens=np.zeros(n),
+            parse_ok=np.ones(n, bool),
+            times=times,
+        )
 
     with pytest.raises(SamllmError, match="different time grids"):
         pool([es((1.0, 2.0, 3.0, 4.0)), es((1.5, 3.0, 4.5, 6.0))])

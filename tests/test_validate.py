@@ -65,8 +65,13 @@ def test_neighbour_on_wrong_lane_and_side(rec):
     r = _row_with(rec, "preceding_id")
     ahead = rec.tracks.column("preceding_id")[r].as_py()
     bad = check_recording(_with_tracks(rec, _set(rec.tracks, "left_following_id", r, ahead)))
-    assert any(p.startswith("tracks.left_following_id: 1 row(s) where the neighbour is not on the left lane") for p in bad)
-    assert any(p.startswith("tracks.left_following_id: 1 row(s) where the neighbour is not behind") for p in bad)
+    assert any(
+        p.startswith("tracks.left_following_id: 1 row(s) where the neighbour is not on the left lane")
+        for p in bad
+    )
+    assert any(
+        p.startswith("tracks.left_following_id: 1 row(s) where the neighbour is not behind") for p in bad
+    )
     r = _row_with(rec, "following_id")
     behind = rec.tracks.column("following_id")[r].as_py()
     bad = check_recording(_with_tracks(rec, _set(rec.tracks, "preceding_id", r, behind)))
@@ -74,13 +79,17 @@ def test_neighbour_on_wrong_lane_and_side(rec):
     r = _row_with(rec, "left_preceding_id")
     front = rec.tracks.column("left_preceding_id")[r].as_py()
     bad = check_recording(_with_tracks(rec, _set(rec.tracks, "left_alongside_id", r, front)))
-    assert any("left_alongside_id: 1 row(s) where the neighbour does not overlap along the road" in p for p in bad)
+    assert any(
+        "left_alongside_id: 1 row(s) where the neighbour does not overlap along the road" in p for p in bad
+    )
 
 
 def test_counts_lane_changes_and_meta(rec):
     agents = _set(rec.agents, "num_lane_changes", 4, rec.agents.column("num_lane_changes")[4].as_py() + 1)
     bad = check_recording(Recording(rec.meta, rec.tracks, agents, rec.lanes))
-    assert len(bad) == 1 and bad[0].startswith("agents.num_lane_changes disagrees with lane_id changes for 1 agent")
+    assert len(bad) == 1 and bad[0].startswith(
+        "agents.num_lane_changes disagrees with lane_id changes for 1 agent"
+    )
     meta = dict(rec.meta, num_agents=rec.meta["num_agents"] + 1, num_frames=rec.meta["num_frames"] - 1)
     bad = check_recording(Recording(meta, rec.tracks, rec.agents, rec.lanes))
     assert any(p.startswith("recordings.num_agents is") for p in bad)
@@ -94,12 +103,20 @@ def test_negative_gaps_and_overlaps(rec):
     r = _row_with(rec, "dhw")
     # A negative source headway alone is a lane-assignment artefact (a warning); intersecting boxes are errors.
     res = inspect_recording(_with_tracks(rec, _set(rec.tracks, "dhw", r, -0.5)))
-    assert res.errors == [] and len(res.warnings) == 1 and res.warnings[0].startswith("tracks.dhw: 1 negative gap")
+    assert (
+        res.errors == []
+        and len(res.warnings) == 1
+        and res.warnings[0].startswith("tracks.dhw: 1 negative gap")
+    )
     # Move a vehicle onto its preceding vehicle: the two boxes overlap on one lane.
     r = _row_with(rec, "preceding_id")
     t = rec.tracks
-    p = int(np.flatnonzero((t.column("frame").to_numpy() == t.column("frame")[r].as_py())
-                           & (t.column("agent_id").to_numpy() == t.column("preceding_id")[r].as_py()))[0])  # fmt: skip
+    p = int(
+        np.flatnonzero(
+            (t.column("frame").to_numpy() == t.column("frame")[r].as_py())
+            & (t.column("agent_id").to_numpy() == t.column("preceding_id")[r].as_py())
+        )[0]
+    )
     bad = check_recording(_with_tracks(rec, _set(t, "x", r, t.column("x")[p].as_py())))
     assert any(p_.startswith("tracks: 1 pair(s) of boxes intersect") for p_ in bad)
 
@@ -133,7 +150,10 @@ def test_raw_num_lane_changes_and_rejected_files(tmp_path):
 
     _edit_gz(d / "01_tracksMeta.csv.gz", bump)
     bad = check_highd(d)
-    assert bad[0].startswith("01: 01_tracksMeta.csv.gz: numLaneChanges disagrees with laneId changes for 1 vehicle")
+    assert bad[0].startswith(
+        "01: 01_tracksMeta.csv.gz: numLaneChanges disagrees with laneId changes for 1 vehicle"
+    )
+
     def more_vehicles(lines: list[str]) -> list[str]:
         cells = lines[1].split(",")
         cells[10] = str(int(cells[10]) + 1)  # numVehicles

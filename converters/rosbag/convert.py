@@ -35,9 +35,15 @@ BATCH_BYTES = 4 << 20  # raw bytes walked at once per topic: bounds memory, keep
 MIN_ROAD_ROTATION = np.deg2rad(1.0)  # an inferred road direction closer than this to map x is taken as x
 SLOW = 0.5  # m/s: below it the heading from the velocity is not trusted
 DEFAULT_SIZE = {
-    "car": (4.5, 1.8), "truck": (12.0, 2.5), "bus": (12.0, 2.55), "van": (5.0, 2.0), "motorcycle": (2.2, 0.8),
-    "bicycle": (1.8, 0.6), "pedestrian": (0.5, 0.5), "unknown": (4.5, 1.8),
-}  # fmt: skip
+    "car": (4.5, 1.8),
+    "truck": (12.0, 2.5),
+    "bus": (12.0, 2.55),
+    "van": (5.0, 2.0),
+    "motorcycle": (2.2, 0.8),
+    "bicycle": (1.8, 0.6),
+    "pedestrian": (0.5, 0.5),
+    "unknown": (4.5, 1.8),
+}
 
 
 class RosbagWarning(UserWarning):
@@ -133,15 +139,25 @@ def read_bag(
         if st.failed:
             _warn(f"{path}: topic {st.topic.name} ({st.topic.msgtype}) skipped: {st.failed}")
         elif st.bad:
-            _warn(f"{path}: topic {st.topic.name}: {st.bad} messages do not match its definition and were skipped")
+            _warn(
+                f"{path}: topic {st.topic.name}: {st.bad} messages do not match its definition and were skipped"
+            )
     graph = FrameGraph(tuple(fixed_frames), tf_tolerance)
     for name in tf_topics + ego:
         st = states.get(name)
         if st is None or st.failed:
             continue
         for part in st.parts:
-            graph.add(part["parent"], part["child"], part["t_ns"], part["pos"], part["quat"], name,
-                      static=name.rstrip("/").endswith("tf_static"), odometry=name in ego)  # fmt: skip
+            graph.add(
+                part["parent"],
+                part["child"],
+                part["t_ns"],
+                part["pos"],
+                part["quat"],
+                name,
+                static=name.rstrip("/").endswith("tf_static"),
+                odometry=name in ego,
+            )
     graph.finish()
     groups = _groups(chosen, src.topics)
     recs = []
@@ -149,7 +165,11 @@ def read_bag(
         usable = [n for n in names if n in states and not states[n].failed and states[n].parts]
         if not usable:
             continue
-        rid = recording_id if (recording_id and gi == 0) else _recording_id(path, names, len(groups), recording_id)
+        rid = (
+            recording_id
+            if (recording_id and gi == 0)
+            else _recording_id(path, names, len(groups), recording_id)
+        )
         rec = _build(path, src, [states[n] for n in usable], graph, road, rate, max_gap, time_source, rid)
         if len(paths) > 1:
             rec.meta["source_path"] = ", ".join(str(p) for p in paths)
@@ -165,8 +185,9 @@ def _is_pattern(text: str) -> bool:
     return any(c in text for c in "*?[")
 
 
-def _select_topics(src: BagSource | MultiBagSource, topic: str | Sequence[str] | None,
-                   exclude: Sequence[str] = ()) -> tuple[list[str], list[str], list[str]]:  # fmt: skip
+def _select_topics(
+    src: BagSource | MultiBagSource, topic: str | Sequence[str] | None, exclude: Sequence[str] = ()
+) -> tuple[list[str], list[str], list[str]]:
     """(topics to convert, ego odometry topics, tf topics); `topic` and `exclude` take names or globs."""
     from fnmatch import fnmatchcase
 
@@ -191,16 +212,21 @@ def _select_topics(src: BagSource | MultiBagSource, topic: str | Sequence[str] |
                 continue
             hits = [n for n in convertible if fnmatchcase(n, pat)]
             if not hits:
-                raise SourceError(f"no convertible topic matches {pat!r}; convertible topics: {listing}", src.path)
+                raise SourceError(
+                    f"no convertible topic matches {pat!r}; convertible topics: {listing}", src.path
+                )
             wanted.extend(h for h in hits if h not in wanted)
         for name in wanted:
             if name not in src.topics:
-                raise SourceError(f"topic {name!r} is not in the bag; convertible topics: {listing}", src.path)
+                raise SourceError(
+                    f"topic {name!r} is not in the bag; convertible topics: {listing}", src.path
+                )
             if name not in convertible:
                 raise SourceError(
                     f"topic {name!r} has type {src.topics[name].msgtype}, which samllm does not convert; "
-                    f"convertible topics: {listing}", src.path,
-                )  # fmt: skip
+                    f"convertible topics: {listing}",
+                    src.path,
+                )
             if src.topics[name].count == 0:
                 raise SourceError(f"topic {name!r} has no messages", src.path)
         chosen = wanted
@@ -209,8 +235,9 @@ def _select_topics(src: BagSource | MultiBagSource, topic: str | Sequence[str] |
             types = ", ".join(sorted({t.msgtype for t in src.topics.values()})) or "no topics"
             raise SourceError(
                 "no topic of a convertible type (derived_object_msgs/ObjectArray, autoware(_auto)_perception_msgs/"
-                f"TrackedObjects, nav_msgs/Odometry); the bag has {types}", src.path,
-            )  # fmt: skip
+                f"TrackedObjects, nav_msgs/Odometry); the bag has {types}",
+                src.path,
+            )
         chosen = objects if objects else odoms
         for name in [n for n in chosen if src.topics[n].count == 0]:
             _warn(f"{src.path}: topic {name} ({src.topics[name].msgtype}) has no messages; skipped")
@@ -328,8 +355,9 @@ def _check_stamps(path: Path, st: _TopicState, use_log: bool) -> None:
     if len(s) and not s.any():
         raise SourceError(
             f"topic {st.topic.name}: every header stamp is zero (the sender does not fill them); "
-            "convert with time_source='log' (--time-source log) to use the bag's receive times", path,
-        )  # fmt: skip
+            "convert with time_source='log' (--time-source log) to use the bag's receive times",
+            path,
+        )
     back = np.diff(s) < 0
     if back.any():
         _warn(
@@ -343,8 +371,17 @@ def _concat(parts: list[dict], name: str) -> np.ndarray:
     return np.concatenate([p[name] for p in parts])
 
 
-def _build(path: Path, src: BagSource | MultiBagSource, sts: list[_TopicState], graph: FrameGraph, road: Road | None, rate: float,
-           max_gap: float, time_source: str, rid: str) -> Recording:  # fmt: skip
+def _build(
+    path: Path,
+    src: BagSource | MultiBagSource,
+    sts: list[_TopicState],
+    graph: FrameGraph,
+    road: Road | None,
+    rate: float,
+    max_gap: float,
+    time_source: str,
+    rid: str,
+) -> Recording:
     use_log = time_source == "log"
     for st in sts:
         _check_stamps(path, st, use_log)
@@ -372,14 +409,16 @@ def _build(path: Path, src: BagSource | MultiBagSource, sts: list[_TopicState], 
                 raise SourceError(
                     f"missing transform: topic {names} has states in frame {fname!r}, which is not a fixed frame "
                     f"({', '.join(sorted(graph.fixed))}), and the bag has no /tf and no ego nav_msgs/Odometry "
-                    "to move them into one", path,
-                )  # fmt: skip
+                    "to move them into one",
+                    path,
+                )
             raise SourceError(
                 f"cannot resolve frame {fname!r} of topic {names}: it is not a fixed frame "
                 f"({', '.join(sorted(graph.fixed))}) and no /tf transform or odometry child_frame_id connects it "
                 f"to one (its transform chain ends at {target!r}); known frames: "
-                f"{', '.join(sorted(set(graph.edges) | {e.parent for e in graph.edges.values()}))}", path,
-            )  # fmt: skip
+                f"{', '.join(sorted(set(graph.edges) | {e.parent for e in graph.edges.values()}))}",
+                path,
+            )
         targets[target] = targets.get(target, 0) + int(sel.sum())
         if not edges:
             continue
@@ -392,14 +431,20 @@ def _build(path: Path, src: BagSource | MultiBagSource, sts: list[_TopicState], 
                 f"missing transform: no transform {chain} within {graph.tolerance_ns / 1e9:g} s of any stamp of "
                 f"topic {names} (transform samples from {edges[0].source} cover "
                 f"{edges[0].t_ns[0] / 1e9:.3f}..{edges[0].t_ns[-1] / 1e9:.3f} s, the objects "
-                f"{cols['t_ns'][sel].min() / 1e9:.3f}..{cols['t_ns'][sel].max() / 1e9:.3f} s)", path,
-            )  # fmt: skip
+                f"{cols['t_ns'][sel].min() / 1e9:.3f}..{cols['t_ns'][sel].max() / 1e9:.3f} s)",
+                path,
+            )
     if len(targets) > 1:
-        raise SourceError(f"topic {names} has states in several fixed frames ({', '.join(targets)}); convert "
-                          "them separately or publish the transform between them", path)  # fmt: skip
+        raise SourceError(
+            f"topic {names} has states in several fixed frames ({', '.join(targets)}); convert "
+            "them separately or publish the transform between them",
+            path,
+        )
     if not valid.all():
-        _warn(f"{path}: topic {names}: {int((~valid).sum())} of {n} states have no transform into "
-              f"{next(iter(targets))} within {graph.tolerance_ns / 1e9:g} s and were dropped")  # fmt: skip
+        _warn(
+            f"{path}: topic {names}: {int((~valid).sum())} of {n} states have no transform into "
+            f"{next(iter(targets))} within {graph.tolerance_ns / 1e9:g} s and were dropped"
+        )
     # NaN/inf anywhere in a state's kinematics would reach the JSON of the MCAP as bare `nan` (invalid JSON);
     # speeds beyond any road vehicle's are sensor or encoding garbage. Both are dropped, as highD's NaNs are refused.
     finite = np.isfinite(cols["pos"][:, :2]).all(axis=1) & np.isfinite(cols["vel"]).all(axis=1)
@@ -407,13 +452,17 @@ def _build(path: Path, src: BagSource | MultiBagSource, sts: list[_TopicState], 
     if cols["acc"] is not None:
         finite &= np.isfinite(cols["acc"]).all(axis=1)
     if not finite.all():
-        _warn(f"{path}: topic {names}: {int((~finite).sum())} states with non-finite positions, velocities, "
-              "accelerations or orientations were dropped")  # fmt: skip
+        _warn(
+            f"{path}: topic {names}: {int((~finite).sum())} states with non-finite positions, velocities, "
+            "accelerations or orientations were dropped"
+        )
     plausible = np.hypot(np.nan_to_num(cols["vel"][:, 0]), np.nan_to_num(cols["vel"][:, 1])) <= MAX_SPEED
     plausible &= np.abs(np.nan_to_num(cols["pos"][:, :2])).max(axis=1) <= MAX_POSITION
     if not (plausible | ~finite).all():
-        _warn(f"{path}: topic {names}: {int((~plausible & finite).sum())} states beyond physical bounds (speed > "
-              f"{MAX_SPEED:g} m/s or position beyond {MAX_POSITION:g} m) were dropped")  # fmt: skip
+        _warn(
+            f"{path}: topic {names}: {int((~plausible & finite).sum())} states beyond physical bounds (speed > "
+            f"{MAX_SPEED:g} m/s or position beyond {MAX_POSITION:g} m) were dropped"
+        )
     keep = valid & finite & plausible
     pos = rotate(q_chain, cols["pos"]) + t_chain
     q = qmul(q_chain, cols["quat"])
@@ -429,27 +478,75 @@ def _build(path: Path, src: BagSource | MultiBagSource, sts: list[_TopicState], 
         acc = rotate(q_chain, acc) if acc is not None else None
     t0 = int(cols["t_ns"][keep].min()) if keep.any() else 0
     values = {
-        "x": pos[:, 0], "y": pos[:, 1], "vx": vel[:, 0], "vy": vel[:, 1],
-        "ax": acc[:, 0] if acc is not None else np.zeros(n), "ay": acc[:, 1] if acc is not None else np.zeros(n),
-        "yaw": psi, "yaw_ok": cols["yaw_ok"].astype(float), "sign_unknown": cols["sign_unknown"].astype(float),
-        "length": cols["length"], "width": cols["width"], "cls": cols["cls"].astype(float), "moved": moved.astype(float),
-    }  # fmt: skip
+        "x": pos[:, 0],
+        "y": pos[:, 1],
+        "vx": vel[:, 0],
+        "vy": vel[:, 1],
+        "ax": acc[:, 0] if acc is not None else np.zeros(n),
+        "ay": acc[:, 1] if acc is not None else np.zeros(n),
+        "yaw": psi,
+        "yaw_ok": cols["yaw_ok"].astype(float),
+        "sign_unknown": cols["sign_unknown"].astype(float),
+        "length": cols["length"],
+        "width": cols["width"],
+        "cls": cols["cls"].astype(float),
+        "moved": moved.astype(float),
+    }
     values = {k: v[keep] for k, v in values.items()}
-    rs = resample(cols["key"][keep], cols["t_ns"][keep], values, rate, max_gap, t0, angles=("yaw",),
-                  nearest=("yaw_ok", "sign_unknown", "cls", "moved"))  # fmt: skip
+    rs = resample(
+        cols["key"][keep],
+        cols["t_ns"][keep],
+        values,
+        rate,
+        max_gap,
+        t0,
+        angles=("yaw",),
+        nearest=("yaw_ok", "sign_unknown", "cls", "moved"),
+    )
     if rs.duplicates:
-        _warn(f"{path}: topic {names}: {rs.duplicates} states repeat the stamp of an earlier state of the same "
-              "object; the later one was kept")  # fmt: skip
+        _warn(
+            f"{path}: topic {names}: {rs.duplicates} states repeat the stamp of an earlier state of the same "
+            "object; the later one was kept"
+        )
     if not len(rs.frame):
         raise SourceError(f"topic {names}: no object state falls on the {rate:g} Hz frame grid", path)
-    return _tables(path, src, rs, keys, rate, road, rid, t0, time_source, names, next(iter(targets)),
-                   [st.topic.msgtype for st in sts], odometry, cols["acc"] is not None)  # fmt: skip
+    return _tables(
+        path,
+        src,
+        rs,
+        keys,
+        rate,
+        road,
+        rid,
+        t0,
+        time_source,
+        names,
+        next(iter(targets)),
+        [st.topic.msgtype for st in sts],
+        odometry,
+        cols["acc"] is not None,
+    )
 
 
 def _object_states(st: _TopicState) -> dict:
     parts = st.parts
-    cols: dict[str, Any] = {k: _concat(parts, k) for k in ("key", "t_ns", "frame", "pos", "quat", "yaw_ok", "sign_unknown",
-                                           "vel", "acc", "length", "width", "cls")}  # fmt: skip
+    cols: dict[str, Any] = {
+        k: _concat(parts, k)
+        for k in (
+            "key",
+            "t_ns",
+            "frame",
+            "pos",
+            "quat",
+            "yaw_ok",
+            "sign_unknown",
+            "vel",
+            "acc",
+            "length",
+            "width",
+            "cls",
+        )
+    }
     cols["keys"] = list(st.decoder.keys)
     cols["frames"] = list(st.decoder.frames)
     cols["vel_body"] = st.decoder.vel_body
@@ -470,16 +567,35 @@ def _odometry_states(sts: list[_TopicState]) -> dict:
     cols: dict[str, Any] = {k: np.concatenate(v) for k, v in out.items()}
     n = len(cols["key"])
     cols.update(
-        keys=[st.topic.name for st in sts], frames=list(frames), vel_body=True, acc=None,
-        yaw_ok=np.linalg.norm(cols["quat"], axis=1) > 0.5, sign_unknown=np.zeros(n, bool),
-        length=np.full(n, np.nan), width=np.full(n, np.nan), cls=np.full(n, M.CLASSES.index("unknown"), np.int16),
-    )  # fmt: skip
+        keys=[st.topic.name for st in sts],
+        frames=list(frames),
+        vel_body=True,
+        acc=None,
+        yaw_ok=np.linalg.norm(cols["quat"], axis=1) > 0.5,
+        sign_unknown=np.zeros(n, bool),
+        length=np.full(n, np.nan),
+        width=np.full(n, np.nan),
+        cls=np.full(n, M.CLASSES.index("unknown"), np.int16),
+    )
     return cols
 
 
-def _tables(path: Path, src: BagSource | MultiBagSource, rs: Any, keys: list[str], rate: float, road: Road | None, rid: str,
-            t0: int, time_source: str, names: str, fixed: str, msgtypes: list[str], odometry: bool,
-            has_acc: bool) -> Recording:  # fmt: skip
+def _tables(
+    path: Path,
+    src: BagSource | MultiBagSource,
+    rs: Any,
+    keys: list[str],
+    rate: float,
+    road: Road | None,
+    rid: str,
+    t0: int,
+    time_source: str,
+    names: str,
+    fixed: str,
+    msgtypes: list[str],
+    odometry: bool,
+    has_acc: bool,
+) -> Recording:
     v = rs.values
     n_seg = len(rs.seg_key)
     # Agent ids 1..N in order of first frame, then source id: stable for a given bag.
@@ -551,7 +667,11 @@ def _tables(path: Path, src: BagSource | MultiBagSource, rs: Any, keys: list[str
             pick = np.argmin(np.abs(med_y[ag][:, None] - centre[None, :]), axis=1)
             agent_cw[ag] = np.array([c.id for c in cws])[pick]
     x_range = road.x_range or (float(np.floor(x.min())), float(np.ceil(x.max())))
-    lane_rows = [r for cw in road.carriageways for r in straight_lanes(rid, cw.id, cw.travel_direction, cw.markings, x_range)]
+    lane_rows = [
+        r
+        for cw in road.carriageways
+        for r in straight_lanes(rid, cw.id, cw.travel_direction, cw.markings, x_range)
+    ]
     lanes = lanes_table(lane_rows)
     row_cw = agent_cw[agent]
     lane_id = assign_lane_ids(x, y, row_cw, lanes)
@@ -565,7 +685,9 @@ def _tables(path: Path, src: BagSource | MultiBagSource, rs: Any, keys: list[str
         length = np.where(np.isfinite(length), length, dl)
         width = np.where(np.isfinite(width), width, dw)
         if not odometry:
-            _warn(f"{path}: topic {names}: {int(missing.sum())} states give no box size; class defaults were used")
+            _warn(
+                f"{path}: topic {names}: {int(missing.sum())} states give no box size; class defaults were used"
+            )
     frame = rs.frame
     row_order = np.lexsort((agent, frame))
     cols = {
@@ -573,35 +695,54 @@ def _tables(path: Path, src: BagSource | MultiBagSource, rs: Any, keys: list[str
         "frame": pa.array(frame[row_order], pa.int32()),
         "t": pa.array(frame[row_order] / rate),
         "agent_id": pa.array(agent[row_order]),
-        "x": pa.array(x[row_order]), "y": pa.array(y[row_order]), "vx": pa.array(vx[row_order]),
-        "vy": pa.array(vy[row_order]), "ax": pa.array(ax[row_order]), "ay": pa.array(ay[row_order]),
-        "heading": pa.array(psi[row_order]), "length": pa.array(length[row_order]), "width": pa.array(width[row_order]),
+        "x": pa.array(x[row_order]),
+        "y": pa.array(y[row_order]),
+        "vx": pa.array(vx[row_order]),
+        "vy": pa.array(vy[row_order]),
+        "ax": pa.array(ax[row_order]),
+        "ay": pa.array(ay[row_order]),
+        "heading": pa.array(psi[row_order]),
+        "length": pa.array(length[row_order]),
+        "width": pa.array(width[row_order]),
         "lane_id": pa.array(lane_id[row_order], pa.int16(), mask=lane_id[row_order] == 0),
-    }  # fmt: skip
+    }
     tracks = pa.table(cols)
     ids = np.arange(1, n_ag + 1)
     changes = count_lane_changes(agent, frame, lane_id)
     cls_mode = _mode_per_agent(cls, agent, n_ag, len(M.CLASSES))
-    agents = pa.table({
-        "recording_id": pa.array([rid] * n_ag, pa.string()),
-        "agent_id": pa.array(ids, pa.int64()),
-        "class": pa.array([M.CLASSES[c] for c in cls_mode[1:]], pa.string()),
-        "length": pa.array(_median_per_agent(length, agent, n_ag)[1:]),
-        "width": pa.array(_median_per_agent(width, agent, n_ag)[1:]),
-        "driving_direction": pa.array(agent_cw[1:], pa.int8()),
-        "first_frame": pa.array(_reduce(frame, agent, n_ag, np.minimum)[1:], pa.int32()),
-        "last_frame": pa.array(_reduce(frame, agent, n_ag, np.maximum)[1:], pa.int32()),
-        "num_lane_changes": pa.array([changes.get(int(a), 0) for a in ids], pa.int16()),
-    })  # fmt: skip
+    agents = pa.table(
+        {
+            "recording_id": pa.array([rid] * n_ag, pa.string()),
+            "agent_id": pa.array(ids, pa.int64()),
+            "class": pa.array([M.CLASSES[c] for c in cls_mode[1:]], pa.string()),
+            "length": pa.array(_median_per_agent(length, agent, n_ag)[1:]),
+            "width": pa.array(_median_per_agent(width, agent, n_ag)[1:]),
+            "driving_direction": pa.array(agent_cw[1:], pa.int8()),
+            "first_frame": pa.array(_reduce(frame, agent, n_ag, np.minimum)[1:], pa.int32()),
+            "last_frame": pa.array(_reduce(frame, agent, n_ag, np.maximum)[1:], pa.int32()),
+            "num_lane_changes": pa.array([changes.get(int(a), 0) for a in ids], pa.int16()),
+        }
+    )
     last = int(frame.max())
     meta = {
-        "recording_id": rid, "source": src.kind, "source_path": str(path), "frame_rate": float(rate),
-        "first_frame": 0, "num_frames": last + 1, "duration": last / rate, "speed_limit": None,
-        "location_id": None, "month": None, "weekday": None, "start_time": None, "num_agents": int(n_ag),
-        "lanes_inferred": bool(road.inferred), "schema_version": schema.version(),
+        "recording_id": rid,
+        "source": src.kind,
+        "source_path": str(path),
+        "frame_rate": float(rate),
+        "first_frame": 0,
+        "num_frames": last + 1,
+        "duration": last / rate,
+        "speed_limit": None,
+        "location_id": None,
+        "month": None,
+        "weekday": None,
+        "start_time": None,
+        "num_agents": int(n_ag),
+        "lanes_inferred": bool(road.inferred),
+        "schema_version": schema.version(),
         # The bag clock at t = 0: MCAP outputs keep it, so they overlay the bag in Foxglove.
         "time_origin_ns": int(t0),
-    }  # fmt: skip
+    }
     seg_index = _segment_index(rs.seg_key)
     mapping = [[int(agent_of_seg[s]), keys[int(rs.seg_key[s])], int(seg_index[s])] for s in order]
     extra = {

@@ -27,7 +27,9 @@ def looks_like_rosbag(path: str | Path) -> bool:
     try:
         if p.is_dir():
             meta = p / "metadata.yaml"
-            return meta.is_file() and "rosbag2_bagfile_information" in meta.read_text(encoding="utf-8", errors="replace")
+            return meta.is_file() and "rosbag2_bagfile_information" in meta.read_text(
+                encoding="utf-8", errors="replace"
+            )
         if not p.is_file():
             return False
         with open(p, "rb") as fh:

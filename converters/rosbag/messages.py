@@ -32,7 +32,15 @@ _C = {name: i for i, name in enumerate(CLASSES)}
 # derived_object_msgs/Object.classification -> unified class
 DERIVED_CLASSES = {4: "pedestrian", 5: "bicycle", 6: "car", 7: "truck", 8: "motorcycle", 9: "unknown"}
 # autoware ObjectClassification.label -> unified class (TRAILER counts as a truck)
-AUTOWARE_CLASSES = {1: "car", 2: "truck", 3: "bus", 4: "truck", 5: "motorcycle", 6: "bicycle", 7: "pedestrian"}
+AUTOWARE_CLASSES = {
+    1: "car",
+    2: "truck",
+    3: "bus",
+    4: "truck",
+    5: "motorcycle",
+    6: "bicycle",
+    7: "pedestrian",
+}
 
 
 def _frame(name: str) -> str:
@@ -48,7 +56,7 @@ class Decoder:
     m/s^2 (in the frame's axes, or the object's own axes when the decoder's `vel_body`), length and
     width (m, nan when not given), cls (index into CLASSES). Odometry and TF decoders return samples of
     transforms parent -> child (pose of the child in the parent).
-"""
+    """
 
     paths: list[str] = []
 
@@ -73,7 +81,9 @@ class ObjectDecoder(Decoder):
         frame = np.repeat(codes[b.values["header.frame_id"]] if len(names) else np.zeros(0, np.int64), n_obj)
         if obj_path is not None and len(b.strings[obj_path]):
             onames = b.strings[obj_path]
-            ocodes = np.array([self.frames.setdefault(_frame(s), len(self.frames)) if s else -1 for s in onames])
+            ocodes = np.array(
+                [self.frames.setdefault(_frame(s), len(self.frames)) if s else -1 for s in onames]
+            )
             own = ocodes[b.values[obj_path]]
             # An object's own non-empty frame_id wins over the array's.
             frame = np.where(own >= 0, own, frame)
@@ -86,15 +96,26 @@ class ObjectDecoder(Decoder):
 
 class DerivedDecoder(ObjectDecoder):
     paths = [
-        "header.stamp.sec", "header.stamp.nanosec", "header.frame_id",
-        "objects[].header.frame_id", "objects[].id",
-        "objects[].pose.position.x", "objects[].pose.position.y", "objects[].pose.position.z",
-        "objects[].pose.orientation.x", "objects[].pose.orientation.y", "objects[].pose.orientation.z",
+        "header.stamp.sec",
+        "header.stamp.nanosec",
+        "header.frame_id",
+        "objects[].header.frame_id",
+        "objects[].id",
+        "objects[].pose.position.x",
+        "objects[].pose.position.y",
+        "objects[].pose.position.z",
+        "objects[].pose.orientation.x",
+        "objects[].pose.orientation.y",
+        "objects[].pose.orientation.z",
         "objects[].pose.orientation.w",
-        "objects[].twist.linear.x", "objects[].twist.linear.y",
-        "objects[].accel.linear.x", "objects[].accel.linear.y",
-        "objects[].shape.type", "objects[].shape.dimensions[]", "objects[].classification",
-    ]  # fmt: skip
+        "objects[].twist.linear.x",
+        "objects[].twist.linear.y",
+        "objects[].accel.linear.x",
+        "objects[].accel.linear.y",
+        "objects[].shape.type",
+        "objects[].shape.dimensions[]",
+        "objects[].classification",
+    ]
 
     def decode(self, b: Batch, t_msg: np.ndarray) -> dict:
         v = b.values
@@ -136,17 +157,28 @@ class AutowareDecoder(ObjectDecoder):
     vel_body = True
     _k = "objects[].kinematics."
     paths = [
-        "header.stamp.sec", "header.stamp.nanosec", "header.frame_id", "objects[].object_id.uuid",
-        "objects[].classification[].label", "objects[].classification[].probability",
-        _k + "pose_with_covariance.pose.position.x", _k + "pose_with_covariance.pose.position.y",
+        "header.stamp.sec",
+        "header.stamp.nanosec",
+        "header.frame_id",
+        "objects[].object_id.uuid",
+        "objects[].classification[].label",
+        "objects[].classification[].probability",
+        _k + "pose_with_covariance.pose.position.x",
+        _k + "pose_with_covariance.pose.position.y",
         _k + "pose_with_covariance.pose.position.z",
-        _k + "pose_with_covariance.pose.orientation.x", _k + "pose_with_covariance.pose.orientation.y",
-        _k + "pose_with_covariance.pose.orientation.z", _k + "pose_with_covariance.pose.orientation.w",
+        _k + "pose_with_covariance.pose.orientation.x",
+        _k + "pose_with_covariance.pose.orientation.y",
+        _k + "pose_with_covariance.pose.orientation.z",
+        _k + "pose_with_covariance.pose.orientation.w",
         _k + "orientation_availability",
-        _k + "twist_with_covariance.twist.linear.x", _k + "twist_with_covariance.twist.linear.y",
-        _k + "acceleration_with_covariance.accel.linear.x", _k + "acceleration_with_covariance.accel.linear.y",
-        "objects[].shape.type", "objects[].shape.dimensions.x", "objects[].shape.dimensions.y",
-    ]  # fmt: skip
+        _k + "twist_with_covariance.twist.linear.x",
+        _k + "twist_with_covariance.twist.linear.y",
+        _k + "acceleration_with_covariance.accel.linear.x",
+        _k + "acceleration_with_covariance.accel.linear.y",
+        "objects[].shape.type",
+        "objects[].shape.dimensions.x",
+        "objects[].shape.dimensions.y",
+    ]
 
     def decode(self, b: Batch, t_msg: np.ndarray) -> dict:
         v, k = b.values, self._k
@@ -181,9 +213,19 @@ class AutowareDecoder(ObjectDecoder):
             "quat": quat,
             "yaw_ok": (avail != 0) & (np.linalg.norm(quat, axis=1) > 0.5),
             "sign_unknown": avail == 1,
-            "vel": np.stack([v[k + "twist_with_covariance.twist.linear.x"], v[k + "twist_with_covariance.twist.linear.y"]], axis=1),
+            "vel": np.stack(
+                [
+                    v[k + "twist_with_covariance.twist.linear.x"],
+                    v[k + "twist_with_covariance.twist.linear.y"],
+                ],
+                axis=1,
+            ),
             "acc": np.stack(
-                [v[k + "acceleration_with_covariance.accel.linear.x"], v[k + "acceleration_with_covariance.accel.linear.y"]], axis=1
+                [
+                    v[k + "acceleration_with_covariance.accel.linear.x"],
+                    v[k + "acceleration_with_covariance.accel.linear.y"],
+                ],
+                axis=1,
             ),
             # Shape: BOUNDING_BOX=0 (x length, y width), CYLINDER=1 (x diameter), POLYGON=2 (x, y extent).
             "length": np.where(dx > 0, dx, np.nan),
@@ -194,11 +236,20 @@ class AutowareDecoder(ObjectDecoder):
 
 class OdometryDecoder(Decoder):
     paths = [
-        "header.stamp.sec", "header.stamp.nanosec", "header.frame_id", "child_frame_id",
-        "pose.pose.position.x", "pose.pose.position.y", "pose.pose.position.z",
-        "pose.pose.orientation.x", "pose.pose.orientation.y", "pose.pose.orientation.z", "pose.pose.orientation.w",
-        "twist.twist.linear.x", "twist.twist.linear.y",
-    ]  # fmt: skip
+        "header.stamp.sec",
+        "header.stamp.nanosec",
+        "header.frame_id",
+        "child_frame_id",
+        "pose.pose.position.x",
+        "pose.pose.position.y",
+        "pose.pose.position.z",
+        "pose.pose.orientation.x",
+        "pose.pose.orientation.y",
+        "pose.pose.orientation.z",
+        "pose.pose.orientation.w",
+        "twist.twist.linear.x",
+        "twist.twist.linear.y",
+    ]
 
     def decode(self, b: Batch, t_msg: np.ndarray) -> dict:
         v = b.values
@@ -215,11 +266,18 @@ class OdometryDecoder(Decoder):
 class TFDecoder(Decoder):
     _t = "transforms[]."
     paths = [
-        _t + "header.stamp.sec", _t + "header.stamp.nanosec", _t + "header.frame_id", _t + "child_frame_id",
-        _t + "transform.translation.x", _t + "transform.translation.y", _t + "transform.translation.z",
-        _t + "transform.rotation.x", _t + "transform.rotation.y", _t + "transform.rotation.z",
+        _t + "header.stamp.sec",
+        _t + "header.stamp.nanosec",
+        _t + "header.frame_id",
+        _t + "child_frame_id",
+        _t + "transform.translation.x",
+        _t + "transform.translation.y",
+        _t + "transform.translation.z",
+        _t + "transform.rotation.x",
+        _t + "transform.rotation.y",
+        _t + "transform.rotation.z",
         _t + "transform.rotation.w",
-    ]  # fmt: skip
+    ]
 
     def stamps(self, b: Batch) -> np.ndarray:
         # A TFMessage has no header of its own; its stamp for log-time purposes is unused.
@@ -228,7 +286,9 @@ class TFDecoder(Decoder):
     def decode(self, b: Batch, t_msg: np.ndarray, use_log: bool) -> dict:
         v, t = b.values, self._t
         n = b.counts["transforms[]"]
-        stamp = v[t + "header.stamp.sec"].astype(np.int64) * 1_000_000_000 + v[t + "header.stamp.nanosec"].astype(np.int64)
+        stamp = v[t + "header.stamp.sec"].astype(np.int64) * 1_000_000_000 + v[
+            t + "header.stamp.nanosec"
+        ].astype(np.int64)
         if use_log:
             stamp = np.repeat(t_msg, n)
         return {

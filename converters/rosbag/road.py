@@ -86,7 +86,9 @@ def read_road(path: str | Path) -> Road:
             data = YAML(typ="safe").load(text)
     except Exception as exc:  # json.JSONDecodeError or a ruamel YAMLError
         line = getattr(exc, "lineno", None) or getattr(getattr(exc, "problem_mark", None), "line", None)
-        raise SourceError(f"not valid {'JSON' if p.suffix.lower() == '.json' else 'YAML'}: {exc}", p, line=line) from None
+        raise SourceError(
+            f"not valid {'JSON' if p.suffix.lower() == '.json' else 'YAML'}: {exc}", p, line=line
+        ) from None
     if not isinstance(data, dict):
         raise SourceError("expected a mapping with a 'carriageways' list", p)
     road = data.get("road") or {}
@@ -163,7 +165,9 @@ def infer_carriageway_markings(y: np.ndarray) -> list[float]:
     kernel = np.exp(-0.5 * (kx / 0.4) ** 2)
     smooth = np.convolve(hist, kernel, mode="same")
     centres_bins = (edges[:-1] + edges[1:]) / 2
-    peak = (smooth > np.r_[-1, smooth[:-1]]) & (smooth >= np.r_[smooth[1:], -1]) & (smooth >= 0.1 * smooth.max())
+    peak = (
+        (smooth > np.r_[-1, smooth[:-1]]) & (smooth >= np.r_[smooth[1:], -1]) & (smooth >= 0.1 * smooth.max())
+    )
     cand = sorted(np.flatnonzero(peak), key=lambda i: -smooth[i])
     chosen: list[float] = []
     for i in cand:

@@ -113,7 +113,9 @@ class BagSource:
             t = self.topics.get(conn.topic)
             fmt = fmts.get(conn.msgdef.format, "")
             if t is None:
-                t = self.topics[conn.topic] = Topic(conn.topic, conn.msgtype, fmt, conn.msgdef.data if fmt else "", conn.digest or "", 0)
+                t = self.topics[conn.topic] = Topic(
+                    conn.topic, conn.msgtype, fmt, conn.msgdef.data if fmt else "", conn.digest or "", 0
+                )
             elif t.msgtype != conn.msgtype:
                 # One topic, two types: keep the first; the others cannot be converted with it.
                 continue
@@ -129,7 +131,9 @@ class BagSource:
             summary = self._mcap.get_summary()
         except Exception as exc:
             self.close()
-            raise SourceError(f"cannot read this MCAP file ({exc}); it looks truncated or damaged", p) from None
+            raise SourceError(
+                f"cannot read this MCAP file ({exc}); it looks truncated or damaged", p
+            ) from None
         if summary is None:
             self.close()
             raise SourceError("this MCAP file has no summary section (it looks truncated)", p)
@@ -145,7 +149,9 @@ class BagSource:
             fmt = "idl" if schema.encoding == "ros2idl" else "msg"
             t = self.topics.get(ch.topic)
             if t is None:
-                t = self.topics[ch.topic] = Topic(ch.topic, name, fmt, schema.data.decode("utf-8", "replace"), "", 0)
+                t = self.topics[ch.topic] = Topic(
+                    ch.topic, name, fmt, schema.data.decode("utf-8", "replace"), "", 0
+                )
             t.count += counts.get(cid, 0)
             t.handles.append(cid)
 
@@ -187,10 +193,14 @@ def _explain_open_error(exc: Exception, ros1: bool) -> str:
     text = str(exc) or type(exc).__name__
     low = text.lower()
     if "not indexed" in low or "index looks damaged" in low:
-        return (f"cannot open ROS 1 bag: {text} The bag has no valid index, as happens when a recording is cut "
-                f"off; `rosbag reindex` it (ROS 1) and convert again")  # fmt: skip
+        return (
+            f"cannot open ROS 1 bag: {text} The bag has no valid index, as happens when a recording is cut "
+            f"off; `rosbag reindex` it (ROS 1) and convert again"
+        )
     if "end magic" in low or "footer" in low or "summary" in low:
-        return f"cannot open MCAP file: {text} The file is truncated (no footer); recover it with `mcap recover`"
+        return (
+            f"cannot open MCAP file: {text} The file is truncated (no footer); recover it with `mcap recover`"
+        )
     if isinstance(exc, sqlite3.DatabaseError) or "database" in low or "malformed" in low:
         return f"cannot open the ROS 2 sqlite3 storage: {text} (truncated or damaged .db3 file)"
     kind = "ROS 1 bag" if ros1 else "ROS 2 bag"
@@ -239,15 +249,21 @@ class MultiBagSource:
             self.kind, self.distro = first.kind, first.distro
             for src in self._sources:
                 if src.kind != first.kind:
-                    raise SourceError(f"is a {src.kind} bag but {first.path} is {first.kind}; bags read as one "
-                                      "recording must be of one kind", src.path)  # fmt: skip
+                    raise SourceError(
+                        f"is a {src.kind} bag but {first.path} is {first.kind}; bags read as one "
+                        "recording must be of one kind",
+                        src.path,
+                    )
                 for name, t in src.topics.items():
                     have = self.topics.get(name)
                     if have is None:
                         self.topics[name] = Topic(t.name, t.msgtype, t.fmt, t.definition, t.digest, t.count)
                     elif have.msgtype != t.msgtype:
-                        raise SourceError(f"topic {name} has type {t.msgtype} here but {have.msgtype} in "
-                                          f"{self._owner(name)}; bags read as one recording must agree", src.path)  # fmt: skip
+                        raise SourceError(
+                            f"topic {name} has type {t.msgtype} here but {have.msgtype} in "
+                            f"{self._owner(name)}; bags read as one recording must agree",
+                            src.path,
+                        )
                     else:
                         have.count += t.count
         except BaseException:

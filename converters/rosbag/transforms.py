@@ -41,8 +41,17 @@ class FrameGraph:
         self._static: set[tuple[str, str, str]] = set()
         self._odometry: set[str] = set()
 
-    def add(self, parent: list[str], child: list[str], t_ns: np.ndarray, trans: np.ndarray, quat: np.ndarray,
-            source: str, static: bool = False, odometry: bool = False) -> None:
+    def add(
+        self,
+        parent: list[str],
+        child: list[str],
+        t_ns: np.ndarray,
+        trans: np.ndarray,
+        quat: np.ndarray,
+        source: str,
+        static: bool = False,
+        odometry: bool = False,
+    ) -> None:
         """Add transform samples (one per entry; entries may belong to different edges).
 
         Args:
@@ -69,7 +78,11 @@ class FrameGraph:
         for (p, c, source), parts in sorted(self._parts.items(), key=lambda kv: kv[0][2] in self._odometry):
             t = np.concatenate([x[0] for x in parts])
             order = np.argsort(t, kind="stable")
-            t, tr, q = t[order], np.concatenate([x[1] for x in parts])[order], np.concatenate([x[2] for x in parts])[order]
+            t, tr, q = (
+                t[order],
+                np.concatenate([x[1] for x in parts])[order],
+                np.concatenate([x[2] for x in parts])[order],
+            )
             keep = np.r_[t[1:] != t[:-1], True]  # the last sample of equal stamps wins
             q = _normalise(q[keep])
             # Later entries (odometry, sorted after /tf) replace a /tf edge to the same child.
@@ -144,9 +157,14 @@ def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ax, ay, az, aw = a.T
     bx, by, bz, bw = b.T
     return np.stack(
-        [aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-         aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], axis=1,
-    )  # fmt: skip
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=1,
+    )
 
 
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -23,10 +23,15 @@ from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_
 
 PRE_HUMBLE = {"dashing", "eloquent", "foxy", "galactic"}
 _STORES = {
-    "foxy": Stores.ROS2_FOXY, "galactic": Stores.ROS2_GALACTIC, "humble": Stores.ROS2_HUMBLE,
-    "iron": Stores.ROS2_IRON, "jazzy": Stores.ROS2_JAZZY, "kilted": Stores.ROS2_KILTED,
-    "dashing": Stores.ROS2_DASHING, "eloquent": Stores.ROS2_ELOQUENT,
-}  # fmt: skip
+    "foxy": Stores.ROS2_FOXY,
+    "galactic": Stores.ROS2_GALACTIC,
+    "humble": Stores.ROS2_HUMBLE,
+    "iron": Stores.ROS2_IRON,
+    "jazzy": Stores.ROS2_JAZZY,
+    "kilted": Stores.ROS2_KILTED,
+    "dashing": Stores.ROS2_DASHING,
+    "eloquent": Stores.ROS2_ELOQUENT,
+}
 
 
 class DefinitionError(Exception):
@@ -84,7 +89,9 @@ def parse_embedded(msgtype: str, fmt: str, text: str) -> dict[str, Any]:
             typs = dict(get_types_from_msg(text, msgtype))
     except Exception as exc:  # rosbags raises several kinds (TypesysError, parser errors, KeyError)
         first = text.strip().splitlines()[0][:60] if text.strip() else ""
-        raise DefinitionError(f"its message definition does not parse ({exc}); it starts with {first!r}") from None
+        raise DefinitionError(
+            f"its message definition does not parse ({exc}); it starts with {first!r}"
+        ) from None
     if msgtype not in typs:
         raise DefinitionError(f"its message definition does not define {msgtype}")
     return typs

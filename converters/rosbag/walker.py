@@ -30,11 +30,21 @@ import numpy as np
 BASE, NAME, ARRAY, SEQUENCE = 1, 2, 3, 4
 
 PRIMITIVES: dict[str, tuple[int, str]] = {
-    "bool": (1, "u1"), "byte": (1, "u1"), "char": (1, "u1"), "octet": (1, "u1"),
-    "int8": (1, "i1"), "uint8": (1, "u1"), "int16": (2, "<i2"), "uint16": (2, "<u2"),
-    "int32": (4, "<i4"), "uint32": (4, "<u4"), "int64": (8, "<i8"), "uint64": (8, "<u8"),
-    "float32": (4, "<f4"), "float64": (8, "<f8"),
-}  # fmt: skip
+    "bool": (1, "u1"),
+    "byte": (1, "u1"),
+    "char": (1, "u1"),
+    "octet": (1, "u1"),
+    "int8": (1, "i1"),
+    "uint8": (1, "u1"),
+    "int16": (2, "<i2"),
+    "uint16": (2, "<u2"),
+    "int32": (4, "<i4"),
+    "uint32": (4, "<u4"),
+    "int64": (8, "<i8"),
+    "uint64": (8, "<u8"),
+    "float32": (4, "<f4"),
+    "float64": (8, "<f8"),
+}
 
 
 #: Generated lines per message type: real definitions need hundreds.
@@ -92,7 +102,7 @@ class Walker:
         self.cdr = cdr
         self.paths = list(paths)
         self._wanted = set(paths)
-        self._prefixes = {p[: i] for p in paths for i in range(len(p) + 1) if i == len(p) or p[i] in ".["}
+        self._prefixes = {p[:i] for p in paths for i in range(len(p) + 1) if i == len(p) or p[i] in ".["}
         self.leaves: dict[str, Leaf] = {}
         self.seq_paths: list[str] = []  # sequences that lead to a wanted path (their counts are kept)
         self._seq_counts: dict[str, list[int]] = {}
@@ -107,8 +117,10 @@ class Walker:
         # Fixed arrays of messages are unrolled: nested ones multiply (a 23 KB bag once asked for 4 GB of
         # code). A definition that needs more than MAX_LINES lines is refused; its topic is skipped.
         if len(self._lines) >= MAX_LINES:
-            raise WalkerError(f"{self.msgtype}: definition too large to decode (nested fixed arrays need more than "
-                              f"{MAX_LINES} steps per message)")  # fmt: skip
+            raise WalkerError(
+                f"{self.msgtype}: definition too large to decode (nested fixed arrays need more than "
+                f"{MAX_LINES} steps per message)"
+            )
         self._lines.append("    " * indent + line)
 
     def _var(self) -> str:
@@ -168,7 +180,9 @@ class Walker:
 
     def _type(self, typename: str, prefix: str, indent: int, level: int) -> None:
         if prefix.count(".") > MAX_DEPTH:  # a type that contains itself, directly or not
-            raise WalkerError(f"{self.msgtype}: types nested more than {MAX_DEPTH} deep (a recursive definition?)")
+            raise WalkerError(
+                f"{self.msgtype}: types nested more than {MAX_DEPTH} deep (a recursive definition?)"
+            )
         for name, desc in self._fields(typename):
             self._field(prefix + name, desc, indent, level)
 
@@ -238,7 +252,9 @@ class Walker:
         self._emit(f"pos += {self._d + 4}", indent)
         self._d = 0
         self._ka = 4 if self.cdr else 8
-        self._emit(f"if {v} > end - pos: raise WalkerError({path + ': sequence longer than the message'!r})", indent)
+        self._emit(
+            f"if {v} > end - pos: raise WalkerError({path + ': sequence longer than the message'!r})", indent
+        )
         if sub[0] == BASE and sub[1][0] != "string":
             size, dtype = PRIMITIVES[sub[1][0]]
             if self.cdr and size > 4:
@@ -349,7 +365,9 @@ class Walker:
         for k, (start, end) in enumerate(spans):
             if self.cdr:
                 if buf[start - 3] != 1:
-                    raise WalkerError(f"message {k}: not little-endian CDR (header {buf[start - 4:start].hex()})")
+                    raise WalkerError(
+                        f"message {k}: not little-endian CDR (header {buf[start - 4 : start].hex()})"
+                    )
             try:
                 stop = walk(buf, start, end)
             except (struct.error, IndexError) as exc:
@@ -384,7 +402,11 @@ class Walker:
                 values[path] = _gather(u8, off, leaf.size, leaf.dtype)
                 continue
             if leaf.kind == "array":
-                block = u8[off[:, None] + np.arange(leaf.size * leaf.count)] if len(off) else np.zeros((0, leaf.size * leaf.count), np.uint8)
+                block = (
+                    u8[off[:, None] + np.arange(leaf.size * leaf.count)]
+                    if len(off)
+                    else np.zeros((0, leaf.size * leaf.count), np.uint8)
+                )
                 values[path] = np.ascontiguousarray(block).view(leaf.dtype).reshape(len(off), leaf.count)
                 continue
             values[path] = _gather(u8, off, leaf.size, leaf.dtype)

@@ -14,9 +14,14 @@ from samllm.errors import SamllmError
 ENGINES = ("local", "ray")
 
 
-def get_engine(name: str = "local", workers: int | None = None, address: str | None = None,
-               cpus_per_worker: float | None = None, gpus_per_worker: float = 0.0,
-               num_cpus: int | None = None) -> Engine:  # fmt: skip
+def get_engine(
+    name: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    cpus_per_worker: float | None = None,
+    gpus_per_worker: float = 0.0,
+    num_cpus: int | None = None,
+) -> Engine:
     """An engine by name.
 
     Args:
@@ -31,15 +36,22 @@ def get_engine(name: str = "local", workers: int | None = None, address: str | N
     """
     if name == "local":
         if workers not in (None, 1):
-            raise SamllmError(f"--workers {workers} needs --engine ray; the local engine runs one recording at a time")
+            raise SamllmError(
+                f"--workers {workers} needs --engine ray; the local engine runs one recording at a time"
+            )
         if address:
             raise SamllmError("--address needs --engine ray")
         return LocalEngine()
     if name == "ray":
         from samllm.engine.ray_engine import RayEngine
 
-        return RayEngine(workers=workers, address=address, cpus_per_worker=cpus_per_worker,
-                         gpus_per_worker=gpus_per_worker, num_cpus=num_cpus)  # fmt: skip
+        return RayEngine(
+            workers=workers,
+            address=address,
+            cpus_per_worker=cpus_per_worker,
+            gpus_per_worker=gpus_per_worker,
+            num_cpus=num_cpus,
+        )
     raise SamllmError(f"unknown engine {name!r}; choose one of {', '.join(ENGINES)}")
 
 

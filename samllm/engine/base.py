@@ -78,15 +78,20 @@ def peak_rss_mb() -> float | None:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def call_task(fn: Callable[..., Any], task: Task, state: Any = None, stateful: bool = False,
-              keep_exception: bool = True) -> Outcome:  # fmt: skip
+def call_task(
+    fn: Callable[..., Any], task: Task, state: Any = None, stateful: bool = False, keep_exception: bool = True
+) -> Outcome:
     """Run one task and catch its failure into the Outcome (the other tasks go on)."""
     try:
         value = fn(state, *task.args) if stateful else fn(*task.args)
     except Exception as exc:  # any failure of one recording is that recording's, reported by name
         log.debug("task %s failed:\n%s", task.name, traceback.format_exc())
-        return Outcome(task.name, error=error_text(exc), exception=exc if keep_exception else None,
-                       peak_rss_mb=peak_rss_mb())  # fmt: skip
+        return Outcome(
+            task.name,
+            error=error_text(exc),
+            exception=exc if keep_exception else None,
+            peak_rss_mb=peak_rss_mb(),
+        )
     return Outcome(task.name, value=value, peak_rss_mb=peak_rss_mb())
 
 
@@ -100,9 +105,16 @@ class Engine(abc.ABC):
         self.workers = workers
 
     @abc.abstractmethod
-    def map(self, fn: Callable[..., Any], tasks: Sequence[Task], *, setup: Setup | None = None,
-            desc: str = "", unit: str = "recording",
-            on_result: Callable[[Outcome], None] | None = None) -> list[Outcome]:  # fmt: skip
+    def map(
+        self,
+        fn: Callable[..., Any],
+        tasks: Sequence[Task],
+        *,
+        setup: Setup | None = None,
+        desc: str = "",
+        unit: str = "recording",
+        on_result: Callable[[Outcome], None] | None = None,
+    ) -> list[Outcome]:
         """Run `fn` over `tasks`; returns one Outcome per task, in the order of `tasks`.
 
         Args:

@@ -21,8 +21,9 @@ if TYPE_CHECKING:
 # --- sources: one task per recording ------------------------------------------------------------------
 
 
-def source_tasks(path: Path, recordings: set[int] | None = None, folders: bool = False,
-                 **options: Any) -> list[Task]:  # fmt: skip
+def source_tasks(
+    path: Path, recordings: set[int] | None = None, folders: bool = False, **options: Any
+) -> list[Task]:
     """One task per recording at `path`, in a fixed order: each highD recording of a dataset folder, each
     converted recording of a folder of them (`folders`: Parquet subfolders or .mcap files, as `samllm
     convert` writes them), else the input as one task (a bag may hold several recordings).
@@ -68,8 +69,9 @@ def load_source(kind: str, source: Any, options: dict[str, Any]) -> list[Recordi
 # --- convert --------------------------------------------------------------------------------------------
 
 
-def convert_one(kind: str, source: Any, options: dict[str, Any], outdir: Path, to: str, scene: bool,
-                inputs: list[Path]) -> list[dict[str, Any]]:  # fmt: skip
+def convert_one(
+    kind: str, source: Any, options: dict[str, Any], outdir: Path, to: str, scene: bool, inputs: list[Path]
+) -> list[dict[str, Any]]:
     """Convert one source into OUTDIR/<id>/ and/or OUTDIR/<id>.mcap (each written atomically).
 
     Returns:
@@ -83,17 +85,29 @@ def convert_one(kind: str, source: Any, options: dict[str, Any], outdir: Path, t
         folder, mcap = child(outdir, rec.recording_id), child(outdir, f"{rec.recording_id}.mcap")
         for p in (folder, mcap):
             refuse_overlap(p, inputs)
-        written = save_recording(rec, folder if to in ("both", "parquet") else None,
-                                 mcap if to in ("both", "mcap") else None, scene=scene)  # fmt: skip
-        done.append({"recording_id": rec.recording_id, "agents": rec.agents.num_rows, "rows": rec.tracks.num_rows,
-                     "outputs": [f"{p}/" if p == folder else str(p) for p in written]})  # fmt: skip
+        written = save_recording(
+            rec,
+            folder if to in ("both", "parquet") else None,
+            mcap if to in ("both", "mcap") else None,
+            scene=scene,
+        )
+        done.append(
+            {
+                "recording_id": rec.recording_id,
+                "agents": rec.agents.num_rows,
+                "rows": rec.tracks.num_rows,
+                "outputs": [f"{p}/" if p == folder else str(p) for p in written],
+            }
+        )
     return done
 
 
 # --- dataset --------------------------------------------------------------------------------------------
 
 
-def sample_one(kind: str, source: Any, options: dict[str, Any], cfg: SampleConfig) -> list[tuple[pa.Table, dict[str, Any]]]:
+def sample_one(
+    kind: str, source: Any, options: dict[str, Any], cfg: SampleConfig
+) -> list[tuple[pa.Table, dict[str, Any]]]:
     """The samples of one source (samllm.samples.build.build_recording_samples): [(table, stats)] per
     recording. Keep-lane sampling is seeded by (seed, recording id), so it does not depend on which worker
     or in which order a recording is sampled."""
@@ -112,13 +126,22 @@ def make_predictor(name: str, opts: dict[str, Any]) -> Predictor:
     return get_predictor(name, **opts)
 
 
-def replay_one(predictor: Predictor, log: Path, out: Path, mode: str, every: float, batch_size: int,
-               limit: int | None, progress: Callable[[int, int], None] | None = None) -> ReplayResult:  # fmt: skip
+def replay_one(
+    predictor: Predictor,
+    log: Path,
+    out: Path,
+    mode: str,
+    every: float,
+    batch_size: int,
+    limit: int | None,
+    progress: Callable[[int, int], None] | None = None,
+) -> ReplayResult:
     """One recording through `predictor` into the MCAP `out` (samllm.replay.replay: written atomically)."""
     from samllm.replay import replay
 
-    return replay(log, out, predictor, mode=mode, every=every, batch_size=batch_size, limit=limit,
-                  progress=progress)  # fmt: skip
+    return replay(
+        log, out, predictor, mode=mode, every=every, batch_size=batch_size, limit=limit, progress=progress
+    )
 
 
 def replay_inputs(logs: list[Path]) -> list[Path]:

@@ -16,9 +16,16 @@ class LocalEngine(Engine):
     def __init__(self, workers: int | None = None):
         super().__init__(1 if workers is None else workers)
 
-    def map(self, fn: Callable[..., Any], tasks: Sequence[Task], *, setup: Setup | None = None,
-            desc: str = "", unit: str = "recording",
-            on_result: Callable[[Outcome], None] | None = None) -> list[Outcome]:  # fmt: skip
+    def map(
+        self,
+        fn: Callable[..., Any],
+        tasks: Sequence[Task],
+        *,
+        setup: Setup | None = None,
+        desc: str = "",
+        unit: str = "recording",
+        on_result: Callable[[Outcome], None] | None = None,
+    ) -> list[Outcome]:
         from samllm.progress import progress_bar
 
         tasks = list(tasks)

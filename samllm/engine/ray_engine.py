@@ -68,7 +68,9 @@ class _TaskActor:
             if self.setup_error is not None:
                 out.append(pickle.dumps(Outcome(task.name, error=SETUP_FAILED + self.setup_error)))
                 continue
-            out.append(pickle.dumps(call_task(self.fn, task, self.state, stateful=True, keep_exception=False)))
+            out.append(
+                pickle.dumps(call_task(self.fn, task, self.state, stateful=True, keep_exception=False))
+            )
         return {"index": batch["index"], "outcome": np.array(out, dtype=object)}
 
 
@@ -100,8 +102,14 @@ class RayEngine(Engine):
 
     name = "ray"
 
-    def __init__(self, workers: int | None = None, address: str | None = None, cpus_per_worker: float | None = None,
-                 gpus_per_worker: float = 0.0, num_cpus: int | None = None):  # fmt: skip
+    def __init__(
+        self,
+        workers: int | None = None,
+        address: str | None = None,
+        cpus_per_worker: float | None = None,
+        gpus_per_worker: float = 0.0,
+        num_cpus: int | None = None,
+    ):
         super().__init__(workers)
         self.ray = import_ray()
         self.address = resolve_address(address)
@@ -110,8 +118,12 @@ class RayEngine(Engine):
         self._owned = False
         t0 = time.perf_counter()
         if not self.ray.is_initialized():
-            kwargs: dict[str, Any] = {"address": self.address, "include_dashboard": False, "log_to_driver": False,
-                                      "logging_level": logging.ERROR}  # fmt: skip
+            kwargs: dict[str, Any] = {
+                "address": self.address,
+                "include_dashboard": False,
+                "log_to_driver": False,
+                "logging_level": logging.ERROR,
+            }
             if self.address == "local":
                 kwargs["_node_ip_address"] = "127.0.0.1"  # loopback: nothing listens on the network
                 if num_cpus is not None:
@@ -129,18 +141,32 @@ class RayEngine(Engine):
         return float(self.ray.cluster_resources().get("CPU", 1.0))
 
     def describe(self) -> dict[str, Any]:
-        return {"engine": self.name, "workers": self.workers, "address": self.address,
-                "startup_s": round(self.startup_s, 3), "cluster_cpus": self.cluster_cpus()}  # fmt: skip
+        return {
+            "engine": self.name,
+            "workers": self.workers,
+            "address": self.address,
+            "startup_s": round(self.startup_s, 3),
+            "cluster_cpus": self.cluster_cpus(),
+        }
 
-    def map(self, fn: Callable[..., Any], tasks: Sequence[Task], *, setup: Setup | None = None,
-            desc: str = "", unit: str = "recording",
-            on_result: Callable[[Outcome], None] | None = None) -> list[Outcome]:  # fmt: skip
+    def map(
+        self,
+        fn: Callable[..., Any],
+        tasks: Sequence[Task],
+        *,
+        setup: Setup | None = None,
+        desc: str = "",
+        unit: str = "recording",
+        on_result: Callable[[Outcome], None] | None = None,
+    ) -> list[Outcome]:
         from samllm.progress import progress_bar
 
         tasks = list(tasks)
         if not tasks:
             return []
-        bar = progress_bar(desc or "tasks", total=len(tasks), unit=unit, disable=None if len(tasks) > 1 else True)
+        bar = progress_bar(
+            desc or "tasks", total=len(tasks), unit=unit, disable=None if len(tasks) > 1 else True
+        )
         results: dict[int, Outcome] = {}
 
         def arrived(i: int, out: Outcome) -> None:
@@ -162,7 +188,9 @@ class RayEngine(Engine):
         raise_single(outcomes)
         return outcomes
 
-    def _map_tasks(self, fn: Callable[..., Any], tasks: list[Task], arrived: Callable[[int, Outcome], None]) -> None:
+    def _map_tasks(
+        self, fn: Callable[..., Any], tasks: list[Task], arrived: Callable[[int, Outcome], None]
+    ) -> None:
         """Ray core tasks, at most `workers` in flight, each retried when its worker or node dies."""
         ray = self.ray
         cpus = 1.0 if self.cpus_per_worker is None else self.cpus_per_worker
@@ -181,7 +209,9 @@ class RayEngine(Engine):
                 try:
                     out = ray.get(ref)
                 except ray.exceptions.RayError as exc:  # the worker died TASK_RETRIES + 1 times
-                    out = Outcome(tasks[i].name, error=f"lost on Ray after {TASK_RETRIES} retries: {type(exc).__name__}")
+                    out = Outcome(
+                        tasks[i].name, error=f"lost on Ray after {TASK_RETRIES} retries: {type(exc).__name__}"
+                    )
                 arrived(i, out)
 
     def _actor_cpus(self, size: int) -> float:
@@ -190,8 +220,9 @@ class RayEngine(Engine):
         total = self.cluster_cpus()
         return min(1.0, total / size) if size < total else min(1.0, total / (2 * size))
 
-    def _map_actors(self, fn: Callable[..., Any], tasks: list[Task], setup: Setup,
-                    arrived: Callable[[int, Outcome], None]) -> None:  # fmt: skip
+    def _map_actors(
+        self, fn: Callable[..., Any], tasks: list[Task], setup: Setup, arrived: Callable[[int, Outcome], None]
+    ) -> None:
         """Ray Data: one row per task through a pool of actors that each build `setup` once."""
         import ray.data
 
@@ -208,10 +239,14 @@ class RayEngine(Engine):
         rows = [{"index": i, "task": pickle.dumps(t)} for i, t in enumerate(tasks)]
         source = ray.data.from_items(rows, override_num_blocks=len(rows))
         ds = source.map_batches(
-            _TaskActor, fn_constructor_args=(fn, setup), batch_size=1, batch_format="numpy",
-            compute=ray.data.ActorPoolStrategy(size=size), num_cpus=self._actor_cpus(size),
+            _TaskActor,
+            fn_constructor_args=(fn, setup),
+            batch_size=1,
+            batch_format="numpy",
+            compute=ray.data.ActorPoolStrategy(size=size),
+            num_cpus=self._actor_cpus(size),
             num_gpus=self.gpus_per_worker or None,
-        )  # fmt: skip
+        )
         seen: set[int] = set()
         for row in ds.iter_rows():
             i = int(row["index"])

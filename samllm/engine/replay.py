@@ -38,14 +38,18 @@ def plan_replays(logs: list[Path], out: Path) -> ReplayPlan:
     if not as_dir:
         return ReplayPlan([(logs[0], Path(out))], single=True)
     if out.suffix == ".mcap" and not out.is_dir():
-        raise SamllmError(f"{len(expanded)} recordings to replay: OUT must be a folder (one <id>.mcap each), not {out}")
+        raise SamllmError(
+            f"{len(expanded)} recordings to replay: OUT must be a folder (one <id>.mcap each), not {out}"
+        )
     jobs: list[tuple[Path, Path]] = []
     seen: dict[str, Path] = {}
     for log in expanded:
         name = replay_name(log)
         if name in seen:
-            raise SamllmError(f"{log} and {seen[name]} would both be written as {name}.mcap; replay them into "
-                              "different folders")  # fmt: skip
+            raise SamllmError(
+                f"{log} and {seen[name]} would both be written as {name}.mcap; replay them into "
+                "different folders"
+            )
         seen[name] = log
         dest = child(out, f"{name}.mcap")
         refuse_overlap(dest, input_paths(log))
@@ -53,8 +57,18 @@ def plan_replays(logs: list[Path], out: Path) -> ReplayPlan:
     return ReplayPlan(jobs, single=False)
 
 
-def run_replays(engine: Engine, plan: ReplayPlan, predictor: str, opts: dict[str, Any], mode: str, every: float,
-                batch_size: int, limit: int | None, progress=None, on_result=None) -> list[Outcome]:  # fmt: skip
+def run_replays(
+    engine: Engine,
+    plan: ReplayPlan,
+    predictor: str,
+    opts: dict[str, Any],
+    mode: str,
+    every: float,
+    batch_size: int,
+    limit: int | None,
+    progress=None,
+    on_result=None,
+) -> list[Outcome]:
     """Replay every job of `plan` on `engine`; Outcome.value is each recording's samllm.replay.ReplayResult.
 
     Args:
@@ -63,9 +77,17 @@ def run_replays(engine: Engine, plan: ReplayPlan, predictor: str, opts: dict[str
     if plan.jobs and not plan.single:
         Path(plan.jobs[0][1]).parent.mkdir(parents=True, exist_ok=True)
     extra = (progress,) if progress is not None and engine.name == "local" and len(plan.jobs) == 1 else ()
-    tasks = [Task(replay_name(log), (log, dest, mode, every, batch_size, limit, *extra)) for log, dest in plan.jobs]
-    return engine.map(replay_one, tasks, setup=Setup(make_predictor, (predictor, dict(opts))),
-                      desc=f"replay ({predictor})", unit="recording", on_result=on_result)  # fmt: skip
+    tasks = [
+        Task(replay_name(log), (log, dest, mode, every, batch_size, limit, *extra)) for log, dest in plan.jobs
+    ]
+    return engine.map(
+        replay_one,
+        tasks,
+        setup=Setup(make_predictor, (predictor, dict(opts))),
+        desc=f"replay ({predictor})",
+        unit="recording",
+        on_result=on_result,
+    )
 
 
 def pooled_evaluation(outcomes: list[Outcome]) -> dict[str, Any] | None:

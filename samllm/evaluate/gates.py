@@ -13,12 +13,26 @@ GATES: dict[str, tuple[str, Any, bool]] = {
     "acc_keep": ("keep-lane accuracy (at least)", lambda r: r["classes"]["keep"]["accuracy"], True),
     "acc_left": ("left lane-change accuracy (at least)", lambda r: r["classes"]["left"]["accuracy"], True),
     "acc_right": ("right lane-change accuracy (at least)", lambda r: r["classes"]["right"]["accuracy"], True),
-    "lat4": ("lane-change lateral RMSE at the last time point, m (at most)", lambda r: r["lc_lat_rmse_last"], False),
-    "lat4_keep": ("keep-lane lateral RMSE at the last time point, m (at most)", lambda r: r["keep_lat_rmse_last"], False),
-    "lon4_keep": ("keep-lane longitudinal RMSE at the last time point, m (at most)",
-                  lambda r: r["classes"]["keep"]["lon_rmse_at"][-1], False),
-    "parse": ("share of answers that parsed (at least)",
-              lambda r: 1 - r["parse_failures"] / r["samples"] if r["samples"] else None, True),  # fmt: skip
+    "lat4": (
+        "lane-change lateral RMSE at the last time point, m (at most)",
+        lambda r: r["lc_lat_rmse_last"],
+        False,
+    ),
+    "lat4_keep": (
+        "keep-lane lateral RMSE at the last time point, m (at most)",
+        lambda r: r["keep_lat_rmse_last"],
+        False,
+    ),
+    "lon4_keep": (
+        "keep-lane longitudinal RMSE at the last time point, m (at most)",
+        lambda r: r["classes"]["keep"]["lon_rmse_at"][-1],
+        False,
+    ),
+    "parse": (
+        "share of answers that parsed (at least)",
+        lambda r: 1 - r["parse_failures"] / r["samples"] if r["samples"] else None,
+        True,
+    ),
 }
 
 
@@ -32,7 +46,9 @@ def parse_gates(text: str | None) -> dict[str, float]:
     if text is None:
         return {}
     if not text.strip():
-        raise SamllmError("--fail-under: empty gate list; give e.g. acc=0.9,lat4=0.35 or leave the option out")
+        raise SamllmError(
+            "--fail-under: empty gate list; give e.g. acc=0.9,lat4=0.35 or leave the option out"
+        )
     out: dict[str, float] = {}
     for part in text.split(","):
         name, sep, value = part.strip().partition("=")
@@ -44,7 +60,9 @@ def parse_gates(text: str | None) -> dict[str, float]:
         except ValueError:
             raise SamllmError(f"--fail-under: {name} needs a number, got {value!r}") from None
         if not math.isfinite(limit):
-            raise SamllmError(f"--fail-under: {name} needs a finite number, got {value!r} (NaN never fails a gate)")
+            raise SamllmError(
+                f"--fail-under: {name} needs a finite number, got {value!r} (NaN never fails a gate)"
+            )
         if name in out:
             raise SamllmError(f"--fail-under: gate {name} given twice")
         out[name] = limit
@@ -61,5 +79,7 @@ def check_gates(result: dict[str, Any], gates: dict[str, float]) -> list[str]:
             value = None  # a NaN figure fails its gate rather than passing it
         if value is None or (value < limit if higher else value > limit):
             shown = "n/a" if value is None else f"{value:.4f}"
-            failed.append(f"{result['predictor']}: {name} = {shown}, gate {'>=' if higher else '<='} {limit} ({desc})")
+            failed.append(
+                f"{result['predictor']}: {name} = {shown}, gate {'>=' if higher else '<='} {limit} ({desc})"
+            )
     return failed

@@ -60,37 +60,49 @@ def from_replay(path: Path) -> EvalSet:
     try:
         return _replay_set(path, rows, rep)
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise SourceError(f"/samllm/prediction rows are not samllm's ({type(exc).__name__}: {exc})", path) from None
+        raise SourceError(
+            f"/samllm/prediction rows are not samllm's ({type(exc).__name__}: {exc})", path
+        ) from None
 
 
 def _replay_set(path: Path, rows: list, rep: dict) -> EvalSet:
     """The EvalSet of a replay's prediction rows (raises KeyError/TypeError/ValueError on foreign rows)."""
 
-    grid = TimeGrid.from_dict(rep["sample_config"] if "sample_config" in rep else None,
-                              "samllm.replay sample_config")  # fmt: skip
+    grid = TimeGrid.from_dict(
+        rep["sample_config"] if "sample_config" in rep else None, "samllm.replay sample_config"
+    )
     times = grid.eval_times()
 
     def arr(key: str) -> np.ndarray:
-        return np.array([[np.nan if v is None else v for v in r["eval"][key]] for r in rows], dtype=float).reshape(
-            len(rows), len(times))
+        return np.array(
+            [[np.nan if v is None else v for v in r["eval"][key]] for r in rows], dtype=float
+        ).reshape(len(rows), len(times))
 
     pred_xy = np.stack([arr("pred_x"), arr("pred_y")], axis=-1)
     true_xy = np.stack([arr("true_x"), arr("true_y")], axis=-1)
     chars, nums = _sizes([r.get("raw_text") for r in rows])
-    sam = np.array([[r["sam_params"][k] for k in SAM_PARAMS] if r.get("sam_params") else [np.nan] * 4
-                    for r in rows], dtype=float).reshape(-1, 4)  # fmt: skip
+    sam = np.array(
+        [[r["sam_params"][k] for k in SAM_PARAMS] if r.get("sam_params") else [np.nan] * 4 for r in rows],
+        dtype=float,
+    ).reshape(-1, 4)
     return EvalSet(
         name=str(rep.get("predictor", path.stem)),
         true_intention=np.array([r["true_intention"] for r in rows], dtype=np.int64),
-        pred_intention=np.array([-1 if r["intention"] is None else r["intention"] for r in rows], dtype=np.int64),
-        pred_xy=pred_xy, true_xy=true_xy,
+        pred_intention=np.array(
+            [-1 if r["intention"] is None else r["intention"] for r in rows], dtype=np.int64
+        ),
+        pred_xy=pred_xy,
+        true_xy=true_xy,
         latency_s=np.array([r["latency_ms"] / 1000 for r in rows], dtype=float),
         tokens=np.array([r["tokens"] for r in rows], dtype=float),
         parse_ok=np.array([r["parse_ok"] for r in rows], dtype=bool),
-        sam_params=sam, output_chars=chars, output_numbers=nums,
-        sample_ids=[r["sample_id"] for r in rows], times=tuple(float(v) for v in times),
+        sam_params=sam,
+        output_chars=chars,
+        output_numbers=nums,
+        sample_ids=[r["sample_id"] for r in rows],
+        times=tuple(float(v) for v in times),
         meta={k: rep[k] for k in ("predictor", "model", "adapter_sha256", "format", "mode") if k in rep},
-    )  # fmt: skip
+    )
 
 
 def load_samples(against: Path) -> pa.Table:
@@ -102,7 +114,9 @@ def load_samples(against: Path) -> pa.Table:
     try:
         return pq.read_table(path, columns=["sample_id", "intention", "gt_t", "gt_x", "gt_y"])
     except (OSError, pa.ArrowInvalid, KeyError) as exc:
-        raise SourceError(f"not a samples table written by `samllm dataset` ({str(exc)[:200]})", path) from None
+        raise SourceError(
+            f"not a samples table written by `samllm dataset` ({str(exc)[:200]})", path
+        ) from None
 
 
 def from_predictions(path: Path, samples: pa.Table, grid: TimeGrid | None = None) -> EvalSet:
@@ -123,13 +137,21 @@ def from_predictions(path: Path, samples: pa.Table, grid: TimeGrid | None = None
     pos = {s: i for i, s in enumerate(samples.column("sample_id").to_pylist())}
     missing = [s for s in ids if s not in pos]
     if missing:
-        raise SourceError(f"{len(missing)} prediction(s) not in the dataset given with --against, e.g. {missing[0]!r}", path)
+        raise SourceError(
+            f"{len(missing)} prediction(s) not in the dataset given with --against, e.g. {missing[0]!r}", path
+        )
     truth = samples.take(pa.array([pos[s] for s in ids]))
     eval_t = (grid or TimeGrid()).eval_times()
     true_xy = truth_at(truth, eval_t)
     pred_xy = np.full_like(true_xy, np.nan)
-    for i, (tt, xx, yy) in enumerate(zip(t.column("traj_t").to_pylist(), t.column("traj_x").to_pylist(),
-                                         t.column("traj_y").to_pylist(), strict=True)):  # fmt: skip
+    for i, (tt, xx, yy) in enumerate(
+        zip(
+            t.column("traj_t").to_pylist(),
+            t.column("traj_x").to_pylist(),
+            t.column("traj_y").to_pylist(),
+            strict=True,
+        )
+    ):
         if tt:
             pred_xy[i, :, 0] = np.interp(eval_t, tt, xx, left=np.nan, right=np.nan)
             pred_xy[i, :, 1] = np.interp(eval_t, tt, yy, left=np.nan, right=np.nan)
@@ -137,19 +159,25 @@ def from_predictions(path: Path, samples: pa.Table, grid: TimeGrid | None = None
     chars, nums = _sizes(texts)
     sam = None
     if "sam_W" in t.column_names:
-        sam = np.stack([t.column(f"sam_{k}").to_numpy(zero_copy_only=False).astype(float) for k in SAM_PARAMS], axis=1)
+        sam = np.stack(
+            [t.column(f"sam_{k}").to_numpy(zero_copy_only=False).astype(float) for k in SAM_PARAMS], axis=1
+        )
     name = t.column("predictor")[0].as_py() if "predictor" in t.column_names and t.num_rows else path.stem
     return EvalSet(
         name=name,
         true_intention=truth.column("intention").fill_null(-1).to_numpy().astype(np.int64),
         pred_intention=t.column("intention").fill_null(-1).to_numpy().astype(np.int64),
-        pred_xy=pred_xy, true_xy=true_xy,
+        pred_xy=pred_xy,
+        true_xy=true_xy,
         latency_s=t.column("latency_s").to_numpy().astype(float),
         tokens=t.column("tokens").to_numpy().astype(float),
         parse_ok=t.column("parse_ok").to_numpy(zero_copy_only=False).astype(bool),
-        sam_params=sam, output_chars=chars, output_numbers=nums, sample_ids=ids,
+        sam_params=sam,
+        output_chars=chars,
+        output_numbers=nums,
+        sample_ids=ids,
         times=tuple(float(v) for v in eval_t),
-    )  # fmt: skip
+    )
 
 
 def load_any(path: Path, against: Path | None = None) -> EvalSet:
@@ -158,7 +186,9 @@ def load_any(path: Path, against: Path | None = None) -> EvalSet:
     if path.suffix == ".mcap":
         return from_replay(path)
     if against is None:
-        raise SourceError("a prediction Parquet needs --against DATASET (the folder written by samllm dataset)", path)
+        raise SourceError(
+            "a prediction Parquet needs --against DATASET (the folder written by samllm dataset)", path
+        )
     from samllm.predictors.run import dataset_grid
 
     return from_predictions(path, load_samples(against), dataset_grid(against))

@@ -65,7 +65,9 @@ class EvalSet:
         n = len(self.true_intention)
         for name in ("pred_intention", "pred_xy", "true_xy", "latency_s", "tokens", "parse_ok"):
             if len(getattr(self, name)) != n:
-                raise ValueError(f"EvalSet {self.name}: {name} has {len(getattr(self, name))} rows, expected {n}")
+                raise ValueError(
+                    f"EvalSet {self.name}: {name} has {len(getattr(self, name))} rows, expected {n}"
+                )
 
 
 def _rmse(err: np.ndarray) -> float | None:
@@ -103,13 +105,19 @@ def evaluate(es: EvalSet) -> dict[str, Any]:
         for p_c in range(3):
             conf[t_c, p_c] = int(((ti == t_c) & (pi == p_c)).sum())
         conf[t_c, 3] = int(((ti == t_c) & ((pi < 0) | (pi > 2))).sum())
-    out["confusion"] = {"rows_true": list(CLASSES), "cols_pred": [*CLASSES, "unparsed"], "counts": conf.tolist()}
+    out["confusion"] = {
+        "rows_true": list(CLASSES),
+        "cols_pred": [*CLASSES, "unparsed"],
+        "counts": conf.tolist(),
+    }
     lat = np.asarray(es.latency_s, dtype=float)
     out["time_per_sample_ms"] = float(np.mean(lat) * 1000) if len(lat) else None
     tok = np.asarray(es.tokens, dtype=float)
     out["tokens_per_sample"] = float(np.mean(tok)) if len(tok) else None
     if es.output_chars is not None:
-        out["answer_chars_per_sample"] = float(np.nanmean(es.output_chars)) if np.isfinite(es.output_chars).any() else None
+        out["answer_chars_per_sample"] = (
+            float(np.nanmean(es.output_chars)) if np.isfinite(es.output_chars).any() else None
+        )
     if es.output_numbers is not None:
         out["answer_numbers_per_sample"] = (
             float(np.nanmean(es.output_numbers)) if np.isfinite(es.output_numbers).any() else None
@@ -137,12 +145,18 @@ def pool(sets: list[EvalSet]) -> list[EvalSet]:
     out = []
     for (name, sha, fmt), group in groups.items():
         if len({tuple(g.times) for g in group}) > 1:
-            raise SamllmError(f"{name}: the files were evaluated at different times "
-                              f"({'; '.join(sorted({', '.join(f'{v:g}' for v in g.times) + ' s' for g in group}))}): "
-                              "samples cut on different time grids cannot be pooled")  # fmt: skip
+            raise SamllmError(
+                f"{name}: the files were evaluated at different times "
+                f"({'; '.join(sorted({', '.join(f'{v:g}' for v in g.times) + ' s' for g in group}))}): "
+                "samples cut on different time grids cannot be pooled"
+            )
         if names.count(name) > 1:
             name = f"{name} ({(sha or 'no adapter').removeprefix('sha256:')[:8]}{', ' + fmt if fmt else ''})"
-        ids = None if any(g.sample_ids is None for g in group) else [i for g in group for i in g.sample_ids or []]
+        ids = (
+            None
+            if any(g.sample_ids is None for g in group)
+            else [i for g in group for i in g.sample_ids or []]
+        )
         if ids is not None and len(set(ids)) != len(ids):
             dup = next(i for i in ids if ids.count(i) > 1)
             raise SamllmError(f"{name}: sample {dup!r} is predicted twice (the same file given twice?)")
@@ -156,11 +170,22 @@ def pool(sets: list[EvalSet]) -> list[EvalSet]:
                 return None
             return np.concatenate([np.asarray(v) for v in vals])
 
-        out.append(EvalSet(
-            name=name, true_intention=cat("true_intention"), pred_intention=cat("pred_intention"),
-            pred_xy=cat("pred_xy"), true_xy=cat("true_xy"), latency_s=cat("latency_s"), tokens=cat("tokens"),
-            parse_ok=cat("parse_ok"), sam_params=cat("sam_params"), times=group[0].times,
-            output_chars=cat("output_chars"), output_numbers=cat("output_numbers"), sample_ids=ids,
-            meta=group[0].meta,
-        ))  # fmt: skip
+        out.append(
+            EvalSet(
+                name=name,
+                true_intention=cat("true_intention"),
+                pred_intention=cat("pred_intention"),
+                pred_xy=cat("pred_xy"),
+                true_xy=cat("true_xy"),
+                latency_s=cat("latency_s"),
+                tokens=cat("tokens"),
+                parse_ok=cat("parse_ok"),
+                sam_params=cat("sam_params"),
+                times=group[0].times,
+                output_chars=cat("output_chars"),
+                output_numbers=cat("output_numbers"),
+                sample_ids=ids,
+                meta=group[0].meta,
+            )
+        )
     return out

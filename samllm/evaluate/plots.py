@@ -26,7 +26,9 @@ def _pyplot():
     return plt
 
 
-def write_plots(sets: list[EvalSet], results: list[dict[str, Any]], outdir: Path, n_examples: int = 6) -> list[Path]:
+def write_plots(
+    sets: list[EvalSet], results: list[dict[str, Any]], outdir: Path, n_examples: int = 6
+) -> list[Path]:
     """Write sam_params.png, trajectories.png and error_vs_horizon.png into `outdir`; returns their paths."""
     plt = _pyplot()
     if plt is None:
@@ -44,7 +46,9 @@ def write_plots(sets: list[EvalSet], results: list[dict[str, Any]], outdir: Path
             sel = (s.pred_intention == c) & np.isfinite(sam_params).all(axis=1)
             p = sam_params[sel]
             name = CLASSES[c]
-            axes[0].scatter(p[:, 1], np.abs(p[:, 0]), s=10, alpha=0.6, c=COLOURS[name], label=f"{name} ({sel.sum()})")
+            axes[0].scatter(
+                p[:, 1], np.abs(p[:, 0]), s=10, alpha=0.6, c=COLOURS[name], label=f"{name} ({sel.sum()})"
+            )
             axes[1].scatter(np.abs(p[:, 2]), np.abs(p[:, 0]), s=10, alpha=0.6, c=COLOURS[name], label=name)
         axes[0].set(xlabel="D (s)", ylabel="|W| (m)", title=f"SAM parameters predicted by {s.name}: W vs D")
         axes[1].set(xlabel="|v0| (m/s)", ylabel="|W| (m)", title="W vs v0")
@@ -58,8 +62,14 @@ def write_plots(sets: list[EvalSet], results: list[dict[str, Any]], outdir: Path
         keep = r["classes"]["keep"]["lat_rmse_at"]
         lc_mean = [_mean_or_nan([v for v in vals if v is not None]) for vals in zip(*lc, strict=True)]
         (line,) = ax.plot(s.times, lc_mean, marker="o", label=f"{s.name}: lane change")
-        ax.plot(s.times, [v if v is not None else np.nan for v in keep], marker="s", ls="--", color=line.get_color(),
-                label=f"{s.name}: keep")  # fmt: skip
+        ax.plot(
+            s.times,
+            [v if v is not None else np.nan for v in keep],
+            marker="s",
+            ls="--",
+            color=line.get_color(),
+            label=f"{s.name}: keep",
+        )
     ax.set(xlabel="horizon (s)", ylabel="lateral RMSE (m)", title="Lateral error vs. horizon")
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -85,7 +95,7 @@ def write_plots(sets: list[EvalSet], results: list[dict[str, Any]], outdir: Path
                 title = f"{s.sample_ids[i]} ({title})"
             ax.set_title(title, fontsize=8)
             ax.set(xlabel="x (m)", ylabel="y (m, +left)")
-        for ax in list(axes.flat)[len(idx):]:
+        for ax in list(axes.flat)[len(idx) :]:
             ax.axis("off")
         axes.flat[0].legend(fontsize=7)
         fig.tight_layout()

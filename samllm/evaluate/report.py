@@ -15,9 +15,11 @@ def _f(v: float | None, digits: int = 3, scale: float = 1.0) -> str:
 
 def table1(results: list[dict[str, Any]]) -> str:
     """Table 1: accuracy (%), lateral and longitudinal RMSE (m) per class, overall accuracy, time per sample."""
-    head = "| Method | " + " | ".join(
-        f"{LABELS[c]} ({results[0]['classes'][c]['n']}) Acc | Lat | Lon" for c in CLASSES
-    ) + " | Overall Acc | ms/sample | tokens/sample |"
+    head = (
+        "| Method | "
+        + " | ".join(f"{LABELS[c]} ({results[0]['classes'][c]['n']}) Acc | Lat | Lon" for c in CLASSES)
+        + " | Overall Acc | ms/sample | tokens/sample |"
+    )
     sep = "|---" * (1 + 3 * len(CLASSES) + 3) + "|"
     rows = [head, sep]
     for r in results:
@@ -25,7 +27,11 @@ def table1(results: list[dict[str, Any]]) -> str:
         for c in CLASSES:
             k = r["classes"][c]
             cells += [_f(k["accuracy"], 2, 100), _f(k["lat_rmse"]), _f(k["lon_rmse"])]
-        cells += [_f(r["overall_accuracy"], 2, 100), _f(r["time_per_sample_ms"], 1), _f(r["tokens_per_sample"], 1)]
+        cells += [
+            _f(r["overall_accuracy"], 2, 100),
+            _f(r["time_per_sample_ms"], 1),
+            _f(r["tokens_per_sample"], 1),
+        ]
         rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
@@ -46,15 +52,20 @@ def table2(results: list[dict[str, Any]]) -> str:
 
 def confusion(result: dict[str, Any]) -> str:
     c = result["confusion"]
-    rows = ["| true \\ predicted | " + " | ".join(c["cols_pred"]) + " |", "|---" * (1 + len(c["cols_pred"])) + "|"]
+    rows = [
+        "| true \\ predicted | " + " | ".join(c["cols_pred"]) + " |",
+        "|---" * (1 + len(c["cols_pred"])) + "|",
+    ]
     for name, counts in zip(c["rows_true"], c["counts"], strict=True):
         rows.append(f"| {name} | " + " | ".join(str(v) for v in counts) + " |")
     return "\n".join(rows)
 
 
 def output_sizes(results: list[dict[str, Any]]) -> str:
-    rows = ["| Method | tokens/sample | answer chars/sample | answer numbers/sample | parse failures |",
-            "|---|---|---|---|---|"]  # fmt: skip
+    rows = [
+        "| Method | tokens/sample | answer chars/sample | answer numbers/sample | parse failures |",
+        "|---|---|---|---|---|",
+    ]
     for r in results:
         rows.append(
             f"| {r['predictor']} | {_f(r.get('tokens_per_sample'), 1)} | {_f(r.get('answer_chars_per_sample'), 1)} "
@@ -65,10 +76,24 @@ def output_sizes(results: list[dict[str, Any]]) -> str:
 
 def markdown_report(results: list[dict[str, Any]], title: str = "samllm evaluation") -> str:
     """The whole report: Table 1, Table 2, output sizes and a confusion matrix per predictor."""
-    parts = [f"# {title}", "", "## Table 1: intention accuracy (%) and RMSE (m) per class", "", table1(results), "",
-             "Lat/Lon pool the errors at 1, 2, 3 and 4 s; classes are the TRUE intentions.", "",
-             "## Table 2: RMSE (m) per time point", "", table2(results), "", "## Output size", "",
-             output_sizes(results), ""]  # fmt: skip
+    parts = [
+        f"# {title}",
+        "",
+        "## Table 1: intention accuracy (%) and RMSE (m) per class",
+        "",
+        table1(results),
+        "",
+        "Lat/Lon pool the errors at 1, 2, 3 and 4 s; classes are the TRUE intentions.",
+        "",
+        "## Table 2: RMSE (m) per time point",
+        "",
+        table2(results),
+        "",
+        "## Output size",
+        "",
+        output_sizes(results),
+        "",
+    ]
     for r in results:
         parts += [f"## Confusion matrix: {r['predictor']}", "", confusion(r), ""]
     return "\n".join(parts)

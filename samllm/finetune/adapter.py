@@ -98,7 +98,9 @@ def verify_adapter(folder: Path, meta: dict) -> None:
     meta_path = folder / META_NAME
     version = meta.get("samllm_adapter_version", META_VERSION)
     if not isinstance(version, int) or not 1 <= version <= META_VERSION:
-        raise SamllmError(f"{meta_path}: samllm_adapter_version {version!r}: this samllm reads versions 1..{META_VERSION}")
+        raise SamllmError(
+            f"{meta_path}: samllm_adapter_version {version!r}: this samllm reads versions 1..{META_VERSION}"
+        )
     if meta["format"] not in format_names():
         raise SamllmError(f"{meta_path}: format {meta['format']!r} is not one of {', '.join(format_names())}")
     cfg = meta["config"] if isinstance(meta["config"], dict) else {}
@@ -106,8 +108,10 @@ def verify_adapter(folder: Path, meta: dict) -> None:
     if recorded is not None:
         actual = adapter_sha256(folder)
         if recorded != actual:
-            raise SamllmError(f"{meta_path}: adapter_sha256 is {str(recorded)[:23]}... but {WEIGHTS_NAME} hashes to "
-                              f"{actual[:23]}... (changed or damaged weights)")  # fmt: skip
+            raise SamllmError(
+                f"{meta_path}: adapter_sha256 is {str(recorded)[:23]}... but {WEIGHTS_NAME} hashes to "
+                f"{actual[:23]}... (changed or damaged weights)"
+            )
     peft_path = folder / "adapter_config.json"
     try:
         peft_cfg = json.loads(peft_path.read_text(encoding="utf-8"))
@@ -119,11 +123,21 @@ def verify_adapter(folder: Path, meta: dict) -> None:
         raise SamllmError(f"{peft_path}: expected a JSON object")
     checks = (("r", "rank"), ("lora_alpha", "alpha"))
     for peft_key, card_key in checks:
-        if card_key in cfg and peft_cfg.get(peft_key) is not None and float(peft_cfg[peft_key]) != float(cfg[card_key]):
-            raise SamllmError(f"{peft_path}: {peft_key} is {peft_cfg[peft_key]!r} but the card's {card_key} is {cfg[card_key]!r}")
+        if (
+            card_key in cfg
+            and peft_cfg.get(peft_key) is not None
+            and float(peft_cfg[peft_key]) != float(cfg[card_key])
+        ):
+            raise SamllmError(
+                f"{peft_path}: {peft_key} is {peft_cfg[peft_key]!r} but the card's {card_key} is {cfg[card_key]!r}"
+            )
     targets = peft_cfg.get("target_modules")
-    if "targets" in cfg and (not isinstance(targets, list) or sorted(map(str, targets)) != sorted(cfg["targets"])):
-        raise SamllmError(f"{peft_path}: target_modules is {targets!r} but the card's targets are {cfg['targets']!r}")
+    if "targets" in cfg and (
+        not isinstance(targets, list) or sorted(map(str, targets)) != sorted(cfg["targets"])
+    ):
+        raise SamllmError(
+            f"{peft_path}: target_modules is {targets!r} but the card's targets are {cfg['targets']!r}"
+        )
     try:
         from safetensors import safe_open
 
@@ -150,9 +164,14 @@ def training_stages(meta: dict) -> list[dict]:
 def training_total(meta: dict) -> dict:
     """Steps, epochs, CPU-hours and wall time summed over all stages; peak RSS the largest of any stage."""
     st = training_stages(meta)
-    return {"stages": len(st), "steps": sum(s["steps"] for s in st), "epochs": sum(s["epochs"] for s in st),
-            "cpu_hours": sum(s["cpu_hours"] for s in st), "wall_s": sum(s["wall_s"] for s in st),
-            "peak_rss_mb": max(s["peak_rss_mb"] for s in st)}
+    return {
+        "stages": len(st),
+        "steps": sum(s["steps"] for s in st),
+        "epochs": sum(s["epochs"] for s in st),
+        "cpu_hours": sum(s["cpu_hours"] for s in st),
+        "wall_s": sum(s["wall_s"] for s in st),
+        "peak_rss_mb": max(s["peak_rss_mb"] for s in st),
+    }
 
 
 def adapter_sha256(folder: Path) -> str:
@@ -211,15 +230,19 @@ def load_adapter(
         # The base model's hash is checked before transformers reads anything of its folder.
         _, model_id, model_hash = _resolve_folder(cfg)
         if model_hash != meta["base_model_hash"]:
-            raise SamllmError(f"{folder}: adapter was trained on base model {meta.get('base_model_id', meta['base_model'])} "
-                              f"({str(meta['base_model_hash'])[:19]}...), but {model_id} is {model_hash[:19]}...")  # fmt: skip
+            raise SamllmError(
+                f"{folder}: adapter was trained on base model {meta.get('base_model_id', meta['base_model'])} "
+                f"({str(meta['base_model_hash'])[:19]}...), but {model_id} is {model_hash[:19]}..."
+            )
         base = load_base(cfg)
     check_compatible(meta, folder, base, expected_format)
     try:
         peft_model = PeftModel.from_pretrained(base.model, str(folder), is_trainable=False)
     except (RuntimeError, ValueError, KeyError) as exc:  # shapes that do not fit the base, bad config values
-        raise SamllmError(f"{folder}: adapter weights do not fit base model {base.model_id}: "
-                          f"{str(exc).splitlines()[0][:300]}") from None
+        raise SamllmError(
+            f"{folder}: adapter weights do not fit base model {base.model_id}: "
+            f"{str(exc).splitlines()[0][:300]}"
+        ) from None
     adapted = peft_model.merge_and_unload() if merge else peft_model
     adapted.eval()
     meta = dict(meta, adapter_path=str(folder.resolve()), adapter_sha256=adapter_sha256(folder))

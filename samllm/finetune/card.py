@@ -27,9 +27,24 @@ from samllm.finetune.adapter import (
 )
 from samllm.timegrid import TimeGrid
 
-_KNOWN = ("samllm_adapter_version", "base_model", "base_model_id", "base_model_hash", "format", "format_version",
-          "prompt_style", "time_grid", "sam_model", "dataset", "config", "init_adapter", "training",
-          "adapter_sha256", "adapter_dtype", "adapter_bytes")  # fmt: skip
+_KNOWN = (
+    "samllm_adapter_version",
+    "base_model",
+    "base_model_id",
+    "base_model_hash",
+    "format",
+    "format_version",
+    "prompt_style",
+    "time_grid",
+    "sam_model",
+    "dataset",
+    "config",
+    "init_adapter",
+    "training",
+    "adapter_sha256",
+    "adapter_dtype",
+    "adapter_bytes",
+)
 
 
 @dataclass
@@ -83,26 +98,49 @@ class AdapterCard:
         for key in ("base_model", "base_model_hash", "format", "config"):
             if key not in d:
                 raise SamllmError(f"{where}: field {key!r} missing")
-        types = {"base_model": str, "base_model_hash": str, "format": str, "config": dict, "base_model_id": str,
-                 "prompt_style": str, "dataset": dict, "init_adapter": dict, "training": dict,
-                 "adapter_sha256": str, "adapter_dtype": str, "adapter_bytes": int,
-                 "samllm_adapter_version": int}  # fmt: skip
+        types = {
+            "base_model": str,
+            "base_model_hash": str,
+            "format": str,
+            "config": dict,
+            "base_model_id": str,
+            "prompt_style": str,
+            "dataset": dict,
+            "init_adapter": dict,
+            "training": dict,
+            "adapter_sha256": str,
+            "adapter_dtype": str,
+            "adapter_bytes": int,
+            "samllm_adapter_version": int,
+        }
         for key, typ in types.items():
             if d.get(key) is not None and (not isinstance(d[key], typ) or isinstance(d[key], bool)):
                 raise SamllmError(f"{where}: field {key!r} must be a {typ.__name__}, got {d[key]!r:.60}")
         version = d.get("samllm_adapter_version", META_VERSION)
         if not 1 <= version <= META_VERSION:
-            raise SamllmError(f"{where}: samllm_adapter_version {version!r}: this samllm reads versions 1..{META_VERSION}")
+            raise SamllmError(
+                f"{where}: samllm_adapter_version {version!r}: this samllm reads versions 1..{META_VERSION}"
+            )
         fv = d.get("format_version")
         return cls(
-            base_model=d["base_model"], base_model_hash=d["base_model_hash"], format=d["format"], config=d["config"],
-            base_model_id=d.get("base_model_id"), format_version=None if fv is None else str(fv),
-            prompt_style=d.get("prompt_style") or "samllm", time_grid=card_grid(d), sam_model=card_sam_model(d),
-            dataset=d.get("dataset") or {}, init_adapter=d.get("init_adapter"), training=d.get("training"),
-            adapter_sha256=d.get("adapter_sha256"), adapter_dtype=d.get("adapter_dtype"),
-            adapter_bytes=d.get("adapter_bytes"), version=version,
+            base_model=d["base_model"],
+            base_model_hash=d["base_model_hash"],
+            format=d["format"],
+            config=d["config"],
+            base_model_id=d.get("base_model_id"),
+            format_version=None if fv is None else str(fv),
+            prompt_style=d.get("prompt_style") or "samllm",
+            time_grid=card_grid(d),
+            sam_model=card_sam_model(d),
+            dataset=d.get("dataset") or {},
+            init_adapter=d.get("init_adapter"),
+            training=d.get("training"),
+            adapter_sha256=d.get("adapter_sha256"),
+            adapter_dtype=d.get("adapter_dtype"),
+            adapter_bytes=d.get("adapter_bytes"),
+            version=version,
             extra={k: v for k, v in d.items() if k not in _KNOWN},
-        )  # fmt: skip
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form written to `samllm_adapter.json` (unknown fields of a loaded card kept)."""

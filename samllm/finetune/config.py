@@ -69,11 +69,19 @@ class FinetuneConfig:
         self.targets = tuple(self.targets)
         self.train_splits = tuple(self.train_splits)
         checks = [
-            (self.format in format_names(), f"format {self.format!r} is not one of {', '.join(format_names())}"),
-            (self.prompt_style in (None, *PROMPT_STYLES),
-             f"prompt_style {self.prompt_style!r} is not one of {', '.join(PROMPT_STYLES)}"),
+            (
+                self.format in format_names(),
+                f"format {self.format!r} is not one of {', '.join(format_names())}",
+            ),
+            (
+                self.prompt_style in (None, *PROMPT_STYLES),
+                f"prompt_style {self.prompt_style!r} is not one of {', '.join(PROMPT_STYLES)}",
+            ),
             (self.dtype in DTYPES, f"dtype {self.dtype!r} is not one of {', '.join(DTYPES)}"),
-            (self.save_dtype in ("float32", "float16", "bfloat16"), f"save_dtype {self.save_dtype!r} invalid"),
+            (
+                self.save_dtype in ("float32", "float16", "bfloat16"),
+                f"save_dtype {self.save_dtype!r} invalid",
+            ),
             (self.schedule in ("cosine", "linear", "constant"), f"schedule {self.schedule!r} invalid"),
             (self.rank >= 1, "rank must be >= 1"),
             (self.batch_size >= 1 and self.grad_accum >= 1, "batch_size and grad_accum must be >= 1"),

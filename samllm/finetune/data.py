@@ -49,15 +49,26 @@ def read_jsonl(path: Path) -> list[dict]:
                 raise SourceError(f"invalid JSON ({exc.msg})", path, lineno) from exc
             msgs = row.get("messages") if isinstance(row, dict) else None
             if not isinstance(msgs, list) or len(msgs) < 2:
-                raise SourceError("needs a 'messages' list of at least 2 chat messages", path, lineno, "messages")
+                raise SourceError(
+                    "needs a 'messages' list of at least 2 chat messages", path, lineno, "messages"
+                )
             for m in msgs:
-                if not isinstance(m, dict) or not isinstance(m.get("content"), str) or m.get("role") not in (
-                    "system",
-                    "user",
-                    "assistant",
+                if (
+                    not isinstance(m, dict)
+                    or not isinstance(m.get("content"), str)
+                    or m.get("role")
+                    not in (
+                        "system",
+                        "user",
+                        "assistant",
+                    )
                 ):
-                    raise SourceError("each message needs a role (system/user/assistant) and a content string",
-                                      path, lineno, "messages")
+                    raise SourceError(
+                        "each message needs a role (system/user/assistant) and a content string",
+                        path,
+                        lineno,
+                        "messages",
+                    )
             if msgs[-1]["role"] != "assistant":
                 raise SourceError("the last message must be the assistant's answer", path, lineno, "messages")
             row.setdefault("sample_id", f"{path.stem}-{lineno}")

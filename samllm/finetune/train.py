@@ -68,7 +68,9 @@ def find_dataset(path: str | Path, fmt: str, train_splits: tuple[str, ...] = ("t
             val = val_path if val_path.is_file() and "val" not in train_splits else None
             return DatasetFiles(train, val, fdata.files_sha256(train + ([val] if val else [])), root)
     want = ", ".join(f"{s}.jsonl" for s in train_splits)
-    raise SamllmError(f"{root}: no training texts for format {fmt!r} (expected {want} in {root}/jsonl/{fmt}/)")
+    raise SamllmError(
+        f"{root}: no training texts for format {fmt!r} (expected {want} in {root}/jsonl/{fmt}/)"
+    )
 
 
 def lr_at(step: int, total: int, cfg: FinetuneConfig) -> float:
@@ -107,8 +109,9 @@ def _answer_loss(model, ids, mask, labels, prefix=None):
         cache = out["cache"] if "cache" in out else out.past_key_values  # renamed in transformers 5.x
         cache.batch_repeat_interleave(ids.shape[0])
         pos = torch.arange(n_prefix, width, device=ids.device).unsqueeze(0).expand(ids.shape[0], -1)
-        hidden = decoder(input_ids=ids[:, n_prefix:], attention_mask=mask, cache=cache, position_ids=pos,
-                         use_cache=False).last_hidden_state
+        hidden = decoder(
+            input_ids=ids[:, n_prefix:], attention_mask=mask, cache=cache, position_ids=pos, use_cache=False
+        ).last_hidden_state
         target = labels[:, n_prefix + 1 :]
     keep = target != fdata.IGNORE
     h = hidden[:, :-1][keep]
@@ -129,8 +132,9 @@ def shared_prefix(tokenizer, rows: list[dict], examples: list[fdata.Example]) ->
     return ids
 
 
-def evaluate_loss(model, examples: list[fdata.Example], pad_id: int, batch_size: int,
-                  prefix: list[int] | None = None) -> float | None:
+def evaluate_loss(
+    model, examples: list[fdata.Example], pad_id: int, batch_size: int, prefix: list[int] | None = None
+) -> float | None:
     """Mean answer-token NLL (nats) over `examples`."""
     import torch
 
@@ -151,7 +155,9 @@ def evaluate_loss(model, examples: list[fdata.Example], pad_id: int, batch_size:
     return total / max(1, count)
 
 
-def evaluate_parse(model, tokenizer, rows: list[dict], fmt: str, max_new_tokens: int, batch_size: int) -> dict:
+def evaluate_parse(
+    model, tokenizer, rows: list[dict], fmt: str, max_new_tokens: int, batch_size: int
+) -> dict:
     """Greedy answers on `rows`: share that parse, and intention accuracy where rows carry "intention"."""
     if not rows:
         return {}
@@ -164,13 +170,24 @@ def evaluate_parse(model, tokenizer, rows: list[dict], fmt: str, max_new_tokens:
     model.eval()
     tokenizer.padding_side = "left"
     # decoded as the llm predictor decodes (point-count constraint), so the parse rate is the one it will see
-    gens = generate(model, tokenizer, [r["messages"][:-1] for r in rows], max_new_tokens=max_new_tokens,
-                    batch_size=batch_size, constraint=PointCount(tokenizer, get_format(fmt).n_points))
+    gens = generate(
+        model,
+        tokenizer,
+        [r["messages"][:-1] for r in rows],
+        max_new_tokens=max_new_tokens,
+        batch_size=batch_size,
+        constraint=PointCount(tokenizer, get_format(fmt).n_points),
+    )
     model.train(was_training)
     parsed = [parse_answer(g.text, fmt) for g in gens]
     ok = [p.ok for p in parsed]
-    labelled = [(p.intention, r.get("intention")) for p, r in zip(parsed, rows, strict=True) if "intention" in r]
-    out = {"parse_rate": float(np.mean(ok)), "gen_tokens_mean": float(np.mean([len(g.token_ids) for g in gens]))}
+    labelled = [
+        (p.intention, r.get("intention")) for p, r in zip(parsed, rows, strict=True) if "intention" in r
+    ]
+    out = {
+        "parse_rate": float(np.mean(ok)),
+        "gen_tokens_mean": float(np.mean([len(g.token_ids) for g in gens])),
+    }
     if labelled:
         out["intention_acc"] = float(np.mean([a == b for a, b in labelled]))
     return out
@@ -270,7 +287,9 @@ def finetune(
     if cfg.max_train_samples is not None:
         train_rows = train_rows[: cfg.max_train_samples]
     if cfg.lc_oversample > 1:
-        train_rows = [r for r in train_rows for _ in range(cfg.lc_oversample if r.get("intention") in (1, 2) else 1)]
+        train_rows = [
+            r for r in train_rows for _ in range(cfg.lc_oversample if r.get("intention") in (1, 2) else 1)
+        ]
 
     torch.manual_seed(cfg.seed)
     base = load_base(ModelConfig(model=cfg.model, dtype=cfg.dtype, device=cfg.device))
@@ -282,8 +301,14 @@ def finetune(
         raise SamllmError(f"{files.train[0]}: every sample is longer than max_length={cfg.max_length} tokens")
 
     # peft declares lora_alpha an int, but uses it only in the float scaling alpha / r (the paper's 128.0).
-    lora = LoraConfig(r=cfg.rank, lora_alpha=cfg.alpha, lora_dropout=cfg.dropout,  # type: ignore[arg-type]
-                      target_modules=list(cfg.targets), task_type="CAUSAL_LM", bias="none")
+    lora = LoraConfig(
+        r=cfg.rank,
+        lora_alpha=cfg.alpha,  # type: ignore[arg-type]
+        lora_dropout=cfg.dropout,
+        target_modules=list(cfg.targets),
+        task_type="CAUSAL_LM",
+        bias="none",
+    )
     torch.manual_seed(cfg.seed)
     try:
         model = get_peft_model(base.model, lora)
@@ -303,7 +328,11 @@ def finetune(
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
 
-    prefix = shared_prefix(tok, train_rows, train) if cfg.shared_prefix and not cfg.gradient_checkpointing else None
+    prefix = (
+        shared_prefix(tok, train_rows, train)
+        if cfg.shared_prefix and not cfg.gradient_checkpointing
+        else None
+    )
     val_prefix = prefix if prefix is not None and shared_prefix(tok, train_rows, val) == prefix else None
     prefix_t = None if prefix is None else torch.tensor([prefix], device=base.device)
     lengths = np.array([len(e.input_ids) for e in train])
@@ -348,10 +377,18 @@ def finetune(
         _save_adapter(model, tmp, "float32")  # full precision so the resume is exact
         torch.save(opt.state_dict(), tmp / "optimizer.pt")
         w, c = elapsed()
-        write_json_atomic(tmp / STATE_NAME, {
-            "step": step, "total_steps": total, "config": cfg.to_dict(), "wall_s": w, "cpu_s": c,
-            "peak_rss_mb": max(peak_before, _rss_mb()), "torch_rng": torch.get_rng_state().tolist(),
-        })
+        write_json_atomic(
+            tmp / STATE_NAME,
+            {
+                "step": step,
+                "total_steps": total,
+                "config": cfg.to_dict(),
+                "wall_s": w,
+                "cpu_s": c,
+                "peak_rss_mb": max(peak_before, _rss_mb()),
+                "torch_rng": torch.get_rng_state().tolist(),
+            },
+        )
         dest = ck_root / f"step-{step:06d}"
         if dest.exists():
             shutil.rmtree(dest)
@@ -360,25 +397,44 @@ def finetune(
             shutil.rmtree(old, ignore_errors=True)
 
     def run_eval(step: int) -> dict:
-        res = {"event": "eval", "step": step,
-               "val_loss": evaluate_loss(model, val, pad_id, cfg.batch_size, val_prefix)}
+        res = {
+            "event": "eval",
+            "step": step,
+            "val_loss": evaluate_loss(model, val, pad_id, cfg.batch_size, val_prefix),
+        }
         if cfg.eval_generate and val_rows:
-            res.update(evaluate_parse(model, tok, val_rows[: cfg.eval_generate], cfg.format, max_new,
-                                      cfg.batch_size))
+            res.update(
+                evaluate_parse(model, tok, val_rows[: cfg.eval_generate], cfg.format, max_new, cfg.batch_size)
+            )
         res["wall_s"], res["cpu_s"] = elapsed()
         log(res)
         return res
 
     if ckpt is None:
-        log({"event": "start", "config": cfg.to_dict(), "train_samples": len(train), "dropped_too_long": dropped,
-             "val_samples": len(val), "total_steps": total,
-             "shared_prefix_tokens": len(prefix) if prefix else 0, "base_model_hash": base.model_hash, **_versions()})
+        log(
+            {
+                "event": "start",
+                "config": cfg.to_dict(),
+                "train_samples": len(train),
+                "dropped_too_long": dropped,
+                "val_samples": len(val),
+                "total_steps": total,
+                "shared_prefix_tokens": len(prefix) if prefix else 0,
+                "base_model_hash": base.model_hash,
+                **_versions(),
+            }
+        )
     else:
         log({"event": "resume", "step": start_step, "checkpoint": str(ckpt)})
     device = base.device
     model.train()
-    bar = progress_bar(f"finetune {cfg.format}", total=total, unit="step", initial=start_step,
-                       disable=not progress or is_quiet())  # fmt: skip
+    bar = progress_bar(
+        f"finetune {cfg.format}",
+        total=total,
+        unit="step",
+        initial=start_step,
+        disable=not progress or is_quiet(),
+    )
     last_loss = None
     last_eval: dict = {}
     try:
@@ -387,7 +443,9 @@ def finetune(
             for g in opt.param_groups:
                 g["lr"] = lr
             batches = micro[step * cfg.grad_accum : (step + 1) * cfg.grad_accum]
-            n_tok = sum(int((np.array(train[i].labels[1:]) != fdata.IGNORE).sum()) for b in batches for i in b)
+            n_tok = sum(
+                int((np.array(train[i].labels[1:]) != fdata.IGNORE).sum()) for b in batches for i in b
+            )
             loss_sum = 0.0
             for b in batches:
                 ids, mask, labels = fdata.collate([train[i] for i in b], pad_id)
@@ -403,8 +461,19 @@ def finetune(
             done = step + 1
             if done % cfg.log_every == 0 or done == total:
                 w, c = elapsed()
-                log({"event": "step", "step": done, "epoch": done * cfg.grad_accum / per_epoch, "loss": last_loss,
-                     "lr": lr, "grad_norm": float(gnorm), "tokens": n_tok, "wall_s": w, "cpu_s": c})
+                log(
+                    {
+                        "event": "step",
+                        "step": done,
+                        "epoch": done * cfg.grad_accum / per_epoch,
+                        "loss": last_loss,
+                        "lr": lr,
+                        "grad_norm": float(gnorm),
+                        "tokens": n_tok,
+                        "wall_s": w,
+                        "cpu_s": c,
+                    }
+                )
             if done % eval_every == 0 and done != total:
                 last_eval = run_eval(done)
             if cfg.checkpoint_every and done % cfg.checkpoint_every == 0 and done != total:
@@ -444,10 +513,15 @@ def finetune(
         "time_grid": card_grid({"dataset": settings}).to_dict(),
         "sam_model": card_sam_model({"dataset": settings}),
         "config": cfg.to_dict(),
-        "init_adapter": None if init_meta is None else {
-            "path": cfg.init_adapter, "adapter_sha256": init_meta.get("adapter_sha256"),
-            "training": init_meta.get("training"), "config": init_meta.get("config"),
-            "init_adapter": init_meta.get("init_adapter")},  # the whole lineage, for the total cost
+        "init_adapter": None
+        if init_meta is None
+        else {
+            "path": cfg.init_adapter,
+            "adapter_sha256": init_meta.get("adapter_sha256"),
+            "training": init_meta.get("training"),
+            "config": init_meta.get("config"),
+            "init_adapter": init_meta.get("init_adapter"),
+        },  # the whole lineage, for the total cost
         "training": {
             "steps": total,
             "epochs": total * cfg.grad_accum / per_epoch,
@@ -472,7 +546,9 @@ def finetune(
     }
     from samllm.finetune.card import AdapterCard
 
-    AdapterCard.from_dict(meta, str(outdir / META_NAME)).save(outdir)  # typed and checked before it is written
+    AdapterCard.from_dict(meta, str(outdir / META_NAME)).save(
+        outdir
+    )  # typed and checked before it is written
     (outdir / "README.md").write_text(model_card(meta))
     log({"event": "done", "wall_s": wall, "cpu_s": cpu, "peak_rss_mb": peak})
     log_f.close()
@@ -492,18 +568,30 @@ def model_card(meta: dict) -> str:
         f"weights stored as {meta['adapter_dtype']} ({meta['adapter_bytes'] / 1e6:.1f} MB)",
         f"- Data: `{d['path']}` (id `{d['id'][:23]}...`), {d['train_samples']} training samples "
         f"({d['dropped_too_long']} dropped as longer than {c['max_length']} tokens)"
-        + (f"; lane changes sampled {', '.join(f'{o:g}' for o in d['sample_config']['lc_offsets'])} s before the "
-           f"crossing" if d.get("sample_config", {}).get("lc_offsets") else "")
+        + (
+            f"; lane changes sampled {', '.join(f'{o:g}' for o in d['sample_config']['lc_offsets'])} s before the "
+            f"crossing"
+            if d.get("sample_config", {}).get("lc_offsets")
+            else ""
+        )
         + (f"; recordings: {d['simulation']}" if d.get("simulation") else ""),
         f"- Training: {t['steps']} steps ({t['epochs']:.2f} epochs), batch {c['batch_size']} x accumulation "
         f"{c['grad_accum']}, lr {c['lr']} ({c['schedule']}), seed {c['seed']}, {t['dtype']} on {t['device']}",
         f"- Cost: {t['wall_s'] / 3600:.2f} h wall, {t['cpu_hours']:.2f} CPU-hours, peak RSS {t['peak_rss_mb']:.0f} MB, "
         f"{t['threads']} threads",
-        *([f"- Warm-started from `{meta['init_adapter']['path']}`: "
-            + "; ".join(f"stage {i + 1}: {st['steps']} steps, {st['cpu_hours']:.2f} CPU-hours, peak RSS "
-                        f"{st['peak_rss_mb']:.0f} MB" for i, st in enumerate(training_stages(meta)))
-            + f"; total {training_total(meta)['cpu_hours']:.2f} CPU-hours"]
-          if meta.get("init_adapter") else []),
+        *(
+            [
+                f"- Warm-started from `{meta['init_adapter']['path']}`: "
+                + "; ".join(
+                    f"stage {i + 1}: {st['steps']} steps, {st['cpu_hours']:.2f} CPU-hours, peak RSS "
+                    f"{st['peak_rss_mb']:.0f} MB"
+                    for i, st in enumerate(training_stages(meta))
+                )
+                + f"; total {training_total(meta)['cpu_hours']:.2f} CPU-hours"
+            ]
+            if meta.get("init_adapter")
+            else []
+        ),
         f"- Final train loss {t['final_train_loss']}; val loss {t['val_loss']}; val parse rate "
         f"{t['val_parse_rate']}; val intention accuracy {t['val_intention_acc']}",
         "",
@@ -546,6 +634,8 @@ def _prompt_style(rows: list[dict], wanted: str | None, root: Path) -> str:
         raise SamllmError(f"{root}: the JSONL files mix prompt styles {', '.join(styles)}")
     style = styles[0] if styles else (wanted or "samllm")
     if wanted is not None and wanted != style:
-        raise SamllmError(f"{root}: the dataset's prompts are in the {style!r} style, not {wanted!r}; rebuild it with "
-                          f"`samllm dataset ... --prompt-style {wanted}`")  # fmt: skip
+        raise SamllmError(
+            f"{root}: the dataset's prompts are in the {style!r} style, not {wanted!r}; rebuild it with "
+            f"`samllm dataset ... --prompt-style {wanted}`"
+        )
     return style

@@ -46,7 +46,7 @@ class ModelConfig:
 
 
 def resolve_device(device: str = "auto") -> str:
-    """"auto" -> "cuda" when torch sees a GPU, else "cpu"; anything else is returned unchanged."""
+    """ "auto" -> "cuda" when torch sees a GPU, else "cpu"; anything else is returned unchanged."""
     import torch
 
     if device == "auto":

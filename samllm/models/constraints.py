@@ -29,8 +29,11 @@ class PointCount:
         # Each token's text on its own (special tokens -> ""): the answer grammar is ASCII, so byte-level
         # pieces concatenate to the decoded text.
         self.pieces = tokenizer.batch_decode([[i] for i in range(n)], skip_special_tokens=True)
-        good_close = {i for i, p in enumerate(self.pieces) if ")" in p and CLOSE.startswith(p[p.index(")") + 1 :])
-                      and p.count(")") == 1}
+        good_close = {
+            i
+            for i, p in enumerate(self.pieces)
+            if ")" in p and CLOSE.startswith(p[p.index(")") + 1 :]) and p.count(")") == 1
+        }
         bad_close = {i for i, p in enumerate(self.pieces) if ")" in p} - good_close
         bracket = {i for i, p in enumerate(self.pieces) if "]" in p}
         self.no_early_close = torch.tensor(sorted(bracket), dtype=torch.long)

@@ -92,8 +92,9 @@ def ensure_cached(progress: bool = False) -> tuple[Path, str]:
         print(f"converting {src.name} once into {dest} (about a minute)...", flush=True)
     sha = file_sha256(src)
     tokenizer = AutoTokenizer.from_pretrained(str(src.parent), gguf_file=src.name, trust_remote_code=False)
-    model = AutoModelForCausalLM.from_pretrained(str(src.parent), gguf_file=src.name, dtype=torch.float32,
-                                                 trust_remote_code=False)
+    model = AutoModelForCausalLM.from_pretrained(
+        str(src.parent), gguf_file=src.name, dtype=torch.float32, trust_remote_code=False
+    )
     # The GGUF loader leaves a quantizer on the model that makes save_pretrained (and training) fail;
     # the weights are already dequantized, so drop it.
     model.hf_quantizer = None  # type: ignore[assignment]  # transformers declares it as always set

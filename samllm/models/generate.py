@@ -91,9 +91,15 @@ class PrefixCache:
     def prefix_ids(self, tokenizer, system: str) -> tuple[int, ...]:
         """Token ids every prompt with this system message starts with."""
         if system not in self._ids:
-            a, b = (tokenizer(render_prompt(tokenizer, [{"role": "system", "content": system},
-                                                        {"role": "user", "content": u}]),
-                              add_special_tokens=False).input_ids for u in ("a", "b"))
+            a, b = (
+                tokenizer(
+                    render_prompt(
+                        tokenizer, [{"role": "system", "content": system}, {"role": "user", "content": u}]
+                    ),
+                    add_special_tokens=False,
+                ).input_ids
+                for u in ("a", "b")
+            )
             n = 0
             while n < min(len(a), len(b)) and a[n] == b[n]:
                 n += 1
@@ -112,8 +118,12 @@ class PrefixCache:
 
             cache = DynamicCache(config=model.config)
             with torch.inference_mode():
-                model(input_ids=torch.tensor([list(ids)], device=_device(model)), use_cache=True, logits_to_keep=1,
-                      **{_cache_kwarg(model): cache})
+                model(
+                    input_ids=torch.tensor([list(ids)], device=_device(model)),
+                    use_cache=True,
+                    logits_to_keep=1,
+                    **{_cache_kwarg(model): cache},
+                )
             self._kv[ids] = [(layer.keys, layer.values) for layer in cache.layers]  # type: ignore[union-attr]
             self.computed += 1
         return self._kv[ids]
@@ -127,7 +137,9 @@ def _cache_kwarg(model) -> str:
     """The forward argument taking the KV cache: `cache` in transformers >= 5.2x, `past_key_values` before."""
     import inspect
 
-    base = model.get_base_model() if hasattr(model, "get_base_model") else model  # a peft wrapper passes it on
+    base = (
+        model.get_base_model() if hasattr(model, "get_base_model") else model
+    )  # a peft wrapper passes it on
     return "cache" if "cache" in inspect.signature(base.forward).parameters else "past_key_values"
 
 
@@ -215,10 +227,21 @@ def generate(
         t0 = time.perf_counter()
         with torch.inference_mode():
             outs = _decode_batch(
-                model, [encoded[i] for i in rows], prefix, cache.kv(model, prefix) if prefix else None,
-                pad=pad, eos=eos, max_new_tokens=max_new_tokens, probe_ids=list(probe_ids), constraint=constraint,
-                pieces=pieces, do_sample=do_sample, temperature=temperature, top_p=top_p,
-                keys=[_row_key(seed, encoded[i]) for i in rows], fast_forward=speed.fast_forward,
+                model,
+                [encoded[i] for i in rows],
+                prefix,
+                cache.kv(model, prefix) if prefix else None,
+                pad=pad,
+                eos=eos,
+                max_new_tokens=max_new_tokens,
+                probe_ids=list(probe_ids),
+                constraint=constraint,
+                pieces=pieces,
+                do_sample=do_sample,
+                temperature=temperature,
+                top_p=top_p,
+                keys=[_row_key(seed, encoded[i]) for i in rows],
+                fast_forward=speed.fast_forward,
             )
         elapsed = time.perf_counter() - t0
         for i, (token_ids, probes) in zip(rows, outs, strict=True):
@@ -232,8 +255,24 @@ def generate(
     return results  # type: ignore[return-value]
 
 
-def _decode_batch(model, seqs, prefix, prefix_kv, *, pad, eos, max_new_tokens, probe_ids, constraint, pieces,
-                  do_sample, temperature, top_p, keys, fast_forward) -> list[tuple[list[int], np.ndarray]]:
+def _decode_batch(
+    model,
+    seqs,
+    prefix,
+    prefix_kv,
+    *,
+    pad,
+    eos,
+    max_new_tokens,
+    probe_ids,
+    constraint,
+    pieces,
+    do_sample,
+    temperature,
+    top_p,
+    keys,
+    fast_forward,
+) -> list[tuple[list[int], np.ndarray]]:
     """Decode one batch: [(token ids, probe logits)] per row.
 
     Layout of each row in the KV cache: [shared prefix][left padding][rest of the prompt], then per step a
@@ -255,8 +294,12 @@ def _decode_batch(model, seqs, prefix, prefix_kv, *, pad, eos, max_new_tokens, p
         ids[j, width - len(t) :] = torch.tensor(t)
         real[j, width - len(t) :] = 1
     if plen:
-        cache = DynamicCache(ddp_cache_data=[(k.expand(n_rows, -1, -1, -1), v.expand(n_rows, -1, -1, -1))
-                                             for k, v in prefix_kv], config=model.config)
+        cache = DynamicCache(
+            ddp_cache_data=[
+                (k.expand(n_rows, -1, -1, -1), v.expand(n_rows, -1, -1, -1)) for k, v in prefix_kv
+            ],
+            config=model.config,
+        )
         mask = torch.cat([torch.ones((n_rows, plen), dtype=torch.long), real], dim=1)
     else:
         cache = DynamicCache(config=model.config)
@@ -268,8 +311,14 @@ def _decode_batch(model, seqs, prefix, prefix_kv, *, pad, eos, max_new_tokens, p
 
     def forward(step_ids, step_pos, keep: int):
         # the mask covers the whole cache; the queries' place in it comes from the cache's length
-        out = model(input_ids=step_ids.to(device), attention_mask=mask.to(device), position_ids=step_pos.to(device),
-                    use_cache=True, logits_to_keep=keep, **cache_arg)
+        out = model(
+            input_ids=step_ids.to(device),
+            attention_mask=mask.to(device),
+            position_ids=step_pos.to(device),
+            use_cache=True,
+            logits_to_keep=keep,
+            **cache_arg,
+        )
         return out.logits
 
     last = forward(ids, pos, 1)[:, -1].float().cpu()
@@ -335,8 +384,10 @@ def _decode_batch(model, seqs, prefix, prefix_kv, *, pad, eos, max_new_tokens, p
         if all(done):
             break
         last = logits[:, -1].float().cpu()
-    return [(tokens[j], np.array(probes[j], dtype=np.float32).reshape(len(tokens[j]), n_probe))
-            for j in range(n_rows)]
+    return [
+        (tokens[j], np.array(probes[j], dtype=np.float32).reshape(len(tokens[j]), n_probe))
+        for j in range(n_rows)
+    ]
 
 
 def _probe_processor(probe_ids: list[int], store: list):
@@ -430,7 +481,6 @@ def generate_hf(
                 prompt_tokens=len(encoded[i]),
             )
     return results  # type: ignore[return-value]
-
 
 
 def token_char_spans(tokenizer, token_ids: Sequence[int]) -> list[tuple[int, int]]:

@@ -64,7 +64,7 @@ class AnswerGrammar:
             nonlocal pos
             rest = text[pos:]
             if len(rest) < len(s):
-                return s[len(rest):] if s.startswith(rest) else False
+                return s[len(rest) :] if s.startswith(rest) else False
             if not rest.startswith(s):
                 return False
             pos += len(s)
@@ -87,9 +87,13 @@ class AnswerGrammar:
             m = _NUMBER_PART.match(text, pos)
             return None if m.end() == len(text) else False  # inside a number, or not a number
 
-        steps: list = [("lit", "Thought:\n- Notable features: ", "line"), ("line",),
-                       ("lit", "- Potential behavior: ", "line"), ("line",),
-                       ("lit", 'Final Answer:\n- Intention: "', "digit")]
+        steps: list = [
+            ("lit", "Thought:\n- Notable features: ", "line"),
+            ("line",),
+            ("lit", "- Potential behavior: ", "line"),
+            ("line",),
+            ("lit", 'Final Answer:\n- Intention: "', "digit"),
+        ]
         for st in steps:
             r = lit(st[1]) if st[0] == "lit" else line()
             if r is not True:

@@ -39,7 +39,11 @@ class LoadedModel:
 
 def folder_hash(folder: Path) -> str:
     """sha256 over the names and contents of a folder's weight files and config.json, cached by size/mtime."""
-    files = sorted(p for p in folder.iterdir() if p.is_file() and (p.suffix in WEIGHT_SUFFIXES or p.name == "config.json"))
+    files = sorted(
+        p
+        for p in folder.iterdir()
+        if p.is_file() and (p.suffix in WEIGHT_SUFFIXES or p.name == "config.json")
+    )
     if not any(p.suffix in WEIGHT_SUFFIXES for p in files):
         raise SamllmError(f"{folder}: no weight files (*.safetensors, *.bin) in this model folder")
     key = [(p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in files]

@@ -33,7 +33,9 @@ def _load_plugins() -> None:
             except Exception as exc:  # a broken plugin must not take the built-in predictors down
                 import warnings
 
-                warnings.warn(f"predictor plugin {ep.name!r} ({ep.value}) failed to load: {exc}", stacklevel=2)
+                warnings.warn(
+                    f"predictor plugin {ep.name!r} ({ep.value}) failed to load: {exc}", stacklevel=2
+                )
 
 
 def register(name: str, factory: Callable[..., Predictor], replace: bool = False) -> None:
@@ -99,5 +101,15 @@ register("mlp", _mlp)
 #: The built-in predictors (`names()` also lists registered ones).
 NAMES = ("llm", "cv", "ca", "mlp")
 
-__all__ = ["HORIZON_S", "NAMES", "STEP_S", "Prediction", "Predictor", "get_predictor", "names", "register",
-           "traj_times", "unregister"]  # fmt: skip
+__all__ = [
+    "HORIZON_S",
+    "NAMES",
+    "STEP_S",
+    "Prediction",
+    "Predictor",
+    "get_predictor",
+    "names",
+    "register",
+    "traj_times",
+    "unregister",
+]

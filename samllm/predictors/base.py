@@ -107,8 +107,14 @@ class Predictor(abc.ABC):
 
     def describe(self) -> dict[str, Any]:
         """What produced the predictions: predictor name, model id, adapter path/sha256, format, config."""
-        return {"predictor": self.name, "model": None, "adapter": None, "adapter_sha256": None,
-                "format": None, "config": {}}
+        return {
+            "predictor": self.name,
+            "model": None,
+            "adapter": None,
+            "adapter_sha256": None,
+            "format": None,
+            "config": {},
+        }
 
 
 def as_rows(samples: Any) -> list[dict]:
@@ -131,8 +137,10 @@ def as_rows(samples: Any) -> list[dict]:
     if type(samples).__name__ == "DataFrame" and hasattr(samples, "to_dict"):
         # Through Arrow, so list columns (history_x, ...) and nulls come out as a Table's would.
         return pa.Table.from_pandas(samples, preserve_index=False).to_pylist()
-    raise SamllmError(f"samples must be a list of dicts, a pyarrow Table or a pandas DataFrame, not "
-                      f"{type(samples).__name__}")  # fmt: skip
+    raise SamllmError(
+        f"samples must be a list of dicts, a pyarrow Table or a pandas DataFrame, not "
+        f"{type(samples).__name__}"
+    )
 
 
 def _accepting_tables(predict):

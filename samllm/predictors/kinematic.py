@@ -27,8 +27,9 @@ def intention_from_lateral(y_end: float, threshold: float) -> int:
 class KinematicPredictor(Predictor):
     """x(t) = vx·t + ½·ax·t², y(t) = vy·t + ½·ay·t² (ax = ay = 0 for constant velocity)."""
 
-    def __init__(self, name: str, use_acceleration: bool, lc_threshold_m: float = 1.75,
-                 max_abs_accel: float = 4.0):
+    def __init__(
+        self, name: str, use_acceleration: bool, lc_threshold_m: float = 1.75, max_abs_accel: float = 4.0
+    ):
         self.name = name
         self.use_acceleration = use_acceleration
         self.lc_threshold_m = lc_threshold_m
@@ -38,10 +39,18 @@ class KinematicPredictor(Predictor):
         self.t = traj_times()
 
     def describe(self) -> dict:
-        return {"predictor": self.name, "model": None, "adapter": None, "adapter_sha256": None,
-                "format": None, "config": {"lc_threshold_m": self.lc_threshold_m,
-                                           "max_abs_accel": self.max_abs_accel,
-                                           "use_acceleration": self.use_acceleration}}
+        return {
+            "predictor": self.name,
+            "model": None,
+            "adapter": None,
+            "adapter_sha256": None,
+            "format": None,
+            "config": {
+                "lc_threshold_m": self.lc_threshold_m,
+                "max_abs_accel": self.max_abs_accel,
+                "use_acceleration": self.use_acceleration,
+            },
+        }
 
     def predict(self, samples: list[dict]) -> list[Prediction]:
         t0 = time.perf_counter()
@@ -60,15 +69,17 @@ class KinematicPredictor(Predictor):
         out = []
         for i, row in enumerate(samples):
             xy = np.column_stack([x[i], y[i]])
-            out.append(Prediction(
-                sample_id=str(row.get("sample_id", i)),
-                intention=intention_from_lateral(float(y[i, -1]), self.lc_threshold_m),
-                probs=None,
-                representation="points",
-                sam_params=None,
-                points=xy[answer_idx],
-                traj_t=self.t.copy(),
-                traj_xy=xy,
-                latency_s=per,
-            ))
+            out.append(
+                Prediction(
+                    sample_id=str(row.get("sample_id", i)),
+                    intention=intention_from_lateral(float(y[i, -1]), self.lc_threshold_m),
+                    probs=None,
+                    representation="points",
+                    sam_params=None,
+                    points=xy[answer_idx],
+                    traj_t=self.t.copy(),
+                    traj_xy=xy,
+                    latency_s=per,
+                )
+            )
         return out

@@ -86,11 +86,26 @@ class LLMPredictor(Predictor):
 
     name = "llm"
 
-    def __init__(self, adapter: str | Path | None = None, model: str | None = None, format: str | None = None,
-                 dtype: str = "auto", device: str = "auto", batch_size: int = 8, max_new_tokens: int | None = None,
-                 retries: int = 2, merge: bool = True, threads: int | None = None, seed: int = 0,
-                 constrain: bool = True, prompt_style: str | None = None, prefix_cache: bool = True,
-                 fast_forward: bool = True, sort: bool = True, quantize: str | None = None):
+    def __init__(
+        self,
+        adapter: str | Path | None = None,
+        model: str | None = None,
+        format: str | None = None,
+        dtype: str = "auto",
+        device: str = "auto",
+        batch_size: int = 8,
+        max_new_tokens: int | None = None,
+        retries: int = 2,
+        merge: bool = True,
+        threads: int | None = None,
+        seed: int = 0,
+        constrain: bool = True,
+        prompt_style: str | None = None,
+        prefix_cache: bool = True,
+        fast_forward: bool = True,
+        sort: bool = True,
+        quantize: str | None = None,
+    ):
         from samllm.finetune.adapter import load_adapter
         from samllm.finetune.config import default_max_new_tokens
         from samllm.models import ModelConfig, load_base
@@ -114,13 +129,17 @@ class LLMPredictor(Predictor):
         if adapter is None:
             adapter = default_adapter(format)
             if adapter is None:
-                raise SamllmError(f"no shipped adapter for format {format or 'default'!r}; pass --adapter FOLDER "
-                                  "(or 'none' for the bare base model)")
+                raise SamllmError(
+                    f"no shipped adapter for format {format or 'default'!r}; pass --adapter FOLDER "
+                    "(or 'none' for the bare base model)"
+                )
         self.meta: dict = {}
         if str(adapter) == "none":
             if format is None:
                 raise SamllmError("the bare base model needs an explicit answer format")
-            self.loaded = load_base(ModelConfig(model=model or ModelConfig().model, dtype=dtype, device=device))
+            self.loaded = load_base(
+                ModelConfig(model=model or ModelConfig().model, dtype=dtype, device=device)
+            )
         else:
             mcfg = ModelConfig(model=model, dtype=dtype, device=device) if model else None
             if mcfg is None:
@@ -163,10 +182,13 @@ class LLMPredictor(Predictor):
 
             import torch
 
-            with warnings.catch_warnings():  # torch.ao.quantization is deprecated for torchao, not installed here
+            with (
+                warnings.catch_warnings()
+            ):  # torch.ao.quantization is deprecated for torchao, not installed here
                 warnings.simplefilter("ignore")
-                self.loaded.model = torch.ao.quantization.quantize_dynamic(self.loaded.model, {torch.nn.Linear},
-                                                                           dtype=torch.qint8)
+                self.loaded.model = torch.ao.quantization.quantize_dynamic(
+                    self.loaded.model, {torch.nn.Linear}, dtype=torch.qint8
+                )
 
     def describe(self) -> dict:
         return {
@@ -180,13 +202,21 @@ class LLMPredictor(Predictor):
             "prompt_style": self.prompt_style,
             "time_grid": self.grid.to_dict(),
             "sam_model": self.sam_model,
-            "config": {"batch_size": self.batch_size, "max_new_tokens": self.max_new_tokens,
-                       "retries": self.retries, "merge": self.merge, "dtype": self.loaded.dtype,
-                       "device": self.loaded.device, "decoding": "greedy, sampled retries (T=0.7, top-p 0.95)",
-                       "point_count_constraint": self.constraint is not None,
-                       "answer_grammar": self.constraint is not None,
-                       "prefix_cache": self.speedups.prefix_cache, "fast_forward": self.speedups.fast_forward,
-                       "sort_by_length": self.speedups.sort, "quantize": self.quantize},
+            "config": {
+                "batch_size": self.batch_size,
+                "max_new_tokens": self.max_new_tokens,
+                "retries": self.retries,
+                "merge": self.merge,
+                "dtype": self.loaded.dtype,
+                "device": self.loaded.device,
+                "decoding": "greedy, sampled retries (T=0.7, top-p 0.95)",
+                "point_count_constraint": self.constraint is not None,
+                "answer_grammar": self.constraint is not None,
+                "prefix_cache": self.speedups.prefix_cache,
+                "fast_forward": self.speedups.fast_forward,
+                "sort_by_length": self.speedups.sort,
+                "quantize": self.quantize,
+            },
         }
 
     def batch_order(self, samples: list[dict]) -> list[int] | None:
@@ -198,8 +228,15 @@ class LLMPredictor(Predictor):
         from samllm.prompts import build_prompt_messages
 
         tok = self.loaded.tokenizer
-        lengths = [len(tok(render_prompt(tok, build_prompt_messages(r, self.format, self.prompt_style, self.grid)),
-                           add_special_tokens=False).input_ids) for r in samples]
+        lengths = [
+            len(
+                tok(
+                    render_prompt(tok, build_prompt_messages(r, self.format, self.prompt_style, self.grid)),
+                    add_special_tokens=False,
+                ).input_ids
+            )
+            for r in samples
+        ]
         return np.argsort(lengths, kind="stable").tolist()
 
     def predict(self, samples: list[dict]) -> list[Prediction]:
@@ -209,8 +246,16 @@ class LLMPredictor(Predictor):
         tok = self.loaded.tokenizer
         prompts = [build_prompt_messages(r, self.format, self.prompt_style, self.grid) for r in samples]
         fast: dict[str, Any] = {"speedups": self.speedups, "prefix_cache": self.prefix_cache}
-        gens = generate(self.loaded.model, tok, prompts, max_new_tokens=self.max_new_tokens,
-                        batch_size=self.batch_size, probe_ids=self.digit_ids, constraint=self.constraint, **fast)
+        gens = generate(
+            self.loaded.model,
+            tok,
+            prompts,
+            max_new_tokens=self.max_new_tokens,
+            batch_size=self.batch_size,
+            probe_ids=self.digit_ids,
+            constraint=self.constraint,
+            **fast,
+        )
         parsed = [parse_answer(g.text, self.format, grid=self.grid) for g in gens]
         latency = [g.latency_s for g in gens]
         attempts = [1] * len(samples)
@@ -218,17 +263,28 @@ class LLMPredictor(Predictor):
             bad = [i for i, p in enumerate(parsed) if not p.ok]
             if not bad:
                 break
-            again = generate(self.loaded.model, tok, [prompts[i] for i in bad], max_new_tokens=self.max_new_tokens,
-                             batch_size=self.batch_size, probe_ids=self.digit_ids, do_sample=True,
-                             constraint=self.constraint, seed=self.seed + 1000 * (k + 1), **fast)
+            again = generate(
+                self.loaded.model,
+                tok,
+                [prompts[i] for i in bad],
+                max_new_tokens=self.max_new_tokens,
+                batch_size=self.batch_size,
+                probe_ids=self.digit_ids,
+                do_sample=True,
+                constraint=self.constraint,
+                seed=self.seed + 1000 * (k + 1),
+                **fast,
+            )
             for i, g in zip(bad, again, strict=True):
                 latency[i] += g.latency_s
                 attempts[i] += 1
                 p = parse_answer(g.text, self.format, grid=self.grid)
                 if p.ok:
                     gens[i], parsed[i] = g, p
-        return [self._prediction(r, g, p, lat, n) for r, g, p, lat, n in
-                zip(samples, gens, parsed, latency, attempts, strict=True)]
+        return [
+            self._prediction(r, g, p, lat, n)
+            for r, g, p, lat, n in zip(samples, gens, parsed, latency, attempts, strict=True)
+        ]
 
     def _prediction(self, row: dict, gen, parsed, latency: float, attempts: int) -> Prediction:
         from samllm.prompts import trajectory_at
@@ -236,18 +292,41 @@ class LLMPredictor(Predictor):
 
         vx, vy, _, _ = current_state(row)
         sid = str(row.get("sample_id"))
-        common = dict(sample_id=sid, thought=parsed.thought, raw_text=gen.text, tokens=len(gen.token_ids),
-                      latency_s=latency, attempts=attempts, traj_t=self.t.copy(),
-                      probs=intention_probs(self.loaded.tokenizer, gen, gen.text, self.digit_ids))
+        common = dict(
+            sample_id=sid,
+            thought=parsed.thought,
+            raw_text=gen.text,
+            tokens=len(gen.token_ids),
+            latency_s=latency,
+            attempts=attempts,
+            traj_t=self.t.copy(),
+            probs=intention_probs(self.loaded.tokenizer, gen, gen.text, self.digit_ids),
+        )
         if not parsed.ok:
             xy = np.column_stack([vx * self.t, vy * self.t])  # constant-velocity fallback, flagged below
-            return Prediction(intention=None, representation="points", sam_params=None, points=None, traj_xy=xy,
-                              parse_ok=False, parse_reason=parsed.reason, **common)
+            return Prediction(
+                intention=None,
+                representation="points",
+                sam_params=None,
+                points=None,
+                traj_xy=xy,
+                parse_ok=False,
+                parse_reason=parsed.reason,
+                **common,
+            )
         xy = np.asarray(trajectory_at(parsed, self.t, vx, model=self.sam_model), float).reshape(-1, 2)
         rep = "sam" if parsed.sam_params is not None else "points"
         points = absolute_points(parsed, vx)
-        return Prediction(intention=parsed.intention, representation=rep, sam_params=parsed.sam_params,
-                          points=points, traj_xy=xy, parse_ok=True, parse_reason=None, **common)
+        return Prediction(
+            intention=parsed.intention,
+            representation=rep,
+            sam_params=parsed.sam_params,
+            points=points,
+            traj_xy=xy,
+            parse_ok=True,
+            parse_reason=None,
+            **common,
+        )
 
 
 def timed(fn, *args, **kwargs):

@@ -26,9 +26,30 @@ from samllm.vocab import SAM_PARAMS
 
 # Identifiers, labels, ground truth, map position (origin_*: where on the road, not how it drives) and the
 # neighbour columns (added separately in slot order) are not features.
-_EXCLUDE_PREFIXES = ("gt_", "sam_", "fit_", "ans", "prompt", "thought", "split", "sample_id", "recording_id",
-                     "agent_id", "intention", "kind", "t_ins", "t_ref", "frame", "source", "text", "lane_id", "nb_",
-                     "origin_", "carriageway", "yaw")
+_EXCLUDE_PREFIXES = (
+    "gt_",
+    "sam_",
+    "fit_",
+    "ans",
+    "prompt",
+    "thought",
+    "split",
+    "sample_id",
+    "recording_id",
+    "agent_id",
+    "intention",
+    "kind",
+    "t_ins",
+    "t_ref",
+    "frame",
+    "source",
+    "text",
+    "lane_id",
+    "nb_",
+    "origin_",
+    "carriageway",
+    "yaw",
+)
 _CATEGORICAL = {"class": ("car", "truck"), "lane_position": ("leftmost", "middle", "rightmost", "only")}
 _SLOT_FIELDS = ("vx", "dx", "dy", "gap")
 
@@ -41,11 +62,19 @@ def _slot_columns() -> list[str]:
 
 def select_features(rows: list[dict]) -> list[str]:
     """Numeric scalar columns present in the rows, in a stable order (sorted), plus neighbour slots."""
-    def numeric(v) -> bool:
-        return v is None or (isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool))
 
-    names = {k for k in rows[0] if not k.startswith(_EXCLUDE_PREFIXES) and all(numeric(r.get(k)) for r in rows)
-             and any(r.get(k) is not None for r in rows)}
+    def numeric(v) -> bool:
+        return v is None or (
+            isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
+        )
+
+    names = {
+        k
+        for k in rows[0]
+        if not k.startswith(_EXCLUDE_PREFIXES)
+        and all(numeric(r.get(k)) for r in rows)
+        and any(r.get(k) is not None for r in rows)
+    }
     try:
         slots = [c for c in _slot_columns() if c in rows[0]]
     except ImportError:
@@ -67,24 +96,38 @@ def feature_matrix(rows: list[dict], names: list[str], cats: dict) -> np.ndarray
 
 class MLPPredictor(Predictor):
     """Args:
-        model_path: a saved model (file written by `save`), or
-        train_samples: rows (with ground truth) to fit on now;
-        hidden, epochs, lr, weight_decay, seed: training settings;
-        sam_model: the SAM variant the parameters refer to (default samllm.sam.DEFAULT_MODEL).
+    model_path: a saved model (file written by `save`), or
+    train_samples: rows (with ground truth) to fit on now;
+    hidden, epochs, lr, weight_decay, seed: training settings;
+    sam_model: the SAM variant the parameters refer to (default samllm.sam.DEFAULT_MODEL).
     """
 
     name = "mlp"
 
-    def __init__(self, model_path: str | Path | None = None, train_samples: list[dict] | None = None,
-                 hidden: tuple[int, ...] = (128, 128), epochs: int = 600, lr: float = 3e-3,
-                 weight_decay: float = 1e-4, seed: int = 0, sam_model: str | None = None):
+    def __init__(
+        self,
+        model_path: str | Path | None = None,
+        train_samples: list[dict] | None = None,
+        hidden: tuple[int, ...] = (128, 128),
+        epochs: int = 600,
+        lr: float = 3e-3,
+        weight_decay: float = 1e-4,
+        seed: int = 0,
+        sam_model: str | None = None,
+    ):
         from samllm import sam
 
         # Trained on answer points at the default grid's times (samllm.predictors.targets).
         self.trained_grid = self.grid
         self.t = traj_times()
-        self.cfg: dict[str, Any] = {"hidden": list(hidden), "epochs": epochs, "lr": lr, "weight_decay": weight_decay, "seed": seed,
-                    "sam_model": sam_model or sam.DEFAULT_MODEL}
+        self.cfg: dict[str, Any] = {
+            "hidden": list(hidden),
+            "epochs": epochs,
+            "lr": lr,
+            "weight_decay": weight_decay,
+            "seed": seed,
+            "sam_model": sam_model or sam.DEFAULT_MODEL,
+        }
         self.model_path: Path | None = None
         if model_path is not None:
             self._load(Path(model_path))
@@ -113,7 +156,10 @@ class MLPPredictor(Predictor):
         vx = np.array([current_state(r)[0] for r in rows])
         # Points are learned as offsets from constant speed along x, which removes the dominant term.
         res = pts - np.stack([vx[:, None] * np.arange(1, 5), np.zeros((len(rows), 4))], axis=-1)
-        self.pt_mean, self.pt_std = res.reshape(len(rows), -1).mean(0), res.reshape(len(rows), -1).std(0) + 1e-3
+        self.pt_mean, self.pt_std = (
+            res.reshape(len(rows), -1).mean(0),
+            res.reshape(len(rows), -1).std(0) + 1e-3,
+        )
         lc = np.isfinite(sam_p).all(axis=1)
         if lc.any():
             self.sp_mean, self.sp_std = sam_p[lc].mean(0), sam_p[lc].std(0) + 1e-3
@@ -127,7 +173,9 @@ class MLPPredictor(Predictor):
         Ys = torch.tensor(np.nan_to_num((sam_p - self.sp_mean) / self.sp_std), dtype=torch.float32)
         keep_m = torch.tensor(y_int == 0, dtype=torch.float32)
         lc_m = torch.tensor(lc, dtype=torch.float32)
-        opt = torch.optim.Adam(self.net.parameters(), lr=self.cfg["lr"], weight_decay=self.cfg["weight_decay"])
+        opt = torch.optim.Adam(
+            self.net.parameters(), lr=self.cfg["lr"], weight_decay=self.cfg["weight_decay"]
+        )
         ce = torch.nn.CrossEntropyLoss()
         for _ in range(self.cfg["epochs"]):
             out = self.net(X)
@@ -137,8 +185,12 @@ class MLPPredictor(Predictor):
             opt.zero_grad()
             loss.backward()
             opt.step()
-        self.train_info = {"samples": len(rows), "final_loss": float(loss.detach()), "cpu_s": time.process_time() - t0,
-                           "features": len(self.features)}
+        self.train_info = {
+            "samples": len(rows),
+            "final_loss": float(loss.detach()),
+            "cpu_s": time.process_time() - t0,
+            "features": len(self.features),
+        }
         return self.train_info
 
     def _build(self, n_in: int):
@@ -191,14 +243,17 @@ class MLPPredictor(Predictor):
                 meta = fh.metadata() or {}
             tensors = load_file(str(path))
         except (SafetensorError, OSError, ValueError) as exc:
-            raise SamllmError(f"{path}: not a samllm MLP model (a safetensors file; pickled .pt files are refused, "
-                              f"they can run code): {exc}") from None  # fmt: skip
+            raise SamllmError(
+                f"{path}: not a samllm MLP model (a safetensors file; pickled .pt files are refused, "
+                f"they can run code): {exc}"
+            ) from None
         if meta.get("format") != "samllm-mlp" or _META_KEY not in meta:
             raise SamllmError(f"{path}: not a samllm MLP model (no samllm-mlp metadata)")
         try:
             info = json.loads(meta[_META_KEY])
-            self.cfg, self.features, self.cats, self.train_info = (info[k] for k in ("cfg", "features", "cats",
-                                                                                  "train_info"))  # fmt: skip
+            self.cfg, self.features, self.cats, self.train_info = (
+                info[k] for k in ("cfg", "features", "cats", "train_info")
+            )
             for k in _ARRAYS:
                 setattr(self, k, tensors[f"arr.{k}"].numpy())
         except (json.JSONDecodeError, KeyError, TypeError) as exc:
@@ -209,14 +264,21 @@ class MLPPredictor(Predictor):
         try:
             self.net.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("net.")})
         except RuntimeError as exc:
-            raise SamllmError(f"{path}: MLP weights do not match its settings: {str(exc).splitlines()[0]}") from None
+            raise SamllmError(
+                f"{path}: MLP weights do not match its settings: {str(exc).splitlines()[0]}"
+            ) from None
         self.model_path = path
 
     # --- prediction -----------------------------------------------------------------------------------
     def describe(self) -> dict:
-        return {"predictor": self.name, "model": str(self.model_path) if self.model_path else "trained in process",
-                "adapter": None, "adapter_sha256": None, "format": "sam",
-                "config": {**self.cfg, "features": self.features, "train": self.train_info}}
+        return {
+            "predictor": self.name,
+            "model": str(self.model_path) if self.model_path else "trained in process",
+            "adapter": None,
+            "adapter_sha256": None,
+            "format": "sam",
+            "config": {**self.cfg, "features": self.features, "train": self.train_info},
+        }
 
     def predict(self, samples: list[dict]) -> list[Prediction]:
         import torch
@@ -232,7 +294,9 @@ class MLPPredictor(Predictor):
         intent = probs.argmax(1)
         vx = np.array([current_state(r)[0] for r in samples])
         res = out[:, 3:11] * self.pt_std + self.pt_mean
-        pts = res.reshape(-1, 4, 2) + np.stack([vx[:, None] * np.arange(1, 5), np.zeros((len(samples), 4))], -1)
+        pts = res.reshape(-1, 4, 2) + np.stack(
+            [vx[:, None] * np.arange(1, 5), np.zeros((len(samples), 4))], -1
+        )
         sp = out[:, 11:15] * self.sp_std + self.sp_mean
         sp[:, 1] = np.clip(sp[:, 1], 0.5, None)  # D must stay positive
         sx, sy = sam.evaluate(self.cfg["sam_model"], sp, self.t, vx)
@@ -246,9 +310,19 @@ class MLPPredictor(Predictor):
                 xy = np.column_stack([sx[i], sy[i]])
                 rep, points = "sam", None
                 params = dict(zip(SAM_PARAMS, map(float, sp[i]), strict=True))
-            preds.append(Prediction(sample_id=str(row.get("sample_id", i)), intention=int(intent[i]),
-                                    probs=probs[i].tolist(), representation=rep, sam_params=params, points=points,
-                                    traj_t=self.t.copy(), traj_xy=xy, latency_s=per))
+            preds.append(
+                Prediction(
+                    sample_id=str(row.get("sample_id", i)),
+                    intention=int(intent[i]),
+                    probs=probs[i].tolist(),
+                    representation=rep,
+                    sam_params=params,
+                    points=points,
+                    traj_t=self.t.copy(),
+                    traj_xy=xy,
+                    latency_s=per,
+                )
+            )
         return preds
 
 

@@ -13,8 +13,9 @@ from samllm.errors import SamllmError
 from samllm.predictors.base import Prediction
 
 
-def predict_in_order(predictor, rows: list[dict], chunk: int,
-                     progress: Callable[[int, int], None] | None = None) -> list[Prediction]:
+def predict_in_order(
+    predictor, rows: list[dict], chunk: int, progress: Callable[[int, int], None] | None = None
+) -> list[Prediction]:
     """`predictor.predict` over `rows`, `chunk` rows per call, in `predictor.batch_order(rows)` order; the
     result is in the order of `rows`. `progress(n_done, total)` is called after each call."""
     order = getattr(predictor, "batch_order", None)
@@ -27,7 +28,9 @@ def predict_in_order(predictor, rows: list[dict], chunk: int,
         sel = idx[start : start + max(1, chunk)]
         got = predictor.predict([rows[i] for i in sel])
         if len(got) != len(sel):
-            raise SamllmError(f"predictor {predictor.name} returned {len(got)} predictions for {len(sel)} samples")
+            raise SamllmError(
+                f"predictor {predictor.name} returned {len(got)} predictions for {len(sel)} samples"
+            )
         for i, g in zip(sel, got, strict=True):
             out[i] = g
         if progress is not None:

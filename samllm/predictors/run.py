@@ -21,7 +21,9 @@ def samples_path(dataset: str | Path) -> Path:
     if p.is_dir():
         p = p / "samples.parquet"
     if not p.is_file():
-        raise SourceError("samples table not found (expected a `samllm dataset` folder or samples.parquet)", p)
+        raise SourceError(
+            "samples table not found (expected a `samllm dataset` folder or samples.parquet)", p
+        )
     return p
 
 
@@ -79,14 +81,24 @@ def summarize(preds: list[Prediction], rows: list[dict]) -> dict:
     }
     labels = [r.get("intention") for r in rows]
     if preds and all(v is not None for v in labels):
-        out["intention_acc"] = float(np.mean([p.intention == int(v) for p, v in zip(preds, labels, strict=True)
-                                              if v is not None]))  # fmt: skip
+        out["intention_acc"] = float(
+            np.mean([p.intention == int(v) for p, v in zip(preds, labels, strict=True) if v is not None])
+        )
     return out
 
 
-def run_predict(dataset: str | Path, predictor: str, out: str | Path, split: str = "test", limit: int | None = None,
-                train_split: str = "train", save_mlp: str | Path | None = None,
-                on_progress: Callable[[int, int], None] | None = None, chunk: int = 64, **opts) -> dict:
+def run_predict(
+    dataset: str | Path,
+    predictor: str,
+    out: str | Path,
+    split: str = "test",
+    limit: int | None = None,
+    train_split: str = "train",
+    save_mlp: str | Path | None = None,
+    on_progress: Callable[[int, int], None] | None = None,
+    chunk: int = 64,
+    **opts,
+) -> dict:
     """Predict every sample of `split` with `predictor`, write the predictions Parquet, return a summary.
 
     For "mlp" without `model_path`, the model is fitted on the dataset's `train_split` first (seconds).
@@ -116,6 +128,11 @@ def run_predict(dataset: str | Path, predictor: str, out: str | Path, split: str
     wall = time.perf_counter() - t0
     write_predictions(out, preds, p.name, p.describe())
     summary = summarize(preds, rows)
-    summary.update(predictor=p.name, split=split, wall_s=wall, out=str(out),
-                   samples_per_min=60 * len(preds) / wall if wall > 0 else None)
+    summary.update(
+        predictor=p.name,
+        split=split,
+        wall_s=wall,
+        out=str(out),
+        samples_per_min=60 * len(preds) / wall if wall > 0 else None,
+    )
     return summary

@@ -18,6 +18,7 @@ META_KEY = b"samllm.predictor"
 
 def predictions_table(preds: list[Prediction], predictor: str, describe: dict | None = None) -> pa.Table:
     """A conformed "predictions" table; `describe` goes into the file metadata as JSON."""
+
     def sam(p: Prediction, k: str):
         return None if p.sam_params is None else float(p.sam_params[k])
 
@@ -28,8 +29,9 @@ def predictions_table(preds: list[Prediction], predictor: str, describe: dict | 
         "sample_id": [p.sample_id for p in preds],
         "predictor": [predictor] * len(preds),
         "intention": pa.array([p.intention for p in preds], pa.int8()),
-        "probs": pa.array([None if p.probs is None else list(map(float, p.probs)) for p in preds],
-                          pa.list_(pa.float64())),
+        "probs": pa.array(
+            [None if p.probs is None else list(map(float, p.probs)) for p in preds], pa.list_(pa.float64())
+        ),
         "representation": [p.representation for p in preds],
         **{f"sam_{k}": pa.array([sam(p, k) for p in preds], pa.float64()) for k in SAM_PARAMS},
         "points_x": pa.array([pts(p, 0) for p in preds], pa.list_(pa.float64())),
@@ -51,7 +53,9 @@ def predictions_table(preds: list[Prediction], predictor: str, describe: dict | 
     return table.replace_schema_metadata(meta)
 
 
-def write_predictions(path: str | Path, preds: list[Prediction], predictor: str, describe: dict | None = None) -> Path:
+def write_predictions(
+    path: str | Path, preds: list[Prediction], predictor: str, describe: dict | None = None
+) -> Path:
     """Write the table to `path` (a unique temporary file, then rename: concurrent runs to one path each
     leave a whole table, the last one wins)."""
     from samllm.store.atomic import atomic_file
@@ -70,11 +74,23 @@ def read_predictions(path: str | Path) -> tuple[list[Prediction], dict]:
     for r in table.to_pylist():
         sam_params = None if r["sam_W"] is None else {k: r[f"sam_{k}"] for k in SAM_PARAMS}
         points = None if r["points_x"] is None else np.column_stack([r["points_x"], r["points_y"]])
-        out.append(Prediction(
-            sample_id=r["sample_id"], intention=r["intention"], probs=r["probs"], representation=r["representation"],
-            sam_params=sam_params, points=points, traj_t=np.asarray(r["traj_t"]),
-            traj_xy=np.column_stack([r["traj_x"], r["traj_y"]]), thought=r["thought"], raw_text=r["raw_text"],
-            tokens=r["tokens"], latency_s=r["latency_s"], parse_ok=r["parse_ok"], parse_reason=r["parse_reason"],
-            attempts=r["attempts"],
-        ))
+        out.append(
+            Prediction(
+                sample_id=r["sample_id"],
+                intention=r["intention"],
+                probs=r["probs"],
+                representation=r["representation"],
+                sam_params=sam_params,
+                points=points,
+                traj_t=np.asarray(r["traj_t"]),
+                traj_xy=np.column_stack([r["traj_x"], r["traj_y"]]),
+                thought=r["thought"],
+                raw_text=r["raw_text"],
+                tokens=r["tokens"],
+                latency_s=r["latency_s"],
+                parse_ok=r["parse_ok"],
+                parse_reason=r["parse_reason"],
+                attempts=r["attempts"],
+            )
+        )
     return out, desc

@@ -16,7 +16,9 @@ def answer_points(rows: list[dict], n: int = 4) -> np.ndarray:
     out = np.empty((len(rows), n, 2))
     for i, r in enumerate(rows):
         if r.get(cx) is None:
-            raise SamllmError(f"sample {r.get('sample_id')}: ground truth {cx} missing (a with_future=False row?)")
+            raise SamllmError(
+                f"sample {r.get('sample_id')}: ground truth {cx} missing (a with_future=False row?)"
+            )
         out[i, :, 0], out[i, :, 1] = r[cx], r[cy]
     return out
 

@@ -18,7 +18,24 @@ from samllm.prompts.render import (
 from samllm.prompts.sizes import count_tokens, output_size, size_report
 
 __all__ = [
-    "FORMATS", "FORMAT_VERSIONS", "INTENTION_LABELS", "N_POINTS", "PROMPT_STYLES", "ParsedAnswer", "answer_text", "answer_times", "build_messages",
-    "build_prompt_messages", "count_tokens", "notable_features", "output_size", "parse_answer",
-    "potential_behavior", "size_report", "system_text", "thought_lines", "trajectory_at", "user_text",
-]  # fmt: skip
+    "FORMATS",
+    "FORMAT_VERSIONS",
+    "INTENTION_LABELS",
+    "N_POINTS",
+    "PROMPT_STYLES",
+    "ParsedAnswer",
+    "answer_text",
+    "answer_times",
+    "build_messages",
+    "build_prompt_messages",
+    "count_tokens",
+    "notable_features",
+    "output_size",
+    "parse_answer",
+    "potential_behavior",
+    "size_report",
+    "system_text",
+    "thought_lines",
+    "trajectory_at",
+    "user_text",
+]

@@ -40,8 +40,10 @@ class AnswerFormat:
 
     def __post_init__(self) -> None:
         if self.n_points not in POINT_COLUMNS:
-            raise SamllmError(f"answer format {self.name!r}: n_points must be one of {sorted(POINT_COLUMNS)} "
-                              "(the sample's answer columns)")  # fmt: skip
+            raise SamllmError(
+                f"answer format {self.name!r}: n_points must be one of {sorted(POINT_COLUMNS)} "
+                "(the sample's answer columns)"
+            )
         if not self.name.isidentifier():
             raise SamllmError(f"answer format name {self.name!r} must be an identifier (it names a column)")
 
@@ -85,9 +87,15 @@ for _f in (
     AnswerFormat("sam", 1, 4, sam=True, description="SAM-LLM hybrid: 4 points (keep lane) or SAM parameters"),
     AnswerFormat("lc4", 1, 4, sam=False, description="LC-LLM 4-point trajectory"),
     AnswerFormat("lc20", 1, 20, sam=False, max_new_tokens=512, description="LC-LLM 20-point trajectory"),
-    AnswerFormat("sam_cv", 1, 4, sam=True, cv_offset=True,
-                 description="SAM-LLM hybrid, keep-lane x as the offset from constant velocity"),
-):  # fmt: skip
+    AnswerFormat(
+        "sam_cv",
+        1,
+        4,
+        sam=True,
+        cv_offset=True,
+        description="SAM-LLM hybrid, keep-lane x as the offset from constant velocity",
+    ),
+):
     register_format(_f)
 
 #: The built-in formats (format_names() also lists registered ones).

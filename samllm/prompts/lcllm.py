@@ -22,16 +22,28 @@ from samllm.vocab import LABELS
 KMH = 3.6
 #: Slot names as LC-LLM's text spells them, in its order (the importer also accepts ALIASES).
 SLOT_NAMES: dict[str, str] = {
-    "ahead": "Front side", "behind": "Back side", "left_front": "Left front", "left": "Left side",
-    "left_rear": "Left rear", "right_front": "Right front", "right": "Right side", "right_rear": "Right rear",
-}  # fmt: skip
+    "ahead": "Front side",
+    "behind": "Back side",
+    "left_front": "Left front",
+    "left": "Left side",
+    "left_rear": "Left rear",
+    "right_front": "Right front",
+    "right": "Right side",
+    "right_rear": "Right rear",
+}
 #: Other spellings of the slot names seen in derived copies of the data.
 ALIASES: dict[str, str] = {"Ahead": "ahead", "Behind": "behind", "Left": "left", "Right": "right"}
 #: Sign of the along-road offset of each slot: +1 ahead, -1 behind, 0 unknown (alongside).
 SLOT_SIGN: dict[str, int] = {
-    "ahead": 1, "behind": -1, "left_front": 1, "left": 0, "left_rear": -1, "right_front": 1, "right": 0,
+    "ahead": 1,
+    "behind": -1,
+    "left_front": 1,
+    "left": 0,
+    "left_rear": -1,
+    "right_front": 1,
+    "right": 0,
     "right_rear": -1,
-}  # fmt: skip
+}
 LANE_WORDS: dict[int, str] = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five", 6: "six"}
 CLASS_WORDS: dict[str, str] = {"car": "Car", "truck": "Truck"}
 INTENTION_LABELS: dict[int, str] = LABELS
@@ -114,10 +126,16 @@ def scene_text(row: dict[str, Any]) -> str:
         TARGET_HEADER,
         VELOCITY_LINE.format(vx=f2(row["vx"] * KMH), vy=f2(row["vy"] * KMH)),
         ACCEL_LINE.format(ax=f2(ax), ay=f2(ay)),
-        TYPE_LINE.format(cls=CLASS_WORDS.get(row["class"], str(row["class"]).capitalize()), width=f2(row["width"]),
-                         length=f2(row["length"])),  # fmt: skip
-        HISTORY_LINE.format(seconds=short(-hist_t[0]), step=short(round(step, 6)),
-                            points=history_points(row["hist_x"], row["hist_y"])),  # fmt: skip
+        TYPE_LINE.format(
+            cls=CLASS_WORDS.get(row["class"], str(row["class"]).capitalize()),
+            width=f2(row["width"]),
+            length=f2(row["length"]),
+        ),
+        HISTORY_LINE.format(
+            seconds=short(-hist_t[0]),
+            step=short(round(step, 6)),
+            points=history_points(row["hist_x"], row["hist_y"]),
+        ),
         "",
         NEIGHBOURS_HEADER,
     ]
@@ -125,8 +143,14 @@ def scene_text(row: dict[str, Any]) -> str:
         if not slot_present(row, slot):
             continue
         cls = CLASS_WORDS.get(row.get(slot_column(slot, "class")) or "car", "Car").lower()
-        lines.append(NEIGHBOUR_LINE.format(slot=name, cls=cls, speed=f2(row[slot_column(slot, "vx")] * KMH),
-                                           dist=neighbour_distance(row, slot)))  # fmt: skip
+        lines.append(
+            NEIGHBOUR_LINE.format(
+                slot=name,
+                cls=cls,
+                speed=f2(row[slot_column(slot, "vx")] * KMH),
+                dist=neighbour_distance(row, slot),
+            )
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -162,5 +186,13 @@ def answer_text(row: dict[str, Any], intention: int) -> str:
 
 def record_text(row: dict[str, Any]) -> str:
     """One whole LC-LLM training record (`{"text": ...}` of its released JSON): system, scene, answer."""
-    return (RECORD_START + SYSTEM_TEXT + SYS_END + scene_text(row) + INST_END + " "
-            + answer_text(row, int(row["intention"])) + RECORD_END)  # fmt: skip
+    return (
+        RECORD_START
+        + SYSTEM_TEXT
+        + SYS_END
+        + scene_text(row)
+        + INST_END
+        + " "
+        + answer_text(row, int(row["intention"]))
+        + RECORD_END
+    )

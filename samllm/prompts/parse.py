@@ -21,7 +21,9 @@ from samllm.vocab import SAM_PARAMS
 
 _NUM = r"-?\d+(?:\.\d+)?"
 _POINT_RE = re.compile(rf"\(\s*({_NUM})\s*,\s*({_NUM})\s*\)")
-_POINTS_RE = re.compile(rf"^\[\s*(?:\(\s*{_NUM}\s*,\s*{_NUM}\s*\)\s*(?:,\s*\(\s*{_NUM}\s*,\s*{_NUM}\s*\)\s*)*)?\]$")
+_POINTS_RE = re.compile(
+    rf"^\[\s*(?:\(\s*{_NUM}\s*,\s*{_NUM}\s*\)\s*(?:,\s*\(\s*{_NUM}\s*,\s*{_NUM}\s*\)\s*)*)?\]$"
+)
 _SAM_RE = re.compile(rf"^W=\s*({_NUM})\s*,\s*D=\s*({_NUM})\s*,\s*v0=\s*({_NUM})\s*,\s*dvx=\s*({_NUM})$")
 _INTENTION_RE = re.compile(r'^- Intention: "(\d+): ([^"]*)"$')
 
@@ -73,7 +75,9 @@ def _expect(lines: list[str], i: int, prefix: str, what: str) -> tuple[str | Non
     return lines[i][len(prefix) :], None
 
 
-def parse_answer(text: str, fmt: str, require_thought: bool = True, grid: TimeGrid | None = None) -> ParsedAnswer:
+def parse_answer(
+    text: str, fmt: str, require_thought: bool = True, grid: TimeGrid | None = None
+) -> ParsedAnswer:
     """Parse an assistant answer in format `fmt` (one of FORMATS).
 
     Args:
@@ -115,22 +119,31 @@ def parse_answer(text: str, fmt: str, require_thought: bool = True, grid: TimeGr
         return _fail(fmt, f"line {i + 2}: intention {intention} is not 0, 1 or 2")
     if m.group(2) != INTENTION_LABELS[intention]:
         return _fail(
-            fmt, f"line {i + 2}: label {m.group(2)!r} does not match intention {intention} "
+            fmt,
+            f"line {i + 2}: label {m.group(2)!r} does not match intention {intention} "
             f"({INTENTION_LABELS[intention]!r})",
-        )  # fmt: skip
+        )
     if i + 2 >= len(lines):
         return _fail(fmt, f"line {i + 3}: expected the trajectory or SAM line, the text ends")
     body, line_no = lines[i + 2], i + 3
     if i + 3 < len(lines):
         return _fail(fmt, f"line {i + 4}: unexpected text after the answer: {lines[i + 3][:60]!r}")
-    out = ParsedAnswer(ok=True, format=fmt, intention=intention, thought=thought, features=features, behavior=behavior)
+    out = ParsedAnswer(
+        ok=True, format=fmt, intention=intention, thought=thought, features=features, behavior=behavior
+    )
     wants_sam = spec.sam and intention in (1, 2)
     if wants_sam:
         if not (body.startswith('- SAM: "') and body.endswith('"')):
-            return _fail(fmt, f"line {line_no}: a lane change in format {fmt} needs '- SAM: \"W=.., D=.., v0=.., dvx=..\"', found {body[:60]!r}")
+            return _fail(
+                fmt,
+                f"line {line_no}: a lane change in format {fmt} needs '- SAM: \"W=.., D=.., v0=.., dvx=..\"', found {body[:60]!r}",
+            )
         sm = _SAM_RE.match(body[len('- SAM: "') : -1].strip())
         if not sm:
-            return _fail(fmt, f"line {line_no}: SAM parameters must read 'W=<num>, D=<num>, v0=<num>, dvx=<num>', found {body[:80]!r}")
+            return _fail(
+                fmt,
+                f"line {line_no}: SAM parameters must read 'W=<num>, D=<num>, v0=<num>, dvx=<num>', found {body[:80]!r}",
+            )
         params = dict(zip(SAM_PARAMS, (float(g) for g in sm.groups()), strict=True))
         if params["D"] <= 0:
             return _fail(fmt, f"line {line_no}: D must be positive, got {params['D']}")
@@ -140,8 +153,13 @@ def parse_answer(text: str, fmt: str, require_thought: bool = True, grid: TimeGr
         return _fail(fmt, f"line {line_no}: expected '- Trajectory: \"[(x,y), ...]\"', found {body[:60]!r}")
     inner = body[len('- Trajectory: "') : -1].strip()
     if not _POINTS_RE.match(inner):
-        return _fail(fmt, f"line {line_no}: the trajectory must be a list '[(x,y), ...]' of numbers, found {inner[:80]!r}")
-    pts = np.array([[float(a), float(b)] for a, b in _POINT_RE.findall(inner)], dtype=np.float64).reshape(-1, 2)
+        return _fail(
+            fmt,
+            f"line {line_no}: the trajectory must be a list '[(x,y), ...]' of numbers, found {inner[:80]!r}",
+        )
+    pts = np.array([[float(a), float(b)] for a, b in _POINT_RE.findall(inner)], dtype=np.float64).reshape(
+        -1, 2
+    )
     want = spec.n_points
     if len(pts) != want:
         return _fail(fmt, f"line {line_no}: format {fmt} needs {want} points, found {len(pts)}")
@@ -161,7 +179,9 @@ def absolute_points(parsed: ParsedAnswer, vx0: float) -> np.ndarray | None:
     return pts
 
 
-def trajectory_at(parsed: ParsedAnswer, times: np.ndarray, vx0: float, model: str = sam.DEFAULT_MODEL) -> np.ndarray:
+def trajectory_at(
+    parsed: ParsedAnswer, times: np.ndarray, vx0: float, model: str = sam.DEFAULT_MODEL
+) -> np.ndarray:
     """(n, 2) target-frame (x, y) in m at `times` (s after the reference time).
 
     SAM answers are evaluated with `samllm.sam` (model `model`, speed vx0 m/s along x at t = 0). Point

@@ -84,8 +84,11 @@ def system_text(fmt: str, grid: TimeGrid | None = None) -> str:
     spec = get_format(fmt)
     n = spec.n_points
     when = _answer_times_text(grid, n)
-    span = (f"over the next {grid.horizon_s:g} seconds" if grid.gap_s == 0 else
-            f"from {grid.gap_s:g} s to {grid.end_s:g} s after now")  # fmt: skip
+    span = (
+        f"over the next {grid.horizon_s:g} seconds"
+        if grid.gap_s == 0
+        else f"from {grid.gap_s:g} s to {grid.end_s:g} s after now"
+    )
     example = "[(x1,y1), (x2,y2), (x3,y3), (x4,y4)]" if n == 4 else "[(x1,y1), (x2,y2), ..., (x20,y20)]"
     lines = [
         "You are an expert driving-prediction model. From the description of a highway scene, predict the "
@@ -102,7 +105,10 @@ def system_text(fmt: str, grid: TimeGrid | None = None) -> str:
     if spec.sam:
         offsets, shown = "", example
         if spec.cv_offset:
-            offsets, shown = ", x as the offset from constant velocity: dx = x - vx*t (m), y as is", example.replace("x", "dx")
+            offsets, shown = (
+                ", x as the offset from constant velocity: dx = x - vx*t (m), y as is",
+                example.replace("x", "dx"),
+            )
         lines += [
             f'- Trajectory: "{shown}" (keep lane: {n} points, {when}{offsets})',
             '- SAM: "W=<m>, D=<s>, v0=<m/s>, dvx=<m/s>" (lane change, instead of the trajectory: the '
@@ -198,7 +204,9 @@ def answer_text(row: dict[str, Any], fmt: str, grid: TimeGrid | None = None) -> 
     check_format(fmt)
     intention = row.get("intention")
     if intention is None:
-        raise SamllmError(f"sample {row.get('sample_id')}: no intention label (built with with_future=False?)")
+        raise SamllmError(
+            f"sample {row.get('sample_id')}: no intention label (built with with_future=False?)"
+        )
     intention = int(intention)
     features, behavior = thought_lines(row, intention)
     return "\n".join(
@@ -213,8 +221,9 @@ def answer_text(row: dict[str, Any], fmt: str, grid: TimeGrid | None = None) -> 
     )
 
 
-def build_prompt_messages(sample_row: dict[str, Any], fmt: str, style: str = "samllm",
-                          grid: TimeGrid | None = None) -> list[dict[str, str]]:  # fmt: skip
+def build_prompt_messages(
+    sample_row: dict[str, Any], fmt: str, style: str = "samllm", grid: TimeGrid | None = None
+) -> list[dict[str, str]]:
     """System + user messages (for inference): no ground truth is read. The system message is samllm's
     for the answer format `fmt` on the samples' time grid `grid` in either prompt style (it defines the
     answer the model writes)."""
@@ -224,8 +233,9 @@ def build_prompt_messages(sample_row: dict[str, Any], fmt: str, style: str = "sa
     ]
 
 
-def build_messages(sample_row: dict[str, Any], fmt: str, style: str = "samllm",
-                   grid: TimeGrid | None = None) -> list[dict[str, str]]:  # fmt: skip
+def build_messages(
+    sample_row: dict[str, Any], fmt: str, style: str = "samllm", grid: TimeGrid | None = None
+) -> list[dict[str, str]]:
     """System, user and assistant messages (for training)."""
     return build_prompt_messages(sample_row, fmt, style, grid) + [
         {"role": "assistant", "content": answer_text(sample_row, fmt, grid)}

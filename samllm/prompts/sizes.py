@@ -72,5 +72,3 @@ def size_report(
             if other in out and out[other].get(lc) and out["sam"].get(lc) is not None:
                 out["sam"][f"lane_change_numbers_saved_vs_{other}"] = 1.0 - out["sam"][lc] / out[other][lc]
     return out
-
-

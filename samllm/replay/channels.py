@@ -21,8 +21,12 @@ from samllm.vocab import INTENTION_NAMES
 
 INTENTION_LABELS = INTENTION_NAMES
 # Predicted path colours by intention (keep white-grey, left red, right blue), unparsed magenta.
-PATH_COLOURS = ('{"r":0.9,"g":0.9,"b":0.9,"a":1}', '{"r":0.95,"g":0.2,"b":0.2,"a":1}',
-                '{"r":0.2,"g":0.5,"b":1.0,"a":1}', '{"r":1.0,"g":0.0,"b":1.0,"a":1}')  # fmt: skip
+PATH_COLOURS = (
+    '{"r":0.9,"g":0.9,"b":0.9,"a":1}',
+    '{"r":0.95,"g":0.2,"b":0.2,"a":1}',
+    '{"r":0.2,"g":0.5,"b":1.0,"a":1}',
+    '{"r":1.0,"g":0.0,"b":1.0,"a":1}',
+)
 TRUTH_COLOUR = '{"r":0.2,"g":0.9,"b":0.3,"a":0.9}'
 
 
@@ -34,8 +38,11 @@ def schema_text(name: str) -> str:
 def point_texts(x: np.ndarray, y: np.ndarray, z: float) -> list[str]:
     """Per row of (n, k) x/y arrays, the JSON text of its k foxglove Point3s (vectorised formatting)."""
     n, k = x.shape
-    pts = template('{"x":{{x}},"y":{{y}},"z":' + repr(z) + "}",
-                   x=json_values(pa.array(x.ravel()), 2), y=json_values(pa.array(y.ravel()), 2)).to_pylist()  # fmt: skip
+    pts = template(
+        '{"x":{{x}},"y":{{y}},"z":' + repr(z) + "}",
+        x=json_values(pa.array(x.ravel()), 2),
+        y=json_values(pa.array(y.ravel()), 2),
+    ).to_pylist()
     return [",".join(pts[i * k : (i + 1) * k]) for i in range(n)]
 
 
@@ -83,10 +90,25 @@ _PREDICTION = (
 )
 
 
-def prediction_texts(recording_id: str, sample_ids: pa.ChunkedArray, agent: np.ndarray, t0: np.ndarray,
-                     preds: list, desc: dict[str, Any], ox: np.ndarray, oy: np.ndarray, yaw: np.ndarray,
-                     path_t: np.ndarray, px: np.ndarray, py: np.ndarray, tx: np.ndarray, ty: np.ndarray,
-                     al: dict[str, np.ndarray], lat_err: np.ndarray, lon_err: np.ndarray) -> list[str]:  # fmt: skip
+def prediction_texts(
+    recording_id: str,
+    sample_ids: pa.ChunkedArray,
+    agent: np.ndarray,
+    t0: np.ndarray,
+    preds: list,
+    desc: dict[str, Any],
+    ox: np.ndarray,
+    oy: np.ndarray,
+    yaw: np.ndarray,
+    path_t: np.ndarray,
+    px: np.ndarray,
+    py: np.ndarray,
+    tx: np.ndarray,
+    ty: np.ndarray,
+    al: dict[str, np.ndarray],
+    lat_err: np.ndarray,
+    lon_err: np.ndarray,
+) -> list[str]:
     """The JSON text of each prediction as in schemas/samllm_prediction.json, built column-wise in Arrow
     (one json.dumps per prediction made a stream replay of a whole recording several times slower)."""
     n = len(preds)
@@ -103,54 +125,111 @@ def prediction_texts(recording_id: str, sample_ids: pa.ChunkedArray, agent: np.n
     t_text = pa.scalar("[" + ",".join(json.dumps(float(v)) for v in path_t) + "]")
     e_text = pa.scalar("[" + ",".join(json.dumps(float(v)) for v in al["eval_t"]) + "]")
     # Answer points may differ in number between rows (4 or 20) or be absent.
-    pts_rows = [np.asarray(p.points, dtype=float).reshape(-1, 2) if p.points is not None else np.zeros((0, 2)) for p in preds]
+    pts_rows = [
+        np.asarray(p.points, dtype=float).reshape(-1, 2) if p.points is not None else np.zeros((0, 2))
+        for p in preds
+    ]
     counts = np.array([len(r) for r in pts_rows], dtype=np.int32)
     flat = np.concatenate(pts_rows) if counts.sum() else np.zeros((0, 2))
     pair = template("[{{x}},{{y}}]", x=_floats(flat[:, 0], 3), y=_floats(flat[:, 1], 3))
     pts = pa.ListArray.from_arrays(pa.array(np.r_[0, np.cumsum(counts)].astype(np.int32)), pair)
-    points = _opt(np.array([p.points is not None for p in preds]),
-                  pc.binary_join_element_wise("[", pc.binary_join(pts, ","), "]", ""))  # fmt: skip
+    points = _opt(
+        np.array([p.points is not None for p in preds]),
+        pc.binary_join_element_wise("[", pc.binary_join(pts, ","), "]", ""),
+    )
     cols = {
-        "sid": json_values(sample_ids), "rid": pa.scalar(json.dumps(recording_id)), "agent": _ints(agent),
-        "t0": _floats(t0), "predictor": _const(desc.get("predictor")), "model": _const(desc.get("model")),
-        "sha": _const(desc.get("adapter_sha256")), "fmt": _const(desc.get("format")),
+        "sid": json_values(sample_ids),
+        "rid": pa.scalar(json.dumps(recording_id)),
+        "agent": _ints(agent),
+        "t0": _floats(t0),
+        "predictor": _const(desc.get("predictor")),
+        "model": _const(desc.get("model")),
+        "sha": _const(desc.get("adapter_sha256")),
+        "fmt": _const(desc.get("format")),
         "intention": _ints(intent, null_below=0),
         "label": _strings([INTENTION_LABELS[i] if i >= 0 else None for i in intent.tolist()]),
-        "probs": _opt(has_probs, template('{"keep":{{a}},"left":{{b}},"right":{{c}}}', a=_floats(probs[:, 0], 5),
-                                          b=_floats(probs[:, 1], 5), c=_floats(probs[:, 2], 5))),
+        "probs": _opt(
+            has_probs,
+            template(
+                '{"keep":{{a}},"left":{{b}},"right":{{c}}}',
+                a=_floats(probs[:, 0], 5),
+                b=_floats(probs[:, 1], 5),
+                c=_floats(probs[:, 2], 5),
+            ),
+        ),
         "rep": _strings([p.representation for p in preds]),
-        "sam": _opt(has_sam, template('{"W":{{w}},"D":{{d}},"v0":{{v}},"dvx":{{x}}}', w=_floats(sam[:, 0], 4),
-                                      d=_floats(sam[:, 1], 4), v=_floats(sam[:, 2], 4), x=_floats(sam[:, 3], 4))),
-        "points": points, "ox": _floats(ox), "oy": _floats(oy), "yaw": _floats(yaw),
-        "traj": _opt(has_path, template('{"t":{{t}},"x":{{x}},"y":{{y}}}', t=t_text, x=array_texts(px), y=array_texts(py))),
-        "truth": _opt(has_truth, template('{"t":{{t}},"x":{{x}},"y":{{y}}}', t=t_text, x=array_texts(tx), y=array_texts(ty))),
+        "sam": _opt(
+            has_sam,
+            template(
+                '{"W":{{w}},"D":{{d}},"v0":{{v}},"dvx":{{x}}}',
+                w=_floats(sam[:, 0], 4),
+                d=_floats(sam[:, 1], 4),
+                v=_floats(sam[:, 2], 4),
+                x=_floats(sam[:, 3], 4),
+            ),
+        ),
+        "points": points,
+        "ox": _floats(ox),
+        "oy": _floats(oy),
+        "yaw": _floats(yaw),
+        "traj": _opt(
+            has_path,
+            template('{"t":{{t}},"x":{{x}},"y":{{y}}}', t=t_text, x=array_texts(px), y=array_texts(py)),
+        ),
+        "truth": _opt(
+            has_truth,
+            template('{"t":{{t}},"x":{{x}},"y":{{y}}}', t=t_text, x=array_texts(tx), y=array_texts(ty)),
+        ),
         "true_int": _ints(al["intent_true"], null_below=0),
-        "eval": _opt(ev, template(
-            '{"t":{{t}},"pred_x":{{px}},"pred_y":{{py}},"true_x":{{tx}},"true_y":{{ty}},"lat_err":{{le}},"lon_err":{{oe}}}',
-            t=e_text, px=array_texts(al["pred_eval"][..., 0], 4), py=array_texts(al["pred_eval"][..., 1], 4),
-            tx=array_texts(al["true_eval"][..., 0], 4), ty=array_texts(al["true_eval"][..., 1], 4),
-            le=array_texts(lat_err, 4), oe=array_texts(lon_err, 4))),
-        "thought": _strings([p.thought for p in preds]), "raw": _strings([p.raw_text for p in preds]),
+        "eval": _opt(
+            ev,
+            template(
+                '{"t":{{t}},"pred_x":{{px}},"pred_y":{{py}},"true_x":{{tx}},"true_y":{{ty}},"lat_err":{{le}},"lon_err":{{oe}}}',
+                t=e_text,
+                px=array_texts(al["pred_eval"][..., 0], 4),
+                py=array_texts(al["pred_eval"][..., 1], 4),
+                tx=array_texts(al["true_eval"][..., 0], 4),
+                ty=array_texts(al["true_eval"][..., 1], 4),
+                le=array_texts(lat_err, 4),
+                oe=array_texts(lon_err, 4),
+            ),
+        ),
+        "thought": _strings([p.thought for p in preds]),
+        "raw": _strings([p.raw_text for p in preds]),
         "lat": _floats(np.array([p.latency_s * 1000 for p in preds]), 4),
         "tokens": _ints(np.array([p.tokens for p in preds])),
         "ok": pa.array(["true" if p.parse_ok else "false" for p in preds]),
         "reason": _strings([p.parse_reason for p in preds]),
         "attempts": _ints(np.array([getattr(p, "attempts", 1) for p in preds])),
-    }  # fmt: skip
+    }
     return template(_PREDICTION, **cols).to_pylist()
 
 
 def _line_text(points: pa.Array, colour: pa.Array | pa.Scalar, thickness: float) -> pa.Array:
     return template(
         '{"type":0,"pose":{"position":{"x":0,"y":0,"z":0},"orientation":{"x":0,"y":0,"z":0,"w":1}},'
-        '"thickness":' + repr(thickness) + ',"scale_invariant":false,"points":[{{p}}],"color":{{c}},"colors":[],'
-        '"indices":[]}', p=points, c=colour,
-    )  # fmt: skip
+        '"thickness":'
+        + repr(thickness)
+        + ',"scale_invariant":false,"points":[{{p}}],"color":{{c}},"colors":[],'
+        '"indices":[]}',
+        p=points,
+        c=colour,
+    )
 
 
-def scene_texts(ns: np.ndarray, agent: np.ndarray, lifetime_ns: int, px: np.ndarray, py: np.ndarray,
-                tx: np.ndarray, ty: np.ndarray, intent: np.ndarray, preds: list, ox: np.ndarray,
-                oy: np.ndarray) -> list[str]:  # fmt: skip
+def scene_texts(
+    ns: np.ndarray,
+    agent: np.ndarray,
+    lifetime_ns: int,
+    px: np.ndarray,
+    py: np.ndarray,
+    tx: np.ndarray,
+    ty: np.ndarray,
+    intent: np.ndarray,
+    preds: list,
+    ox: np.ndarray,
+    oy: np.ndarray,
+) -> list[str]:
     """One SceneEntity text per prediction: the predicted path coloured by intention (none when the answer
     gave no path), the true path where known, and a label over the vehicle."""
     n = len(preds)
@@ -161,25 +240,38 @@ def scene_texts(ns: np.ndarray, agent: np.ndarray, lifetime_ns: int, px: np.ndar
     colour_idx = np.where(intent >= 0, intent, 3)
     colour = pc.take(pa.array(PATH_COLOURS), pa.array(colour_idx))
     path = _line_text(pa.array(point_texts(np.nan_to_num(px), np.nan_to_num(py), 0.3)), colour, 0.35)
-    truth = _line_text(pa.array(point_texts(np.nan_to_num(tx), np.nan_to_num(ty), 0.2)), pa.scalar(TRUTH_COLOUR), 0.18)
+    truth = _line_text(
+        pa.array(point_texts(np.nan_to_num(tx), np.nan_to_num(ty), 0.2)), pa.scalar(TRUTH_COLOUR), 0.18
+    )
     path = pc.if_else(pa.array(has_path), path, "")
     truth = pc.if_else(pa.array(has_truth), truth, "")
     sep = pc.if_else(pa.array(has_path & has_truth), ",", "")
     labels = [
-        f"{int(a)}: {INTENTION_LABELS[i] if i >= 0 else 'unparsed'}" + (f" {max(p.probs):.2f}" if p.probs else "")
+        f"{int(a)}: {INTENTION_LABELS[i] if i >= 0 else 'unparsed'}"
+        + (f" {max(p.probs):.2f}" if p.probs else "")
         for a, i, p in zip(agent.tolist(), intent.tolist(), preds, strict=True)
     ]
     from samllm.foxglove import time_json_column
 
     return template(
-        '{"timestamp":{{ts}},"frame_id":"' + foxglove.FRAME_ID + '","id":"prediction/{{aid}}","lifetime":'
-        + foxglove.time_json(lifetime_ns) + ',"frame_locked":false,"metadata":[],"arrows":[],"cubes":[],'
+        '{"timestamp":{{ts}},"frame_id":"'
+        + foxglove.FRAME_ID
+        + '","id":"prediction/{{aid}}","lifetime":'
+        + foxglove.time_json(lifetime_ns)
+        + ',"frame_locked":false,"metadata":[],"arrows":[],"cubes":[],'
         '"spheres":[],"cylinders":[],"lines":[{{path}}{{sep}}{{truth}}],"triangles":[],"texts":[{"pose":'
         '{"position":{"x":{{lx}},"y":{{ly}},"z":4.2},"orientation":{"x":0,"y":0,"z":0,"w":1}},"billboard":true,'
         '"font_size":13,"scale_invariant":true,"color":{{colour}},"text":{{label}}}],"models":[]}',
-        ts=time_json_column(ns), aid=pa.array(agent).cast(pa.string()), path=path, sep=sep, truth=truth,
-        lx=_floats(ox, 2), ly=_floats(oy, 2), colour=colour, label=_strings(labels),
-    ).to_pylist()  # fmt: skip
+        ts=time_json_column(ns),
+        aid=pa.array(agent).cast(pa.string()),
+        path=path,
+        sep=sep,
+        truth=truth,
+        lx=_floats(ox, 2),
+        ly=_floats(oy, 2),
+        colour=colour,
+        label=_strings(labels),
+    ).to_pylist()
 
 
 def log_texts(ns: np.ndarray, agent: np.ndarray, preds: list) -> list[str | None]:
@@ -187,15 +279,33 @@ def log_texts(ns: np.ndarray, agent: np.ndarray, preds: list) -> list[str | None
     out: list[str | None] = []
     for t, a, p in zip(ns.tolist(), agent.tolist(), preds, strict=True):
         if p.thought:
-            out.append(json.dumps({"timestamp": json.loads(foxglove.time_json(t)), "level": 2, "message": p.thought,
-                                   "name": f"samllm/agent/{a}", "file": "", "line": 0}, separators=(",", ":")))  # fmt: skip
+            out.append(
+                json.dumps(
+                    {
+                        "timestamp": json.loads(foxglove.time_json(t)),
+                        "level": 2,
+                        "message": p.thought,
+                        "name": f"samllm/agent/{a}",
+                        "file": "",
+                        "line": 0,
+                    },
+                    separators=(",", ":"),
+                )
+            )
         else:
             out.append(None)
     return out
 
 
-def running_metrics(stamp_of: np.ndarray, n_stamps: int, evaluated: np.ndarray, correct: np.ndarray,
-                    lat_err: np.ndarray, lon_err: np.ndarray, parse_fail: np.ndarray) -> list[dict[str, Any]]:  # fmt: skip
+def running_metrics(
+    stamp_of: np.ndarray,
+    n_stamps: int,
+    evaluated: np.ndarray,
+    correct: np.ndarray,
+    lat_err: np.ndarray,
+    lon_err: np.ndarray,
+    parse_fail: np.ndarray,
+) -> list[dict[str, Any]]:
     """Per stamp: counts, this stamp's mean absolute 4 s errors, and running accuracy/RMSE so far.
 
     Args:
@@ -225,6 +335,7 @@ def running_metrics(stamp_of: np.ndarray, n_stamps: int, evaluated: np.ndarray, 
     c_lat, c_lon, c_has = np.cumsum(s_lat, axis=0), np.cumsum(s_lon, axis=0), np.cumsum(s_has, axis=0)
     out = []
     for i in range(n_stamps):
+
         def rmse(s, n):
             return float(np.sqrt(s / n)) if n > 0 else None
 

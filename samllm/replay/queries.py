@@ -77,21 +77,29 @@ def future_truth(index: TrackIndex, inputs: pa.Table, cfg: SampleConfig) -> pa.T
     ox, oy = inputs.column("origin_x").to_numpy()[:, None], inputs.column("origin_y").to_numpy()[:, None]
     fx, fy = to_target_frame(fut["x"], fut["y"], ox, oy, inputs.column("yaw").to_numpy()[:, None])
     valid = ok.all(axis=1)
-    labels = first_change_after(detect_lane_changes(index), agent, t, t + cfg.gap_s + cfg.horizon_s).astype(np.int64)
+    labels = first_change_after(detect_lane_changes(index), agent, t, t + cfg.gap_s + cfg.horizon_s).astype(
+        np.int64
+    )
     n, k = len(agent), len(gt_t)
 
     def lists(values: np.ndarray) -> pa.Array:
         offsets = pa.array(np.arange(n + 1, dtype=np.int32) * k)
         return pa.ListArray.from_arrays(offsets, pa.array(values.reshape(-1)), mask=pa.array(~valid))
 
-    return pa.table({
-        "sample_id": inputs.column("sample_id"),
-        "intention": pa.array(labels, pa.int8(), mask=~valid),
-        "gt_t": lists(np.broadcast_to(gt_t, (n, k)).copy()), "gt_x": lists(fx), "gt_y": lists(fy),
-    })  # fmt: skip
+    return pa.table(
+        {
+            "sample_id": inputs.column("sample_id"),
+            "intention": pa.array(labels, pa.int8(), mask=~valid),
+            "gt_t": lists(np.broadcast_to(gt_t, (n, k)).copy()),
+            "gt_x": lists(fx),
+            "gt_y": lists(fy),
+        }
+    )
 
 
-def stream_queries(rec: Recording, every: float = 0.4, cfg: SampleConfig | None = None) -> tuple[pa.Table, pa.Table, dict]:
+def stream_queries(
+    rec: Recording, every: float = 0.4, cfg: SampleConfig | None = None
+) -> tuple[pa.Table, pa.Table, dict]:
     """Online queries: each visible vehicle every `every` s, built from the past only.
 
     Returns:

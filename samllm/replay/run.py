@@ -79,8 +79,12 @@ class _Copier:
         if cid is None:
             if sch is not None and sch.id not in self.schema_ids:
                 self.schema_ids[sch.id] = self.writer.register_schema(sch.name, sch.encoding, sch.data)
-            cid = self.writer.register_channel(chan.topic, chan.message_encoding,
-                                               self.schema_ids[sch.id] if sch is not None else 0, dict(chan.metadata))  # fmt: skip
+            cid = self.writer.register_channel(
+                chan.topic,
+                chan.message_encoding,
+                self.schema_ids[sch.id] if sch is not None else 0,
+                dict(chan.metadata),
+            )
             self.channel_ids[chan.id] = cid
         self.writer.add_message(cid, msg.log_time, msg.data, msg.publish_time, msg.sequence)
 
@@ -106,7 +110,9 @@ class _TimeMerge:
     def add_metadata(self, *args, **kwargs) -> None:
         self.writer.add_metadata(*args, **kwargs)
 
-    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+    def add_message(
+        self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
+    ) -> None:
         if self.holding:
             self.pending.append((log_time, len(self.pending), channel_id, data, publish_time, sequence))
             return
@@ -215,14 +221,24 @@ def replay(
     if cfg is None:
         # An adapter's own grid (and SAM variant) by default, so its answers are decoded at their times.
         grid = predictor.trained_grid
-        cfg = SampleConfig() if grid is None else SampleConfig(
-            history_s=grid.history_s, history_step_s=grid.history_step_s, gap_s=grid.gap_s,
-            horizon_s=grid.horizon_s, sam_model=getattr(predictor, "sam_model", SampleConfig.sam_model))  # fmt: skip
+        cfg = (
+            SampleConfig()
+            if grid is None
+            else SampleConfig(
+                history_s=grid.history_s,
+                history_step_s=grid.history_step_s,
+                gap_s=grid.gap_s,
+                horizon_s=grid.horizon_s,
+                sam_model=getattr(predictor, "sam_model", SampleConfig.sam_model),
+            )
+        )
     predictor.use_grid(cfg.grid)
     with atomic_file(Path(out)) as tmp:
         seen = _file_state(Path(log))
         rec = _load(log)
-        inputs, truth, stats = event_queries(rec, cfg) if mode == "events" else stream_queries(rec, every, cfg)
+        inputs, truth, stats = (
+            event_queries(rec, cfg) if mode == "events" else stream_queries(rec, every, cfg)
+        )
         order = np.lexsort((inputs.column("agent_id").to_numpy(), inputs.column("t_ins").to_numpy()))
         if limit is not None and limit < len(order):
             # Evenly spaced over time (events keep their class mix; a stream keeps its time coverage).
@@ -242,8 +258,14 @@ def replay(
             raise SamllmError("internal: ground truth is not aligned with the queries")
         aligned = _align(inputs, truth, preds, cfg.grid.eval_times())
         with open(tmp, "wb") as fh:
-            writer = Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD,
-                            index_types=IndexType.ALL, enable_crcs=True, enable_data_crcs=True)  # fmt: skip
+            writer = Writer(
+                fh,
+                chunk_size=CHUNK_SIZE,
+                compression=CompressionType.ZSTD,
+                index_types=IndexType.ALL,
+                enable_crcs=True,
+                enable_data_crcs=True,
+            )
             writer.start(profile="", library=f"samllm {__version__}")
             merge = _TimeMerge(writer)
             _write_predictions(merge, rec, inputs, truth, preds, aligned, desc, mode, every, cfg, stats)
@@ -253,32 +275,44 @@ def replay(
             writer.finish()
     e = aligned["evaluated"]
     arrays = {
-        "true_intention": aligned["intent_true"][e], "pred_intention": aligned["intent_pred"][e],
-        "pred_xy": aligned["pred_eval"][e], "true_xy": aligned["true_eval"][e],
+        "true_intention": aligned["intent_true"][e],
+        "pred_intention": aligned["intent_pred"][e],
+        "pred_xy": aligned["pred_eval"][e],
+        "true_xy": aligned["true_eval"][e],
         "latency_s": np.array([p.latency_s for p in preds], dtype=float)[e],
         "tokens": np.array([p.tokens for p in preds], dtype=float)[e],
         "parse_ok": np.array([p.parse_ok for p in preds], dtype=bool)[e],
         "sam_params": aligned["sam"][e],
         "sample_ids": [s for s, k in zip(inputs.column("sample_id").to_pylist(), e, strict=True) if k],
-    }  # fmt: skip
+    }
     stamps = len(np.unique(inputs.column("t_ins").to_numpy()))
-    return ReplayResult(Path(out), mode, len(preds), stamps, stats, predict_s, time.perf_counter() - t_start,
-                        arrays, desc)  # fmt: skip
+    return ReplayResult(
+        Path(out), mode, len(preds), stamps, stats, predict_s, time.perf_counter() - t_start, arrays, desc
+    )
 
 
-def _align(inputs: pa.Table, truth: pa.Table, preds: list[Prediction], times: np.ndarray) -> dict[str, np.ndarray]:
+def _align(
+    inputs: pa.Table, truth: pa.Table, preds: list[Prediction], times: np.ndarray
+) -> dict[str, np.ndarray]:
     """Predictions and truth at the evaluation times `times` (s; target frame), labels, SAM parameters."""
     times = np.asarray(times, dtype=float)
     pred_eval = stack_at(preds, times)
     true_eval = truth_at(truth, times)
     intent_true = truth.column("intention").fill_null(-1).to_numpy().astype(np.int64)
     intent_pred = np.array([-1 if p.intention is None else int(p.intention) for p in preds], dtype=np.int64)
-    sam = np.array([[p.sam_params[k] for k in ("W", "D", "v0", "dvx")] if p.sam_params else [np.nan] * 4
-                    for p in preds], dtype=float).reshape(-1, 4)  # fmt: skip
+    sam = np.array(
+        [[p.sam_params[k] for k in ("W", "D", "v0", "dvx")] if p.sam_params else [np.nan] * 4 for p in preds],
+        dtype=float,
+    ).reshape(-1, 4)
     return {
-        "pred_eval": pred_eval, "true_eval": true_eval, "intent_true": intent_true, "intent_pred": intent_pred,
-        "evaluated": np.isfinite(true_eval).all(axis=(1, 2)) & (intent_true >= 0), "sam": sam, "eval_t": times,
-    }  # fmt: skip
+        "pred_eval": pred_eval,
+        "true_eval": true_eval,
+        "intent_true": intent_true,
+        "intent_pred": intent_pred,
+        "evaluated": np.isfinite(true_eval).all(axis=(1, 2)) & (intent_true >= 0),
+        "sam": sam,
+        "eval_t": times,
+    }
 
 
 def _write_predictions(writer, rec, inputs, truth, preds, al, desc, mode, every, cfg, stats) -> None:
@@ -298,34 +332,76 @@ def _write_predictions(writer, rec, inputs, truth, preds, al, desc, mode, every,
     parse_ok = np.array([p.parse_ok for p in preds], dtype=bool)
     lat_err = al["pred_eval"][..., 1] - al["true_eval"][..., 1]
     lon_err = al["pred_eval"][..., 0] - al["true_eval"][..., 0]
-    metrics = ch.running_metrics(stamp_of, len(stamps), al["evaluated"], al["intent_pred"] == al["intent_true"],
-                                 lat_err, lon_err, ~parse_ok)  # fmt: skip
+    metrics = ch.running_metrics(
+        stamp_of,
+        len(stamps),
+        al["evaluated"],
+        al["intent_pred"] == al["intent_true"],
+        lat_err,
+        lon_err,
+        ~parse_ok,
+    )
     lifetime = int(round((every if mode == "stream" else cfg.horizon_s) * 1e9))
     texts = ch.prediction_texts(
-        rec.recording_id, inputs.column("sample_id"), agent, t0, preds, desc, ox, oy, yaw, path_t, px, py, tx, ty,
-        al, lat_err, lon_err,
-    )  # fmt: skip
+        rec.recording_id,
+        inputs.column("sample_id"),
+        agent,
+        t0,
+        preds,
+        desc,
+        ox,
+        oy,
+        yaw,
+        path_t,
+        px,
+        py,
+        tx,
+        ty,
+        al,
+        lat_err,
+        lon_err,
+    )
     entities = ch.scene_texts(ns[stamp_of], agent, lifetime, px, py, tx, ty, al["intent_pred"], preds, ox, oy)
     logs = ch.log_texts(ns[stamp_of], agent, preds)
 
     # Every value JSON (samllm.store.metadata): readers json.loads each field, none is plain text.
-    writer.add_metadata("samllm.replay", encode_metadata({
-        "predictor": str(desc.get("predictor")), "model": desc.get("model"),
-        "adapter": str(desc["adapter"]) if desc.get("adapter") else None,
-        "adapter_sha256": desc.get("adapter_sha256"), "format": desc.get("format"),
-        "config": desc.get("config"), "mode": mode,
-        "every_s": every if mode == "stream" else None, "sample_config": cfg.to_dict(),
-        "schema_version": schema.version(), "samllm_version": __version__,
-        "queries": stats, "predictions": n,
-    }))  # fmt: skip
-    c_pred = register_json_channel(writer, "/samllm/prediction", "samllm.Predictions", ch.schema_text("samllm_prediction"))
-    c_scene = register_json_channel(writer, "/samllm/prediction/scene", "foxglove.SceneUpdate",
-                                    foxglove.schema_text("SceneUpdate"))  # fmt: skip
+    writer.add_metadata(
+        "samllm.replay",
+        encode_metadata(
+            {
+                "predictor": str(desc.get("predictor")),
+                "model": desc.get("model"),
+                "adapter": str(desc["adapter"]) if desc.get("adapter") else None,
+                "adapter_sha256": desc.get("adapter_sha256"),
+                "format": desc.get("format"),
+                "config": desc.get("config"),
+                "mode": mode,
+                "every_s": every if mode == "stream" else None,
+                "sample_config": cfg.to_dict(),
+                "schema_version": schema.version(),
+                "samllm_version": __version__,
+                "queries": stats,
+                "predictions": n,
+            }
+        ),
+    )
+    c_pred = register_json_channel(
+        writer, "/samllm/prediction", "samllm.Predictions", ch.schema_text("samllm_prediction")
+    )
+    c_scene = register_json_channel(
+        writer, "/samllm/prediction/scene", "foxglove.SceneUpdate", foxglove.schema_text("SceneUpdate")
+    )
     # Only predictors that explain themselves (the LLM) get a /samllm/reasoning channel: Foxglove lists an
     # empty registered channel as a topic with no messages.
     has_logs = any(text is not None for text in logs)
-    c_log = register_json_channel(writer, "/samllm/reasoning", "foxglove.Log", foxglove.schema_text("Log")) if has_logs else None
-    c_met = register_json_channel(writer, "/samllm/metrics", "samllm.Metrics", ch.schema_text("samllm_metrics"))
+    c_log = (
+        register_json_channel(writer, "/samllm/reasoning", "foxglove.Log", foxglove.schema_text("Log"))
+        if has_logs
+        else None
+    )
+    c_met = register_json_channel(
+        writer, "/samllm/metrics", "samllm.Metrics", ch.schema_text("samllm_metrics")
+    )
     order = np.argsort(stamp_of, kind="stable")
     bounds = np.r_[0, np.cumsum(np.bincount(stamp_of, minlength=len(stamps)))]
     for s in range(len(stamps)):

@@ -17,7 +17,9 @@ from samllm.samples.make import make_samples
 from samllm.samples.tracks import TrackIndex
 
 
-def keep_lane_candidates(index: TrackIndex, cfg: SampleConfig, events: LaneChanges | None = None) -> np.ndarray:
+def keep_lane_candidates(
+    index: TrackIndex, cfg: SampleConfig, events: LaneChanges | None = None
+) -> np.ndarray:
     """Agent-sorted row indices whose whole window (history, gap, horizon) has contiguous frames of the
     same vehicle on one lane (no lane change, never off-lane), and no lane-change crossing of the vehicle
     within cfg.keep_margin_s of the window (`events`, detected when None)."""
@@ -92,7 +94,10 @@ def fit_sam_columns(table: pa.Table, model: str) -> tuple[pa.Table, np.ndarray]:
     mask = ~is_lc
     cols = {
         "sam_model": pa.array([model if m else None for m in is_lc], pa.string()),
-        **{f"sam_{name}": pa.array(params[:, i], pa.float64(), mask=mask) for i, name in enumerate(sam.PARAM_NAMES)},
+        **{
+            f"sam_{name}": pa.array(params[:, i], pa.float64(), mask=mask)
+            for i, name in enumerate(sam.PARAM_NAMES)
+        },
         "sam_rmse": pa.array(rmse, pa.float64(), mask=mask),
         "sam_rmse_x": pa.array(rmse_x, pa.float64(), mask=mask),
         "sam_fit_ok": pa.array(ok, pa.bool_(), mask=mask),
@@ -123,9 +128,16 @@ def build_recording_samples(rec: Recording, cfg: SampleConfig | None = None) -> 
     ev_sel = np.repeat(sel, len(offsets))  # each event once per phase, phases in config order
     off = np.tile(offsets, len(sel))
     lc = make_samples(
-        rec, events.agent_id[ev_sel], events.t_ins[ev_sel] - off, True, cfg, intention=events.intention[ev_sel],
-        kind="lane_change", index=index, events=events,
-    )  # fmt: skip
+        rec,
+        events.agent_id[ev_sel],
+        events.t_ins[ev_sel] - off,
+        True,
+        cfg,
+        intention=events.intention[ev_sel],
+        kind="lane_change",
+        index=index,
+        events=events,
+    )
     lc = lc.append_column("lc_offset_s", pa.array(off, pa.float64()))
     reasons = lc.column("drop_reason")
     dropped.update(f"lane_change:{r}" for r in reasons.drop_null().to_pylist())
@@ -142,9 +154,16 @@ def build_recording_samples(rec: Recording, cfg: SampleConfig | None = None) -> 
         n_keep = len(cand)
     pick = np.sort(rng.choice(cand, size=n_keep, replace=False)) if n_keep else np.zeros(0, dtype=np.int64)
     keep = make_samples(
-        rec, index.agent[pick], index.time_of(index.frame[pick]), True, cfg,
-        intention=np.zeros(len(pick), dtype=np.int8), kind="keep", index=index, events=events,
-    )  # fmt: skip
+        rec,
+        index.agent[pick],
+        index.time_of(index.frame[pick]),
+        True,
+        cfg,
+        intention=np.zeros(len(pick), dtype=np.int8),
+        kind="keep",
+        index=index,
+        events=events,
+    )
     kr = keep.column("drop_reason")
     dropped.update(f"keep:{r}" for r in kr.drop_null().to_pylist())
     keep = keep.filter(pc.is_null(kr))
@@ -159,8 +178,14 @@ def build_recording_samples(rec: Recording, cfg: SampleConfig | None = None) -> 
         "recording_id": rec.recording_id,
         "lane_change_events": len(events),
         "keep_candidates": int(len(cand)),
-        "samples": {"keep": int((labels == 0).sum()), "left": int((labels == 1).sum()), "right": int((labels == 2).sum())},
-        "lane_change_phases": {f"{o:g}": int(n) for o, n in zip(offsets, _phase_counts(table, offsets), strict=True)},
+        "samples": {
+            "keep": int((labels == 0).sum()),
+            "left": int((labels == 1).sum()),
+            "right": int((labels == 2).sum()),
+        },
+        "lane_change_phases": {
+            f"{o:g}": int(n) for o, n in zip(offsets, _phase_counts(table, offsets), strict=True)
+        },
         "dropped": dict(sorted(dropped.items())),
     }
     return table, stats

@@ -59,12 +59,16 @@ class SampleConfig:
         except SamllmError as exc:
             raise SamllmError(str(exc).replace("time grid:", "sample config:")) from None
         if len(self.mix) != 3 or min(self.mix) < 0 or self.mix[1] + self.mix[2] <= 0:
-            raise SamllmError(f"sample config: mix must be three non-negative numbers keep:left:right, got {self.mix}")
+            raise SamllmError(
+                f"sample config: mix must be three non-negative numbers keep:left:right, got {self.mix}"
+            )
         sam.get_model(self.sam_model)
         offs = tuple(float(v) for v in self.lc_offsets)
         object.__setattr__(self, "lc_offsets", offs)
         if not offs or len(set(offs)) != len(offs) or not all(0 <= v < self.horizon_s for v in offs):
-            raise SamllmError(f"sample config: lc_offsets must be distinct times in [0, horizon_s) s, got {self.lc_offsets}")
+            raise SamllmError(
+                f"sample config: lc_offsets must be distinct times in [0, horizon_s) s, got {self.lc_offsets}"
+            )
 
     @property
     def grid(self) -> TimeGrid:

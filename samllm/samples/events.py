@@ -83,7 +83,9 @@ def detect_lane_changes(index: TrackIndex) -> LaneChanges:
     )
 
 
-def first_change_after(events: LaneChanges, agent_id: np.ndarray, t0: np.ndarray, t1: np.ndarray) -> np.ndarray:
+def first_change_after(
+    events: LaneChanges, agent_id: np.ndarray, t0: np.ndarray, t1: np.ndarray
+) -> np.ndarray:
     """Intention of each vehicle's first lane change with t0 < t_ins <= t1, 0 when there is none."""
     if not len(events):
         return np.zeros(len(agent_id), dtype=np.int8)
@@ -91,7 +93,11 @@ def first_change_after(events: LaneChanges, agent_id: np.ndarray, t0: np.ndarray
     # the keys small enough for sub-microsecond resolution.
     t0, t1 = np.asarray(t0, dtype=np.float64), np.asarray(t1, dtype=np.float64)
     ids = np.unique(events.agent_id)
-    stride = float(np.ceil(max(np.abs(events.t_ins).max(), np.abs(t0).max(initial=0), np.abs(t1).max(initial=0)))) * 2 + 2
+    stride = (
+        float(np.ceil(max(np.abs(events.t_ins).max(), np.abs(t0).max(initial=0), np.abs(t1).max(initial=0))))
+        * 2
+        + 2
+    )
     ekey = np.searchsorted(ids, events.agent_id) * stride + events.t_ins
     order = np.argsort(ekey)
     ekey, ea, et, ei = ekey[order], events.agent_id[order], events.t_ins[order], events.intention[order]

@@ -104,7 +104,9 @@ def make_samples(
     nb = neighbour_slots(index, agent_ids, ref_frame, yaw, cfg.neighbour_range_m)
 
     cols: dict[str, pa.Array] = {
-        "sample_id": pa.array([f"{rec.recording_id}_{a}_{int(round(tt * 1000))}" for a, tt in zip(agent_ids, t, strict=True)]),
+        "sample_id": pa.array(
+            [f"{rec.recording_id}_{a}_{int(round(tt * 1000))}" for a, tt in zip(agent_ids, t, strict=True)]
+        ),
         "recording_id": pa.array([rec.recording_id] * n, pa.string()),
         "agent_id": pa.array(agent_ids),
         "t_ins": pa.array(t),
@@ -147,8 +149,15 @@ def make_samples(
     cols["class"] = pa.array(index.agent_class[apos].tolist(), pa.string())
     cols["length"] = pa.array(index.agent_length[apos])
     cols["width"] = pa.array(index.agent_width[apos])
-    for name, v in (("origin_x", now["x"]), ("origin_y", now["y"]), ("yaw", yaw), ("vx", vx), ("vy", vy),
-                    ("ax", ax), ("ay", ay)):  # fmt: skip
+    for name, v in (
+        ("origin_x", now["x"]),
+        ("origin_y", now["y"]),
+        ("yaw", yaw),
+        ("vx", vx),
+        ("vy", vy),
+        ("ax", ax),
+        ("ay", ay),
+    ):
         cols[name] = pa.array(np.where(ok, v, np.nan), F64, mask=~ok)
     cols["hist_t"] = _list_array(np.broadcast_to(hist_dt, (n, len(hist_dt))).copy(), ok)
     cols["hist_x"] = _list_array(hx, ok)

@@ -72,14 +72,22 @@ def _fill(index: TrackIndex, agent_id, frame, yaw, max_range, out, sl) -> None:
     o_lane = cols["lane"][other]
     s_yaw = yaw[sample]
     dx, dy = to_target_frame(
-        cols["x"][other], cols["y"][other], index.cols["x"][t_row][sample], index.cols["y"][t_row][sample], s_yaw
+        cols["x"][other],
+        cols["y"][other],
+        index.cols["x"][t_row][sample],
+        index.cols["y"][t_row][sample],
+        s_yaw,
     )
     vx, _ = rotate_to_target(cols["vx"][other], cols["vy"][other], s_yaw)
     half = (cols["length"][other] + index.cols["length"][t_row][sample]) / 2.0
     valid = (
-        t_found[sample] & (o_agent != agent_id[sample]) & (index.agent_dir[o_apos] == t_cw[sample])
-        & (t_lane[sample] != 0) & (o_lane != 0) & (np.abs(dx) <= max_range)
-    )  # fmt: skip
+        t_found[sample]
+        & (o_agent != agent_id[sample])
+        & (index.agent_dir[o_apos] == t_cw[sample])
+        & (t_lane[sample] != 0)
+        & (o_lane != 0)
+        & (np.abs(dx) <= max_range)
+    )
     rel = o_lane - t_lane[sample]
     gap_ahead = dx - half
     gap_behind = -dx - half

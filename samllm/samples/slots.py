@@ -4,12 +4,25 @@ from __future__ import annotations
 
 #: Slot ids in prompt order, with the names the prompt prints (LC-LLM's wording).
 SLOTS: tuple[str, ...] = (
-    "ahead", "behind", "left_front", "left", "left_rear", "right_front", "right", "right_rear",
-)  # fmt: skip
+    "ahead",
+    "behind",
+    "left_front",
+    "left",
+    "left_rear",
+    "right_front",
+    "right",
+    "right_rear",
+)
 SLOT_LABELS: dict[str, str] = {
-    "ahead": "Ahead", "behind": "Behind", "left_front": "Left front", "left": "Left", "left_rear": "Left rear",
-    "right_front": "Right front", "right": "Right", "right_rear": "Right rear",
-}  # fmt: skip
+    "ahead": "Ahead",
+    "behind": "Behind",
+    "left_front": "Left front",
+    "left": "Left",
+    "left_rear": "Left rear",
+    "right_front": "Right front",
+    "right": "Right",
+    "right_rear": "Right rear",
+}
 #: Per-slot fields: neighbour id, class, speed along the target's x (m/s), centre offset along x and y in
 #: the target frame (m, + ahead / + left) and bumper-to-bumper gap along x (m, 0 when the boxes overlap).
 SLOT_FIELDS: tuple[str, ...] = ("id", "class", "vx", "dx", "dy", "gap")

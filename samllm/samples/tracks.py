@@ -81,7 +81,9 @@ class TrackIndex:
     def time_of(self, frame: np.ndarray) -> np.ndarray:
         return (np.asarray(frame, dtype=np.float64) - self.first_frame) / self.fps
 
-    def interpolate(self, apos: np.ndarray, t: np.ndarray, names=COLUMNS) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    def interpolate(
+        self, apos: np.ndarray, t: np.ndarray, names=COLUMNS
+    ) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """Track values of agents `apos` at times `t` (same shape, any), linear between frames.
 
         A time on a frame reads that frame only, so a query at or before a frame never reads a later row.

@@ -34,7 +34,9 @@ class SimResult:
     cpu_seconds: float
 
 
-def simulate(outdir: Path, cfg: SimConfig, compress: bool = False, keep_workdir: Path | None = None) -> SimResult:
+def simulate(
+    outdir: Path, cfg: SimConfig, compress: bool = False, keep_workdir: Path | None = None
+) -> SimResult:
     """Simulate one recording and write it as highD CSV files into `outdir`.
 
     Args:
@@ -59,8 +61,13 @@ def simulate(outdir: Path, cfg: SimConfig, compress: bool = False, keep_workdir:
         routes, types = demand.write_routes(cfg, work)
         raw = sumo_run.run(cfg, net, routes, work)
     tables = to_highd.build(raw, types, network.geometry(cfg), cfg)
-    settings = {"generator": "samllm simulate", "sumo": sumo_run.sumo_version(), "config": cfg.as_dict(),
-                "collisions": raw.collisions, "shared_lane_cuts": tables.shared_lane_cuts}  # fmt: skip
+    settings = {
+        "generator": "samllm simulate",
+        "sumo": sumo_run.sumo_version(),
+        "config": cfg.as_dict(),
+        "collisions": raw.collisions,
+        "shared_lane_cuts": tables.shared_lane_cuts,
+    }
     rid = f"{cfg.recording_id:02d}"
     extra = {f"{rid}_simulation.json": (json.dumps(settings, indent=2, sort_keys=True) + "\n").encode()}
     prefix = write_highd(tables, outdir, cfg.recording_id, compress=compress, extra=extra)

@@ -12,10 +12,25 @@ KMH = 1.0 / 3.6
 # recorded only when they differ from their default, so a default run still writes the same
 # XX_simulation.json, byte for byte, as before they existed (an absent key means the default).
 _ORIGINAL_FIELDS = (
-    "recording_id", "minutes", "seed", "lanes", "lane_width", "median", "flow", "truck_share", "window",
-    "road_length", "speed_limit", "warmup", "frame_rate", "car_types", "truck_types",
-)  # fmt: skip
-MAX_TRUCK_SPEED = 27.0  # m/s: the trucks' vType maxSpeed (demand.py), so desired truck speeds above it are moot
+    "recording_id",
+    "minutes",
+    "seed",
+    "lanes",
+    "lane_width",
+    "median",
+    "flow",
+    "truck_share",
+    "window",
+    "road_length",
+    "speed_limit",
+    "warmup",
+    "frame_rate",
+    "car_types",
+    "truck_types",
+)
+MAX_TRUCK_SPEED = (
+    27.0  # m/s: the trucks' vType maxSpeed (demand.py), so desired truck speeds above it are moot
+)
 BOTTLENECK_OFFSET = 100.0  # m: the slow stretch starts this far downstream of the window's end
 BOTTLENECK_MIN_LENGTH = 200.0  # m: shorter slow stretches hold too few vehicles to back a queue up
 
@@ -97,30 +112,63 @@ class SimConfig:
             (self.median >= 0, "median must be >= 0 m"),
             (0 < self.flow <= 6000, "flow must be in (0, 6000] vehicles/h per direction"),
             (0 <= self.truck_share <= 1, "truck_share must be in [0, 1]"),
-            (50 <= self.window <= self.road_length - 400, "window must be >= 50 m and leave 200 m of road each side"),
+            (
+                50 <= self.window <= self.road_length - 400,
+                "window must be >= 50 m and leave 200 m of road each side",
+            ),
             (self.speed_limit > 0, "speed_limit must be positive"),
             (self.warmup >= 0, "warmup must be >= 0 s"),
             (self.frame_rate > 0, "frame_rate must be positive"),
             (self.car_types >= 1 and self.truck_types >= 1, "need at least one car and one truck type"),
-            (_range_ok(self.car_max_speed_lat, 0.05, 5.0), "car_max_speed_lat must be a range (min <= max) within 0.05-5 m/s"),
-            (_range_ok(self.truck_max_speed_lat, 0.05, 5.0), "truck_max_speed_lat must be a range (min <= max) within 0.05-5 m/s"),
+            (
+                _range_ok(self.car_max_speed_lat, 0.05, 5.0),
+                "car_max_speed_lat must be a range (min <= max) within 0.05-5 m/s",
+            ),
+            (
+                _range_ok(self.truck_max_speed_lat, 0.05, 5.0),
+                "truck_max_speed_lat must be a range (min <= max) within 0.05-5 m/s",
+            ),
             (_range_ok(self.car_tau, 0.1, 5.0), "car_tau must be a range (min <= max) within 0.1-5 s"),
             (_range_ok(self.truck_tau, 0.1, 5.0), "truck_tau must be a range (min <= max) within 0.1-5 s"),
             (0 < self.car_speed_mean <= 3, "car_speed_mean must be in (0, 3] (a factor on the speed limit)"),
             (0 <= self.car_speed_sd <= 1, "car_speed_sd must be in [0, 1]"),
-            (_range_ok(self.car_speed_clip, 0.05, 3.0), "car_speed_clip must be a range (min <= max) within 0.05-3"),
-            (_range_ok(self.truck_speed, 1.0, MAX_TRUCK_SPEED), f"truck_speed must be a range (min <= max) within 1-{MAX_TRUCK_SPEED:g} m/s"),
-            (self.lc_cooperative is None or _range_ok(self.lc_cooperative, 0.0, 1.0), "lc_cooperative must be a range (min <= max) within 0-1"),
-            (self.lc_assertive is None or _range_ok(self.lc_assertive, 0.01, 10.0), "lc_assertive must be a range (min <= max) within 0.01-10"),
-            (self.car_lc_speed_gain is None or _range_ok(self.car_lc_speed_gain, 0.0, 20.0), "car_lc_speed_gain must be a range (min <= max) within 0-20"),
-            (self.truck_lc_speed_gain is None or _range_ok(self.truck_lc_speed_gain, 0.0, 20.0), "truck_lc_speed_gain must be a range (min <= max) within 0-20"),
+            (
+                _range_ok(self.car_speed_clip, 0.05, 3.0),
+                "car_speed_clip must be a range (min <= max) within 0.05-3",
+            ),
+            (
+                _range_ok(self.truck_speed, 1.0, MAX_TRUCK_SPEED),
+                f"truck_speed must be a range (min <= max) within 1-{MAX_TRUCK_SPEED:g} m/s",
+            ),
+            (
+                self.lc_cooperative is None or _range_ok(self.lc_cooperative, 0.0, 1.0),
+                "lc_cooperative must be a range (min <= max) within 0-1",
+            ),
+            (
+                self.lc_assertive is None or _range_ok(self.lc_assertive, 0.01, 10.0),
+                "lc_assertive must be a range (min <= max) within 0.01-10",
+            ),
+            (
+                self.car_lc_speed_gain is None or _range_ok(self.car_lc_speed_gain, 0.0, 20.0),
+                "car_lc_speed_gain must be a range (min <= max) within 0-20",
+            ),
+            (
+                self.truck_lc_speed_gain is None or _range_ok(self.truck_lc_speed_gain, 0.0, 20.0),
+                "truck_lc_speed_gain must be a range (min <= max) within 0-20",
+            ),
             (0 <= self.position_noise <= 1, "position_noise must be 0-1 m"),
             (0 < self.noise_corr_s <= 10, "noise_corr_s must be in (0, 10] s"),
-            (self.bottleneck_speed == 0 or 1 <= self.bottleneck_speed < self.speed_limit,
-             "bottleneck_speed must be 0 (none) or 1 m/s up to below speed_limit"),
-            (self.bottleneck_speed == 0 or self.road_length - (self.window_start + self.window + BOTTLENECK_OFFSET) >= BOTTLENECK_MIN_LENGTH,
-             f"bottleneck_speed needs at least {BOTTLENECK_OFFSET + BOTTLENECK_MIN_LENGTH:g} m of road after the window"),
-        ]  # fmt: skip
+            (
+                self.bottleneck_speed == 0 or 1 <= self.bottleneck_speed < self.speed_limit,
+                "bottleneck_speed must be 0 (none) or 1 m/s up to below speed_limit",
+            ),
+            (
+                self.bottleneck_speed == 0
+                or self.road_length - (self.window_start + self.window + BOTTLENECK_OFFSET)
+                >= BOTTLENECK_MIN_LENGTH,
+                f"bottleneck_speed needs at least {BOTTLENECK_OFFSET + BOTTLENECK_MIN_LENGTH:g} m of road after the window",
+            ),
+        ]
         for ok, message in checks:
             if not ok:
                 raise SamllmError(f"simulate: {message}")

@@ -62,23 +62,41 @@ def vehicle_types(cfg: SimConfig, rng: np.random.Generator) -> list[VehicleType]
 
     types = []
     for k in range(cfg.car_types):
-        types.append(VehicleType(
-            id=f"car{k:02d}", truck=False,
-            length=round(rng.uniform(3.9, 5.1), 2), width=round(rng.uniform(1.7, 2.05), 2),
-            max_speed=70.0, accel=round(rng.uniform(1.8, 2.8), 2), decel=round(rng.uniform(3.5, 4.5), 2),
-            tau=round(rng.uniform(*cfg.car_tau), 2), min_gap=round(rng.uniform(2.0, 3.0), 2),
-            max_speed_lat=round(rng.uniform(*cfg.car_max_speed_lat), 2), accel_lat=round(rng.uniform(0.6, 1.2), 2),
-            min_gap_lat=round(rng.uniform(0.6, 0.9), 2), **lc_traits(cfg.car_lc_speed_gain),
-        ))  # fmt: skip
+        types.append(
+            VehicleType(
+                id=f"car{k:02d}",
+                truck=False,
+                length=round(rng.uniform(3.9, 5.1), 2),
+                width=round(rng.uniform(1.7, 2.05), 2),
+                max_speed=70.0,
+                accel=round(rng.uniform(1.8, 2.8), 2),
+                decel=round(rng.uniform(3.5, 4.5), 2),
+                tau=round(rng.uniform(*cfg.car_tau), 2),
+                min_gap=round(rng.uniform(2.0, 3.0), 2),
+                max_speed_lat=round(rng.uniform(*cfg.car_max_speed_lat), 2),
+                accel_lat=round(rng.uniform(0.6, 1.2), 2),
+                min_gap_lat=round(rng.uniform(0.6, 0.9), 2),
+                **lc_traits(cfg.car_lc_speed_gain),
+            )
+        )
     for k in range(cfg.truck_types):
-        types.append(VehicleType(
-            id=f"truck{k:02d}", truck=True,
-            length=round(rng.uniform(11.0, 18.5), 2), width=round(rng.uniform(2.45, 2.6), 2),
-            max_speed=MAX_TRUCK_SPEED, accel=round(rng.uniform(0.6, 1.1), 2), decel=round(rng.uniform(2.5, 3.5), 2),
-            tau=round(rng.uniform(*cfg.truck_tau), 2), min_gap=round(rng.uniform(2.5, 3.5), 2),
-            max_speed_lat=round(rng.uniform(*cfg.truck_max_speed_lat), 2), accel_lat=round(rng.uniform(0.5, 1.0), 2),
-            min_gap_lat=round(rng.uniform(0.6, 0.9), 2), **lc_traits(cfg.truck_lc_speed_gain),
-        ))  # fmt: skip
+        types.append(
+            VehicleType(
+                id=f"truck{k:02d}",
+                truck=True,
+                length=round(rng.uniform(11.0, 18.5), 2),
+                width=round(rng.uniform(2.45, 2.6), 2),
+                max_speed=MAX_TRUCK_SPEED,
+                accel=round(rng.uniform(0.6, 1.1), 2),
+                decel=round(rng.uniform(2.5, 3.5), 2),
+                tau=round(rng.uniform(*cfg.truck_tau), 2),
+                min_gap=round(rng.uniform(2.5, 3.5), 2),
+                max_speed_lat=round(rng.uniform(*cfg.truck_max_speed_lat), 2),
+                accel_lat=round(rng.uniform(0.5, 1.0), 2),
+                min_gap_lat=round(rng.uniform(0.6, 0.9), 2),
+                **lc_traits(cfg.truck_lc_speed_gain),
+            )
+        )
     return types
 
 
@@ -109,7 +127,9 @@ def write_routes(cfg: SimConfig, workdir: Path) -> tuple[Path, dict[str, Vehicle
         is_truck = rng.random(len(departs)) < cfg.truck_share
         car_pick = rng.integers(0, len(cars), len(departs))
         truck_pick = rng.integers(0, len(trucks), len(departs))
-        car_factor = np.clip(rng.normal(cfg.car_speed_mean, cfg.car_speed_sd, len(departs)), *cfg.car_speed_clip)
+        car_factor = np.clip(
+            rng.normal(cfg.car_speed_mean, cfg.car_speed_sd, len(departs)), *cfg.car_speed_clip
+        )
         truck_speed = rng.uniform(*cfg.truck_speed, len(departs))
         for i, t in enumerate(departs):
             vtype = trucks[truck_pick[i]] if is_truck[i] else cars[car_pick[i]]

@@ -16,21 +16,67 @@ import pyarrow.csv as pcsv
 from samllm.simulate.to_highd import HighDTables
 
 TRACKS_COLUMNS = (
-    "frame", "id", "x", "y", "width", "height", "xVelocity", "yVelocity", "xAcceleration", "yAcceleration",
-    "frontSightDistance", "backSightDistance", "dhw", "thw", "ttc", "precedingXVelocity", "precedingId",
-    "followingId", "leftPrecedingId", "leftAlongsideId", "leftFollowingId", "rightPrecedingId",
-    "rightAlongsideId", "rightFollowingId", "laneId",
-)  # fmt: skip
+    "frame",
+    "id",
+    "x",
+    "y",
+    "width",
+    "height",
+    "xVelocity",
+    "yVelocity",
+    "xAcceleration",
+    "yAcceleration",
+    "frontSightDistance",
+    "backSightDistance",
+    "dhw",
+    "thw",
+    "ttc",
+    "precedingXVelocity",
+    "precedingId",
+    "followingId",
+    "leftPrecedingId",
+    "leftAlongsideId",
+    "leftFollowingId",
+    "rightPrecedingId",
+    "rightAlongsideId",
+    "rightFollowingId",
+    "laneId",
+)
 TRACKS_META_COLUMNS = (
-    "id", "width", "height", "initialFrame", "finalFrame", "numFrames", "class", "drivingDirection",
-    "traveledDistance", "minXVelocity", "maxXVelocity", "meanXVelocity", "minDHW", "minTHW", "minTTC",
+    "id",
+    "width",
+    "height",
+    "initialFrame",
+    "finalFrame",
+    "numFrames",
+    "class",
+    "drivingDirection",
+    "traveledDistance",
+    "minXVelocity",
+    "maxXVelocity",
+    "meanXVelocity",
+    "minDHW",
+    "minTHW",
+    "minTTC",
     "numLaneChanges",
-)  # fmt: skip
+)
 RECORDING_META_COLUMNS = (
-    "id", "frameRate", "locationId", "speedLimit", "month", "weekDay", "startTime", "duration",
-    "totalDrivenDistance", "totalDrivenTime", "numVehicles", "numCars", "numTrucks", "upperLaneMarkings",
+    "id",
+    "frameRate",
+    "locationId",
+    "speedLimit",
+    "month",
+    "weekDay",
+    "startTime",
+    "duration",
+    "totalDrivenDistance",
+    "totalDrivenTime",
+    "numVehicles",
+    "numCars",
+    "numTrucks",
+    "upperLaneMarkings",
     "lowerLaneMarkings",
-)  # fmt: skip
+)
 
 
 def _csv_bytes(columns: dict[str, np.ndarray], names: tuple[str, ...]) -> bytes:
@@ -49,8 +95,13 @@ def _recording_meta_bytes(meta: dict) -> bytes:
     return (",".join(RECORDING_META_COLUMNS) + "\n" + ",".join(values) + "\n").encode()
 
 
-def write_highd(tables: HighDTables, outdir: Path, recording_id: int, compress: bool = False,
-                extra: dict[str, bytes] | None = None) -> Path:
+def write_highd(
+    tables: HighDTables,
+    outdir: Path,
+    recording_id: int,
+    compress: bool = False,
+    extra: dict[str, bytes] | None = None,
+) -> Path:
     """Write `XX_recordingMeta.csv`, `XX_tracksMeta.csv`, `XX_tracks.csv` (`.csv.gz` with `compress`).
 
     Files are written into a temporary folder inside `outdir` and renamed into place, tracks last (the
@@ -77,7 +128,10 @@ def write_highd(tables: HighDTables, outdir: Path, recording_id: int, compress: 
     try:
         for name, data in contents.items():
             if name.endswith(".gz"):
-                with open(tmp / name, "wb") as raw, gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as gz:
+                with (
+                    open(tmp / name, "wb") as raw,
+                    gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as gz,
+                ):
                     gz.write(data)
             else:
                 (tmp / name).write_bytes(data)

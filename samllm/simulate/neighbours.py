@@ -14,9 +14,15 @@ from __future__ import annotations
 import numpy as np
 
 NEIGHBOUR_FIELDS = (
-    "precedingId", "followingId", "leftPrecedingId", "leftAlongsideId", "leftFollowingId",
-    "rightPrecedingId", "rightAlongsideId", "rightFollowingId",
-)  # fmt: skip
+    "precedingId",
+    "followingId",
+    "leftPrecedingId",
+    "leftAlongsideId",
+    "leftFollowingId",
+    "rightPrecedingId",
+    "rightAlongsideId",
+    "rightFollowingId",
+)
 # Boxes closer than this (m) count as touching, not overlapping: positions are sums of cm-rounded values.
 EPS = 1e-6
 _CANDIDATES = 6  # vehicles looked at on each side in the adjacent lane (a long truck overlaps ~4 cars)
@@ -68,7 +74,10 @@ def neighbours(
         target_lane = lane + np.where(direction == 1, step, -step)
         target_group = frame.astype(np.int64) * 64 + target_lane
         pos = np.searchsorted(key_sorted, target_group * span + s)
-        best = {k: (np.full(n, -1, dtype=np.int64), np.full(n, np.inf)) for k in ("Preceding", "Alongside", "Following")}
+        best = {
+            k: (np.full(n, -1, dtype=np.int64), np.full(n, np.inf))
+            for k in ("Preceding", "Alongside", "Following")
+        }
         for off in range(-_CANDIDATES, _CANDIDATES):
             idx = pos + off
             ok = (idx >= 0) & (idx < n)

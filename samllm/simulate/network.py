@@ -48,7 +48,9 @@ class Geometry:
         converter applies in the map frame (a point on a marking belongs to the lane on its +y side).
         """
         n = len(self.upper_markings) - 1
-        upper = np.searchsorted(np.asarray(self.upper_markings), y_centre_image, side="left")  # 1 .. n+1 inside
+        upper = np.searchsorted(
+            np.asarray(self.upper_markings), y_centre_image, side="left"
+        )  # 1 .. n+1 inside
         lower = np.searchsorted(np.asarray(self.lower_markings), y_centre_image, side="left")
         # Upper: area k between marking k-1 and k is laneId k+1; lower carriageway starts after the median.
         return np.where(direction == 1, upper + 1, lower + n + 2).astype(np.int16)
@@ -92,16 +94,18 @@ def write_network(cfg: SimConfig, workdir: Path) -> Path:
     lane_rule = f'    <lane index="{n - 1}" disallow="truck"/>\n' if n >= 3 else ""
 
     def edge(eid: str, a: str, b: str, speed: float) -> str:
-        return (f'  <edge id="{eid}" from="{a}" to="{b}" numLanes="{n}" speed="{speed:.4f}" width="{w}" '
-                f'spreadType="center">\n{lane_rule}  </edge>\n')  # fmt: skip
+        return (
+            f'  <edge id="{eid}" from="{a}" to="{b}" numLanes="{n}" speed="{speed:.4f}" width="{w}" '
+            f'spreadType="center">\n{lane_rule}  </edge>\n'
+        )
 
     xb = cfg.bottleneck_start
     if xb is None:
         nodes = (
-            '<nodes>\n'
+            "<nodes>\n"
             f'  <node id="e0" x="0" y="{-yc}"/>\n  <node id="e1" x="{length}" y="{-yc}"/>\n'
             f'  <node id="w0" x="{length}" y="{yc}"/>\n  <node id="w1" x="0" y="{yc}"/>\n'
-            '</nodes>\n'
+            "</nodes>\n"
         )
         edges = (
             "<edges>\n"
@@ -113,29 +117,44 @@ def write_network(cfg: SimConfig, workdir: Path) -> Path:
         # The westbound slow stretch mirrors the eastbound one: it starts as far past the window's end
         # (its low-x side) as the eastbound one does past the high-x side.
         nodes = (
-            '<nodes>\n'
+            "<nodes>\n"
             f'  <node id="e0" x="0" y="{-yc}"/>\n  <node id="eb" x="{xb}" y="{-yc}"/>\n'
             f'  <node id="e1" x="{length}" y="{-yc}"/>\n'
             f'  <node id="w0" x="{length}" y="{yc}"/>\n  <node id="wb" x="{length - xb}" y="{yc}"/>\n'
             f'  <node id="w1" x="0" y="{yc}"/>\n'
-            '</nodes>\n'
+            "</nodes>\n"
         )
         slow = cfg.bottleneck_speed
         edges = (
             "<edges>\n"
-            + edge(EDGE_EAST, "e0", "eb", cfg.speed_limit) + edge(EDGE_EAST + BOTTLENECK_SUFFIX, "eb", "e1", slow)
-            + edge(EDGE_WEST, "w0", "wb", cfg.speed_limit) + edge(EDGE_WEST + BOTTLENECK_SUFFIX, "wb", "w1", slow)
+            + edge(EDGE_EAST, "e0", "eb", cfg.speed_limit)
+            + edge(EDGE_EAST + BOTTLENECK_SUFFIX, "eb", "e1", slow)
+            + edge(EDGE_WEST, "w0", "wb", cfg.speed_limit)
+            + edge(EDGE_WEST + BOTTLENECK_SUFFIX, "wb", "w1", slow)
             + "</edges>\n"
-        )  # fmt: skip
+        )
     (workdir / "road.nod.xml").write_text(nodes, encoding="utf-8")
     (workdir / "road.edg.xml").write_text(edges, encoding="utf-8")
     net = workdir / "road.net.xml"
     cmd = [
-        _sumo_binary("netconvert"), "--node-files", str(workdir / "road.nod.xml"),
-        "--edge-files", str(workdir / "road.edg.xml"), "--output-file", str(net),
-        "--no-turnarounds", "true", "--no-internal-links", "true", "--offset.disable-normalization", "true",
-        "--default.lanewidth", str(w), "--no-warnings", "true",
-    ]  # fmt: skip
+        _sumo_binary("netconvert"),
+        "--node-files",
+        str(workdir / "road.nod.xml"),
+        "--edge-files",
+        str(workdir / "road.edg.xml"),
+        "--output-file",
+        str(net),
+        "--no-turnarounds",
+        "true",
+        "--no-internal-links",
+        "true",
+        "--offset.disable-normalization",
+        "true",
+        "--default.lanewidth",
+        str(w),
+        "--no-warnings",
+        "true",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise SamllmError(f"netconvert failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")

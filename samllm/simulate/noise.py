@@ -135,8 +135,11 @@ def shape_noise(
             same = (f[off:] == f[:-off]) & (c[off:] == c[:-off])
             gap_long = np.abs(xs[off:] - xs[:-off]) - half_l[off:] - half_l[:-off]
             gap_lat = np.abs(ys[off:] - ys[:-off]) - half_w[off:] - half_w[:-off]
-            b = (np.maximum(0.0, gap_lat - BOUND_MARGIN) / 2 + BOUND_SLOPE * np.maximum(0.0, gap_long)
-                 + BOUND_RELEASE * np.maximum(0.0, -gap_lat))  # fmt: skip
+            b = (
+                np.maximum(0.0, gap_lat - BOUND_MARGIN) / 2
+                + BOUND_SLOPE * np.maximum(0.0, gap_long)
+                + BOUND_RELEASE * np.maximum(0.0, -gap_lat)
+            )
             b = np.where(same, b, np.inf)
             bound[off:] = np.minimum(bound[off:], b)
             bound[:-off] = np.minimum(bound[:-off], b)

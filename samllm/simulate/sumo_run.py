@@ -50,7 +50,9 @@ def _import_libsumo():
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
             import libsumo
     except ImportError:
-        raise SamllmError("SUMO is not installed: pip install 'samllm[sim]' (eclipse-sumo, libsumo, sumolib)") from None
+        raise SamllmError(
+            "SUMO is not installed: pip install 'samllm[sim]' (eclipse-sumo, libsumo, sumolib)"
+        ) from None
     return libsumo
 
 
@@ -63,11 +65,30 @@ def run(cfg: SimConfig, net: Path, routes: Path, workdir: Path) -> RawStates:
     libsumo = _import_libsumo()
     tc = libsumo.constants
     args = [
-        "sumo", "-n", str(net), "-r", str(routes), "--step-length", f"{cfg.step_length:.6f}",
-        "--lateral-resolution", "0.5", "--seed", str(cfg.seed), "--no-step-log", "true",
-        "--no-warnings", "true", "--collision.action", "warn", "--collision.check-junctions", "false",
-        "--threads", "1", "--error-log", str(workdir / "sumo-errors.txt"),
-    ]  # fmt: skip
+        "sumo",
+        "-n",
+        str(net),
+        "-r",
+        str(routes),
+        "--step-length",
+        f"{cfg.step_length:.6f}",
+        "--lateral-resolution",
+        "0.5",
+        "--seed",
+        str(cfg.seed),
+        "--no-step-log",
+        "true",
+        "--no-warnings",
+        "true",
+        "--collision.action",
+        "warn",
+        "--collision.check-junctions",
+        "false",
+        "--threads",
+        "1",
+        "--error-log",
+        str(workdir / "sumo-errors.txt"),
+    ]
     variables = (tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ACCELERATION)
     lo = cfg.window_start - COLLECT_MARGIN
     hi = cfg.window_start + cfg.window + COLLECT_MARGIN
@@ -110,10 +131,14 @@ def run(cfg: SimConfig, net: Path, routes: Path, workdir: Path) -> RawStates:
     return RawStates(
         frame=np.asarray(cols["frame"], dtype=np.int32),
         vehicle=np.asarray(cols["vehicle"], dtype=np.int64),
-        x=np.asarray(cols["x"]), y=np.asarray(cols["y"]), angle=np.asarray(cols["angle"]),
-        speed=np.asarray(cols["speed"]), accel=np.asarray(cols["accel"]),
-        vehicle_ids=list(index), collisions=int(collisions),
-    )  # fmt: skip
+        x=np.asarray(cols["x"]),
+        y=np.asarray(cols["y"]),
+        angle=np.asarray(cols["angle"]),
+        speed=np.asarray(cols["speed"]),
+        accel=np.asarray(cols["accel"]),
+        vehicle_ids=list(index),
+        collisions=int(collisions),
+    )
 
 
 def is_westbound(vehicle_id: str) -> bool:

@@ -55,7 +55,9 @@ def _segments(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return starts, ends
 
 
-def _smooth_per_track(values: np.ndarray, starts: np.ndarray, ends: np.ndarray, sigma_frames: float) -> np.ndarray:
+def _smooth_per_track(
+    values: np.ndarray, starts: np.ndarray, ends: np.ndarray, sigma_frames: float
+) -> np.ndarray:
     out = np.empty_like(values)
     for a, b in zip(starts, ends, strict=True):  # per vehicle, not per row
         out[a:b] = gaussian_filter1d(values[a:b], sigma_frames, mode="nearest") if b - a > 1 else values[a:b]
@@ -99,8 +101,9 @@ def build(raw: RawStates, types: dict[str, VehicleType], geom: Geometry, cfg: Si
         rng = np.random.default_rng([cfg.seed, cfg.recording_id, NOISE_STREAM])
         nx, ny = per_vehicle_noise(rng, starts, ends, cfg.position_noise, cfg.noise_corr_s * cfg.frame_rate)
         markings = np.r_[geom.upper_markings, geom.lower_markings]
-        nx, ny = shape_noise(nx, ny, cfg.position_noise, frame, direction, xc, length, geom.y0 - y_smooth, width,
-                             markings)  # fmt: skip
+        nx, ny = shape_noise(
+            nx, ny, cfg.position_noise, frame, direction, xc, length, geom.y0 - y_smooth, width, markings
+        )
         xc = xc + nx
         y_pos = y_smooth + ny
 
@@ -140,9 +143,17 @@ def build(raw: RawStates, types: dict[str, VehicleType], geom: Geometry, cfg: Si
     vid = new_id[np.searchsorted(uveh, veh)]
     order = np.lexsort((frame, vid))
     cols = {
-        "frame": frame, "id": vid, "x": x_csv, "y": y_csv, "width": length, "height": width,
-        "xVelocity": x_velocity, "yVelocity": y_velocity, "xAcceleration": x_accel, "yAcceleration": y_accel,
-    }  # fmt: skip
+        "frame": frame,
+        "id": vid,
+        "x": x_csv,
+        "y": y_csv,
+        "width": length,
+        "height": width,
+        "xVelocity": x_velocity,
+        "yVelocity": y_velocity,
+        "xAcceleration": x_accel,
+        "yAcceleration": y_accel,
+    }
     cols = {k: v[order] for k, v in cols.items()}
     lane, direction = lane[order], direction[order]
     x_centre = cols["x"] + cols["width"] / 2
@@ -152,12 +163,16 @@ def build(raw: RawStates, types: dict[str, VehicleType], geom: Geometry, cfg: Si
         **cols,
         "frontSightDistance": _r(front),
         "backSightDistance": _r(geom.window - front),
-        "dhw": _r(nb["dhw"]), "thw": _r(nb["thw"]), "ttc": _r(nb["ttc"]),
+        "dhw": _r(nb["dhw"]),
+        "thw": _r(nb["thw"]),
+        "ttc": _r(nb["ttc"]),
         "precedingXVelocity": _r(nb["precedingXVelocity"]),
         **{k: nb[k] for k in nb if k.endswith("Id")},
         "laneId": lane,
-    }  # fmt: skip
-    meta = _tracks_meta(tracks, direction, vtypes_truck=np.array([t.truck for t in vtypes])[uveh[rank]], dt=dt)
+    }
+    meta = _tracks_meta(
+        tracks, direction, vtypes_truck=np.array([t.truck for t in vtypes])[uveh[rank]], dt=dt
+    )
     rec = _recording_meta(cfg, geom, meta)
     return HighDTables(tracks, meta, rec, cuts)
 
@@ -168,7 +183,12 @@ def _r(v: np.ndarray) -> np.ndarray:
 
 
 def _resolve_shared_lanes(
-    frame: np.ndarray, veh: np.ndarray, lane: np.ndarray, direction: np.ndarray, x_centre: np.ndarray, length: np.ndarray
+    frame: np.ndarray,
+    veh: np.ndarray,
+    lane: np.ndarray,
+    direction: np.ndarray,
+    x_centre: np.ndarray,
+    length: np.ndarray,
 ) -> tuple[np.ndarray, int]:
     """Rows to keep so that no two boxes in the same lane and frame overlap along the road.
 
@@ -204,7 +224,9 @@ def _resolve_shared_lanes(
     return keep, cuts
 
 
-def _tracks_meta(tracks: dict[str, np.ndarray], direction: np.ndarray, vtypes_truck: np.ndarray, dt: float) -> dict:
+def _tracks_meta(
+    tracks: dict[str, np.ndarray], direction: np.ndarray, vtypes_truck: np.ndarray, dt: float
+) -> dict:
     vid = tracks["id"]
     starts, ends = _segments(vid)
     counts = ends - starts

@@ -45,8 +45,14 @@ LANES_P = (0.35, 0.45, 0.20)
 LIMITS_KMH = (80, 100, 120, 130, 160, None)  # None: no speed limit
 LIMITS_P = (0.10, 0.15, 0.20, 0.20, 0.10, 0.25)
 NO_LIMIT_KMH = 200.0  # the edge speed of an unlimited road: it only scales the desired-speed factors
-CAR_SPEED_MEAN = {80: (22.0, 25.0), 100: (26.0, 30.0), 120: (29.0, 34.0), 130: (31.0, 36.0), 160: (33.0, 39.0),
-                  None: (33.0, 41.0)}  # m/s, the range the recording's mean car desired speed is drawn from  # fmt: skip
+CAR_SPEED_MEAN = {
+    80: (22.0, 25.0),
+    100: (26.0, 30.0),
+    120: (29.0, 34.0),
+    130: (31.0, 36.0),
+    160: (33.0, 39.0),
+    None: (33.0, 41.0),
+}  # m/s, the range the recording's mean car desired speed is drawn from
 CAR_SPEED_MAX = 50.0  # m/s
 BOTTLENECK_P = 0.20
 # m/s. SUMO inserts at most ~1150-1300 veh/h per lane here (departSpeed "max"), and the slow stretch's
@@ -57,7 +63,9 @@ FLOW_PER_LANE = (700.0, 1600.0)  # veh/h
 FLOW = (1200.0, 4500.0)  # veh/h per direction
 
 
-def _span(rng: np.random.Generator, lo: tuple[float, float], extra: tuple[float, float], cap: float) -> tuple[float, float]:
+def _span(
+    rng: np.random.Generator, lo: tuple[float, float], extra: tuple[float, float], cap: float
+) -> tuple[float, float]:
     """A (min, max) range: min uniform in `lo`, max = min + uniform in `extra`, at most `cap`; 3 decimals."""
     a = float(rng.uniform(*lo))
     b = min(a + float(rng.uniform(*extra)), cap)
@@ -69,8 +77,14 @@ def _round_down(v: float, digits: int) -> float:
     return float(np.floor(v * 10**digits) / 10**digits)
 
 
-def varied_config(recording_id: int, seed: int, minutes: float = 15.0, window: float = 420.0,
-                  road_length: float = 3000.0, warmup: float = 300.0) -> SimConfig:  # fmt: skip
+def varied_config(
+    recording_id: int,
+    seed: int,
+    minutes: float = 15.0,
+    window: float = 420.0,
+    road_length: float = 3000.0,
+    warmup: float = 300.0,
+) -> SimConfig:
     """One recording's settings drawn from the ranges in the module docstring.
 
     Args:
@@ -112,16 +126,35 @@ def varied_config(recording_id: int, seed: int, minutes: float = 15.0, window: f
     noise = round(float(rng.uniform(0.05, 0.20)), 3)
     noise_corr = round(float(rng.uniform(0.3, 1.5)), 3)
     return SimConfig(
-        recording_id=recording_id, minutes=minutes, seed=seed, lanes=lanes, lane_width=lane_width, median=median,
-        flow=round(flow, -1), truck_share=truck_share, window=window, road_length=road_length,
-        speed_limit=limit, warmup=warmup, speed_limit_signed=limit_kmh is not None,
-        car_max_speed_lat=car_lat, truck_max_speed_lat=truck_lat, car_tau=car_tau, truck_tau=truck_tau,
-        car_speed_mean=round(car_mean / limit, 4), car_speed_sd=round(car_sd / limit, 4),
-        car_speed_clip=(round(clip[0], 4), _round_down(clip[1], 4)), truck_speed=truck_speed,
-        lc_cooperative=coop, lc_assertive=assertive, car_lc_speed_gain=car_gain, truck_lc_speed_gain=truck_gain,
-        position_noise=noise, noise_corr_s=noise_corr,
+        recording_id=recording_id,
+        minutes=minutes,
+        seed=seed,
+        lanes=lanes,
+        lane_width=lane_width,
+        median=median,
+        flow=round(flow, -1),
+        truck_share=truck_share,
+        window=window,
+        road_length=road_length,
+        speed_limit=limit,
+        warmup=warmup,
+        speed_limit_signed=limit_kmh is not None,
+        car_max_speed_lat=car_lat,
+        truck_max_speed_lat=truck_lat,
+        car_tau=car_tau,
+        truck_tau=truck_tau,
+        car_speed_mean=round(car_mean / limit, 4),
+        car_speed_sd=round(car_sd / limit, 4),
+        car_speed_clip=(round(clip[0], 4), _round_down(clip[1], 4)),
+        truck_speed=truck_speed,
+        lc_cooperative=coop,
+        lc_assertive=assertive,
+        car_lc_speed_gain=car_gain,
+        truck_lc_speed_gain=truck_gain,
+        position_noise=noise,
+        noise_corr_s=noise_corr,
         bottleneck_speed=bottleneck,
-    )  # fmt: skip
+    )
 
 
 def describe(cfg: SimConfig) -> str:

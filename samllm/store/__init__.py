@@ -6,4 +6,12 @@ from samllm.store.mcap_reader import read_mcap
 from samllm.store.mcap_writer import save_mcap
 from samllm.store.parquet import read_parquet, save_parquet
 
-__all__ = ["atomic_dir", "atomic_file", "load_recording", "read_mcap", "read_parquet", "save_mcap", "save_parquet"]
+__all__ = [
+    "atomic_dir",
+    "atomic_file",
+    "load_recording",
+    "read_mcap",
+    "read_parquet",
+    "save_mcap",
+    "save_parquet",
+]

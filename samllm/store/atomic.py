@@ -113,7 +113,9 @@ def atomic_dir(path: Path) -> Iterator[Path]:
     os.chmod(tmp, 0o777 & ~_umask())
     try:
         yield tmp
-        with signals_deferred():  # the swap is two renames: an interrupt between them would lose the old folder
+        with (
+            signals_deferred()
+        ):  # the swap is two renames: an interrupt between them would lose the old folder
             if path.exists():
                 old = Path(tempfile.mkdtemp(prefix=_prefix(path), suffix=".tmp", dir=path.parent))
                 old.rmdir()

@@ -26,5 +26,8 @@ def load_recording(path: Path) -> Recording:
         return read_mcap(path)
     if not path.exists():
         raise SourceNotFound("no such file or folder", path)
-    raise SourceError("not a converted recording (Parquet folder or .mcap); raw highD recordings and ROS bags "
-                      "are read by samllm.load_recording (samllm.sources)", path)  # fmt: skip
+    raise SourceError(
+        "not a converted recording (Parquet folder or .mcap); raw highD recordings and ROS bags "
+        "are read by samllm.load_recording (samllm.sources)",
+        path,
+    )

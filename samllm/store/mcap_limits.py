@@ -47,7 +47,9 @@ def budget(path: Path) -> Iterator[None]:
     try:
         yield
     except ChunkTooLarge as exc:
-        raise SourceError(f"{exc}; raise SAMLLM_MAX_DECOMPRESSED_BYTES if the file is genuine", path) from None
+        raise SourceError(
+            f"{exc}; raise SAMLLM_MAX_DECOMPRESSED_BYTES if the file is genuine", path
+        ) from None
     except ChunkLies as exc:
         raise SourceError(f"damaged MCAP: {exc}", path) from None
     finally:
@@ -67,8 +69,10 @@ def _inflate(compression: str, data: bytes, declared: int) -> bytes:
     else:
         return data
     if len(out) != declared:
-        raise ChunkLies(f"a {compression} chunk declares {declared} bytes but holds "
-                            f"{'more' if len(out) > declared else len(out)}")  # fmt: skip
+        raise ChunkLies(
+            f"a {compression} chunk declares {declared} bytes but holds "
+            f"{'more' if len(out) > declared else len(out)}"
+        )
     return out
 
 
@@ -81,7 +85,9 @@ def _bounded_chunk_data_stream(chunk, validate_crc: bool = False):
     if state is not None:
         state[0] -= declared
     if chunk.compression in ("zstd", "lz4"):
-        chunk = dataclasses.replace(chunk, compression="", data=_inflate(chunk.compression, chunk.data, declared))
+        chunk = dataclasses.replace(
+            chunk, compression="", data=_inflate(chunk.compression, chunk.data, declared)
+        )
     assert _original is not None  # install() ran: it is what routes chunks here
     return _original(chunk, validate_crc=validate_crc)
 

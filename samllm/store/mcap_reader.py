@@ -99,12 +99,16 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
             if version not in schema.readable_versions():
                 raise SourceError(
                     f"written with unified schema v{version}, this samllm reads "
-                    + ", ".join(f"v{v}" for v in schema.readable_versions()), path
+                    + ", ".join(f"v{v}" for v in schema.readable_versions()),
+                    path,
                 )
-            columns = _decode_metadata({"tracks_columns": sch.get("tracks_columns", "null")}, "samllm.schema",
-                                       path)["tracks_columns"]  # fmt: skip
+            columns = _decode_metadata(
+                {"tracks_columns": sch.get("tracks_columns", "null")}, "samllm.schema", path
+            )["tracks_columns"]
             if not isinstance(columns, list) or not all(isinstance(c, str) for c in columns):
-                raise SourceError("metadata 'samllm.schema' field 'tracks_columns' is not a list of names", path)
+                raise SourceError(
+                    "metadata 'samllm.schema' field 'tracks_columns' is not a list of names", path
+                )
             agent_cols = [c for c in columns if c not in FRAME_LEVEL]
             bodies: list[bytes] = []
             frames: list[int] = []
@@ -142,16 +146,21 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
         bodies, frames = [bodies[i] for i in order], [frames[i] for i in order]
         counts, ts = [counts[i] for i in order], [ts[i] for i in order]
     try:
-        tracks, agents, lanes = _tables(columns, agent_cols, bodies, frames, counts, ts, meta, agents_rows,
-                                        lanes_rows, path)  # fmt: skip
+        tracks, agents, lanes = _tables(
+            columns, agent_cols, bodies, frames, counts, ts, meta, agents_rows, lanes_rows, path
+        )
     except SourceError:
         raise
     except (pa.ArrowException, TypeError, ValueError, KeyError, AttributeError) as exc:
         # A crafted file can hold rows of the wrong shape or type in /agents, /lanes or /tracks.
-        raise SourceError(f"channel contents do not match the unified schema ({type(exc).__name__}: {exc})",
-                          path) from None  # fmt: skip
-    extra = {k: decode_text(v["value"]) for k, v in meta_records.items()
-             if k not in ("samllm.recording", "samllm.schema") and "value" in v}  # fmt: skip
+        raise SourceError(
+            f"channel contents do not match the unified schema ({type(exc).__name__}: {exc})", path
+        ) from None
+    extra = {
+        k: decode_text(v["value"])
+        for k, v in meta_records.items()
+        if k not in ("samllm.recording", "samllm.schema") and "value" in v
+    }
     try:
         return Recording(meta, tracks, agents, lanes, extra).validated()
     except Exception as exc:
@@ -166,7 +175,9 @@ def _schema_version(text: str, path: Path) -> int:
     try:
         return int(value)
     except ValueError:
-        raise SourceError(f"metadata 'samllm.schema' field 'version' is not a number: {text[:40]!r}", path) from None
+        raise SourceError(
+            f"metadata 'samllm.schema' field 'version' is not a number: {text[:40]!r}", path
+        ) from None
 
 
 def _decode_metadata(record: dict[str, str], name: str, path: Path) -> dict:
@@ -187,7 +198,9 @@ def _tables(columns, agent_cols, bodies, frames, counts, ts, meta, agents_rows, 
     agent_schema = pa.schema([arrow.field(c) for c in agent_cols])
     rows = _agent_rows(bodies, agent_schema, path)
     if rows.num_rows != int(n.sum()):
-        raise SourceError(f"/tracks holds {rows.num_rows} agent states but the frames announce {int(n.sum())}", path)
+        raise SourceError(
+            f"/tracks holds {rows.num_rows} agent states but the frames announce {int(n.sum())}", path
+        )
     data = {c: rows.column(c) for c in agent_cols}
     data["recording_id"] = pa.repeat(pa.scalar(meta["recording_id"], pa.string()), rows.num_rows)
     data["frame"] = pa.array(np.repeat(np.asarray(frames, dtype=np.int32), n))

@@ -42,7 +42,9 @@ def _time_schema() -> dict:
 def track_frame_schema(columns: list[str]) -> dict:
     """JSON schema of a `/tracks` message for a recording holding `columns` of the tracks table."""
     agent_cols = [c for c in columns if c not in FRAME_LEVEL]
-    row = schema.json_schema_for_rows("tracks", agent_cols, "agent state", "One agent in one frame (map frame).")
+    row = schema.json_schema_for_rows(
+        "tracks", agent_cols, "agent state", "One agent in one frame (map frame)."
+    )
     row.pop("$schema")
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -155,21 +157,31 @@ def write_recording_channels(writer, rec: Recording, scene: bool = True, progres
     # Every value JSON (samllm.store.metadata), so readers json.loads each one.
     writer.add_metadata(
         "samllm.schema",
-        encode_metadata({
-            "name": schema.SCHEMA_NAME,
-            "version": schema.version(),
-            "tracks_columns": columns,
-            "time": "log_time = publish_time = message timestamp = time_origin_ns + t * 1e9 ns (t = s since the "
-                    "first frame; time_origin_ns: the source clock at t = 0, 0 when there is none)",
-        }),
-    )  # fmt: skip
+        encode_metadata(
+            {
+                "name": schema.SCHEMA_NAME,
+                "version": schema.version(),
+                "tracks_columns": columns,
+                "time": "log_time = publish_time = message timestamp = time_origin_ns + t * 1e9 ns (t = s since the "
+                "first frame; time_origin_ns: the source clock at t = 0, 0 when there is none)",
+            }
+        ),
+    )
     for key, value in rec.extra_metadata.items():
         writer.add_metadata(key, encode_metadata({"value": value}))
 
     ch_tracks = register_json_channel(writer, "/tracks", TRACK_FRAME_SCHEMA, track_frame_schema(columns))
-    ch_agents = register_json_channel(writer, "/agents", AGENTS_SCHEMA, _table_schema("agents", AGENTS_SCHEMA, "agents"))
-    ch_lanes = register_json_channel(writer, "/lanes", LANES_SCHEMA, _table_schema("lanes", LANES_SCHEMA, "lanes"))
-    ch_scene = register_json_channel(writer, "/scene", "foxglove.SceneUpdate", foxglove.schema_text("SceneUpdate")) if scene else None
+    ch_agents = register_json_channel(
+        writer, "/agents", AGENTS_SCHEMA, _table_schema("agents", AGENTS_SCHEMA, "agents")
+    )
+    ch_lanes = register_json_channel(
+        writer, "/lanes", LANES_SCHEMA, _table_schema("lanes", LANES_SCHEMA, "lanes")
+    )
+    ch_scene = (
+        register_json_channel(writer, "/scene", "foxglove.SceneUpdate", foxglove.schema_text("SceneUpdate"))
+        if scene
+        else None
+    )
 
     origin = time_origin_ns(rec)
     t0 = foxglove.time_json(origin)
@@ -183,7 +195,11 @@ def write_recording_channels(writer, rec: Recording, scene: bool = True, progres
     ends = np.r_[starts[1:], len(frame)]
     rid = json.dumps(rec.recording_id)
     if scene:
-        classes = dict(zip(rec.agents.column("agent_id").to_pylist(), rec.agents.column("class").to_pylist(), strict=True))
+        classes = dict(
+            zip(
+                rec.agents.column("agent_id").to_pylist(), rec.agents.column("class").to_pylist(), strict=True
+            )
+        )
         lane_tpl = foxglove.lane_entity_template(rec.lanes)
     # Work through the frames in slices so memory stays bounded whatever the recording's length.
     seq = 0
@@ -193,7 +209,9 @@ def write_recording_channels(writer, rec: Recording, scene: bool = True, progres
         part = tracks.slice(r0, r1 - r0)
         t = part.column("t").to_numpy()
         ns = origin + np.round(t * 1e9).astype(np.int64)
-        rows = json_objects({c: json_values(part.column(c)) for c in columns if c not in FRAME_LEVEL}).to_pylist()
+        rows = json_objects(
+            {c: json_values(part.column(c)) for c in columns if c not in FRAME_LEVEL}
+        ).to_pylist()
         entities = foxglove.vehicle_entities(part, classes, ns).to_pylist() if scene else None
         local_starts = (starts[f0:f1] - r0).tolist()
         local_ends = (ends[f0:f1] - r0).tolist()
@@ -208,7 +226,7 @@ def write_recording_channels(writer, rec: Recording, scene: bool = True, progres
             if entities is not None:
                 upd = (
                     f'{{"deletions":[{{"timestamp":{ts},"type":1,"id":""}}],"entities":['
-                    f'{lane_tpl.replace("{{ts}}", ts)},{",".join(entities[a:b])}]}}'
+                    f"{lane_tpl.replace('{{ts}}', ts)},{','.join(entities[a:b])}]}}"
                 )
                 writer.add_message(ch_scene, tns, upd.encode(), tns, sequence=seq)
             seq += 1

@@ -67,8 +67,9 @@ def read_parquet(folder: Path) -> Recording:
         raise SourceError(
             f"written with unified schema v{version}, this samllm reads "
             + ", ".join(f"v{v}" for v in schema.readable_versions()),
-            meta_path, column="schema_version",
-        )  # fmt: skip
+            meta_path,
+            column="schema_version",
+        )
     tables = {}
     for name, fname in TABLE_FILES.items():
         p = folder / fname
@@ -82,6 +83,8 @@ def read_parquet(folder: Path) -> Recording:
     if (folder / EXTRA_FILE).is_file():
         extra = json.loads((folder / EXTRA_FILE).read_text(encoding="utf-8"))
     try:
-        return Recording(meta, tables["tracks"], tables["agents"], tables["lanes"], extra).validated(str(folder))
+        return Recording(meta, tables["tracks"], tables["agents"], tables["lanes"], extra).validated(
+            str(folder)
+        )
     except SamllmError as exc:
         raise SourceError(str(exc), folder) from None

@@ -40,8 +40,9 @@ def refuse_overlap(output: Path, inputs: list[Path]) -> None:
     for inp in inputs:
         src = Path(inp).resolve()
         if out == src or src.is_relative_to(out) or (src.is_dir() and out.is_relative_to(src)):
-            raise SamllmError(f"output {output} would overwrite or lie inside the input {inp}; choose another "
-                              "output folder")  # fmt: skip
+            raise SamllmError(
+                f"output {output} would overwrite or lie inside the input {inp}; choose another output folder"
+            )
 
 
 def refuse_foreign(folder: Path, ours: set[str] | frozenset[str] | tuple[str, ...]) -> None:
@@ -55,8 +56,9 @@ def refuse_foreign(folder: Path, ours: set[str] | frozenset[str] | tuple[str, ..
     if folder.is_dir():
         foreign = sorted(p.name for p in folder.iterdir() if p.name not in ours)
         if foreign:
-            raise SamllmError(f"{folder} exists and holds files samllm did not write ({', '.join(foreign[:5])}); "
-                              "it is not replaced: move them or choose another output folder")  # fmt: skip
+            raise SamllmError(
+                f"{folder} exists and holds files samllm did not write ({', '.join(foreign[:5])}); "
+                "it is not replaced: move them or choose another output folder"
+            )
     elif folder.exists():
         raise SamllmError(f"{folder} exists and is not a folder; it is not replaced")
-

@@ -71,9 +71,13 @@ def mcap_bomb(good: Path, out: Path, compression: str, inflate: int, declare: in
         import lz4.frame
 
         data = lz4.frame.compress(body)
-    records[i] = dataclasses.replace(chunk, compression=compression, data=data,
-                                     uncompressed_size=len(body) if declare is None else declare,
-                                     uncompressed_crc=zlib.crc32(body))  # fmt: skip
+    records[i] = dataclasses.replace(
+        chunk,
+        compression=compression,
+        data=data,
+        uncompressed_size=len(body) if declare is None else declare,
+        uncompressed_crc=zlib.crc32(body),
+    )
     write_mcap_records(records, out)
     return out
 
@@ -82,8 +86,12 @@ def _mcap_metadata(good: Path, out: Path, name: str, change) -> Path:
     """`good` with the metadata record `name` changed by `change(dict) -> dict`."""
     import dataclasses
 
-    records = [dataclasses.replace(r, metadata=change(dict(r.metadata)))
-               if type(r).__name__ == "Metadata" and r.name == name else r for r in mcap_records(good)]  # fmt: skip
+    records = [
+        dataclasses.replace(r, metadata=change(dict(r.metadata)))
+        if type(r).__name__ == "Metadata" and r.name == name
+        else r
+        for r in mcap_records(good)
+    ]
     write_mcap_records(records, out)
     return out
 
@@ -104,7 +112,9 @@ def generate(folder: Path, recording) -> dict[str, Path]:
     highd("x-1e308", "07_tracks.csv", lambda b: b.replace(b"\n1,1,100.0,", b"\n1,1,1e308,", 1))
     highd("framerate-0", "07_recordingMeta.csv", lambda b: b.replace(b"\n7,25,", b"\n7,0,"))
     highd("meta-not-utf8", "07_recordingMeta.csv", lambda b: b.replace(b"Tue", b"\xff\xfe"))
-    highd("meta-huge-field", "07_recordingMeta.csv", lambda b: b.replace(b"Tue", b'"' + b"T" * 140_000 + b'"'))
+    highd(
+        "meta-huge-field", "07_recordingMeta.csv", lambda b: b.replace(b"Tue", b'"' + b"T" * 140_000 + b'"')
+    )
     highd("frame-0", "07_tracks.csv", lambda b: b.replace(b"\n1,1,100.0,", b"\n0,1,100.0,", 1))
     highd("frame-negative", "07_tracks.csv", lambda b: b.replace(b"\n1,1,100.0,", b"\n-5,1,100.0,", 1))
     highd("id-mismatch", "07_recordingMeta.csv", lambda b: b.replace(b"\n7,", b"\n8,"))
@@ -117,7 +127,11 @@ def generate(folder: Path, recording) -> dict[str, Path]:
 
     good = save_mcap(recording, folder / "good.mcap")
     data = good.read_bytes()
-    for name, blob in (("mcap-truncated", data[: len(data) // 2]), ("mcap-empty", b""), ("mcap-magic", b"XXXX" + data[4:])):
+    for name, blob in (
+        ("mcap-truncated", data[: len(data) // 2]),
+        ("mcap-empty", b""),
+        ("mcap-magic", b"XXXX" + data[4:]),
+    ):
         (folder / f"{name}.mcap").write_bytes(blob)
         out[name] = folder / f"{name}.mcap"
     # Metadata says schema v1 (the recordings tables are the same in v2), so releases before v2 read the

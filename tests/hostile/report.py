@@ -21,15 +21,19 @@ import sys
 from pathlib import Path
 
 COMMANDS = {
-    "info": lambda i, o: ["info", i], "check": lambda i, o: ["info", i, "--check"],
-    "convert": lambda i, o: ["convert", i, f"{o}/conv"], "dataset": lambda i, o: ["dataset", i, f"{o}/ds"],
+    "info": lambda i, o: ["info", i],
+    "check": lambda i, o: ["info", i, "--check"],
+    "convert": lambda i, o: ["convert", i, f"{o}/conv"],
+    "dataset": lambda i, o: ["dataset", i, f"{o}/ds"],
     "stats": lambda i, o: ["stats", i],
     "replay": lambda i, o: ["replay", i, f"{o}/r.mcap", "--predictor", "cv", "--limit", "5"],
-}  # fmt: skip
+}
 
 
 def tree(root: Path) -> dict[str, str]:
-    return {str(p): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(root.rglob("*")) if p.is_file()
+    }
 
 
 def main() -> None:
@@ -46,7 +50,12 @@ def main() -> None:
     prefix = write_synthetic_highd(work / "syn", num_vehicles=40, num_frames=2000, seed=3)
     inputs = work / "in"
     cases = generate(inputs, read_recording(find_recordings(prefix)[0]))
-    escapes = [work / "out" / "a" / "escaped", work / "out" / "a" / "escaped.mcap", Path("/tmp/samllm-escaped"), Path("/tmp/samllm-escaped.mcap")]
+    escapes = [
+        work / "out" / "a" / "escaped",
+        work / "out" / "a" / "escaped.mcap",
+        Path("/tmp/samllm-escaped"),
+        Path("/tmp/samllm-escaped.mcap"),
+    ]
     env = dict(os.environ, SAMLLM_MAX_DECOMPRESSED_BYTES=str(64 << 20))
     if args.samllm_path:
         env["PYTHONPATH"] = args.samllm_path
@@ -61,9 +70,19 @@ def main() -> None:
             before = tree(inputs)
             res["runs"] += 1
             try:
-                r = subprocess.run([sys.executable, "-c", "from samllm.cli.main import main; main()",
-                                    *cmd(str(inp), str(out))], capture_output=True, text=True, env=env, timeout=60,
-                                   cwd=work)  # fmt: skip
+                r = subprocess.run(
+                    [
+                        sys.executable,
+                        "-c",
+                        "from samllm.cli.main import main; main()",
+                        *cmd(str(inp), str(out)),
+                    ],
+                    capture_output=True,
+                    text=True,
+                    env=env,
+                    timeout=60,
+                    cwd=work,
+                )
             except subprocess.TimeoutExpired:
                 res["hangs"] += 1
                 continue

@@ -32,9 +32,15 @@ def _with(rec: Recording, col: str, rows: np.ndarray, value: float) -> Recording
     return Recording(dict(rec.meta), tracks, rec.agents, rec.lanes)
 
 
-@pytest.mark.parametrize("col,value,what", [("vx", float("nan"), "non-finite"), ("vy", float("inf"), "non-finite"),
-                                            ("vx", 400.0, "beyond physical bounds"),
-                                            ("x", 1e308, "beyond physical bounds")])  # fmt: skip
+@pytest.mark.parametrize(
+    "col,value,what",
+    [
+        ("vx", float("nan"), "non-finite"),
+        ("vy", float("inf"), "non-finite"),
+        ("vx", 400.0, "beyond physical bounds"),
+        ("x", 1e308, "beyond physical bounds"),
+    ],
+)
 def test_bad_states_are_dropped_and_the_mcap_is_valid_json(tmp_path, capsys, col, value, what):
     rec = known_recording(tmp_path / "k", num_vehicles=6, num_frames=120, seed=2)
     bad = _with(rec, col, np.arange(10, 20), value)

@@ -15,16 +15,30 @@ def run(*args: str) -> int:
 
 BAD = [
     ("convert", "--recordings", "1-100000000"),
-    ("convert", "--rate", "1e9"), ("convert", "--rate", "inf"), ("convert", "--rate", "0"),
-    ("convert", "--max-gap", "inf"), ("convert", "--tf-tolerance", "nan"),
-    ("dataset", "--history", "1e9"), ("dataset", "--history", "nan"), ("dataset", "--num-keep", "-5"),
-    ("dataset", "--horizon", "0"), ("dataset", "--gap", "-1"), ("dataset", "--lc-offsets", "0,nan"),
-    ("replay", "--every", "1e-6"), ("replay", "--every", "nan"), ("replay", "--batch-size", "0"),
-    ("replay", "--limit", "0"), ("replay", "--limit", "-5"),
-    ("predict", "--batch-size", "0"), ("predict", "--limit", "0"), ("predict", "--retries", "-1"),
-    ("finetune", "--lr", "nan"), ("finetune", "--rank", "0"), ("finetune", "--batch-size", "0"),
+    ("convert", "--rate", "1e9"),
+    ("convert", "--rate", "inf"),
+    ("convert", "--rate", "0"),
+    ("convert", "--max-gap", "inf"),
+    ("convert", "--tf-tolerance", "nan"),
+    ("dataset", "--history", "1e9"),
+    ("dataset", "--history", "nan"),
+    ("dataset", "--num-keep", "-5"),
+    ("dataset", "--horizon", "0"),
+    ("dataset", "--gap", "-1"),
+    ("dataset", "--lc-offsets", "0,nan"),
+    ("replay", "--every", "1e-6"),
+    ("replay", "--every", "nan"),
+    ("replay", "--batch-size", "0"),
+    ("replay", "--limit", "0"),
+    ("replay", "--limit", "-5"),
+    ("predict", "--batch-size", "0"),
+    ("predict", "--limit", "0"),
+    ("predict", "--retries", "-1"),
+    ("finetune", "--lr", "nan"),
+    ("finetune", "--rank", "0"),
+    ("finetune", "--batch-size", "0"),
     ("stats", "--threshold", "inf"),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize("cmd,opt,value", BAD)

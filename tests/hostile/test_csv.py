@@ -27,20 +27,40 @@ def _edit(path: Path, fn) -> None:
 
 
 CASES = {
-    "spaces around a header name": ("07_tracks.csv", lambda b: b.replace(b"frame,id,", b" frame ,id,", 1),
-                                    "has spaces around it"),
+    "spaces around a header name": (
+        "07_tracks.csv",
+        lambda b: b.replace(b"frame,id,", b" frame ,id,", 1),
+        "has spaces around it",
+    ),
     "huge header": ("07_tracks.csv", lambda b: b"x," * 200_000 + b"\n" + b, "header line longer than"),
     "CR-only line ends": ("07_tracks.csv", lambda b: b.replace(b"\n", b"\r"), "without a line end"),
     "NUL in header": ("07_tracks.csv", lambda b: b.replace(b"frame", b"fr\x00me", 1), "NUL byte"),
-    "recordingMeta field over 131072 characters": ("07_recordingMeta.csv",
-                                                    lambda b: b.replace(b"Tue", b'"' + b"T" * 200_000 + b'"'),
-                                                    "larger than"),
-    "recordingMeta id disagrees with the prefix": ("07_recordingMeta.csv", lambda b: b.replace(b"\n7,", b"\n8,"),
-                                                   "id is 8 but the files are named 07_"),
-    "frameRate 0": ("07_recordingMeta.csv", lambda b: b.replace(b"\n7,25,", b"\n7,0,"), "frame rate must be in"),
-    "frameRate 1e6": ("07_recordingMeta.csv", lambda b: b.replace(b"\n7,25,", b"\n7,1e6,"), "frame rate must be in"),
-    "non-UTF-8 recordingMeta": ("07_recordingMeta.csv", lambda b: b.replace(b"Tue", b"\xff\xfe"), "not UTF-8"),
-}  # fmt: skip
+    "recordingMeta field over 131072 characters": (
+        "07_recordingMeta.csv",
+        lambda b: b.replace(b"Tue", b'"' + b"T" * 200_000 + b'"'),
+        "larger than",
+    ),
+    "recordingMeta id disagrees with the prefix": (
+        "07_recordingMeta.csv",
+        lambda b: b.replace(b"\n7,", b"\n8,"),
+        "id is 8 but the files are named 07_",
+    ),
+    "frameRate 0": (
+        "07_recordingMeta.csv",
+        lambda b: b.replace(b"\n7,25,", b"\n7,0,"),
+        "frame rate must be in",
+    ),
+    "frameRate 1e6": (
+        "07_recordingMeta.csv",
+        lambda b: b.replace(b"\n7,25,", b"\n7,1e6,"),
+        "frame rate must be in",
+    ),
+    "non-UTF-8 recordingMeta": (
+        "07_recordingMeta.csv",
+        lambda b: b.replace(b"Tue", b"\xff\xfe"),
+        "not UTF-8",
+    ),
+}
 
 
 @pytest.mark.parametrize("case", sorted(CASES))

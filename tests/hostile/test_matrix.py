@@ -25,20 +25,49 @@ COMMANDS = {
 def inputs(tmp_path_factory, synthetic_recording):
     root = tmp_path_factory.mktemp("hostile")
     cases = generate(root / "in", synthetic_recording)
-    assert all(sum(p.stat().st_size for p in (c.parent.rglob("*") if c.parent != root / "in" else [c]))
-               < 1_000_000 for c in cases.values() if c.exists())  # fmt: skip
+    assert all(
+        sum(p.stat().st_size for p in (c.parent.rglob("*") if c.parent != root / "in" else [c])) < 1_000_000
+        for c in cases.values()
+        if c.exists()
+    )
     return root, cases
 
 
 def tree(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}  # fmt: skip
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
-CASES = ["header-spaces", "header-huge", "cr-only", "x-1e308", "framerate-0", "meta-not-utf8", "meta-huge-field",
-         "id-mismatch", "gzip-bomb", "mcap-truncated", "mcap-empty", "mcap-magic", "rid-escape", "rid-absolute",
-         "rid-not-string", "conv-framerate-0", "conv-bad-json", "frame-0", "frame-negative", "mcap-meta-not-json",
-         "mcap-meta-rid-list", "mcap-meta-rid-escape", "mcap-schema-not-json", "mcap-zstd-bomb", "mcap-lz4-liar"]  # fmt: skip
+CASES = [
+    "header-spaces",
+    "header-huge",
+    "cr-only",
+    "x-1e308",
+    "framerate-0",
+    "meta-not-utf8",
+    "meta-huge-field",
+    "id-mismatch",
+    "gzip-bomb",
+    "mcap-truncated",
+    "mcap-empty",
+    "mcap-magic",
+    "rid-escape",
+    "rid-absolute",
+    "rid-not-string",
+    "conv-framerate-0",
+    "conv-bad-json",
+    "frame-0",
+    "frame-negative",
+    "mcap-meta-not-json",
+    "mcap-meta-rid-list",
+    "mcap-meta-rid-escape",
+    "mcap-schema-not-json",
+    "mcap-zstd-bomb",
+    "mcap-lz4-liar",
+]
 
 
 @pytest.mark.parametrize("case", CASES)

@@ -20,12 +20,17 @@ def run(*args: str) -> int:
 
 
 def tree_hash(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}  # fmt: skip
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
 @pytest.mark.parametrize("rid", ["../../escaped", "..", "/tmp/abs", "a/b", ".hidden", "", "x" * 65, "a..b"])
-def test_a_crafted_recording_id_is_refused_and_nothing_outside_is_touched(synthetic_recording, tmp_path, capsys, rid):
+def test_a_crafted_recording_id_is_refused_and_nothing_outside_is_touched(
+    synthetic_recording, tmp_path, capsys, rid
+):
     work = tmp_path / "work"
     conv = work / "in" / "01"
     save_parquet(synthetic_recording, conv)
@@ -103,7 +108,9 @@ def test_a_failing_mcap_leaves_the_previous_pair_not_a_new_folder_beside_an_old_
     assert sorted(p.name for p in out.iterdir()) == ["01", "01.mcap"]
 
 
-def test_outdir_mcap_being_a_folder_is_refused_before_anything_is_written(synthetic_recording, tmp_path, capsys):
+def test_outdir_mcap_being_a_folder_is_refused_before_anything_is_written(
+    synthetic_recording, tmp_path, capsys
+):
     src = save_parquet(synthetic_recording, tmp_path / "in" / "01")
     out = tmp_path / "out"
     (out / "01.mcap").mkdir(parents=True)

@@ -32,7 +32,18 @@ def channels(path):
 def test_a_replay_of_a_replay_holds_only_the_new_predictions(synthetic_recording, tmp_path, capsys):
     src = save_mcap(synthetic_recording, tmp_path / "01.mcap")
     assert run("replay", str(src), str(tmp_path / "cv.mcap"), "--predictor", "cv", "--limit", "20") == 0
-    assert run("replay", str(tmp_path / "cv.mcap"), str(tmp_path / "ca.mcap"), "--predictor", "ca", "--limit", "20") == 0
+    assert (
+        run(
+            "replay",
+            str(tmp_path / "cv.mcap"),
+            str(tmp_path / "ca.mcap"),
+            "--predictor",
+            "ca",
+            "--limit",
+            "20",
+        )
+        == 0
+    )
     topics, meta = channels(tmp_path / "ca.mcap")
     assert all(n == 1 for n in topics.values()) and topics["/samllm/prediction"] == 1
     assert meta.count("samllm.replay") == 1
@@ -57,18 +68,38 @@ def _set(name, sha, ids):
 
     n = len(ids)
     z = np.zeros((n, 4, 2))
-    return EvalSet(name=name, true_intention=np.zeros(n, int), pred_intention=np.zeros(n, int), pred_xy=z, true_xy=z,
-                   latency_s=np.zeros(n), tokens=np.zeros(n), parse_ok=np.ones(n, bool), sample_ids=ids,
-                   meta={"adapter_sha256": sha, "format": "sam"})  # fmt: skip
+    return EvalSet(
+        name=name,
+        true_intention=np.zeros(n, int),
+        pred_intention=np.zeros(n, int),
+        pred_xy=z,
+        true_xy=z,
+        latency_s=np.zeros(n),
+        tokens=np.zeros(n),
+        parse_ok=np.ones(n, bool),
+        sample_ids=ids,
+        meta={"adapter_sha256": sha, "format": "sam"},
+    )
 
 
 def test_two_adapters_are_never_pooled_under_one_name():
-    sets = pool([_set("llm", "sha256:aaaa1111", ["a"]), _set("llm", "sha256:bbbb2222", ["a"]),
-                 _set("llm", "sha256:aaaa1111", ["b"])])  # fmt: skip
-    assert [(s.name, len(s.sample_ids)) for s in sets] == [("llm (aaaa1111, sam)", 2), ("llm (bbbb2222, sam)", 1)]
+    sets = pool(
+        [
+            _set("llm", "sha256:aaaa1111", ["a"]),
+            _set("llm", "sha256:bbbb2222", ["a"]),
+            _set("llm", "sha256:aaaa1111", ["b"]),
+        ]
+    )
+    assert [(s.name, len(s.sample_ids)) for s in sets] == [
+        ("llm (aaaa1111, sam)", 2),
+        ("llm (bbbb2222, sam)", 1),
+    ]
     with pytest.raises(SamllmError, match="predicted twice"):
         pool([_set("cv", None, ["a"]), _set("cv", None, ["a"])])
-    assert json.dumps([s.name for s in pool([_set("cv", None, ["a"]), _set("ca", None, ["a"])])]) == '["cv", "ca"]'
+    assert (
+        json.dumps([s.name for s in pool([_set("cv", None, ["a"]), _set("ca", None, ["a"])])])
+        == '["cv", "ca"]'
+    )
 
 
 def test_crafted_prediction_rows_are_a_message(synthetic_recording, tmp_path, capsys):

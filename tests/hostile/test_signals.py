@@ -49,15 +49,19 @@ def leftovers(folder: Path) -> list[str]:
 @pytest.fixture(scope="module")
 def raw(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("sig")
-    write_synthetic_highd(folder, recording_id=1, num_vehicles=200, num_frames=9000, lane_change_share=0.4, seed=5)
+    write_synthetic_highd(
+        folder, recording_id=1, num_vehicles=200, num_frames=9000, lane_change_share=0.4, seed=5
+    )
     return folder / "01"
 
 
 JOBS = {
     "convert": lambda raw, out: (cli("convert", str(raw), str(out)), [out / "01", out / "01.mcap"]),
     "dataset": lambda raw, out: (cli("dataset", str(raw), str(out / "ds")), [out / "ds"]),
-    "replay": lambda raw, out: (cli("replay", str(raw), str(out / "r.mcap"), "--predictor", "cv", "--mode", "stream"),
-                                [out / "r.mcap"]),
+    "replay": lambda raw, out: (
+        cli("replay", str(raw), str(out / "r.mcap"), "--predictor", "cv", "--mode", "stream"),
+        [out / "r.mcap"],
+    ),
 }
 
 
@@ -98,7 +102,9 @@ def test_stale_leftovers_of_a_dead_writer_are_removed(tmp_path):
 
     target = tmp_path / "x.json"
     proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    )
     stale = tmp_path / f".x.json.{int(dead.stdout)}.abc.tmp"
     live = tmp_path / f".x.json.{proc.pid}.abc.tmp"
     stale.write_text("half")
@@ -116,8 +122,14 @@ def test_concurrent_predict_runs_to_one_output_leave_a_whole_table(raw, tmp_path
     ds = tmp_path / "ds"
     subprocess.run(cli("dataset", str(raw), str(ds)), check=True, capture_output=True)
     out = tmp_path / "p.parquet"
-    procs = [subprocess.Popen(cli("predict", str(ds), "--predictor", p, "--split", "all", "--out", str(out)),
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for p in ("cv", "ca", "cv", "ca")]
+    procs = [
+        subprocess.Popen(
+            cli("predict", str(ds), "--predictor", p, "--split", "all", "--out", str(out)),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        for p in ("cv", "ca", "cv", "ca")
+    ]
     assert [p.wait(timeout=120) for p in procs] == [0, 0, 0, 0]
     table = pq.read_table(out)
     assert table.num_rows == pq.read_table(ds / "samples.parquet").num_rows
@@ -128,12 +140,14 @@ def test_concurrent_predict_runs_to_one_output_leave_a_whole_table(raw, tmp_path
 def test_a_signal_after_the_work_ends_the_process_without_a_traceback(sig):
     # Seen in a clean-clone CI run: the signal landed while the interpreter joined threads at exit, and
     # samllm's handler raised KeyboardInterrupt there ('Exception ignored in threading' + traceback).
-    code = ("import os, signal, threading, time\n"
-            "from samllm.cli.main import main\n"
-            "def late():\n"
-            f"    time.sleep(0.5); os.kill(os.getpid(), {int(sig)}); time.sleep(1)\n"
-            "threading.Thread(target=late).start()\n"
-            "main()\n")
+    code = (
+        "import os, signal, threading, time\n"
+        "from samllm.cli.main import main\n"
+        "def late():\n"
+        f"    time.sleep(0.5); os.kill(os.getpid(), {int(sig)}); time.sleep(1)\n"
+        "threading.Thread(target=late).start()\n"
+        "main()\n"
+    )
     r = subprocess.run([sys.executable, "-c", code, "--help"], capture_output=True, timeout=60)
     assert r.returncode in (0, -sig), r.stderr.decode()[-500:]
     assert b"Traceback" not in r.stderr, r.stderr.decode()[-500:]

@@ -18,14 +18,18 @@ def run(*args: str) -> int:
     return exc.value.code
 
 
-@pytest.mark.parametrize("kind,what", [("truncated", "truncated or damaged"), ("empty", "empty file"),
-                                       ("magic", "bad magic")])  # fmt: skip
+@pytest.mark.parametrize(
+    "kind,what", [("truncated", "truncated or damaged"), ("empty", "empty file"), ("magic", "bad magic")]
+)
 def test_broken_mcap_files(synthetic_recording, tmp_path, capsys, kind, what):
     data = save_mcap(synthetic_recording, tmp_path / "ok.mcap").read_bytes()
     bad = tmp_path / f"{kind}.mcap"
     bad.write_bytes({"truncated": data[: len(data) // 2], "empty": b"", "magic": b"XXXX" + data[4:]}[kind])
-    for args in (("info", str(bad)), ("convert", str(bad), str(tmp_path / "o")),
-                 ("replay", str(bad), str(tmp_path / "r.mcap"), "--predictor", "cv")):  # fmt: skip
+    for args in (
+        ("info", str(bad)),
+        ("convert", str(bad), str(tmp_path / "o")),
+        ("replay", str(bad), str(tmp_path / "r.mcap"), "--predictor", "cv"),
+    ):
         assert run(*args) == 2, args
         err = capsys.readouterr().err
         assert what in err and str(bad) in err and "Traceback" not in err, err
@@ -37,8 +41,15 @@ def test_evaluate_against_a_file_that_is_not_parquet(tmp_path, capsys):
     assert "p.parquet" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("col,value,what", [(2, "1e308", "not plausible"), (4, "0", "must be positive"),
-                                            (4, "-4", "must be positive"), (6, "1e5", "not plausible")])  # fmt: skip
+@pytest.mark.parametrize(
+    "col,value,what",
+    [
+        (2, "1e308", "not plausible"),
+        (4, "0", "must be positive"),
+        (4, "-4", "must be positive"),
+        (6, "1e5", "not plausible"),
+    ],
+)
 def test_implausible_highd_values(tmp_path, capsys, col, value, what):
     prefix = write_tiny(tmp_path / "raw")
     path = prefix.parent / "07_tracks.csv"
@@ -65,10 +76,35 @@ def test_replay_with_an_mlp_model_file(tmp_path, capsys, synthetic_prefix):
     ds = tmp_path / "ds"
     assert run("dataset", str(synthetic_prefix), str(ds)) == 0
     model = tmp_path / "mlp.safetensors"
-    assert run("predict", str(ds), "--predictor", "mlp", "--split", "test", "--out", str(tmp_path / "p.parquet"),
-               "--save-mlp", str(model)) == 0  # fmt: skip
-    assert run("replay", str(synthetic_prefix), str(tmp_path / "r.mcap"), "--predictor", "mlp", "--mlp-model",
-               str(model), "--limit", "10") == 0  # fmt: skip
+    assert (
+        run(
+            "predict",
+            str(ds),
+            "--predictor",
+            "mlp",
+            "--split",
+            "test",
+            "--out",
+            str(tmp_path / "p.parquet"),
+            "--save-mlp",
+            str(model),
+        )
+        == 0
+    )
+    assert (
+        run(
+            "replay",
+            str(synthetic_prefix),
+            str(tmp_path / "r.mcap"),
+            "--predictor",
+            "mlp",
+            "--mlp-model",
+            str(model),
+            "--limit",
+            "10",
+        )
+        == 0
+    )
     assert run("replay", str(synthetic_prefix), str(tmp_path / "r2.mcap"), "--predictor", "mlp") == 2
     assert "--mlp-model" in capsys.readouterr().err
     shutil.rmtree(ds)
@@ -80,7 +116,9 @@ def test_a_full_disk_is_a_message(synthetic_prefix, tmp_path, capsys, monkeypatc
     import samllm.store.parquet as parquet
 
     def full(*args, **kwargs):
-        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "out" / "01" / "tracks.parquet"))
+        raise OSError(
+            errno.ENOSPC, "No space left on device", str(tmp_path / "out" / "01" / "tracks.parquet")
+        )
 
     monkeypatch.setattr(parquet.pq, "write_table", full)
     assert run("convert", str(synthetic_prefix), str(tmp_path / "out")) == 2

@@ -16,11 +16,13 @@ def defs(**types):
 
 def test_nested_fixed_arrays_are_refused_not_unrolled():
     # a/Inner holds 100 strings; a/Mid 100 Inners; a/Outer 100 Mids: 10^6 unrolled strings.
-    d = defs(**{
-        "a/Inner": [("s", (ARRAY, ((BASE, ("string", 0)), 100)))],
-        "a/Mid": [("i", (ARRAY, ((NAME, "a/Inner"), 100)))],
-        "a/Outer": [("m", (ARRAY, ((NAME, "a/Mid"), 100))), ("x", (BASE, ("float64", 0)))],
-    })  # fmt: skip
+    d = defs(
+        **{
+            "a/Inner": [("s", (ARRAY, ((BASE, ("string", 0)), 100)))],
+            "a/Mid": [("i", (ARRAY, ((NAME, "a/Inner"), 100)))],
+            "a/Outer": [("m", (ARRAY, ((NAME, "a/Mid"), 100))), ("x", (BASE, ("float64", 0)))],
+        }
+    )
     with pytest.raises(WalkerError, match=f"more than {MAX_LINES} steps"):
         Walker(d, "a/Outer", ["x"], cdr=True)
 
