@@ -118,6 +118,37 @@ def build_recording_samples(rec: Recording, cfg: SampleConfig | None = None) -> 
     index = TrackIndex(rec)
     events = detect_lane_changes(index)
     dropped: Counter = Counter(events.dropped)
+    lc = _lane_change_samples(rec, index, events, cfg, dropped)
+    keep, n_cand = _keep_samples(rec, index, events, cfg, lc.num_rows, dropped)
+    table = pa.concat_tables([lc, keep]).drop_columns(["drop_reason"])
+    table, failed = fit_sam_columns(table, cfg.sam_model)
+    if failed.any():
+        dropped["lane_change:sam_fit_failed"] += int(failed.sum())
+        table = table.filter(pa.array(~failed))
+    labels = table.column("intention").to_numpy()
+    offsets = np.asarray(cfg.lc_offsets, dtype=np.float64)
+    stats = {
+        "recording_id": rec.recording_id,
+        "lane_change_events": len(events),
+        "keep_candidates": n_cand,
+        "samples": {
+            "keep": int((labels == 0).sum()),
+            "left": int((labels == 1).sum()),
+            "right": int((labels == 2).sum()),
+        },
+        "lane_change_phases": {
+            f"{o:g}": int(n) for o, n in zip(offsets, _phase_counts(table, offsets), strict=True)
+        },
+        "dropped": dict(sorted(dropped.items())),
+    }
+    return table, stats
+
+
+def _lane_change_samples(
+    rec: Recording, index: TrackIndex, events: LaneChanges, cfg: SampleConfig, dropped: Counter
+) -> pa.Table:
+    """The usable samples of each lane-change event at each phase (cfg.lc_offsets s before the crossing),
+    with lc_offset_s; counts the dropped ones into `dropped`."""
     keep_ev = np.ones(len(events), dtype=bool)
     if cfg.drop_overlapping and len(events):
         over = _overlapping(events, cfg)
@@ -141,8 +172,15 @@ def build_recording_samples(rec: Recording, cfg: SampleConfig | None = None) -> 
     lc = lc.append_column("lc_offset_s", pa.array(off, pa.float64()))
     reasons = lc.column("drop_reason")
     dropped.update(f"lane_change:{r}" for r in reasons.drop_null().to_pylist())
-    lc = lc.filter(pc.is_null(reasons))
-    n_lc = lc.num_rows
+    return lc.filter(pc.is_null(reasons))
+
+
+def _keep_samples(
+    rec: Recording, index: TrackIndex, events: LaneChanges, cfg: SampleConfig, n_lc: int, dropped: Counter
+) -> tuple[pa.Table, int]:
+    """(usable keep-lane samples, number of candidates): cfg.num_keep, or as many as cfg.mix asks for
+    beside n_lc lane-change samples, drawn without replacement from the candidates with the
+    recording's seeded generator; counts the dropped ones into `dropped`."""
     if cfg.num_keep is not None:
         n_keep = int(cfg.num_keep)
     else:
@@ -167,28 +205,7 @@ def build_recording_samples(rec: Recording, cfg: SampleConfig | None = None) -> 
     kr = keep.column("drop_reason")
     dropped.update(f"keep:{r}" for r in kr.drop_null().to_pylist())
     keep = keep.filter(pc.is_null(kr))
-    keep = keep.append_column("lc_offset_s", pa.nulls(keep.num_rows, pa.float64()))
-    table = pa.concat_tables([lc, keep]).drop_columns(["drop_reason"])
-    table, failed = fit_sam_columns(table, cfg.sam_model)
-    if failed.any():
-        dropped["lane_change:sam_fit_failed"] += int(failed.sum())
-        table = table.filter(pa.array(~failed))
-    labels = table.column("intention").to_numpy()
-    stats = {
-        "recording_id": rec.recording_id,
-        "lane_change_events": len(events),
-        "keep_candidates": int(len(cand)),
-        "samples": {
-            "keep": int((labels == 0).sum()),
-            "left": int((labels == 1).sum()),
-            "right": int((labels == 2).sum()),
-        },
-        "lane_change_phases": {
-            f"{o:g}": int(n) for o, n in zip(offsets, _phase_counts(table, offsets), strict=True)
-        },
-        "dropped": dict(sorted(dropped.items())),
-    }
-    return table, stats
+    return keep.append_column("lc_offset_s", pa.nulls(keep.num_rows, pa.float64())), int(len(cand))
 
 
 def _phase_counts(table: pa.Table, offsets: np.ndarray) -> np.ndarray:

@@ -1,4 +1,7 @@
-"""`SampleConfig`: windows, sampling mix and fitting choices of prediction samples (defaults: LC-LLM/SAM-LLM)."""
+"""`SampleConfig`: windows, sampling mix and fitting choices of prediction samples.
+
+The defaults are LC-LLM's and SAM-LLM's.
+"""
 
 from __future__ import annotations
 

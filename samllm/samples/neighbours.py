@@ -10,6 +10,8 @@ left/right preceding, alongside, following), which a test checks against highD's
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from samllm.samples.slots import SLOTS
@@ -51,13 +53,56 @@ def neighbour_slots(
     return out
 
 
+@dataclass
+class _Pairs:
+    """Every (sample, vehicle in the sample's frame) pair, flattened; positions in the target frame."""
+
+    sample: np.ndarray  # index of the sample within the chunk
+    o_agent: np.ndarray  # the other vehicle's id
+    o_apos: np.ndarray  # its dense index into the agents table
+    dx: np.ndarray  # centre offset along the target's x axis (m)
+    dy: np.ndarray  # centre offset along the target's y axis (m)
+    vx: np.ndarray  # the other vehicle's speed along the target's x axis (m/s)
+    half: np.ndarray  # half the sum of both lengths (m)
+    rel: np.ndarray  # other lane id - target lane id
+    valid: np.ndarray  # a candidate: another vehicle, same carriageway, both on a lane, within range
+
+
 def _fill(index: TrackIndex, agent_id, frame, yaw, max_range, out, sl) -> None:
+    """Writes the nearest vehicle per slot of the targets (agent_id, frame) into out's rows `sl`."""
+    p = _pairs(index, agent_id, frame, yaw, max_range)
+    if p is None:
+        return
+    slot, score, gap = _slots(p)
+    idx = np.flatnonzero(p.valid & (slot >= 0))
+    if not len(idx):
+        return
+    key = p.sample[idx] * len(SLOTS) + slot[idx]
+    order = np.lexsort((score[idx], key))
+    first = np.r_[True, key[order][1:] != key[order][:-1]]
+    chosen = idx[order][first]
+    s_idx, s_slot = p.sample[chosen], slot[chosen]
+    base = np.arange(sl.start, sl.stop)
+    for k, name in enumerate(SLOTS):
+        m = s_slot == k
+        rows = base[s_idx[m]]
+        c = chosen[m]
+        out[f"{name}_id"][rows] = p.o_agent[c]
+        out[f"{name}_class"][rows] = index.agent_class[p.o_apos[c]]
+        out[f"{name}_vx"][rows] = p.vx[c]
+        out[f"{name}_dx"][rows] = p.dx[c]
+        out[f"{name}_dy"][rows] = p.dy[c]
+        out[f"{name}_gap"][rows] = gap[c]
+
+
+def _pairs(index: TrackIndex, agent_id, frame, yaw, max_range) -> _Pairs | None:
+    """The targets paired with every vehicle of their frame (None when the frames hold no rows)."""
     fsorted = index.tracks_frame[index.tracks_order]
     start = np.searchsorted(fsorted, frame, side="left")
     count = np.searchsorted(fsorted, frame, side="right") - start
     total = int(count.sum())
     if total == 0:
-        return
+        return None
     sample = np.repeat(np.arange(len(frame)), count)
     within = np.arange(total) - np.repeat(np.cumsum(count) - count, count)
     other = index.tracks_order[np.repeat(start, count) + within]  # rows of the original tracks table
@@ -79,7 +124,6 @@ def _fill(index: TrackIndex, agent_id, frame, yaw, max_range, out, sl) -> None:
         s_yaw,
     )
     vx, _ = rotate_to_target(cols["vx"][other], cols["vy"][other], s_yaw)
-    half = (cols["length"][other] + index.cols["length"][t_row][sample]) / 2.0
     valid = (
         t_found[sample]
         & (o_agent != agent_id[sample])
@@ -88,10 +132,25 @@ def _fill(index: TrackIndex, agent_id, frame, yaw, max_range, out, sl) -> None:
         & (o_lane != 0)
         & (np.abs(dx) <= max_range)
     )
-    rel = o_lane - t_lane[sample]
-    gap_ahead = dx - half
-    gap_behind = -dx - half
-    slot = np.full(total, -1)
+    return _Pairs(
+        sample=sample,
+        o_agent=o_agent,
+        o_apos=o_apos,
+        dx=dx,
+        dy=dy,
+        vx=vx,
+        half=(cols["length"][other] + index.cols["length"][t_row][sample]) / 2.0,
+        rel=o_lane - t_lane[sample],
+        valid=valid,
+    )
+
+
+def _slots(p: _Pairs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(slot index or -1, score: smaller is nearer, gap between box ends (m)) of each pair."""
+    dx, rel = p.dx, p.rel
+    gap_ahead = dx - p.half
+    gap_behind = -dx - p.half
+    slot = np.full(len(dx), -1)
     score = np.abs(dx)
     slot[(rel == 0) & (dx > 0)] = _SLOT["ahead"]
     slot[(rel == 0) & (dx <= 0)] = _SLOT["behind"]
@@ -102,23 +161,4 @@ def _fill(index: TrackIndex, agent_id, frame, yaw, max_range, out, sl) -> None:
         slot[(rel == r) & ~front & ~rear] = _SLOT[side]
         score = np.where(front, gap_ahead, np.where(rear, gap_behind, score))
     gap = np.where(dx > 0, np.maximum(gap_ahead, 0.0), np.maximum(gap_behind, 0.0))
-    keep = valid & (slot >= 0)
-    idx = np.flatnonzero(keep)
-    if not len(idx):
-        return
-    key = sample[idx] * len(SLOTS) + slot[idx]
-    order = np.lexsort((score[idx], key))
-    first = np.r_[True, key[order][1:] != key[order][:-1]]
-    chosen = idx[order][first]
-    s_idx, s_slot = sample[chosen], slot[chosen]
-    base = np.arange(sl.start, sl.stop)
-    for k, name in enumerate(SLOTS):
-        m = s_slot == k
-        rows = base[s_idx[m]]
-        c = chosen[m]
-        out[f"{name}_id"][rows] = o_agent[c]
-        out[f"{name}_class"][rows] = index.agent_class[o_apos[c]]
-        out[f"{name}_vx"][rows] = vx[c]
-        out[f"{name}_dx"][rows] = dx[c]
-        out[f"{name}_dy"][rows] = dy[c]
-        out[f"{name}_gap"][rows] = gap[c]
+    return slot, score, gap

@@ -121,7 +121,8 @@ class _LaneGeometry:
         return np.interp(x, r[f"{side}_marking_x"], r[f"{side}_marking_y"])
 
     def yaw(self, carriageway: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """Road direction (rad, map frame) at map x on each carriageway: the lane-1 right marking's tangent."""
+        """Road direction (rad, map frame) at map x on each carriageway: the lane-1 right marking's
+        tangent."""
         out = np.zeros(len(x))
         for cw in np.unique(carriageway):
             sel = carriageway == cw
