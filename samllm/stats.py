@@ -25,6 +25,7 @@ tracks (map frame, y up) and means the same thing whatever the source. Definitio
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -50,6 +51,50 @@ EVENT_FIELDS = (
 )
 
 
+_FLOAT_FIELDS = ("t_cross", "duration", "duration_5_95", "displacement", "peak_lat_speed")
+_DTYPES = {"complete": bool, "sample_complete": bool, "direction": np.int8} | dict.fromkeys(
+    _FLOAT_FIELDS, np.float64
+)  # every other field is int64
+
+
+@dataclass
+class _LateralTracks:
+    """Track columns sorted by (agent, frame), lateral ones signed positive to the driver's left."""
+
+    agent: np.ndarray
+    frame: np.ndarray
+    t: np.ndarray  # s
+    lane: np.ndarray  # 0: no lane
+    carriageway: np.ndarray
+    lat: np.ndarray  # y * travel_direction (m)
+    vlat: np.ndarray  # vy * travel_direction (m/s)
+
+
+def _lateral_tracks(rec: Recording) -> _LateralTracks:
+    tr = rec.tracks
+    agent = tr.column("agent_id").to_numpy()
+    frame = tr.column("frame").to_numpy()
+    order = np.lexsort((frame, agent))
+    agent, frame = agent[order], frame[order]
+    ag = rec.agents
+    ids = ag.column("agent_id").to_numpy()
+    cw_of_agent = ag.column("driving_direction").to_numpy().astype(np.int64)
+    carriageway = cw_of_agent[np.searchsorted(ids, agent)]
+    lanes = rec.lanes.to_pylist()
+    travel = {int(r["carriageway"]): int(r["travel_direction"]) for r in lanes}
+    td = np.array([travel.get(int(c), 1) for c in np.unique(carriageway)], dtype=np.float64)
+    td = td[np.searchsorted(np.unique(carriageway), carriageway)] if len(carriageway) else td
+    return _LateralTracks(
+        agent=agent,
+        frame=frame,
+        t=tr.column("t").to_numpy()[order],
+        lane=tr.column("lane_id").fill_null(0).to_numpy()[order].astype(np.int64),
+        carriageway=carriageway,
+        lat=tr.column("y").to_numpy()[order] * td,
+        vlat=tr.column("vy").to_numpy()[order] * td,
+    )
+
+
 def lane_change_events(
     rec: Recording, threshold: float = DEFAULT_THRESHOLD, history: float = 2.0, horizon: float = 4.0
 ) -> dict[str, np.ndarray]:
@@ -60,33 +105,18 @@ def lane_change_events(
         (+1 left, -1 right), carriageway, from_lane, to_lane, complete (bool), duration (s), duration_5_95
         (s), displacement (m), peak_lat_speed (m/s) (NaN when not complete), sample_complete (bool).
     """
-    tr = rec.tracks
-    agent = tr.column("agent_id").to_numpy()
-    frame = tr.column("frame").to_numpy()
-    order = np.lexsort((frame, agent))
-    agent, frame = agent[order], frame[order]
-    t = tr.column("t").to_numpy()[order]
-    lane = tr.column("lane_id").fill_null(0).to_numpy()[order].astype(np.int64)
-    ag = rec.agents
-    ids = ag.column("agent_id").to_numpy()
-    cw_of_agent = ag.column("driving_direction").to_numpy().astype(np.int64)
-    carriageway = cw_of_agent[np.searchsorted(ids, agent)]
-    lanes = rec.lanes.to_pylist()
-    travel = {int(r["carriageway"]): int(r["travel_direction"]) for r in lanes}
-    td = np.array([travel.get(int(c), 1) for c in np.unique(carriageway)], dtype=np.float64)
-    td = td[np.searchsorted(np.unique(carriageway), carriageway)] if len(carriageway) else td
-    lat = tr.column("y").to_numpy()[order] * td
-    vlat = tr.column("vy").to_numpy()[order] * td
     from samllm.samples.events import LEFT, detect_lane_changes
     from samllm.samples.tracks import TrackIndex
 
-    index = TrackIndex(rec)  # rows in the same (agent, frame) order as the arrays above
+    tk = _lateral_tracks(rec)
+    index = TrackIndex(rec)  # rows in the same (agent, frame) order as tk
     changes = detect_lane_changes(index)
     apos, _ = index.agent_pos(changes.agent_id)
     cur, found = index.rows(apos, changes.frame_before + 1)  # first row in the new lane
     if not found.all():
         raise AssertionError("internal: a lane change without its frame")
 
+    agent, t = tk.agent, tk.t
     seg_start = np.flatnonzero(np.r_[True, agent[1:] != agent[:-1]]) if len(agent) else np.zeros(0, int)
     seg_end = np.r_[seg_start[1:], len(agent)]
     seg_of_row = np.repeat(np.arange(len(seg_start)), seg_end - seg_start)
@@ -97,59 +127,55 @@ def lane_change_events(
     for i, intention, t_cross in zip(
         cur.tolist(), changes.intention.tolist(), changes.t_ins.tolist(), strict=True
     ):
-        j = i - 1  # the last frame in the old lane (consecutive frames)
         d = 1 if intention == LEFT else -1
-        cw = int(carriageway[i])
         s0, s1 = int(seg_start[seg_of_row[i]]), int(seg_end[seg_of_row[i]])
         lo, hi = max(s0, i - search), min(s1, i + search + 1)
-        dv = d * vlat[s0:s1]
+        dv = d * tk.vlat[s0:s1]
         peak = lo - s0 + int(np.argmax(dv[lo - s0 : hi - s0]))
-        complete = False
-        duration = d595 = disp = vpeak = np.nan
-        if dv[peak] > threshold:
-            below = np.flatnonzero(dv <= threshold)
-            before, after = below[below < peak], below[below > peak]
-            if len(before) and len(after):
-                r0, r1 = int(before[-1]) + 1, int(after[0]) - 1  # run of frames above the threshold
-                complete = True
-                duration = (r1 - r0 + 1) / fps
-                path = d * (lat[s0 + r0 - 1 : s0 + r1 + 2] - lat[s0 + r0 - 1])
-                disp = float(path[-1])
-                vpeak = float(dv[peak])
-                tt = t[s0 + r0 - 1 : s0 + r1 + 2]
-                if disp > 0:
-                    d595 = float(tt[np.argmax(path >= 0.95 * disp)] - tt[np.argmax(path >= 0.05 * disp)])
-        for k, v in (
-            ("agent_id", int(agent[i])),
-            ("frame", int(frame[i])),
-            ("t_cross", float(t_cross)),
-            ("direction", d),
-            ("carriageway", cw),
-            ("from_lane", int(lane[j])),
-            ("to_lane", int(lane[i])),
-            ("complete", complete),
-            ("duration", duration),
-            ("duration_5_95", d595),
-            ("displacement", disp),
-            ("peak_lat_speed", vpeak),
-            (
-                "sample_complete",
-                bool(t_cross - t[s0] >= history - 1e-9 and t[s1 - 1] - t_cross >= horizon - 1e-9),
+        row = {
+            "agent_id": int(agent[i]),
+            "frame": int(tk.frame[i]),
+            "t_cross": float(t_cross),
+            "direction": d,
+            "carriageway": int(tk.carriageway[i]),
+            "from_lane": int(tk.lane[i - 1]),  # the last frame in the old lane (consecutive frames)
+            "to_lane": int(tk.lane[i]),
+            **_lateral_movement(dv, tk.lat[s0:s1], t[s0:s1], peak, d, threshold, fps),
+            "sample_complete": bool(
+                t_cross - t[s0] >= history - 1e-9 and t[s1 - 1] - t_cross >= horizon - 1e-9
             ),
-        ):
-            ev[k].append(v)
-    types = {"complete": bool, "sample_complete": bool, "direction": np.int8}
+        }
+        for k in EVENT_FIELDS:
+            ev[k].append(row[k])
+    return {k: np.asarray(v, dtype=_DTYPES.get(k, np.int64)) for k, v in ev.items()}
+
+
+def _lateral_movement(
+    dv: np.ndarray, lat: np.ndarray, t: np.ndarray, peak: int, d: int, threshold: float, fps: float
+) -> dict[str, bool | float]:
+    """complete, duration, duration_5_95, displacement and peak_lat_speed of one change, from one agent's
+    track: dv = d * v_lat, lat and t its rows, peak the row of peak dv near the crossing."""
+    complete = False
+    duration = d595 = disp = vpeak = np.nan
+    if dv[peak] > threshold:
+        below = np.flatnonzero(dv <= threshold)
+        before, after = below[below < peak], below[below > peak]
+        if len(before) and len(after):
+            r0, r1 = int(before[-1]) + 1, int(after[0]) - 1  # run of frames above the threshold
+            complete = True
+            duration = (r1 - r0 + 1) / fps
+            path = d * (lat[r0 - 1 : r1 + 2] - lat[r0 - 1])
+            disp = float(path[-1])
+            vpeak = float(dv[peak])
+            tt = t[r0 - 1 : r1 + 2]
+            if disp > 0:
+                d595 = float(tt[np.argmax(path >= 0.95 * disp)] - tt[np.argmax(path >= 0.05 * disp)])
     return {
-        k: np.asarray(
-            v,
-            dtype=types.get(
-                k,
-                np.float64
-                if k in ("t_cross", "duration", "duration_5_95", "displacement", "peak_lat_speed")
-                else np.int64,
-            ),
-        )
-        for k, v in ev.items()
+        "complete": complete,
+        "duration": duration,
+        "duration_5_95": d595,
+        "displacement": disp,
+        "peak_lat_speed": vpeak,
     }
 
 
@@ -166,20 +192,11 @@ def _percentiles(v: np.ndarray) -> dict[str, float | None]:
     }
 
 
-def lane_change_stats(
-    recordings: Iterable[Recording],
-    threshold: float = DEFAULT_THRESHOLD,
-    history: float = 2.0,
-    horizon: float = 4.0,
-) -> dict:
-    """Lane-change statistics pooled over `recordings` (definitions in the module docstring).
-
-    Returns:
-        A JSON-ready dict: recordings, vehicles, visibility_s (median/p5/p95), lane_changes (total, left,
-        right, by carriageway, per_vehicle, vehicles_changing_share), complete (count, left, right,
-        per_vehicle, duration_s, duration_5_95_s, displacement_m, peak_lat_speed_mps), sample_complete
-        (count, left, right, per_vehicle, by carriageway), threshold_mps, history_s, horizon_s.
-    """
+def _pooled(
+    recordings: Iterable[Recording], threshold: float, history: float, horizon: float
+) -> tuple[dict[str, np.ndarray], np.ndarray, int, int, int]:
+    """(events of all recordings concatenated, visibility times (s), recordings, vehicles, vehicles that
+    change lanes)."""
     events: list[dict[str, np.ndarray]] = []
     vis: list[np.ndarray] = []
     n_rec = n_veh = 0
@@ -195,6 +212,24 @@ def lane_change_stats(
         ids_changing += len(np.unique(ev["agent_id"]))
         events.append(ev)
     ev = {k: np.concatenate([e[k] for e in events]) if events else np.zeros(0) for k in EVENT_FIELDS}
+    return ev, np.concatenate(vis) if vis else np.zeros(0), n_rec, n_veh, ids_changing
+
+
+def lane_change_stats(
+    recordings: Iterable[Recording],
+    threshold: float = DEFAULT_THRESHOLD,
+    history: float = 2.0,
+    horizon: float = 4.0,
+) -> dict:
+    """Lane-change statistics pooled over `recordings` (definitions in the module docstring).
+
+    Returns:
+        A JSON-ready dict: recordings, vehicles, visibility_s (median/p5/p95), lane_changes (total, left,
+        right, by carriageway, per_vehicle, vehicles_changing_share), complete (count, left, right,
+        per_vehicle, duration_s, duration_5_95_s, displacement_m, peak_lat_speed_mps), sample_complete
+        (count, left, right, per_vehicle, by carriageway), threshold_mps, history_s, horizon_s.
+    """
+    ev, vis, n_rec, n_veh, ids_changing = _pooled(recordings, threshold, history, horizon)
     per_vehicle = lambda n: round(n / n_veh, 4) if n_veh else None  # noqa: E731
     d, cw = ev["direction"], ev["carriageway"]
     comp, samp = ev["complete"].astype(bool), ev["sample_complete"].astype(bool)
@@ -208,7 +243,7 @@ def lane_change_stats(
         "threshold_mps": threshold,
         "history_s": history,
         "horizon_s": horizon,
-        "visibility_s": _percentiles(np.concatenate(vis) if vis else np.zeros(0)),
+        "visibility_s": _percentiles(vis),
         "lane_changes": {
             "total": int(len(d)),
             "left": int(np.sum(d > 0)),
@@ -253,7 +288,8 @@ def format_stats(s: dict) -> str:
         f"lane changes      {lc['total']} (left {lc['left']}, right {lc['right']}; by carriageway "
         + ", ".join(f"{k}: {v}" for k, v in lc["by_carriageway"].items())
         + f"); {lc['per_vehicle']} per vehicle, {lc['vehicles_changing_share']} of vehicles change",
-        f"  complete        {c['count']} (left {c['left']}, right {c['right']}); {c['per_vehicle']} per vehicle",
+        f"  complete        {c['count']} (left {c['left']}, right {c['right']}); "
+        f"{c['per_vehicle']} per vehicle",
         f"  duration        {pct(c['duration_s'], 's')}  [|v_lat| > {s['threshold_mps']} m/s]",
         f"  duration 5-95   {pct(c['duration_5_95_s'], 's')}",
         f"  displacement    {pct(c['displacement_m'], 'm')}",
