@@ -191,7 +191,8 @@ def _lateral_jac(m: SamModel, w, d, v0, t):
     y = a * tc + c * s
     jw = da[0] * tc + dc[0] * s
     jv = da[2] * tc + dc[2] * s
-    # Before D: partial through u = k t / D. After D: y(D) = a D + c sin(k), so d/dD = a + da/dD D + dc/dD sin k.
+    # Before D: partial through u = k t / D. After D: y(D) = a D + c sin(k),
+    # so d/dD = a + da/dD D + dc/dD sin k.
     jd_before = da[1] * tc + dc[1] * s - c * co * m.k * tc / d**2
     jd_after = a + da[1] * d + dc[1] * np.sin(m.k)
     jd = np.where(after, jd_after, jd_before)
@@ -335,7 +336,6 @@ def fit(
     t = np.broadcast_to(t_in, y.shape)
     vx0 = np.broadcast_to(np.asarray(vx0, dtype=np.float64), (n,))
     b = DEFAULT_BOUNDS if bounds is None else np.asarray(bounds, dtype=np.float64)
-    lo, hi = b[0, :3], b[1, :3]
     if p0 is not None:
         p = np.asarray(p0, dtype=np.float64).copy()
     elif start == "grid":
@@ -344,7 +344,24 @@ def fit(
         p = initial_guess(model, t, y)
     else:
         raise SamllmError(f"start must be 'grid' or 'data', got {start!r}")
-    p = np.clip(p, lo, hi)
+    p, cost, active, n_iter = _levenberg_marquardt(m, t, y, np.clip(p, b[0, :3], b[1, :3]), b, max_iter, tol)
+    dvx, rmse_x = _fit_dvx(t, x, vx0, p[:, 1:2], b)
+    params = np.column_stack([p, dvx])
+    rmse = np.sqrt(cost / y.shape[1])
+    success = np.isfinite(params).all(axis=1) & np.isfinite(rmse) & (~active | (max_iter == 0))
+    return FitResult(model, params, rmse, rmse_x, success, n_iter)
+
+
+def _levenberg_marquardt(
+    m: SamModel, t: np.ndarray, y: np.ndarray, p: np.ndarray, b: np.ndarray, max_iter: int, tol: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Projected LM on Σ (y - y_SAM)² from the start p [n, 3] (modified in place), every sample at once.
+
+    Returns:
+        (p [n, 3] (W, D, v0), cost [n] (m²), still active [n] (not converged), iterations [n]).
+    """
+    n = len(y)
+    lo, hi = b[0, :3], b[1, :3]
     lam = np.full(n, 1e-3)
     active = np.ones(n, dtype=bool)
     n_iter = np.zeros(n, dtype=np.int32)
@@ -377,19 +394,21 @@ def fit(
         done = (better & (gain < tol)) | (moved < 1e-10) | (lam[idx] >= 1e9)
         done |= cost[idx] < 1e-20 * y.shape[1]
         active[idx[done]] = False
+    return p, cost, active, n_iter
 
-    d = p[:, 1:2]
+
+def _fit_dvx(
+    t: np.ndarray, x: np.ndarray, vx0: np.ndarray, d: np.ndarray, b: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(dvx [n] (m/s), longitudinal RMSE [n] (m)): the closed-form least-squares dvx for durations d [n, 1]
+    (s), clipped to the bounds."""
     tc = np.clip(t, 0.0, d)
     # x - vx0 t = dvx · g(t; D), g = t²/(2D) before D and D/2 + (t - D) after.
     gx = tc**2 / (2 * d) + np.maximum(t - d, 0.0)
     resid_x = x - vx0[:, None] * t
     dvx = np.einsum("ij,ij->i", gx, resid_x) / np.maximum(np.einsum("ij,ij->i", gx, gx), 1e-12)
     dvx = np.clip(dvx, b[0, 3], b[1, 3])
-    params = np.column_stack([p, dvx])
-    rmse = np.sqrt(cost / y.shape[1])
-    rmse_x = np.sqrt(np.mean((resid_x - dvx[:, None] * gx) ** 2, axis=1))
-    success = np.isfinite(params).all(axis=1) & np.isfinite(rmse) & (~active | (max_iter == 0))
-    return FitResult(model, params, rmse, rmse_x, success, n_iter)
+    return dvx, np.sqrt(np.mean((resid_x - dvx[:, None] * gx) ** 2, axis=1))
 
 
 def fit_scipy(
