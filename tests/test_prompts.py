@@ -110,12 +110,16 @@ def test_messages_shape_and_no_ground_truth_in_the_prompt(rows):
     assert 'Trajectory: "[' in build_messages(row, "lc4")[2]["content"]
 
 
+_HEAD = "Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n"
+
+
 @pytest.mark.parametrize(
     "text, reason",
     [
         ("", "empty answer"),
         (
-            'Final Answer:\n- Intention: "0: Keep lane"\n- Trajectory: "[(1.00,0.00), (2.00,0.00), (3.00,0.00), (4.00,0.00)]"',
+            'Final Answer:\n- Intention: "0: Keep lane"\n'
+            '- Trajectory: "[(1.00,0.00), (2.00,0.00), (3.00,0.00), (4.00,0.00)]"',
             "line 1: expected 'Thought:'",
         ),
         ("Thought:\n- Notable features: x\nFinal Answer:", "Potential behavior"),
@@ -124,27 +128,27 @@ def test_messages_shape_and_no_ground_truth_in_the_prompt(rows):
             "expected 'Final Answer:'",
         ),
         (
-            'Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: "3: Keep lane"\n- Trajectory: "[]"',
+            _HEAD + '- Intention: "3: Keep lane"\n- Trajectory: "[]"',
             "is not 0, 1 or 2",
         ),
         (
-            'Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: "1: Keep lane"\n- Trajectory: "[]"',
+            _HEAD + '- Intention: "1: Keep lane"\n- Trajectory: "[]"',
             "does not match",
         ),
         (
-            'Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: "0: Keep lane"\n- Trajectory: "[(1.00,0.00), (2.00,0.00)]"',
+            _HEAD + '- Intention: "0: Keep lane"\n- Trajectory: "[(1.00,0.00), (2.00,0.00)]"',
             "needs 4 points, found 2",
         ),
         (
-            'Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: "0: Keep lane"\n- Trajectory: "[(1.00,0.00), (2.00,abc), (3,0), (4,0)]"',
+            _HEAD + '- Intention: "0: Keep lane"\n- Trajectory: "[(1.00,0.00), (2.00,abc), (3,0), (4,0)]"',
             "list '[(x,y), ...]' of numbers",
         ),
         (
-            'Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: "0: Keep lane"\n- Trajectory: "[(1,0), (2,0), (3,0), (4,0)]"\nmore',
+            _HEAD + '- Intention: "0: Keep lane"\n- Trajectory: "[(1,0), (2,0), (3,0), (4,0)]"\nmore',
             "unexpected text after the answer",
         ),
         (
-            'Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n- Intention: "0: Keep lane"',
+            _HEAD + '- Intention: "0: Keep lane"',
             "the text ends",
         ),
     ],
@@ -202,7 +206,8 @@ def test_trajectory_at_rebuilds_points_and_sam_curves():
     head = "Thought:\n- Notable features: x\n- Potential behavior: y\nFinal Answer:\n"
     p = parse_answer(
         head
-        + '- Intention: "0: Keep lane"\n- Trajectory: "[(30.00,1.00), (60.00,2.00), (90.00,2.00), (120.00,2.00)]"',
+        + '- Intention: "0: Keep lane"\n'
+        + '- Trajectory: "[(30.00,1.00), (60.00,2.00), (90.00,2.00), (120.00,2.00)]"',
         "lc4",
     )
     xy = trajectory_at(p, [0.0, 0.5, 1.0, 2.5, 4.0, 5.0], 30.0)

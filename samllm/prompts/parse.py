@@ -66,13 +66,17 @@ def _fail(fmt: str, reason: str) -> ParsedAnswer:
     return ParsedAnswer(ok=False, reason=reason, format=fmt)
 
 
-def _expect(lines: list[str], i: int, prefix: str, what: str) -> tuple[str | None, str | None]:
-    """(rest of line i after `prefix`, None) or (None, reason)."""
+class _Malformed(Exception):
+    """A departure from the grammar; the message is the ParsedAnswer's reason."""
+
+
+def _expect(lines: list[str], i: int, prefix: str, what: str) -> str:
+    """The rest of line i after `prefix`; raises _Malformed when the line is missing or differs."""
     if i >= len(lines):
-        return None, f"line {i + 1}: expected {what}, the text ends"
+        raise _Malformed(f"line {i + 1}: expected {what}, the text ends")
     if not lines[i].startswith(prefix):
-        return None, f"line {i + 1}: expected {what}, found {lines[i][:60]!r}"
-    return lines[i][len(prefix) :], None
+        raise _Malformed(f"line {i + 1}: expected {what}, found {lines[i][:60]!r}")
+    return lines[i][len(prefix) :]
 
 
 def parse_answer(
@@ -92,80 +96,91 @@ def parse_answer(
     if text is None or not text.strip():
         return _fail(fmt, "empty answer")
     lines = [ln.rstrip() for ln in text.strip().replace("\r\n", "\n").split("\n")]
-    i = 0
-    features = behavior = thought = None
-    if lines[0] == "Thought:" or require_thought:
-        _, err = _expect(lines, 0, "Thought:", "'Thought:'")
-        if err or lines[0] != "Thought:":
-            return _fail(fmt, err or f"line 1: expected exactly 'Thought:', found {lines[0][:60]!r}")
-        features, err = _expect(lines, 1, "- Notable features: ", "'- Notable features: ...'")
-        if err:
-            return _fail(fmt, err)
-        behavior, err = _expect(lines, 2, "- Potential behavior: ", "'- Potential behavior: ...'")
-        if err:
-            return _fail(fmt, err)
-        thought = "\n".join(lines[0:3])
-        i = 3
+    try:
+        out, i = _thought(lines, require_thought)
+        out.format = fmt
+        intention = out.intention = _intention(lines, i)
+        if i + 2 >= len(lines):
+            raise _Malformed(f"line {i + 3}: expected the trajectory or SAM line, the text ends")
+        body, line_no = lines[i + 2], i + 3
+        if i + 3 < len(lines):
+            raise _Malformed(f"line {i + 4}: unexpected text after the answer: {lines[i + 3][:60]!r}")
+        if spec.sam and intention in (1, 2):
+            out.sam_params = _sam_params(body, line_no, fmt)
+        else:
+            out.points = _points(body, line_no, fmt, spec.n_points)
+            out.point_times = answer_times(spec.n_points, grid)
+    except _Malformed as e:
+        return _fail(fmt, str(e))
+    return out
+
+
+def _thought(lines: list[str], require_thought: bool) -> tuple[ParsedAnswer, int]:
+    """(an ok ParsedAnswer holding the thought lines, the index of the 'Final Answer:' line)."""
+    if not (lines[0] == "Thought:" or require_thought):
+        return ParsedAnswer(ok=True), 0
+    _expect(lines, 0, "Thought:", "'Thought:'")
+    if lines[0] != "Thought:":
+        raise _Malformed(f"line 1: expected exactly 'Thought:', found {lines[0][:60]!r}")
+    features = _expect(lines, 1, "- Notable features: ", "'- Notable features: ...'")
+    behavior = _expect(lines, 2, "- Potential behavior: ", "'- Potential behavior: ...'")
+    return ParsedAnswer(ok=True, thought="\n".join(lines[0:3]), features=features, behavior=behavior), 3
+
+
+def _intention(lines: list[str], i: int) -> int:
+    """The intention of the 'Final Answer:' block starting at line index i, its label checked."""
     if i >= len(lines) or lines[i] != "Final Answer:":
         found = lines[i][:60] if i < len(lines) else "the end of the text"
-        return _fail(fmt, f"line {i + 1}: expected 'Final Answer:', found {found!r}")
+        raise _Malformed(f"line {i + 1}: expected 'Final Answer:', found {found!r}")
     if i + 1 >= len(lines):
-        return _fail(fmt, f"line {i + 2}: expected '- Intention: \"k: label\"', the text ends")
+        raise _Malformed(f"line {i + 2}: expected '- Intention: \"k: label\"', the text ends")
     m = _INTENTION_RE.match(lines[i + 1])
     if not m:
-        return _fail(fmt, f"line {i + 2}: expected '- Intention: \"k: label\"', found {lines[i + 1][:60]!r}")
+        raise _Malformed(f"line {i + 2}: expected '- Intention: \"k: label\"', found {lines[i + 1][:60]!r}")
     intention = int(m.group(1))
     if intention not in INTENTION_LABELS:
-        return _fail(fmt, f"line {i + 2}: intention {intention} is not 0, 1 or 2")
+        raise _Malformed(f"line {i + 2}: intention {intention} is not 0, 1 or 2")
     if m.group(2) != INTENTION_LABELS[intention]:
-        return _fail(
-            fmt,
+        raise _Malformed(
             f"line {i + 2}: label {m.group(2)!r} does not match intention {intention} "
-            f"({INTENTION_LABELS[intention]!r})",
+            f"({INTENTION_LABELS[intention]!r})"
         )
-    if i + 2 >= len(lines):
-        return _fail(fmt, f"line {i + 3}: expected the trajectory or SAM line, the text ends")
-    body, line_no = lines[i + 2], i + 3
-    if i + 3 < len(lines):
-        return _fail(fmt, f"line {i + 4}: unexpected text after the answer: {lines[i + 3][:60]!r}")
-    out = ParsedAnswer(
-        ok=True, format=fmt, intention=intention, thought=thought, features=features, behavior=behavior
-    )
-    wants_sam = spec.sam and intention in (1, 2)
-    if wants_sam:
-        if not (body.startswith('- SAM: "') and body.endswith('"')):
-            return _fail(
-                fmt,
-                f"line {line_no}: a lane change in format {fmt} needs '- SAM: \"W=.., D=.., v0=.., dvx=..\"', found {body[:60]!r}",
-            )
-        sm = _SAM_RE.match(body[len('- SAM: "') : -1].strip())
-        if not sm:
-            return _fail(
-                fmt,
-                f"line {line_no}: SAM parameters must read 'W=<num>, D=<num>, v0=<num>, dvx=<num>', found {body[:80]!r}",
-            )
-        params = dict(zip(SAM_PARAMS, (float(g) for g in sm.groups()), strict=True))
-        if params["D"] <= 0:
-            return _fail(fmt, f"line {line_no}: D must be positive, got {params['D']}")
-        out.sam_params = params
-        return out
+    return intention
+
+
+def _sam_params(body: str, line_no: int, fmt: str) -> dict[str, float]:
+    """{"W", "D", "v0", "dvx"} of a '- SAM: "..."' line (line number line_no, 1-based)."""
+    if not (body.startswith('- SAM: "') and body.endswith('"')):
+        raise _Malformed(
+            f"line {line_no}: a lane change in format {fmt} needs "
+            f"'- SAM: \"W=.., D=.., v0=.., dvx=..\"', found {body[:60]!r}"
+        )
+    sm = _SAM_RE.match(body[len('- SAM: "') : -1].strip())
+    if not sm:
+        raise _Malformed(
+            f"line {line_no}: SAM parameters must read 'W=<num>, D=<num>, v0=<num>, dvx=<num>', "
+            f"found {body[:80]!r}"
+        )
+    params = dict(zip(SAM_PARAMS, (float(g) for g in sm.groups()), strict=True))
+    if params["D"] <= 0:
+        raise _Malformed(f"line {line_no}: D must be positive, got {params['D']}")
+    return params
+
+
+def _points(body: str, line_no: int, fmt: str, want: int) -> np.ndarray:
+    """(want, 2) points of a '- Trajectory: "[(x,y), ...]"' line (line number line_no, 1-based)."""
     if not (body.startswith('- Trajectory: "') and body.endswith('"')):
-        return _fail(fmt, f"line {line_no}: expected '- Trajectory: \"[(x,y), ...]\"', found {body[:60]!r}")
+        raise _Malformed(f"line {line_no}: expected '- Trajectory: \"[(x,y), ...]\"', found {body[:60]!r}")
     inner = body[len('- Trajectory: "') : -1].strip()
     if not _POINTS_RE.match(inner):
-        return _fail(
-            fmt,
-            f"line {line_no}: the trajectory must be a list '[(x,y), ...]' of numbers, found {inner[:80]!r}",
+        raise _Malformed(
+            f"line {line_no}: the trajectory must be a list '[(x,y), ...]' of numbers, found {inner[:80]!r}"
         )
-    pts = np.array([[float(a), float(b)] for a, b in _POINT_RE.findall(inner)], dtype=np.float64).reshape(
-        -1, 2
-    )
-    want = spec.n_points
+    pts = np.array([[float(a), float(b)] for a, b in _POINT_RE.findall(inner)], dtype=np.float64)
+    pts = pts.reshape(-1, 2)
     if len(pts) != want:
-        return _fail(fmt, f"line {line_no}: format {fmt} needs {want} points, found {len(pts)}")
-    out.points = pts
-    out.point_times = answer_times(want, grid)
-    return out
+        raise _Malformed(f"line {line_no}: format {fmt} needs {want} points, found {len(pts)}")
+    return pts
 
 
 def absolute_points(parsed: ParsedAnswer, vx0: float) -> np.ndarray | None:
