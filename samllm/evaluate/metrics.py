@@ -4,8 +4,8 @@ Definitions (documented in the README):
 - Accuracy of a class: share of the samples whose TRUE intention is that class that were predicted as it
   (an answer that did not parse counts as wrong). Overall accuracy: share of all samples predicted right.
 - Lateral / longitudinal error at time tau: predicted minus true y / x in the target frame (y across the
-  road, +left; x along it) at tau = 1, 2, 3, 4 s after the prediction start. RMSE per class over the samples of
-  that TRUE class that have a trajectory; Table 1's Lat/Lon pool the four time points.
+  road, +left; x along it) at tau = 1, 2, 3, 4 s after the prediction start. RMSE per class over the
+  samples of that TRUE class that have a trajectory; Table 1's Lat/Lon pool the four time points.
 - Time per sample: mean wall time per prediction (batch time / batch size for batched predictors).
 """
 

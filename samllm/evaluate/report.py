@@ -14,7 +14,8 @@ def _f(v: float | None, digits: int = 3, scale: float = 1.0) -> str:
 
 
 def table1(results: list[dict[str, Any]]) -> str:
-    """Table 1: accuracy (%), lateral and longitudinal RMSE (m) per class, overall accuracy, time per sample."""
+    """Table 1: accuracy (%), lateral and longitudinal RMSE (m) per class, overall accuracy, time per
+    sample."""
     head = (
         "| Method | "
         + " | ".join(f"{LABELS[c]} ({results[0]['classes'][c]['n']}) Acc | Lat | Lon" for c in CLASSES)
@@ -68,7 +69,8 @@ def output_sizes(results: list[dict[str, Any]]) -> str:
     ]
     for r in results:
         rows.append(
-            f"| {r['predictor']} | {_f(r.get('tokens_per_sample'), 1)} | {_f(r.get('answer_chars_per_sample'), 1)} "
+            f"| {r['predictor']} | {_f(r.get('tokens_per_sample'), 1)} "
+            f"| {_f(r.get('answer_chars_per_sample'), 1)} "
             f"| {_f(r.get('answer_numbers_per_sample'), 1)} | {r['parse_failures']} / {r['samples']} |"
         )
     return "\n".join(rows)
