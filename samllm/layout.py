@@ -33,9 +33,9 @@ PLOTTED_METRICS: tuple[tuple[str, str, str], ...] = (
 )
 
 
-def foxglove_layout() -> dict[str, Any]:
-    """The layout as a dict (Foxglove's layout file format: configById, layout tree, globals)."""
-    three_d = {
+def _three_d_panel() -> dict[str, Any]:
+    """The 3D panel: the scene and the predicted paths from above, in the `map` frame."""
+    return {
         "followTf": FRAME_ID,  # the display frame: everything samllm draws is in `map`
         "followMode": "follow-none",
         "cameraState": {
@@ -62,7 +62,11 @@ def foxglove_layout() -> dict[str, Any]:
         },
         "imageMode": {},
     }
-    plot = {
+
+
+def _plot_panel() -> dict[str, Any]:
+    """The Plot panel: the running errors of PLOTTED_METRICS (m) over time."""
+    return {
         "paths": [
             {
                 "value": f"{METRICS_TOPIC}.{field}",
@@ -82,6 +86,10 @@ def foxglove_layout() -> dict[str, Any]:
         "isSynced": True,
         "minYValue": 0,
     }
+
+
+def foxglove_layout() -> dict[str, Any]:
+    """The layout as a dict (Foxglove's layout file format: configById, layout tree, globals)."""
     log = {"searchTerms": [], "minLogLevel": 1, "topicToRender": REASONING_TOPIC}
     raw = {
         "topicPath": PREDICTION_TOPIC,
@@ -92,8 +100,8 @@ def foxglove_layout() -> dict[str, Any]:
     }
     return {
         "configById": {
-            "3D!samllm": three_d,
-            "Plot!samllm": plot,
+            "3D!samllm": _three_d_panel(),
+            "Plot!samllm": _plot_panel(),
             "RosOut!samllm": log,
             "RawMessages!samllm": raw,
         },
