@@ -9,7 +9,7 @@ import re
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
@@ -25,6 +25,9 @@ from samllm.samples.build import build_recording_samples
 from samllm.samples.config import SampleConfig
 from samllm.timegrid import TimeGrid
 from samllm.vocab import INTENTION_NAMES
+
+if TYPE_CHECKING:
+    from samllm.converters.lcllm import ImportedScenes
 
 SPLITS = ("train", "val", "test")
 #: What a dataset folder holds (write_dataset replaces the folder as a whole).
@@ -330,7 +333,8 @@ def import_lcllm(
     Args:
         recording_id: id of the scenes' "recording" (default: the file's stem, made safe).
         split: train, val or test for every scene; auto: from the file name, else by scene (seeded hash).
-        sam_model: SAM variant fitted to the lane changes' four truth points (default samllm.sam.DEFAULT_MODEL).
+        sam_model: SAM variant fitted to the lane changes' four truth points (default
+            samllm.sam.DEFAULT_MODEL).
         prompt_style: wording of the prompts and JSONL messages.
         skip_bad: leave malformed scenes out (listed in the returned errors) instead of stopping.
 
@@ -354,6 +358,20 @@ def import_lcllm(
     else:
         raise SamllmError(f"split must be auto, train, val or test, got {split!r}")
     table = schema.conform("samples", add_texts(table, prompt_style, lenient=True), str(path))
+    return table, _import_stats(path, table, scenes, errors, failed, model, prompt_style), errors
+
+
+def _import_stats(
+    path: Path,
+    table: pa.Table,
+    scenes: ImportedScenes,
+    errors: list[str],
+    failed: np.ndarray,
+    model: str,
+    prompt_style: str,
+) -> dict[str, Any]:
+    """The stats.json of an LC-LLM import: counts by intention and split, source defects, malformed
+    scenes, SAM fit failures and mean RMSE (m), missing answers per format."""
     labels = table.column("intention").to_numpy()
     splits = np.asarray(table.column("split").to_pylist())
     names = INTENTION_NAMES
@@ -379,7 +397,7 @@ def import_lcllm(
         },
         "answers_missing": {f: int(table.column(f"answer_{f}").null_count) for f in format_names()},
     }
-    return table, stats, errors
+    return stats
 
 
 def simulation_summary(path: Path) -> str | None:
@@ -404,7 +422,8 @@ def simulation_summary(path: Path) -> str | None:
 
     lanes = sorted({int(c.get("lanes", 3)) for c in configs})
     return (
-        f"{len(configs)} simulated recordings (samllm simulate): {'/'.join(map(str, lanes))} lanes, lane width "
-        f"{span('lane_width', 3.75)} m, flow {span('flow', 2400)} veh/h, trucks {span('truck_share', 0.2)}, "
+        f"{len(configs)} simulated recordings (samllm simulate): {'/'.join(map(str, lanes))} lanes, "
+        f"lane width {span('lane_width', 3.75)} m, flow {span('flow', 2400)} veh/h, "
+        f"trucks {span('truck_share', 0.2)}, "
         f"position noise {span('position_noise', 0.0)} m, seeds {span('seed', 0)}"
     )
