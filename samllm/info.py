@@ -1,4 +1,5 @@
-"""Summaries of recordings (`samllm info`): agents by class, frames, duration, lanes, lane changes, channels."""
+"""Summaries of recordings (`samllm info`): agents by class, frames, duration, lanes, lane changes and
+channels."""
 
 from __future__ import annotations
 
@@ -73,7 +74,8 @@ def format_summary(s: dict[str, Any], channels: list[dict[str, Any]] | None = No
     """Human-readable text of `summarize` (and MCAP channels)."""
     lines = [
         f"recording {s['recording_id']} ({s['source']}, schema v{s['schema_version']})",
-        f"  frames      {s['frames']} at {s['frame_rate_hz']:g} Hz, {s['duration_s']:.2f} s ({s['rows']} agent-frames)",
+        f"  frames      {s['frames']} at {s['frame_rate_hz']:g} Hz, {s['duration_s']:.2f} s "
+        f"({s['rows']} agent-frames)",
         f"  agents      {s['agents']}: " + ", ".join(f"{n} {c}" for c, n in s["agents_by_class"].items()),
         "  lanes       "
         + "; ".join(

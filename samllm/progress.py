@@ -45,7 +45,8 @@ def is_quiet() -> bool:
 
 
 def interval_s() -> float:
-    """Seconds between progress lines off a terminal: $SAMLLM_PROGRESS_INTERVAL, else 15 (0 = every update)."""
+    """Seconds between progress lines off a terminal: $SAMLLM_PROGRESS_INTERVAL, else 15 (0 = every
+    update)."""
     raw = os.environ.get(INTERVAL_ENV)
     if raw is None or raw.strip() == "":
         return DEFAULT_INTERVAL_S
@@ -85,7 +86,8 @@ class _LineWriter:
 
 
 class Progress(tqdm):
-    """tqdm that prints log lines off a terminal (see the module docstring); use `progress_bar` to make one."""
+    """tqdm that prints log lines off a terminal (see the module docstring); use `progress_bar` to make
+    one."""
 
     def __init__(
         self, *args: Any, log_mode: bool = False, interval: float = DEFAULT_INTERVAL_S, **kwargs: Any

@@ -104,8 +104,8 @@ def detect(path: Path) -> str:
 
         raise SourceError(f"not a readable MCAP file ({mcap_problem(path)})", path)
     raise SourceError(
-        "not a recognised source: expected a highD folder/prefix (XX_tracks.csv ...), a ROS 1 .bag, a ROS 2 bag "
-        "folder or .mcap, a converted samllm recording or a folder of them",
+        "not a recognised source: expected a highD folder/prefix (XX_tracks.csv ...), a ROS 1 .bag, "
+        "a ROS 2 bag folder or .mcap, a converted samllm recording or a folder of them",
         path,
     )
 

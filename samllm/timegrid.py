@@ -1,4 +1,5 @@
-"""`TimeGrid`: the times of a sample (history points, gap, horizon, answer and evaluation times), in one place.
+"""`TimeGrid`: the times of a sample (history points, gap, horizon, answer and evaluation times), in one
+place.
 
 A sample's reference time is t = 0 (the last observation). History points lie at -history_s .. 0 every
 history_step_s; the prediction covers gap_s .. gap_s + horizon_s; an n-point answer gives the target's

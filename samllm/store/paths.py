@@ -23,7 +23,8 @@ def child(outdir: Path, name: str) -> Path:
 
 
 def input_paths(path: Path) -> list[Path]:
-    """The files or folders an input argument stands for: itself, or for a highD prefix (data/01) its files."""
+    """The files or folders an input argument stands for: itself, or for a highD prefix (data/01) its
+    files."""
     path = Path(path)
     if path.exists():
         return [path]
