@@ -10,12 +10,13 @@ SYSTEM = (
     "Role: You are an expert driving prediction model of an autonomous driving system, that can predict the "
     "future driving intention and future 4-second driving trajectory for a given target vehicle, avoiding "
     "collision with other vehicles and obstacles on the road.\nContext: \n- Coordinates: Y-axis is "
-    "perpendicular, and X-axis is parallel to the direction target vehicle is facing. target vehicle's current "
-    "position is (0,0). Positive values on the y-axis represent the left side of the target vehicle, and "
-    "negative values on the y-axis represent the right side of the vehicle.\nOutput: \n- Thought:\n  - Notable "
-    "features\n  - Potential behaviors\n- Final Answer:\n  - Intention:\n  - 0: Keep lane; 1: Left lane change; "
-    "2: Right lane change. The final answer should be one of the three modes.\n  - Trajectory (MOST "
-    "IMPORTANT): 4 points, one every 1 second\n  - [(x1,y1), (x2,y2), (x3,y3), (x4,y4)]"
+    "perpendicular, and X-axis is parallel to the direction target vehicle is facing. target vehicle's "
+    "current position is (0,0). Positive values on the y-axis represent the left side of the target "
+    "vehicle, and negative values on the y-axis represent the right side of the vehicle.\nOutput: \n"
+    "- Thought:\n  - Notable features\n  - Potential behaviors\n- Final Answer:\n  - Intention:\n"
+    "  - 0: Keep lane; 1: Left lane change; 2: Right lane change. The final answer should be one of the "
+    "three modes.\n  - Trajectory (MOST IMPORTANT): 4 points, one every 1 second\n"
+    "  - [(x1,y1), (x2,y2), (x3,y3), (x4,y4)]"
 )
 
 LEFT = (
@@ -38,7 +39,8 @@ LEFT_ANSWER = (
     "Thought:\n  - Notable features: vy = 2.52\n  - Notable feature: Ahead is block.\n"
     "  - Notable feature: Left front is free.\n  - Notable feature: Right front is free.\n"
     "  - Potential behavior: Change to the left lane for overtaking.\nFinal Answer:\n"
-    '  - Intention: "1: Left lane change"\n  - Trajectory: "[(25.10,0.82), (50.35,1.95), (75.70,2.95), (101.12,3.41)]"'
+    '  - Intention: "1: Left lane change"\n'
+    '  - Trajectory: "[(25.10,0.82), (50.35,1.95), (75.70,2.95), (101.12,3.41)]"'
 )
 RIGHT = (
     "The target vehicle is driving on a four-lane highway, located at the middle lane.\n"
@@ -56,7 +58,8 @@ RIGHT_ANSWER = (
     "Thought:\n  - Notable feature: Ahead is free.\n  - Notable feature: Left front is free.\n"
     "  - Notable feature: Right front is free.\n  - Potential behavior: Change right to the slow lane.\n"
     "Final Answer:\n"
-    '  - Intention: "2: Right lane change"\n  - Trajectory: "[(34.95,-0.21), (69.80,-0.98), (104.52,-2.20), (139.10,-3.05)]"'
+    '  - Intention: "2: Right lane change"\n'
+    '  - Trajectory: "[(34.95,-0.21), (69.80,-0.98), (104.52,-2.20), (139.10,-3.05)]"'
 )
 KEEP = (
     "The target vehicle is driving on a two-lane highway, located at the rightmost lane.\n"
@@ -72,7 +75,8 @@ KEEP = (
 KEEP_ANSWER = (
     "Thought:\n  - Notable feature: Ahead is free.\n  - Notable feature: Left front is free.\n"
     "  - Notable feature: rightmost lane\n  - Potential behavior: Normal Keep lane.\nFinal Answer:\n"
-    '  - Intention: "0: Keep lane"\n  - Trajectory: "[(28.00,0.01), (56.00,-0.02), (84.00,0.03), (112.00,0.00)]"'
+    '  - Intention: "0: Keep lane"\n'
+    '  - Trajectory: "[(28.00,0.01), (56.00,-0.02), (84.00,0.03), (112.00,0.00)]"'
 )
 SCENES = [LEFT, RIGHT, KEEP]
 ANSWERS = [LEFT_ANSWER, RIGHT_ANSWER, KEEP_ANSWER]

@@ -70,7 +70,8 @@ def test_each_phases_sam_target_reproduces_the_truth(phased):
         # within 0.11 m (lateral RMSE over the 4 s window) when the sample is taken up to 2 s earlier.
         assert rmse.max() < (0.005 if o == 0 else 0.11), o
         assert np.abs(y_sam[m] - y_true[m]).max() < 0.25, o
-    # Earlier phases see less of the lateral motion: the lateral speed at the sample time falls with the offset.
+    # Earlier phases see less of the lateral motion: the lateral speed at the sample time falls with the
+    # offset.
     vy = np.abs(lc.column("vy").to_numpy())
     means = [vy[np.isclose(off, o)].mean() for o in OFFSETS]
     assert all(a > b for a, b in zip(means, means[1:], strict=False))

@@ -1,4 +1,5 @@
-"""Samples: lane-change events, keep-lane sampling, target frames, neighbour slots, ground truth, no future."""
+"""Samples: lane-change events, keep-lane sampling, target frames, neighbour slots, ground truth, no
+future."""
 
 from __future__ import annotations
 

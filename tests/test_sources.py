@@ -1,4 +1,5 @@
-"""One opener: every command reads inputs through samllm.sources; a new format is one Source + registration."""
+"""One opener: every command reads inputs through samllm.sources; a new format is one Source +
+registration."""
 
 from __future__ import annotations
 

@@ -4,7 +4,8 @@ tests/hostile/generate.py, each in a fresh process, counted by outcome.
     python -m tests.hostile.report WORKDIR [--samllm-path PATH]
 
 --samllm-path puts another samllm tree first on PYTHONPATH (a folder holding a `samllm` package laid out as
-installed: samllm/{cli,converters,schemas,adapters} copied in), to measure an older release on the same inputs.
+installed: samllm/{cli,converters,schemas,adapters} copied in), to measure an older release on the same
+inputs.
 Prints JSON: runs, exit0, exit2, other (any other exit code), tracebacks, leftovers (.tmp files), escapes
 (a file written outside OUTDIR or an input changed), hangs (over 60 s).
 """

@@ -1,4 +1,5 @@
-"""Replays of replays hold one set of predictions; evaluate never pools different adapters nor one file twice."""
+"""Replays of replays hold one set of predictions; evaluate never pools different adapters nor one file
+twice."""
 
 from __future__ import annotations
 
