@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from samllm.cli.types import SEED, between, count
 from samllm.engine.options import engine_options
+
+if TYPE_CHECKING:
+    import pyarrow as pa
+
+    from samllm.engine import Outcome
+    from samllm.samples.config import SampleConfig
 
 
 def _mix(text: str) -> tuple[int, int, int]:
@@ -110,14 +117,8 @@ def dataset(
     messages for training) and OUTDIR/stats.json (counts, drop reasons, output sizes, fit report).
     """
     from samllm import sam
-    from samllm.dataset import combine_samples, write_dataset
-    from samllm.dataset import fit_report as make_fit_report
-    from samllm.engine import Task
-    from samllm.engine.jobs import sample_one, source_tasks
-    from samllm.engine.options import make_engine, report_failures
-    from samllm.errors import SourceError
-    from samllm.prompts import size_report
-    from samllm.prompts.formats import format_names
+    from samllm.dataset import write_dataset
+    from samllm.engine.options import report_failures
     from samllm.samples.config import SampleConfig
 
     cfg = SampleConfig(
@@ -130,21 +131,49 @@ def dataset(
         sam_model=sam_model or sam.DEFAULT_MODEL,
         lc_offsets=_offsets(lc_offsets),
     )
+    engine_args = (engine_name, address, workers, cpus_per_worker)
+    table, stats, outcomes = _sample_recordings(input_path, cfg, split_by, prompt_style, engine_args)
+    _add_reports(table, stats, input_path, fit_report, tokenizer)
+    write_dataset(table, stats, outdir)
+    _print_summary(stats, outdir, fit_report)
+    report_failures(outcomes)
+
+
+def _sample_recordings(
+    input_path: Path, cfg: SampleConfig, split_by: str, prompt_style: str, engine_args: tuple
+) -> tuple[pa.Table, dict[str, Any], list[Outcome]]:
+    """(table, stats, outcomes): the samples of every recording of INPUT, one engine task per recording;
+    the split and texts are made here, from the results in input order."""
+    from samllm.dataset import combine_samples
+    from samllm.engine import Task
+    from samllm.engine.jobs import sample_one, source_tasks
+    from samllm.engine.options import make_engine
+    from samllm.errors import SourceError
+
     try:
         tasks = [Task(t.name, (*t.args, cfg)) for t in source_tasks(input_path, folders=True)]
     except SourceError as exc:
         raise SourceError(
             f"{exc.reason}; samllm dataset also reads a folder of converted recordings", exc.path
         ) from None
-    # One task per recording; the split and texts are made here, from the results in input order.
-    with make_engine(engine_name, address, workers, cpus_per_worker) as engine:
+    with make_engine(*engine_args) as engine:
         outcomes = engine.map(sample_one, tasks, desc="dataset", unit="recording")
     table, stats = combine_samples(
         [s for o in outcomes if o.ok for s in o.value], cfg, split_by=split_by, prompt_style=prompt_style
     )
     if not all(o.ok for o in outcomes):
         stats["failed_recordings"] = {o.name: o.error for o in outcomes if not o.ok}
+    return table, stats, outcomes
+
+
+def _add_reports(
+    table: pa.Table, stats: dict[str, Any], input_path: Path, fit_report: bool, tokenizer: Path | None
+) -> None:
+    """The optional parts of stats.json: simulator settings, the SAM fit report, token counts."""
+    from samllm.dataset import fit_report as make_fit_report
     from samllm.dataset import simulation_summary
+    from samllm.prompts import size_report
+    from samllm.prompts.formats import format_names
 
     sim = simulation_summary(input_path)
     if sim:
@@ -155,7 +184,11 @@ def dataset(
         labels = table.column("intention").to_pylist()
         answers = {f: table.column(f"answer_{f}").to_pylist() for f in format_names()}
         stats["output_size"] = size_report(answers, labels, _load_tokenizer(tokenizer))
-    write_dataset(table, stats, outdir)
+
+
+def _print_summary(stats: dict[str, Any], outdir: Path, fit_report: bool) -> None:
+    from samllm.prompts.formats import format_names
+
     by = stats["by_intention"]
     click.echo(
         f"{stats['samples']} samples (keep {by['keep']}, left {by['left']}, right {by['right']}) from "
@@ -176,7 +209,6 @@ def dataset(
                 f"median {r['held_out_median_rmse_m']:.4f} m"
             )
         click.echo(f"best SAM model: {rep['best']}")
-    report_failures(outcomes)
 
 
 def _load_tokenizer(path: Path):
