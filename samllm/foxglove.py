@@ -1,4 +1,5 @@
-"""Foxglove well-known schemas (JSON encoding) and builders for the scene drawn from a recording.
+"""Foxglove scene drawing (JSON encoding): the one builder of `foxglove.SceneEntity` texts and its parts
+(lines, labels, the SceneUpdate around them), the vehicles and lanes of a recording, Foxglove times.
 
 Foxglove's JSON encoding writes times as `{"sec", "nsec"}` (protobuf uses seconds/nanos, ROS 2 sec/nanosec;
 a JSON schema does not catch the wrong names, the tests do). Everything is drawn in frame `map`, the display
@@ -8,8 +9,7 @@ frame, so the 3D panel needs no transform.
 from __future__ import annotations
 
 import json
-from functools import cache
-from importlib import resources
+from typing import TypeAlias
 
 import numpy as np
 import pyarrow as pa
@@ -30,12 +30,6 @@ CLASS_HEIGHTS = {"car": 1.5, "truck": 3.6, "bus": 3.2, "van": 2.2, "motorcycle":
 DEFAULT_HEIGHT = 1.6
 
 
-@cache
-def schema_text(name: str) -> str:
-    """The JSON schema of a Foxglove message (`SceneUpdate`, `Log`) as shipped in schemas/foxglove/."""
-    return resources.files("samllm.schemas").joinpath("foxglove", f"{name}.json").read_text(encoding="utf-8")
-
-
 def time_json(ns: int) -> str:
     """Foxglove JSON time `{"sec":..,"nsec":..}` for a time in nanoseconds."""
     sec, nsec = divmod(int(ns), 1_000_000_000)
@@ -47,15 +41,84 @@ def time_json_column(ns: np.ndarray) -> pa.Array:
     return template('{"sec":{{s}},"nsec":{{n}}}', s=json_values(pa.array(sec)), n=json_values(pa.array(nsec)))
 
 
-_VEHICLE = (
-    '{"timestamp":{{ts}},"frame_id":"map","id":{{eid}},"lifetime":{"sec":0,"nsec":0},"frame_locked":false,'
-    '"metadata":[{"key":"class","value":{{cls}}},{"key":"lane_id","value":{{lane_s}}}],"arrows":[],'
-    '"cubes":[{"pose":{"position":{"x":{{x}},"y":{{y}},"z":{{hz}}},"orientation":{"x":0,"y":0,"z":{{qz}},'
-    '"w":{{qw}}}},"size":{"x":{{l}},"y":{{w}},"z":{{h}}},"color":{{colour}}}],"spheres":[],"cylinders":[],'
-    '"lines":[],"triangles":[],"texts":[{"pose":{"position":{"x":{{x}},"y":{{y}},"z":{{tz}}},'
-    '"orientation":{"x":0,"y":0,"z":0,"w":1}},"billboard":true,"font_size":14,"scale_invariant":true,'
-    '"color":{"r":1,"g":1,"b":1,"a":1},"text":{{label}}}],"models":[]}'
+#: JSON text per row (an Arrow string array) or shared by every row (a str or Arrow scalar).
+Part: TypeAlias = pa.Array | pa.ChunkedArray | pa.Scalar | str
+IDENTITY_POSE = '{"position":{"x":0,"y":0,"z":0},"orientation":{"x":0,"y":0,"z":0,"w":1}}'
+ZERO_TIME = '{"sec":0,"nsec":0}'
+_ENTITY = (
+    '{"timestamp":{{ts}},"frame_id":"'
+    + FRAME_ID
+    + '","id":{{id}},"lifetime":{{lifetime}},"frame_locked":false,'
+    '"metadata":[{{metadata}}],"arrows":[],"cubes":[{{cubes}}],"spheres":[],"cylinders":[],"lines":[{{lines}}],'
+    '"triangles":[],"texts":[{{texts}}],"models":[]}'
 )
+
+
+def _part(value: Part) -> pa.Array | pa.ChunkedArray | pa.Scalar:
+    return pa.scalar(value) if isinstance(value, str) else value
+
+
+def entity_texts(
+    ts: Part,
+    ids: Part,
+    lifetime: Part = ZERO_TIME,
+    metadata: Part = "",
+    cubes: Part = "",
+    lines: Part = "",
+    texts: Part = "",
+) -> pa.Array:
+    """`foxglove.SceneEntity` JSON texts in frame `map`, one per row: the one builder of every entity samllm
+    draws (vehicles, lane markings, predicted paths), so all carry the same fields in the same order.
+
+    Every argument is JSON text, per row (an Arrow string array) or shared (a str): `ts` and `lifetime` are
+    Foxglove times (`time_json`; a zero lifetime never expires), `ids` a JSON string; `metadata`, `cubes`,
+    `lines` and `texts` the comma-joined elements of those lists ("" for none).
+    """
+    parts = {"ts": ts, "id": ids, "lifetime": lifetime, "metadata": metadata}
+    parts.update(cubes=cubes, lines=lines, texts=texts)
+    out = template(_ENTITY, **{k: _part(v) for k, v in parts.items()})
+    # All-shared arguments (the lanes entity) give a scalar: one entity all the same.
+    return pa.array([out.as_py()]) if isinstance(out, pa.Scalar) else out
+
+
+def scene_update_text(entities: str, delete_all_at: str | None = None) -> str:
+    """A `foxglove.SceneUpdate` JSON text of comma-joined entity texts; `delete_all_at` (a `time_json`)
+    first deletes every entity drawn before (a full redraw), None keeps them (they expire by lifetime)."""
+    deletions = "" if delete_all_at is None else f'{{"timestamp":{delete_all_at},"type":1,"id":""}}'
+    return f'{{"deletions":[{deletions}],"entities":[{entities}]}}'
+
+
+def line_texts(points: Part, colour: Part, thickness: float) -> pa.Array | pa.Scalar:
+    """Line-strip primitives (`foxglove.LinePrimitive`, type 0) through `points` (comma-joined Point3 JSON)
+    in frame `map`, one colour (`{"r","g","b","a"}` JSON) each; `thickness` in m."""
+    return template(
+        '{"type":0,"pose":' + IDENTITY_POSE + ',"thickness":' + repr(thickness) + ',"scale_invariant":false,'
+        '"points":[{{p}}],"color":{{c}},"colors":[],"indices":[]}',
+        p=_part(points),
+        c=_part(colour),
+    )
+
+
+def label_texts(x: Part, y: Part, z: Part, text: Part, colour: Part, font_size: int) -> pa.Array:
+    """Billboard text primitives (`foxglove.TextPrimitive`) at map-frame (x, y, z) (m, JSON numbers), a
+    fixed on-screen `font_size` (px); `text` is JSON strings."""
+    return template(
+        '{"pose":{"position":{"x":{{x}},"y":{{y}},"z":{{z}}},"orientation":{"x":0,"y":0,"z":0,"w":1}},'
+        '"billboard":true,"font_size":' + str(int(font_size)) + ',"scale_invariant":true,"color":{{c}},'
+        '"text":{{t}}}',
+        x=_part(x),
+        y=_part(y),
+        z=_part(z),
+        t=_part(text),
+        c=_part(colour),
+    )
+
+
+_CUBE = (
+    '{"pose":{"position":{"x":{{x}},"y":{{y}},"z":{{hz}}},"orientation":{"x":0,"y":0,"z":{{qz}},"w":{{qw}}}},'
+    '"size":{"x":{{l}},"y":{{w}},"z":{{h}}},"color":{{colour}}}'
+)
+_WHITE = '{"r":1,"g":1,"b":1,"a":1}'
 
 
 def vehicle_entities(tracks: pa.Table, agent_class: dict[int, str], ns: np.ndarray) -> pa.Array:
@@ -86,23 +149,30 @@ def vehicle_entities(tracks: pa.Table, agent_class: dict[int, str], ns: np.ndarr
     label = pc.binary_join_element_wise(
         pa.scalar('"'), agent_text, pa.scalar(" L"), lane_text, pa.scalar('"'), ""
     )
-    return template(
-        _VEHICLE,
-        ts=time_json_column(ns),
-        eid=pc.binary_join_element_wise(pa.scalar('"agent/'), agent_text, pa.scalar('"'), ""),
-        cls=pc.take(cls_json, pa.array(cls_idx)),
-        lane_s=pc.binary_join_element_wise(pa.scalar('"'), lane_text, pa.scalar('"'), ""),
-        x=json_values(tracks.column("x"), 3),
-        y=json_values(tracks.column("y"), 3),
+    x, y = json_values(tracks.column("x"), 3), json_values(tracks.column("y"), 3)
+    cubes = template(
+        _CUBE,
+        x=x,
+        y=y,
         hz=json_values(pa.array(heights / 2), 3),
-        tz=json_values(pa.array(heights + 1.0), 3),
         qz=json_values(pa.array(np.sin(heading / 2)), 5),
         qw=json_values(pa.array(np.cos(heading / 2)), 5),
         l=json_values(tracks.column("length"), 3),
         w=json_values(tracks.column("width"), 3),
         h=json_values(pa.array(heights), 3),
         colour=pc.take(colours, pa.array(cls_idx)),
-        label=label,
+    )
+    metadata = template(
+        '{"key":"class","value":{{cls}}},{"key":"lane_id","value":{{lane_s}}}',
+        cls=pc.take(cls_json, pa.array(cls_idx)),
+        lane_s=pc.binary_join_element_wise(pa.scalar('"'), lane_text, pa.scalar('"'), ""),
+    )
+    return entity_texts(
+        time_json_column(ns),
+        pc.binary_join_element_wise(pa.scalar('"agent/'), agent_text, pa.scalar('"'), ""),
+        metadata=metadata,
+        cubes=cubes,
+        texts=label_texts(x, y, json_values(pa.array(heights + 1.0), 3), label, _WHITE, 14),
     )
 
 
@@ -128,15 +198,7 @@ def lane_entity_template(lanes: pa.Table) -> str:
             seen.add(key)
             is_outer = (side == "right" and r["lane_id"] == 1) or (side == "left" and r["lane_id"] == n_lanes)
             pts = ",".join(f'{{"x":{x:.3f},"y":{y:.3f},"z":0.02}}' for x, y in zip(xs, ys, strict=True))
-            thickness = 0.25 if is_outer else 0.12
             lines.append(
-                '{"type":0,"pose":{"position":{"x":0,"y":0,"z":0},"orientation":{"x":0,"y":0,"z":0,"w":1}},'
-                f'"thickness":{thickness},"scale_invariant":false,"points":[{pts}],'
-                '"color":{"r":0.95,"g":0.95,"b":0.95,"a":1},"colors":[],"indices":[]}'
+                line_texts(pts, '{"r":0.95,"g":0.95,"b":0.95,"a":1}', 0.25 if is_outer else 0.12).as_py()
             )
-    return (
-        '{"timestamp":{{ts}},"frame_id":"map","id":"lanes","lifetime":{"sec":0,"nsec":0},"frame_locked":false,'
-        '"metadata":[],"arrows":[],"cubes":[],"spheres":[],"cylinders":[],"lines":['
-        + ",".join(lines)
-        + '],"triangles":[],"texts":[],"models":[]}'
-    )
+    return entity_texts("{{ts}}", '"lanes"', lines=",".join(lines))[0].as_py()

@@ -16,12 +16,14 @@ import json
 from typing import Any
 
 from samllm.foxglove import FRAME_ID
+from samllm.store import channels
 
-SCENE_TOPIC = "/scene"
-PREDICTION_TOPIC = "/samllm/prediction"
-PREDICTION_SCENE_TOPIC = "/samllm/prediction/scene"
-REASONING_TOPIC = "/samllm/reasoning"
-METRICS_TOPIC = "/samllm/metrics"
+# The topics are declared once, in samllm.store.channels.
+SCENE_TOPIC = channels.SCENE.topic
+PREDICTION_TOPIC = channels.PREDICTION.topic
+PREDICTION_SCENE_TOPIC = channels.PREDICTION_SCENE.topic
+REASONING_TOPIC = channels.REASONING.topic
+METRICS_TOPIC = channels.METRICS.topic
 
 #: The /samllm/metrics fields plotted (metres; see schemas/samllm_metrics.json), with their legend labels.
 PLOTTED_METRICS: tuple[tuple[str, str, str], ...] = (

@@ -100,6 +100,7 @@ def _registered_answer_fields(defined: set[str]) -> list[dict[str, Any]]:
             "unit": None,
             "nullable": True,
             "optional": True,
+            "future": True,
             "description": f"Assistant message, answer format {n}: {get_format(n).description}",
         }
         for n in format_names()
@@ -111,6 +112,12 @@ def field_names(table: str, include_optional: bool = True) -> list[str]:
     return [f["name"] for f in fields(table, include_optional)]
 
 
+def future_fields(table: str) -> frozenset[str]:
+    """Names of the fields of `table` marked `"future": true`: ground truth and what is made from it (labels,
+    fits, answers), which a predictor must never see."""
+    return frozenset(f["name"] for f in fields(table) if f.get("future"))
+
+
 def units(table: str) -> dict[str, str | None]:
     """Field name -> unit string (None for unit-less fields)."""
     return {f["name"]: f["unit"] for f in fields(table)}
@@ -118,6 +125,11 @@ def units(table: str) -> dict[str, str | None]:
 
 def arrow_type(type_name: str) -> pa.DataType:
     return _ARROW_TYPES[type_name]
+
+
+def json_type(type_name: str) -> str:
+    """The JSON schema type of a scalar unified type (`int8` -> `integer`); unknown names are strings."""
+    return _JSON_TYPES.get(type_name, "string")
 
 
 def arrow_schema(table: str, columns: list[str] | None = None) -> pa.Schema:
@@ -198,7 +210,7 @@ def json_schema_for_rows(table: str, columns: list[str], title: str, description
     for f in fields(table):
         if f["name"] not in columns:
             continue
-        jt: Any = _JSON_TYPES.get(f["type"], "string")
+        jt: Any = json_type(f["type"])
         if f["nullable"]:
             jt = [jt, "null"]
         desc = f["description"] + (f" [{f['unit']}]" if f["unit"] else "")
@@ -232,25 +244,46 @@ def markdown() -> str:
         "## Layout on disk",
         "",
         "`samllm convert INPUT OUTDIR` writes, per recording: `OUTDIR/<recording_id>/tracks.parquet`,",
-        "`agents.parquet`, `lanes.parquet`, `recording.json` and `OUTDIR/<recording_id>.mcap`. Parquet files are",
+        "`agents.parquet`, `lanes.parquet`, `recording.json` and `OUTDIR/<recording_id>.mcap`. Parquet "
+        "files are",
         "zstd-compressed and carry the file-level metadata keys `samllm.schema`, `samllm.schema_version`,",
         "`samllm.table` and `samllm.units` (JSON: field -> unit).",
         "",
-        "The MCAP file holds the channels `/tracks` (one JSON message per frame: `{timestamp, frame, t, agents: [...]}`",
-        "with one object per agent holding the tracks fields), `/agents` and `/lanes` (one JSON message at t = 0",
-        "with all rows), `/scene` (`foxglove.SceneUpdate` as JSON: a cube and a label per vehicle, lane markings",
-        "as lines, frame `map`), and the metadata record `samllm.recording` (the recordings row, values as JSON",
+        "The MCAP file holds the channels `/tracks` (one JSON message per frame: "
+        "`{timestamp, frame, t, agents: [...]}`",
+        "with one object per agent holding the tracks fields), `/agents` and `/lanes` (one JSON message at "
+        "t = 0",
+        "with all rows), `/scene` (`foxglove.SceneUpdate` as JSON: a cube and a label per vehicle, lane "
+        "markings",
+        "as lines, frame `map`), and the metadata record `samllm.recording` (the recordings row, values as "
+        "JSON",
         "text). Chunks are zstd-compressed with full message indexes and CRCs.",
         "",
     ]
+    out += ["## Field flags", ""] + [f"- **{k}**: {v}" for k, v in s["field_flags"].items()] + [""]
     for name, spec in s["tables"].items():
         out += [f"## `{name}` ({spec['file']})", "", spec["description"], ""]
-        out += ["| field | type | unit | nullable | description |", "|---|---|---|---|---|"]
-        for f in spec["fields"]:
-            opt = " (optional)" if f.get("optional") else ""
-            out.append(
-                f"| `{f['name']}`{opt} | {f['type']} | {f['unit'] or ''} | {'yes' if f['nullable'] else 'no'} "
-                f"| {f['description']} |"
-            )
-        out.append("")
+        out += _field_rows(spec["fields"])
+    for name, spec in s["messages"].items():
+        out += [f"## MCAP message `{name}`", "", spec["description"], ""]
+        if "table" in spec:
+            omitted = ", ".join(f"`{n}`" for n in spec.get("omit", ()))
+            out += [
+                f"Each item of `{spec['list']}` holds the fields of the `{spec['table']}` table (except "
+                f"{omitted}) and these:",
+                "",
+            ]
+        out += _field_rows(spec["fields"])
     return "\n".join(out)
+
+
+def _field_rows(specs: list[dict[str, Any]]) -> list[str]:
+    """A Markdown table of field specs, flags after the name."""
+    out = ["| field | type | unit | nullable | description |", "|---|---|---|---|---|"]
+    for f in specs:
+        flags = "".join(f" ({k})" for k in ("optional", "future") if f.get(k))
+        out.append(
+            f"| `{f['name']}`{flags} | {f['type']} | {f['unit'] or ''} | {'yes' if f['nullable'] else 'no'} "
+            f"| {f['description']} |"
+        )
+    return out + [""]

@@ -17,7 +17,7 @@ from samllm.predictors import get_predictor
 from samllm.predictors.base import Prediction, Predictor, traj_times
 from samllm.recording import Recording
 from samllm.replay import replay, stream_queries
-from samllm.replay.queries import FUTURE_COLUMNS, FUTURE_PREFIXES
+from samllm.schema import future_fields
 from samllm.store import save_mcap
 from samllm.store.mcap_reader import open_reader
 from tests.test_store import node_reader_available, read_with_node
@@ -43,8 +43,7 @@ def test_no_future_data_reaches_a_stream_prediction(synthetic_recording):
     sel_full = sel_full.filter(pa.array([s in ids for s in sel_full.column("sample_id").to_pylist()]))
     assert sel_full.num_rows == sel_cut.num_rows
     assert sel_full.sort_by("sample_id").equals(sel_cut.sort_by("sample_id"))
-    for c in full.column_names:
-        assert c not in FUTURE_COLUMNS and not c.startswith(FUTURE_PREFIXES), c
+    assert not set(full.column_names) & future_fields("samples")
 
 
 class Spy(Predictor):
@@ -105,8 +104,10 @@ def read_all(path):
 def test_predictor_sees_no_ground_truth(replayed):
     _, _, res, spy = replayed
     assert len(spy.seen) == res.predictions > 50
+    future = future_fields("samples")
+    assert {"intention", "gt_x", "sam_W", "lc_offset_s", "answer_sam", "thought"} <= future
     for row in spy.seen[:50]:
-        assert not any(k.startswith(FUTURE_PREFIXES) or k in FUTURE_COLUMNS for k in row)
+        assert not set(row) & future
 
 
 def test_output_keeps_input_channels_and_adds_predictions(replayed):

@@ -50,20 +50,21 @@ def test_recordings_of_schema_v1_are_still_read_and_unknown_versions_refused(wri
     meta_path.write_text(json.dumps(dict(meta, schema_version=1)))
     assert read_parquet(tmp_path / "01").tracks.num_rows > 0
     meta_path.write_text(json.dumps(dict(meta, schema_version=99)))
-    with pytest.raises(SourceError, match="written with unified schema v99, this samllm reads v1, v2, v3"):
+    refused = "written with unified schema v99, this samllm reads v1, v2, v3, v4"
+    with pytest.raises(SourceError, match=refused):
         read_parquet(tmp_path / "01")
 
 
 def test_parquet_files_carry_units_and_zstd(written):
     f = pq.ParquetFile(written / "01" / "tracks.parquet")
     meta = f.schema_arrow.metadata
-    assert meta[b"samllm.schema_version"] == str(schema.version()).encode() == b"3"
+    assert meta[b"samllm.schema_version"] == str(schema.version()).encode() == b"4"
     units = json.loads(meta[b"samllm.units"])
     assert units["x"] == "m" and units["vx"] == "m/s" and units["heading"] == "rad" and units["t"] == "s"
     assert f.schema_arrow.field("ax").metadata[b"unit"] == b"m/s^2"
     assert f.metadata.row_group(0).column(0).compression == "ZSTD"
     rec = json.loads((written / "01" / "recording.json").read_text())
-    assert rec["schema_version"] == 3 and rec["frame_rate"] == 25.0
+    assert rec["schema_version"] == 4 and rec["frame_rate"] == 25.0
 
 
 def test_mcap_corruption_is_detected(written, tmp_path):

@@ -12,6 +12,7 @@ import pyarrow.parquet as pq
 
 from samllm.errors import SourceError, SourceNotFound
 from samllm.evaluate.metrics import EvalSet
+from samllm.store.channels import PREDICTION, REPLAY_METADATA
 from samllm.store.metadata import decode as decode_metadata
 from samllm.timegrid import TimeGrid
 from samllm.trajectory import truth_at
@@ -48,21 +49,35 @@ def from_replay(path: Path) -> EvalSet:
         with budget(path), open(path, "rb") as fh:
             reader = open_reader(fh)
             meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-            for _s, _c, msg in reader.iter_messages(topics=["/samllm/prediction"]):
+            for _s, _c, msg in reader.iter_messages(topics=[PREDICTION.topic]):
                 rows.extend(p for p in json.loads(msg.data)["predictions"] if p.get("eval"))
     except SourceError:
         raise
     except Exception as exc:
         raise SourceError(f"cannot read replay MCAP ({type(exc).__name__}: {exc})", path) from None
-    if "samllm.replay" not in meta:
-        raise SourceError("not a samllm replay file (no 'samllm.replay' metadata record)", path)
-    rep = decode_metadata(meta["samllm.replay"])  # every value JSON (plain text in older files)
+    if REPLAY_METADATA not in meta:
+        raise SourceError(f"not a samllm replay file (no {REPLAY_METADATA!r} metadata record)", path)
+    rep = decode_metadata(meta[REPLAY_METADATA])  # every value JSON (plain text in older files)
     try:
         return _replay_set(path, rows, rep)
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise SourceError(
             f"/samllm/prediction rows are not samllm's ({type(exc).__name__}: {exc})", path
         ) from None
+
+
+def _sam_of(row: dict) -> list[float]:
+    """W, D, v0, dvx of a prediction item (NaN when not SAM): flat `sam_<k>` (schema v4), or the nested
+    `sam_params` object of replays written before."""
+    if "sam_params" in row:
+        p = row["sam_params"]
+        return [p[k] for k in SAM_PARAMS] if p else [np.nan] * 4
+    return [np.nan if row[f"sam_{k}"] is None else row[f"sam_{k}"] for k in SAM_PARAMS]
+
+
+def _latency_s(row: dict) -> float:
+    """Latency of a prediction item in s: `latency_s` (schema v4), or `latency_ms` in replays before."""
+    return float(row["latency_s"]) if "latency_s" in row else float(row["latency_ms"]) / 1000
 
 
 def _replay_set(path: Path, rows: list, rep: dict) -> EvalSet:
@@ -81,10 +96,7 @@ def _replay_set(path: Path, rows: list, rep: dict) -> EvalSet:
     pred_xy = np.stack([arr("pred_x"), arr("pred_y")], axis=-1)
     true_xy = np.stack([arr("true_x"), arr("true_y")], axis=-1)
     chars, nums = _sizes([r.get("raw_text") for r in rows])
-    sam = np.array(
-        [[r["sam_params"][k] for k in SAM_PARAMS] if r.get("sam_params") else [np.nan] * 4 for r in rows],
-        dtype=float,
-    ).reshape(-1, 4)
+    sam = np.array([_sam_of(r) for r in rows], dtype=float).reshape(-1, 4)
     return EvalSet(
         name=str(rep.get("predictor", path.stem)),
         true_intention=np.array([r["true_intention"] for r in rows], dtype=np.int64),
@@ -93,7 +105,7 @@ def _replay_set(path: Path, rows: list, rep: dict) -> EvalSet:
         ),
         pred_xy=pred_xy,
         true_xy=true_xy,
-        latency_s=np.array([r["latency_ms"] / 1000 for r in rows], dtype=float),
+        latency_s=np.array([_latency_s(r) for r in rows], dtype=float),
         tokens=np.array([r["tokens"] for r in rows], dtype=float),
         parse_ok=np.array([r["parse_ok"] for r in rows], dtype=bool),
         sam_params=sam,

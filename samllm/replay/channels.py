@@ -1,14 +1,16 @@
-"""The replay's output channels: predictions, their scene, the reasoning log and running metrics.
+"""The replay's output messages: predictions, their scene, the reasoning log and running metrics.
 
 Messages are grouped per time stamp (all predictions made at one instant in one message per channel), so a
-stream replay of a whole recording costs one message per stamp, not one per vehicle.
+stream replay of a whole recording costs one message per stamp, not one per vehicle. The channels are
+declared in `samllm.store.channels`; a prediction item's fields are unified.json's `samllm.Predictions`
+message (`samllm.store.channel_schemas.message_fields`), and its JSON text is built from that list.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from importlib import resources
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -16,8 +18,10 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from samllm import foxglove
+from samllm.replay.aligned import Aligned
+from samllm.store.channel_schemas import message_fields
 from samllm.store.json_rows import json_values, template
-from samllm.vocab import INTENTION_NAMES
+from samllm.vocab import INTENTION_NAMES, SAM_PARAMS
 
 INTENTION_LABELS = INTENTION_NAMES
 # Predicted path colours by intention (keep white-grey, left red, right blue), unparsed magenta.
@@ -28,11 +32,6 @@ PATH_COLOURS = (
     '{"r":1.0,"g":0.0,"b":1.0,"a":1}',
 )
 TRUTH_COLOUR = '{"r":0.2,"g":0.9,"b":0.3,"a":0.9}'
-
-
-def schema_text(name: str) -> str:
-    """A samllm channel schema shipped in schemas/ (samllm_prediction, samllm_metrics)."""
-    return resources.files("samllm.schemas").joinpath(f"{name}.json").read_text(encoding="utf-8")
 
 
 def point_texts(x: np.ndarray, y: np.ndarray, z: float) -> list[str]:
@@ -53,6 +52,19 @@ def array_texts(a: np.ndarray, decimals: int | None = 3) -> pa.Array:
     vals = json_values(pa.array(flat, mask=~np.isfinite(flat)), decimals)
     lists = pa.ListArray.from_arrays(pa.array(np.arange(n + 1, dtype=np.int32) * k), vals)
     return pc.binary_join_element_wise("[", pc.binary_join(lists, ","), "]", "")
+
+
+def _ragged_texts(rows: list[np.ndarray | None], decimals: int) -> pa.Array:
+    """JSON array text per row of 1-D float arrays of any length; a None row is JSON null."""
+    counts = np.array([0 if r is None else len(r) for r in rows], dtype=np.int32)
+    flat = np.concatenate([r for r in rows if r is not None] or [np.zeros(0)])
+    lists = pa.ListArray.from_arrays(
+        pa.array(np.r_[0, np.cumsum(counts)].astype(np.int32)), _floats(flat, decimals)
+    )
+    return _opt(
+        np.array([r is not None for r in rows]),
+        pc.binary_join_element_wise("[", pc.binary_join(lists, ","), "]", ""),
+    )
 
 
 def _opt(valid: np.ndarray, text: pa.Array) -> pa.Array:
@@ -79,15 +91,80 @@ def _ints(v: np.ndarray, null_below: int | None = None) -> pa.Array:
     return json_values(pa.array(v, mask=mask))
 
 
-_PREDICTION = (
-    '{"sample_id":{{sid}},"recording_id":{{rid}},"agent_id":{{agent}},"t0":{{t0}},"predictor":{{predictor}},'
-    '"model":{{model}},"adapter_sha256":{{sha}},"format":{{fmt}},"intention":{{intention}},'
-    '"intention_label":{{label}},"probs":{{probs}},"representation":{{rep}},"sam_params":{{sam}},'
-    '"points":{{points}},"target_frame":{"origin_x":{{ox}},"origin_y":{{oy}},"yaw":{{yaw}}},'
-    '"trajectory":{{traj}},"ground_truth":{{truth}},"true_intention":{{true_int}},"eval":{{eval}},'
-    '"thought":{{thought}},"raw_text":{{raw}},"latency_ms":{{lat}},"tokens":{{tokens}},"parse_ok":{{ok}},'
-    '"parse_reason":{{reason}},"attempts":{{attempts}}}'
-)
+@dataclass(frozen=True)
+class Paths:
+    """Map-frame paths every PATH_STEP_S of a replay's queries, and their target frames.
+
+    Attributes:
+        t: (m,) times after the prediction start (s).
+        px, py: (n, m) predicted path, map frame (m); NaN where the answer gave none.
+        tx, ty: (n, m) true path (m); NaN where the recording ends before.
+        ox, oy, yaw: (n,) target-frame origin (map frame, m) and x-axis direction (rad).
+    """
+
+    t: np.ndarray
+    px: np.ndarray
+    py: np.ndarray
+    tx: np.ndarray
+    ty: np.ndarray
+    ox: np.ndarray
+    oy: np.ndarray
+    yaw: np.ndarray
+
+
+def _answer_columns(preds: list, al: Aligned) -> dict[str, pa.Array | pa.Scalar]:
+    """The fields a prediction shares with the predictions table (its trajectory aside), as JSON text."""
+    n = len(preds)
+    probs = np.array([p.probs if p.probs else [np.nan] * 3 for p in preds], dtype=float).reshape(n, 3)
+    points = [None if p.points is None else np.asarray(p.points, dtype=float).reshape(-1, 2) for p in preds]
+    return {
+        "intention": _ints(al.intent_pred, null_below=0),
+        "probs": _opt(np.isfinite(probs).all(axis=1), array_texts(probs, 5)),
+        "representation": _strings([p.representation for p in preds]),
+        **{f"sam_{k}": _floats(al.sam[:, j], 4) for j, k in enumerate(SAM_PARAMS)},
+        "points_x": _ragged_texts([None if r is None else r[:, 0] for r in points], 3),
+        "points_y": _ragged_texts([None if r is None else r[:, 1] for r in points], 3),
+        "thought": _strings([p.thought for p in preds]),
+        "raw_text": _strings([p.raw_text for p in preds]),
+        "tokens": _ints(np.array([p.tokens for p in preds])),
+        # seconds, like the predictions table (replays before schema v4 wrote latency_ms)
+        "latency_s": _floats(np.array([p.latency_s for p in preds]), 7),
+        "parse_ok": pa.array(["true" if p.parse_ok else "false" for p in preds]),
+        "parse_reason": _strings([p.parse_reason for p in preds]),
+        "attempts": _ints(np.array([getattr(p, "attempts", 1) for p in preds])),
+    }
+
+
+def _truth_columns(paths: Paths, al: Aligned) -> dict[str, pa.Array | pa.Scalar]:
+    """The paths, the true intention and the errors at the evaluation times, as JSON text."""
+    t_text = pa.scalar("[" + ",".join(json.dumps(float(v)) for v in paths.t) + "]")
+    e_text = pa.scalar("[" + ",".join(json.dumps(float(v)) for v in al.eval_t) + "]")
+    path_tpl = '{"t":{{t}},"x":{{x}},"y":{{y}}}'
+    has_path = np.isfinite(paths.px).all(axis=1) & np.isfinite(paths.py).all(axis=1)
+    has_truth = np.isfinite(paths.tx).all(axis=1) & np.isfinite(paths.ty).all(axis=1)
+    return {
+        "trajectory": _opt(
+            has_path, template(path_tpl, t=t_text, x=array_texts(paths.px), y=array_texts(paths.py))
+        ),
+        "ground_truth": _opt(
+            has_truth, template(path_tpl, t=t_text, x=array_texts(paths.tx), y=array_texts(paths.ty))
+        ),
+        "true_intention": _ints(al.intent_true, null_below=0),
+        "eval": _opt(
+            al.evaluated,
+            template(
+                '{"t":{{t}},"pred_x":{{px}},"pred_y":{{py}},"true_x":{{tx}},"true_y":{{ty}},'
+                '"lat_err":{{le}},"lon_err":{{oe}}}',
+                t=e_text,
+                px=array_texts(al.pred_eval[..., 0], 4),
+                py=array_texts(al.pred_eval[..., 1], 4),
+                tx=array_texts(al.true_eval[..., 0], 4),
+                ty=array_texts(al.true_eval[..., 1], 4),
+                le=array_texts(al.lat_err, 4),
+                oe=array_texts(al.lon_err, 4),
+            ),
+        ),
+    }
 
 
 def prediction_texts(
@@ -97,200 +174,95 @@ def prediction_texts(
     t0: np.ndarray,
     preds: list,
     desc: dict[str, Any],
-    ox: np.ndarray,
-    oy: np.ndarray,
-    yaw: np.ndarray,
-    path_t: np.ndarray,
-    px: np.ndarray,
-    py: np.ndarray,
-    tx: np.ndarray,
-    ty: np.ndarray,
-    al: dict[str, np.ndarray],
-    lat_err: np.ndarray,
-    lon_err: np.ndarray,
+    paths: Paths,
+    al: Aligned,
 ) -> list[str]:
-    """The JSON text of each prediction as in schemas/samllm_prediction.json, built column-wise in Arrow
-    (one json.dumps per prediction made a stream replay of a whole recording several times slower)."""
-    n = len(preds)
-    if n == 0:
+    """The JSON text of each prediction item of unified.json's `samllm.Predictions`, built column-wise in
+    Arrow (one json.dumps per prediction made a stream replay of a whole recording several times slower).
+
+    Raises:
+        RuntimeError: the columns built here are not exactly the message's fields (a schema edit without
+            its writer, or the reverse).
+    """
+    if not preds:
         return []
-    intent = al["intent_pred"]
-    probs = np.array([p.probs if p.probs else [np.nan] * 3 for p in preds], dtype=float).reshape(n, 3)
-    has_probs = np.isfinite(probs).all(axis=1)
-    sam = al["sam"]
-    has_sam = np.isfinite(sam).all(axis=1)
-    has_path = np.isfinite(px).all(axis=1) & np.isfinite(py).all(axis=1)
-    has_truth = np.isfinite(tx).all(axis=1) & np.isfinite(ty).all(axis=1)
-    ev = al["evaluated"]
-    t_text = pa.scalar("[" + ",".join(json.dumps(float(v)) for v in path_t) + "]")
-    e_text = pa.scalar("[" + ",".join(json.dumps(float(v)) for v in al["eval_t"]) + "]")
-    # Answer points may differ in number between rows (4 or 20) or be absent.
-    pts_rows = [
-        np.asarray(p.points, dtype=float).reshape(-1, 2) if p.points is not None else np.zeros((0, 2))
-        for p in preds
-    ]
-    counts = np.array([len(r) for r in pts_rows], dtype=np.int32)
-    flat = np.concatenate(pts_rows) if counts.sum() else np.zeros((0, 2))
-    pair = template("[{{x}},{{y}}]", x=_floats(flat[:, 0], 3), y=_floats(flat[:, 1], 3))
-    pts = pa.ListArray.from_arrays(pa.array(np.r_[0, np.cumsum(counts)].astype(np.int32)), pair)
-    points = _opt(
-        np.array([p.points is not None for p in preds]),
-        pc.binary_join_element_wise("[", pc.binary_join(pts, ","), "]", ""),
-    )
-    cols = {
-        "sid": json_values(sample_ids),
-        "rid": pa.scalar(json.dumps(recording_id)),
-        "agent": _ints(agent),
-        "t0": _floats(t0),
+    intent = al.intent_pred
+    cols: dict[str, pa.Array | pa.Scalar] = {
+        "sample_id": json_values(sample_ids),
         "predictor": _const(desc.get("predictor")),
+        **_answer_columns(preds, al),
+        "recording_id": pa.scalar(json.dumps(recording_id)),
+        "agent_id": _ints(agent),
+        "t0": _floats(t0),
         "model": _const(desc.get("model")),
-        "sha": _const(desc.get("adapter_sha256")),
-        "fmt": _const(desc.get("format")),
-        "intention": _ints(intent, null_below=0),
-        "label": _strings([INTENTION_LABELS[i] if i >= 0 else None for i in intent.tolist()]),
-        "probs": _opt(
-            has_probs,
-            template(
-                '{"keep":{{a}},"left":{{b}},"right":{{c}}}',
-                a=_floats(probs[:, 0], 5),
-                b=_floats(probs[:, 1], 5),
-                c=_floats(probs[:, 2], 5),
-            ),
+        "adapter_sha256": _const(desc.get("adapter_sha256")),
+        "format": _const(desc.get("format")),
+        "intention_label": _strings([INTENTION_LABELS[i] if i >= 0 else None for i in intent.tolist()]),
+        "target_frame": template(
+            '{"origin_x":{{ox}},"origin_y":{{oy}},"yaw":{{yaw}}}',
+            ox=_floats(paths.ox),
+            oy=_floats(paths.oy),
+            yaw=_floats(paths.yaw),
         ),
-        "rep": _strings([p.representation for p in preds]),
-        "sam": _opt(
-            has_sam,
-            template(
-                '{"W":{{w}},"D":{{d}},"v0":{{v}},"dvx":{{x}}}',
-                w=_floats(sam[:, 0], 4),
-                d=_floats(sam[:, 1], 4),
-                v=_floats(sam[:, 2], 4),
-                x=_floats(sam[:, 3], 4),
-            ),
-        ),
-        "points": points,
-        "ox": _floats(ox),
-        "oy": _floats(oy),
-        "yaw": _floats(yaw),
-        "traj": _opt(
-            has_path,
-            template('{"t":{{t}},"x":{{x}},"y":{{y}}}', t=t_text, x=array_texts(px), y=array_texts(py)),
-        ),
-        "truth": _opt(
-            has_truth,
-            template('{"t":{{t}},"x":{{x}},"y":{{y}}}', t=t_text, x=array_texts(tx), y=array_texts(ty)),
-        ),
-        "true_int": _ints(al["intent_true"], null_below=0),
-        "eval": _opt(
-            ev,
-            template(
-                '{"t":{{t}},"pred_x":{{px}},"pred_y":{{py}},"true_x":{{tx}},"true_y":{{ty}},"lat_err":{{le}},"lon_err":{{oe}}}',
-                t=e_text,
-                px=array_texts(al["pred_eval"][..., 0], 4),
-                py=array_texts(al["pred_eval"][..., 1], 4),
-                tx=array_texts(al["true_eval"][..., 0], 4),
-                ty=array_texts(al["true_eval"][..., 1], 4),
-                le=array_texts(lat_err, 4),
-                oe=array_texts(lon_err, 4),
-            ),
-        ),
-        "thought": _strings([p.thought for p in preds]),
-        "raw": _strings([p.raw_text for p in preds]),
-        "lat": _floats(np.array([p.latency_s * 1000 for p in preds]), 4),
-        "tokens": _ints(np.array([p.tokens for p in preds])),
-        "ok": pa.array(["true" if p.parse_ok else "false" for p in preds]),
-        "reason": _strings([p.parse_reason for p in preds]),
-        "attempts": _ints(np.array([getattr(p, "attempts", 1) for p in preds])),
+        **_truth_columns(paths, al),
     }
-    return template(_PREDICTION, **cols).to_pylist()
-
-
-def _line_text(points: pa.Array, colour: pa.Array | pa.Scalar, thickness: float) -> pa.Array:
-    return template(
-        '{"type":0,"pose":{"position":{"x":0,"y":0,"z":0},"orientation":{"x":0,"y":0,"z":0,"w":1}},'
-        '"thickness":'
-        + repr(thickness)
-        + ',"scale_invariant":false,"points":[{{p}}],"color":{{c}},"colors":[],'
-        '"indices":[]}',
-        p=points,
-        c=colour,
-    )
+    names = [f["name"] for f in message_fields("samllm.Predictions")]
+    if sorted(names) != sorted(cols):
+        raise RuntimeError(
+            f"internal: /samllm/prediction fields {sorted(set(names) ^ set(cols))} are in only one of "
+            "schemas/unified.json and the writer"
+        )
+    body = ",".join(f'"{name}":{{{{{name}}}}}' for name in names)
+    return template("{" + body + "}", **cols).to_pylist()
 
 
 def scene_texts(
-    ns: np.ndarray,
-    agent: np.ndarray,
-    lifetime_ns: int,
-    px: np.ndarray,
-    py: np.ndarray,
-    tx: np.ndarray,
-    ty: np.ndarray,
-    intent: np.ndarray,
-    preds: list,
-    ox: np.ndarray,
-    oy: np.ndarray,
+    ns: np.ndarray, agent: np.ndarray, lifetime_ns: int, paths: Paths, intent: np.ndarray, preds: list
 ) -> list[str]:
     """One SceneEntity text per prediction: the predicted path coloured by intention (none when the answer
     gave no path), the true path where known, and a label over the vehicle."""
-    n = len(preds)
-    if n == 0:
+    if not preds:
         return []
-    has_path = np.isfinite(px).all(axis=1)
-    has_truth = np.isfinite(tx).all(axis=1)
-    colour_idx = np.where(intent >= 0, intent, 3)
-    colour = pc.take(pa.array(PATH_COLOURS), pa.array(colour_idx))
-    path = _line_text(pa.array(point_texts(np.nan_to_num(px), np.nan_to_num(py), 0.3)), colour, 0.35)
-    truth = _line_text(
-        pa.array(point_texts(np.nan_to_num(tx), np.nan_to_num(ty), 0.2)), pa.scalar(TRUTH_COLOUR), 0.18
-    )
-    path = pc.if_else(pa.array(has_path), path, "")
-    truth = pc.if_else(pa.array(has_truth), truth, "")
+    has_path = np.isfinite(paths.px).all(axis=1)
+    has_truth = np.isfinite(paths.tx).all(axis=1)
+    colour = pc.take(pa.array(PATH_COLOURS), pa.array(np.where(intent >= 0, intent, 3)))
+    path_pts = point_texts(np.nan_to_num(paths.px), np.nan_to_num(paths.py), 0.3)
+    truth_pts = point_texts(np.nan_to_num(paths.tx), np.nan_to_num(paths.ty), 0.2)
+    path = pc.if_else(pa.array(has_path), foxglove.line_texts(pa.array(path_pts), colour, 0.35), "")
+    truth = pc.if_else(pa.array(has_truth), foxglove.line_texts(pa.array(truth_pts), TRUTH_COLOUR, 0.18), "")
     sep = pc.if_else(pa.array(has_path & has_truth), ",", "")
     labels = [
         f"{int(a)}: {INTENTION_LABELS[i] if i >= 0 else 'unparsed'}"
         + (f" {max(p.probs):.2f}" if p.probs else "")
         for a, i, p in zip(agent.tolist(), intent.tolist(), preds, strict=True)
     ]
-    from samllm.foxglove import time_json_column
-
-    return template(
-        '{"timestamp":{{ts}},"frame_id":"'
-        + foxglove.FRAME_ID
-        + '","id":"prediction/{{aid}}","lifetime":'
-        + foxglove.time_json(lifetime_ns)
-        + ',"frame_locked":false,"metadata":[],"arrows":[],"cubes":[],'
-        '"spheres":[],"cylinders":[],"lines":[{{path}}{{sep}}{{truth}}],"triangles":[],"texts":[{"pose":'
-        '{"position":{"x":{{lx}},"y":{{ly}},"z":4.2},"orientation":{"x":0,"y":0,"z":0,"w":1}},"billboard":true,'
-        '"font_size":13,"scale_invariant":true,"color":{{colour}},"text":{{label}}}],"models":[]}',
-        ts=time_json_column(ns),
-        aid=pa.array(agent).cast(pa.string()),
-        path=path,
-        sep=sep,
-        truth=truth,
-        lx=_floats(ox, 2),
-        ly=_floats(oy, 2),
-        colour=colour,
-        label=_strings(labels),
+    ids = pc.binary_join_element_wise('"prediction/', pa.array(agent).cast(pa.string()), '"', "")
+    return foxglove.entity_texts(
+        foxglove.time_json_column(ns),
+        ids,
+        lifetime=foxglove.time_json(lifetime_ns),
+        lines=pc.binary_join_element_wise(path, sep, truth, ""),
+        texts=foxglove.label_texts(
+            _floats(paths.ox, 2), _floats(paths.oy, 2), "4.2", _strings(labels), colour, 13
+        ),
     ).to_pylist()
 
 
-def log_texts(ns: np.ndarray, agent: np.ndarray, preds: list) -> list[str | None]:
-    """foxglove.Log (level INFO) text per prediction that has a chain of thought, else None."""
-    out: list[str | None] = []
+def log_messages(ns: np.ndarray, agent: np.ndarray, preds: list) -> list[dict[str, Any] | None]:
+    """foxglove.Log (level INFO) message per prediction that has a chain of thought, else None."""
+    out: list[dict[str, Any] | None] = []
     for t, a, p in zip(ns.tolist(), agent.tolist(), preds, strict=True):
         if p.thought:
+            stamp = json.loads(foxglove.time_json(t))
             out.append(
-                json.dumps(
-                    {
-                        "timestamp": json.loads(foxglove.time_json(t)),
-                        "level": 2,
-                        "message": p.thought,
-                        "name": f"samllm/agent/{a}",
-                        "file": "",
-                        "line": 0,
-                    },
-                    separators=(",", ":"),
-                )
+                {
+                    "timestamp": stamp,
+                    "level": 2,
+                    "message": p.thought,
+                    "name": f"samllm/agent/{a}",
+                    "file": "",
+                    "line": 0,
+                }
             )
         else:
             out.append(None)

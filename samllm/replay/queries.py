@@ -1,6 +1,7 @@
 """What to predict: the dataset's event samples, or every visible vehicle every N seconds (stream).
 
-Predictor inputs never carry the future: `strip_future` removes every ground-truth column, and stream
+Predictor inputs never carry the future: `strip_future` removes every samples field the unified schema marks
+`"future": true` (ground truth, labels, fits, answers), and stream
 queries are built with `make_samples(..., with_future=False)`, which reads no row after the query time.
 The ground truth is built separately (where the recording holds the future) and only joined to the
 predictions afterwards, for the error figures.
@@ -12,6 +13,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from samllm import schema
 from samllm.recording import Recording
 from samllm.samples.build import build_recording_samples
 from samllm.samples.config import SampleConfig
@@ -19,15 +21,12 @@ from samllm.samples.events import detect_lane_changes, first_change_after
 from samllm.samples.make import make_samples
 from samllm.samples.tracks import TrackIndex, to_target_frame
 
-#: Columns that describe the future (ground truth, labels, fits, answers): never shown to a predictor.
-FUTURE_PREFIXES = ("gt_", "ans4_", "ans20_", "sam_", "answer_")
-FUTURE_COLUMNS = {"intention", "split", "drop_reason", "lc_offset_s"}
-
 
 def strip_future(table: pa.Table) -> pa.Table:
-    """The predictor's view of samples: every column that depends on the future removed."""
-    keep = [c for c in table.column_names if c not in FUTURE_COLUMNS and not c.startswith(FUTURE_PREFIXES)]
-    return table.select(keep)
+    """The predictor's view of samples: every field marked `"future": true` in the samples table of
+    schemas/unified.json removed (`schema.future_fields`), whatever its name."""
+    future = schema.future_fields("samples")
+    return table.select([c for c in table.column_names if c not in future])
 
 
 def event_queries(rec: Recording, cfg: SampleConfig | None = None) -> tuple[pa.Table, pa.Table, dict]:

@@ -17,15 +17,13 @@ from samllm.errors import SamllmError, SourceError
 from samllm.predictors.base import Prediction, Predictor
 from samllm.recording import Recording
 from samllm.replay import channels as ch
+from samllm.replay.aligned import Aligned, align
 from samllm.replay.queries import event_queries, stream_queries
 from samllm.samples.config import SampleConfig
+from samllm.store import channels
 from samllm.store.atomic import atomic_file
-from samllm.store.mcap_writer import (
-    CHUNK_SIZE,
-    register_json_channel,
-    time_origin_ns,
-    write_recording_channels,
-)
+from samllm.store.mcap_face import open_writer
+from samllm.store.mcap_writer import time_origin_ns, write_recording_channels
 from samllm.store.metadata import encode as encode_metadata
 from samllm.trajectory import stack_at, to_map, truth_at
 
@@ -53,10 +51,9 @@ class ReplayResult:
         return EvalSet(name=self.describe.get("predictor") or "predictor", meta=self.describe, **self.arrays)
 
 
-#: What a replay writes itself: left out when the input is an earlier replay, so a replay of a replay holds
-#: one set of predictions (the new predictor's), not two under the same channels.
-OWN_TOPIC_PREFIX = "/samllm/"
-OWN_METADATA = ("samllm.replay",)
+#: What a replay writes itself: left out when the input is an earlier replay (samllm.store.channels).
+OWN_TOPIC_PREFIX = channels.REPLAY_TOPIC_PREFIX
+OWN_METADATA = (channels.REPLAY_METADATA,)
 
 
 class _Copier:
@@ -211,39 +208,17 @@ def replay(
             CI); the same limit picks the same samples for every predictor.
         progress: called as progress(done_since_last_call, total) after each batch.
     """
-    from mcap.writer import CompressionType, IndexType, Writer
-
     t_start = time.perf_counter()
     if mode not in ("events", "stream"):
         raise SamllmError(f"unknown replay mode {mode!r}: use events or stream")
     if mode == "stream" and not every > 0:
         raise SamllmError(f"--every must be positive, got {every}")
-    if cfg is None:
-        # An adapter's own grid (and SAM variant) by default, so its answers are decoded at their times.
-        grid = predictor.trained_grid
-        cfg = (
-            SampleConfig()
-            if grid is None
-            else SampleConfig(
-                history_s=grid.history_s,
-                history_step_s=grid.history_step_s,
-                gap_s=grid.gap_s,
-                horizon_s=grid.horizon_s,
-                sam_model=getattr(predictor, "sam_model", SampleConfig.sam_model),
-            )
-        )
+    cfg = _default_config(predictor) if cfg is None else cfg
     predictor.use_grid(cfg.grid)
     with atomic_file(Path(out)) as tmp:
         seen = _file_state(Path(log))
         rec = _load(log)
-        inputs, truth, stats = (
-            event_queries(rec, cfg) if mode == "events" else stream_queries(rec, every, cfg)
-        )
-        order = np.lexsort((inputs.column("agent_id").to_numpy(), inputs.column("t_ins").to_numpy()))
-        if limit is not None and limit < len(order):
-            # Evenly spaced over time (events keep their class mix; a stream keeps its time coverage).
-            order = order[np.unique(np.linspace(0, len(order) - 1, max(limit, 1)).round().astype(np.int64))]
-        inputs, truth = inputs.take(pa.array(order)), truth.take(pa.array(order))
+        inputs, truth, stats = _queries(rec, mode, every, cfg, limit)
         rows = inputs.to_pylist()
         if progress is not None:
             progress(0, len(rows))  # the total before the first (possibly minutes-long) batch
@@ -256,70 +231,64 @@ def replay(
         desc = predictor.describe()
         if inputs.column("sample_id").to_pylist() != truth.column("sample_id").to_pylist():
             raise SamllmError("internal: ground truth is not aligned with the queries")
-        aligned = _align(inputs, truth, preds, cfg.grid.eval_times())
-        with open(tmp, "wb") as fh:
-            writer = Writer(
-                fh,
-                chunk_size=CHUNK_SIZE,
-                compression=CompressionType.ZSTD,
-                index_types=IndexType.ALL,
-                enable_crcs=True,
-                enable_data_crcs=True,
-            )
-            writer.start(profile="", library=f"samllm {__version__}")
+        aligned = align(truth, preds, cfg.grid.eval_times())
+        with open_writer(Path(tmp)) as writer:
             merge = _TimeMerge(writer)
             _write_predictions(merge, rec, inputs, truth, preds, aligned, desc, mode, every, cfg, stats)
             merge.start_input()
             _copy_input(log, rec, merge, seen)
             merge.flush()
-            writer.finish()
-    e = aligned["evaluated"]
-    arrays = {
-        "true_intention": aligned["intent_true"][e],
-        "pred_intention": aligned["intent_pred"][e],
-        "pred_xy": aligned["pred_eval"][e],
-        "true_xy": aligned["true_eval"][e],
-        "latency_s": np.array([p.latency_s for p in preds], dtype=float)[e],
-        "tokens": np.array([p.tokens for p in preds], dtype=float)[e],
-        "parse_ok": np.array([p.parse_ok for p in preds], dtype=bool)[e],
-        "sam_params": aligned["sam"][e],
-        "sample_ids": [s for s, k in zip(inputs.column("sample_id").to_pylist(), e, strict=True) if k],
-    }
+    arrays = _result_arrays(aligned, preds, inputs.column("sample_id").to_pylist())
     stamps = len(np.unique(inputs.column("t_ins").to_numpy()))
     return ReplayResult(
         Path(out), mode, len(preds), stamps, stats, predict_s, time.perf_counter() - t_start, arrays, desc
     )
 
 
-def _align(
-    inputs: pa.Table, truth: pa.Table, preds: list[Prediction], times: np.ndarray
-) -> dict[str, np.ndarray]:
-    """Predictions and truth at the evaluation times `times` (s; target frame), labels, SAM parameters."""
-    times = np.asarray(times, dtype=float)
-    pred_eval = stack_at(preds, times)
-    true_eval = truth_at(truth, times)
-    intent_true = truth.column("intention").fill_null(-1).to_numpy().astype(np.int64)
-    intent_pred = np.array([-1 if p.intention is None else int(p.intention) for p in preds], dtype=np.int64)
-    sam = np.array(
-        [[p.sam_params[k] for k in ("W", "D", "v0", "dvx")] if p.sam_params else [np.nan] * 4 for p in preds],
-        dtype=float,
-    ).reshape(-1, 4)
+def _default_config(predictor: Predictor) -> SampleConfig:
+    """An adapter's own grid (and SAM variant) by default, so its answers are decoded at their times."""
+    grid = predictor.trained_grid
+    if grid is None:
+        return SampleConfig()
+    return SampleConfig(
+        history_s=grid.history_s,
+        history_step_s=grid.history_step_s,
+        gap_s=grid.gap_s,
+        horizon_s=grid.horizon_s,
+        sam_model=getattr(predictor, "sam_model", SampleConfig.sam_model),
+    )
+
+
+def _queries(
+    rec: Recording, mode: str, every: float, cfg: SampleConfig, limit: int | None
+) -> tuple[pa.Table, pa.Table, dict]:
+    """(inputs, truth, stats) of the replay, sorted by time then agent, at most `limit` of them."""
+    inputs, truth, stats = event_queries(rec, cfg) if mode == "events" else stream_queries(rec, every, cfg)
+    order = np.lexsort((inputs.column("agent_id").to_numpy(), inputs.column("t_ins").to_numpy()))
+    if limit is not None and limit < len(order):
+        # Evenly spaced over time (events keep their class mix; a stream keeps its time coverage).
+        order = order[np.unique(np.linspace(0, len(order) - 1, max(limit, 1)).round().astype(np.int64))]
+    return inputs.take(pa.array(order)), truth.take(pa.array(order)), stats
+
+
+def _result_arrays(al: Aligned, preds: list[Prediction], sample_ids: list[str]) -> dict[str, Any]:
+    """The evaluated predictions (known future) as EvalSet fields (ReplayResult.arrays)."""
+    e = al.evaluated
     return {
-        "pred_eval": pred_eval,
-        "true_eval": true_eval,
-        "intent_true": intent_true,
-        "intent_pred": intent_pred,
-        "evaluated": np.isfinite(true_eval).all(axis=(1, 2)) & (intent_true >= 0),
-        "sam": sam,
-        "eval_t": times,
+        "true_intention": al.intent_true[e],
+        "pred_intention": al.intent_pred[e],
+        "pred_xy": al.pred_eval[e],
+        "true_xy": al.true_eval[e],
+        "latency_s": np.array([p.latency_s for p in preds], dtype=float)[e],
+        "tokens": np.array([p.tokens for p in preds], dtype=float)[e],
+        "parse_ok": np.array([p.parse_ok for p in preds], dtype=bool)[e],
+        "sam_params": al.sam[e],
+        "sample_ids": [s for s, k in zip(sample_ids, e, strict=True) if k],
     }
 
 
-def _write_predictions(writer, rec, inputs, truth, preds, al, desc, mode, every, cfg, stats) -> None:
-    """The four prediction channels and the replay metadata record, one message per stamp and channel."""
-    n = len(preds)
-    t0 = inputs.column("t_ins").to_numpy()
-    agent = inputs.column("agent_id").to_numpy()
+def _replay_paths(inputs: pa.Table, truth: pa.Table, preds: list[Prediction], cfg: SampleConfig) -> ch.Paths:
+    """Predicted and true paths in the map frame every PATH_STEP_S over gap + horizon."""
     ox, oy = inputs.column("origin_x").to_numpy(), inputs.column("origin_y").to_numpy()
     yaw = inputs.column("yaw").to_numpy()
     path_t = np.round(np.arange(0.0, cfg.gap_s + cfg.horizon_s + 1e-9, PATH_STEP_S), 6)
@@ -327,93 +296,63 @@ def _write_predictions(writer, rec, inputs, truth, preds, al, desc, mode, every,
     true_path = truth_at(truth, path_t)
     px, py = to_map(pred_path[..., 0], pred_path[..., 1], ox, oy, yaw)
     tx, ty = to_map(true_path[..., 0], true_path[..., 1], ox, oy, yaw)
+    return ch.Paths(path_t, px, py, tx, ty, ox, oy, yaw)
+
+
+def _replay_metadata(desc: dict, mode: str, every: float, cfg: SampleConfig, stats: dict, n: int) -> dict:
+    """The `samllm.replay` record: every value JSON (samllm.store.metadata), none plain text."""
+    return {
+        "predictor": str(desc.get("predictor")),
+        "model": desc.get("model"),
+        "adapter": str(desc["adapter"]) if desc.get("adapter") else None,
+        "adapter_sha256": desc.get("adapter_sha256"),
+        "format": desc.get("format"),
+        "config": desc.get("config"),
+        "mode": mode,
+        "every_s": every if mode == "stream" else None,
+        "sample_config": cfg.to_dict(),
+        "schema_version": schema.version(),
+        "samllm_version": __version__,
+        "queries": stats,
+        "predictions": n,
+    }
+
+
+def _write_predictions(writer, rec, inputs, truth, preds, al: Aligned, desc, mode, every, cfg, stats) -> None:
+    """The replay channels (`channels.REPLAY_CHANNELS`) and the replay metadata record, one message per
+    stamp and channel (the reasoning log: one per prediction with a chain of thought)."""
+    t0 = inputs.column("t_ins").to_numpy()
+    agent = inputs.column("agent_id").to_numpy()
+    paths = _replay_paths(inputs, truth, preds, cfg)
     stamps, stamp_of = np.unique(t0, return_inverse=True)
     ns = time_origin_ns(rec) + np.round(stamps * 1e9).astype(np.int64)  # on the source's clock, as the input
     parse_ok = np.array([p.parse_ok for p in preds], dtype=bool)
-    lat_err = al["pred_eval"][..., 1] - al["true_eval"][..., 1]
-    lon_err = al["pred_eval"][..., 0] - al["true_eval"][..., 0]
     metrics = ch.running_metrics(
-        stamp_of,
-        len(stamps),
-        al["evaluated"],
-        al["intent_pred"] == al["intent_true"],
-        lat_err,
-        lon_err,
-        ~parse_ok,
+        stamp_of, len(stamps), al.evaluated, al.correct, al.lat_err, al.lon_err, ~parse_ok
     )
     lifetime = int(round((every if mode == "stream" else cfg.horizon_s) * 1e9))
-    texts = ch.prediction_texts(
-        rec.recording_id,
-        inputs.column("sample_id"),
-        agent,
-        t0,
-        preds,
-        desc,
-        ox,
-        oy,
-        yaw,
-        path_t,
-        px,
-        py,
-        tx,
-        ty,
-        al,
-        lat_err,
-        lon_err,
-    )
-    entities = ch.scene_texts(ns[stamp_of], agent, lifetime, px, py, tx, ty, al["intent_pred"], preds, ox, oy)
-    logs = ch.log_texts(ns[stamp_of], agent, preds)
+    ids = inputs.column("sample_id")
+    texts = ch.prediction_texts(rec.recording_id, ids, agent, t0, preds, desc, paths, al)
+    entities = ch.scene_texts(ns[stamp_of], agent, lifetime, paths, al.intent_pred, preds)
+    logs = ch.log_messages(ns[stamp_of], agent, preds)
 
-    # Every value JSON (samllm.store.metadata): readers json.loads each field, none is plain text.
-    writer.add_metadata(
-        "samllm.replay",
-        encode_metadata(
-            {
-                "predictor": str(desc.get("predictor")),
-                "model": desc.get("model"),
-                "adapter": str(desc["adapter"]) if desc.get("adapter") else None,
-                "adapter_sha256": desc.get("adapter_sha256"),
-                "format": desc.get("format"),
-                "config": desc.get("config"),
-                "mode": mode,
-                "every_s": every if mode == "stream" else None,
-                "sample_config": cfg.to_dict(),
-                "schema_version": schema.version(),
-                "samllm_version": __version__,
-                "queries": stats,
-                "predictions": n,
-            }
-        ),
-    )
-    c_pred = register_json_channel(
-        writer, "/samllm/prediction", "samllm.Predictions", ch.schema_text("samllm_prediction")
-    )
-    c_scene = register_json_channel(
-        writer, "/samllm/prediction/scene", "foxglove.SceneUpdate", foxglove.schema_text("SceneUpdate")
-    )
+    meta = _replay_metadata(desc, mode, every, cfg, stats, len(preds))
+    writer.add_metadata(channels.REPLAY_METADATA, encode_metadata(meta))
+    c_pred = channels.PREDICTION.register(writer)
+    c_scene = channels.PREDICTION_SCENE.register(writer)
     # Only predictors that explain themselves (the LLM) get a /samllm/reasoning channel: Foxglove lists an
     # empty registered channel as a topic with no messages.
-    has_logs = any(text is not None for text in logs)
-    c_log = (
-        register_json_channel(writer, "/samllm/reasoning", "foxglove.Log", foxglove.schema_text("Log"))
-        if has_logs
-        else None
-    )
-    c_met = register_json_channel(
-        writer, "/samllm/metrics", "samllm.Metrics", ch.schema_text("samllm_metrics")
-    )
+    c_log = channels.REASONING.register(writer) if any(m is not None for m in logs) else None
+    c_met = channels.METRICS.register(writer)
     order = np.argsort(stamp_of, kind="stable")
     bounds = np.r_[0, np.cumsum(np.bincount(stamp_of, minlength=len(stamps)))]
     for s in range(len(stamps)):
         tns = int(ns[s])
         ts = foxglove.time_json(tns)
         idx = order[bounds[s] : bounds[s + 1]].tolist()
-        body = f'{{"timestamp":{ts},"predictions":[{",".join(texts[i] for i in idx)}]}}'
-        writer.add_message(c_pred, tns, body.encode(), tns, sequence=s)
-        scene = f'{{"deletions":[],"entities":[{",".join(entities[i] for i in idx)}]}}'
-        writer.add_message(c_scene, tns, scene.encode(), tns, sequence=s)
+        c_pred.write(tns, f'{{"timestamp":{ts},"predictions":[{",".join(texts[i] for i in idx)}]}}', s)
+        c_scene.write(tns, foxglove.scene_update_text(",".join(entities[i] for i in idx)), s)
         for i in idx:
             if logs[i] is not None and c_log is not None:
-                writer.add_message(c_log, tns, logs[i].encode(), tns)
-        met = {"timestamp": json.loads(ts), **metrics[s]}
-        writer.add_message(c_met, tns, json.dumps(met, separators=(",", ":")).encode(), tns, sequence=s)
+                c_log.write(tns, logs[i])
+        c_met.write(tns, {"timestamp": json.loads(ts), **metrics[s]}, s)

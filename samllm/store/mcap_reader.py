@@ -12,7 +12,8 @@ import pyarrow as pa
 from samllm import schema
 from samllm.errors import SourceError, SourceNotFound
 from samllm.recording import Recording
-from samllm.store.mcap_writer import FRAME_LEVEL
+from samllm.store.channel_schemas import FRAME_LEVEL
+from samllm.store.channels import AGENTS, LANES, TRACKS
 from samllm.store.metadata import decode_text, decode_value
 
 
@@ -115,19 +116,19 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
             counts: list[int] = []
             ts: list[float] = []
             agents_rows = lanes_rows = None
-            topics = None if copy_to is not None else ["/tracks", "/agents", "/lanes"]
+            topics = None if copy_to is not None else [TRACKS.topic, AGENTS.topic, LANES.topic]
             for msg_schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
                 if copy_to is not None:
                     copy_to(msg_schema, channel, message)
-                if channel.topic == "/tracks":
+                if channel.topic == TRACKS.topic:
                     head, body, n = _split_track_frame(message.data)
                     bodies.append(body)
                     frames.append(head["frame"])
                     ts.append(head["t"])
                     counts.append(n)
-                elif channel.topic == "/agents":
+                elif channel.topic == AGENTS.topic:
                     agents_rows = json.loads(message.data)["agents"]
-                elif channel.topic == "/lanes":
+                elif channel.topic == LANES.topic:
                     lanes_rows = json.loads(message.data)["lanes"]
     except SourceError:
         raise

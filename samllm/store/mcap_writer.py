@@ -1,9 +1,10 @@
 """Write a unified Recording as an MCAP file that Foxglove-like tools open directly.
 
-Channels (all JSON-encoded with JSON schemas): `/tracks` (samllm.TrackFrame, one message per frame with every
-agent's state, lossless), `/agents` and `/lanes` (one message at t = 0), `/scene` (foxglove.SceneUpdate per
-frame). Metadata records: `samllm.recording` (the recordings row) and `samllm.schema`. zstd chunks, full
-message indexes, chunk and data CRCs. log_time = publish_time = every message's own timestamp = t in ns.
+The channels are declared in `samllm.store.channels` (RECORDING_CHANNELS): `/tracks` (samllm.TrackFrame,
+one message per frame with every agent's state, lossless), `/agents` and `/lanes` (one message at t = 0),
+`/scene` (foxglove.SceneUpdate per frame). Metadata records: `samllm.recording` (the recordings row) and
+`samllm.schema`. Writer settings: `samllm.store.mcap_face.open_writer`. log_time = publish_time = every
+message's own timestamp = time_origin_ns + t in ns.
 """
 
 from __future__ import annotations
@@ -18,65 +19,15 @@ import pyarrow as pa
 from samllm import foxglove, schema
 from samllm.errors import SamllmError
 from samllm.recording import Recording
+from samllm.store import channels
 from samllm.store.atomic import atomic_file
+from samllm.store.channel_schemas import FRAME_LEVEL, track_frame_schema
 from samllm.store.json_rows import json_objects, json_values
+from samllm.store.mcap_face import open_writer
 from samllm.store.metadata import encode as encode_metadata
 
-TRACK_FRAME_SCHEMA = "samllm.TrackFrame"
-AGENTS_SCHEMA = "samllm.Agents"
-LANES_SCHEMA = "samllm.Lanes"
-# Per-frame fields live at the message level; everything else of the tracks row is per agent.
-FRAME_LEVEL = ("recording_id", "frame", "t")
-CHUNK_SIZE = 4 << 20
+__all__ = ["FRAME_LEVEL", "save_mcap", "table_from_rows", "track_frame_schema", "write_recording_channels"]
 FRAMES_PER_SLICE = 1000
-
-
-def _time_schema() -> dict:
-    return {
-        "type": "object",
-        "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}},
-        "required": ["sec", "nsec"],
-    }
-
-
-def track_frame_schema(columns: list[str]) -> dict:
-    """JSON schema of a `/tracks` message for a recording holding `columns` of the tracks table."""
-    agent_cols = [c for c in columns if c not in FRAME_LEVEL]
-    row = schema.json_schema_for_rows(
-        "tracks", agent_cols, "agent state", "One agent in one frame (map frame)."
-    )
-    row.pop("$schema")
-    return {
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": TRACK_FRAME_SCHEMA,
-        "description": f"Every agent's state in one frame, unified schema v{schema.version()}. Units in field descriptions.",
-        "type": "object",
-        "properties": {
-            "timestamp": _time_schema(),
-            "recording_id": {"type": "string"},
-            "frame": {"type": "integer"},
-            "t": {"type": "number", "description": "Time since the recording's first frame [s]."},
-            "agents": {"type": "array", "items": row},
-        },
-        "required": ["timestamp", "recording_id", "frame", "t", "agents"],
-    }
-
-
-def _table_schema(table: str, title: str, key: str) -> dict:
-    cols = schema.field_names(table)
-    row = schema.json_schema_for_rows(table, cols, table, schema.load()["tables"][table]["description"])
-    row.pop("$schema")
-    for f in schema.fields(table):
-        if f["type"].startswith("list<"):
-            row["properties"][f["name"]]["type"] = "array"
-            row["properties"][f["name"]]["items"] = {"type": "number"}
-    return {
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": title,
-        "type": "object",
-        "properties": {"timestamp": _time_schema(), key: {"type": "array", "items": row}},
-        "required": ["timestamp", key],
-    }
 
 
 def save_mcap(
@@ -114,24 +65,10 @@ def write_mcap_file(
     extra: Callable[..., None] | None = None,
 ) -> None:
     """Write the MCAP of `rec` to the (temporary) file `path`, as `save_mcap` describes; not atomic itself."""
-    from mcap.writer import CompressionType, IndexType, Writer
-
-    with open(path, "wb") as fh:
-        writer = Writer(
-            fh,
-            chunk_size=CHUNK_SIZE,
-            compression=CompressionType.ZSTD,
-            index_types=IndexType.ALL,
-            enable_crcs=True,
-            enable_data_crcs=True,
-        )
-        from samllm import __version__
-
-        writer.start(profile="", library=f"samllm {__version__}")
+    with open_writer(Path(path)) as writer:
         write_recording_channels(writer, rec, scene=scene, progress=progress)
         if extra is not None:
             extra(writer)
-        writer.finish()
 
 
 def time_origin_ns(rec: Recording) -> int:
@@ -141,65 +78,53 @@ def time_origin_ns(rec: Recording) -> int:
     return int(value) if value is not None else 0
 
 
-def register_json_channel(writer, topic: str, schema_name: str, schema_json: str | dict) -> int:
-    """Register a JSON channel with a JSON schema; returns the channel id."""
-    data = schema_json if isinstance(schema_json, str) else json.dumps(schema_json)
-    sid = writer.register_schema(name=schema_name, encoding="jsonschema", data=data.encode())
-    return writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
-
-
 def write_recording_channels(writer, rec: Recording, scene: bool = True, progress=None) -> None:
-    """Write the recording's channels and metadata into an open MCAP writer."""
-    tracks = rec.tracks
-    columns = tracks.column_names
-    meta_text = {k: json.dumps(v) for k, v in rec.meta.items()}
-    writer.add_metadata("samllm.recording", meta_text)
-    # Every value JSON (samllm.store.metadata), so readers json.loads each one.
-    writer.add_metadata(
-        "samllm.schema",
-        encode_metadata(
-            {
-                "name": schema.SCHEMA_NAME,
-                "version": schema.version(),
-                "tracks_columns": columns,
-                "time": "log_time = publish_time = message timestamp = time_origin_ns + t * 1e9 ns (t = s since the "
-                "first frame; time_origin_ns: the source clock at t = 0, 0 when there is none)",
-            }
-        ),
-    )
-    for key, value in rec.extra_metadata.items():
-        writer.add_metadata(key, encode_metadata({"value": value}))
-
-    ch_tracks = register_json_channel(writer, "/tracks", TRACK_FRAME_SCHEMA, track_frame_schema(columns))
-    ch_agents = register_json_channel(
-        writer, "/agents", AGENTS_SCHEMA, _table_schema("agents", AGENTS_SCHEMA, "agents")
-    )
-    ch_lanes = register_json_channel(
-        writer, "/lanes", LANES_SCHEMA, _table_schema("lanes", LANES_SCHEMA, "lanes")
-    )
-    ch_scene = (
-        register_json_channel(writer, "/scene", "foxglove.SceneUpdate", foxglove.schema_text("SceneUpdate"))
-        if scene
-        else None
-    )
-
+    """Write the recording's channels (`channels.RECORDING_CHANNELS`; `/scene` only with `scene`) and
+    metadata into an open MCAP writer (anything with mcap Writer's methods)."""
+    _write_metadata(writer, rec)
+    tracks = channels.TRACKS.register(writer, columns=rec.tracks.column_names)
+    agents = channels.AGENTS.register(writer)
+    lanes = channels.LANES.register(writer)
+    scene_ch = channels.SCENE.register(writer) if scene else None
     origin = time_origin_ns(rec)
     t0 = foxglove.time_json(origin)
     agents_json = json.dumps(rec.agents.to_pylist(), separators=(",", ":"))
-    writer.add_message(ch_agents, origin, f'{{"timestamp":{t0},"agents":{agents_json}}}'.encode(), origin)
+    agents.write(origin, f'{{"timestamp":{t0},"agents":{agents_json}}}')
     lanes_json = json.dumps(rec.lanes.to_pylist(), separators=(",", ":"))
-    writer.add_message(ch_lanes, origin, f'{{"timestamp":{t0},"lanes":{lanes_json}}}'.encode(), origin)
+    lanes.write(origin, f'{{"timestamp":{t0},"lanes":{lanes_json}}}')
+    _write_frames(rec, origin, tracks, scene_ch, progress)
 
+
+def _write_metadata(writer, rec: Recording) -> None:
+    """The recordings row, the schema record and the recording's extra records; every value JSON text
+    (samllm.store.metadata), so readers json.loads each one."""
+    writer.add_metadata(channels.RECORDING_METADATA, {k: json.dumps(v) for k, v in rec.meta.items()})
+    time_rule = (
+        "log_time = publish_time = message timestamp = time_origin_ns + t * 1e9 ns (t = s since the "
+        "first frame; time_origin_ns: the source clock at t = 0, 0 when there is none)"
+    )
+    record = {
+        "name": schema.SCHEMA_NAME,
+        "version": schema.version(),
+        "tracks_columns": rec.tracks.column_names,
+        "time": time_rule,
+    }
+    writer.add_metadata(channels.SCHEMA_METADATA, encode_metadata(record))
+    for key, value in rec.extra_metadata.items():
+        writer.add_metadata(key, encode_metadata({"value": value}))
+
+
+def _write_frames(rec: Recording, origin: int, tracks_ch, scene_ch, progress) -> None:
+    """One `/tracks` message (and one `/scene` update when `scene_ch`) per frame, at time_origin_ns + t."""
+    tracks = rec.tracks
+    columns = tracks.column_names
     frame = tracks.column("frame").to_numpy()
     starts = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1]])
     ends = np.r_[starts[1:], len(frame)]
     rid = json.dumps(rec.recording_id)
-    if scene:
-        classes = dict(
-            zip(
-                rec.agents.column("agent_id").to_pylist(), rec.agents.column("class").to_pylist(), strict=True
-            )
-        )
+    if scene_ch is not None:
+        agent_ids = rec.agents.column("agent_id").to_pylist()
+        classes = dict(zip(agent_ids, rec.agents.column("class").to_pylist(), strict=True))
         lane_tpl = foxglove.lane_entity_template(rec.lanes)
     # Work through the frames in slices so memory stays bounded whatever the recording's length.
     seq = 0
@@ -212,7 +137,7 @@ def write_recording_channels(writer, rec: Recording, scene: bool = True, progres
         rows = json_objects(
             {c: json_values(part.column(c)) for c in columns if c not in FRAME_LEVEL}
         ).to_pylist()
-        entities = foxglove.vehicle_entities(part, classes, ns).to_pylist() if scene else None
+        entities = foxglove.vehicle_entities(part, classes, ns).to_pylist() if scene_ch is not None else None
         local_starts = (starts[f0:f1] - r0).tolist()
         local_ends = (ends[f0:f1] - r0).tolist()
         for a, b in zip(local_starts, local_ends, strict=True):
@@ -222,13 +147,11 @@ def write_recording_channels(writer, rec: Recording, scene: bool = True, progres
                 f'{{"timestamp":{ts},"recording_id":{rid},"frame":{int(frame[r0 + a])},"t":{float(t[a])!r},'
                 f'"agents":[{",".join(rows[a:b])}]}}'
             )
-            writer.add_message(ch_tracks, tns, msg.encode(), tns, sequence=seq)
+            tracks_ch.write(tns, msg, sequence=seq)
             if entities is not None:
-                upd = (
-                    f'{{"deletions":[{{"timestamp":{ts},"type":1,"id":""}}],"entities":['
-                    f"{lane_tpl.replace('{{ts}}', ts)},{','.join(entities[a:b])}]}}"
-                )
-                writer.add_message(ch_scene, tns, upd.encode(), tns, sequence=seq)
+                # Each frame replaces the whole scene: delete every entity, then the lanes and vehicles.
+                body = f"{lane_tpl.replace('{{ts}}', ts)},{','.join(entities[a:b])}"
+                scene_ch.write(tns, foxglove.scene_update_text(body, delete_all_at=ts), sequence=seq)
             seq += 1
         if progress is not None:
             progress(f1 - f0)
