@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from samllm.cli.types import between
 from samllm.engine.options import engine_options
+
+if TYPE_CHECKING:
+    from samllm.engine import Task
 
 
 @click.command("convert")
@@ -110,31 +114,16 @@ def convert(
 
     INPUT is recognised by content: a highD folder, a recording prefix (data/01) or file (01_tracks.csv), a
     ROS 1 .bag, a ROS 2 bag folder or .mcap. Several INPUTs are ROS bags read as one recording (a split
-    ROS 2 bag drive_0.db3 drive_1.db3, consecutive ROS 1 bags), merged in log-time order. Each recording is written as OUTDIR/<recording_id>/ (tracks,
-    agents, lanes Parquet + recording.json) and/or OUTDIR/<recording_id>.mcap (open it in Foxglove).
+    ROS 2 bag drive_0.db3 drive_1.db3, consecutive ROS 1 bags), merged in log-time order. Each recording
+    is written as OUTDIR/<recording_id>/ (tracks, agents, lanes Parquet + recording.json) and/or
+    OUTDIR/<recording_id>.mcap (open it in Foxglove).
     Outputs appear only when complete; on bad input nothing is written for that recording and the exit
     code is 2.
     """
-    import logging
-
     from samllm.converters.detect import parse_recording_list
-    from samllm.engine import Task
-    from samllm.engine.jobs import convert_one, source_tasks
-    from samllm.engine.options import make_engine, report_failures
-    from samllm.errors import SourceError
-    from samllm.sources import detect
-    from samllm.store.paths import input_paths
 
     wanted = parse_recording_list(recordings)
-    input_path = sources[0]
-    kind = detect(input_path)
-    for other in sources[1:]:
-        if kind != "rosbag" or detect(other) != "rosbag":
-            raise SourceError(
-                "several INPUTs are read as one recording only when all are ROS bags (split "
-                "bags); convert other sources one at a time",
-                other if kind == "rosbag" else input_path,
-            )
+    kind = _source_kind(sources)
     options: dict = {}
     if kind == "rosbag":
         options = {
@@ -149,16 +138,53 @@ def convert(
         }
         if fixed_frame:
             options["fixed_frames"] = tuple(fixed_frame)
-    log = logging.getLogger("samllm.convert")
+    tasks = _tasks(sources, wanted, options, (outdir, to, not no_scene))
+    _run(tasks, outdir, (engine_name, address, workers, cpus_per_worker))
+
+
+def _source_kind(sources: tuple[Path, ...]) -> str:
+    """The kind of the first INPUT; several INPUTs must all be ROS bags (one split recording)."""
+    from samllm.errors import SourceError
+    from samllm.sources import detect
+
+    input_path = sources[0]
+    kind = detect(input_path)
+    for other in sources[1:]:
+        if kind != "rosbag" or detect(other) != "rosbag":
+            raise SourceError(
+                "several INPUTs are read as one recording only when all are ROS bags (split "
+                "bags); convert other sources one at a time",
+                other if kind == "rosbag" else input_path,
+            )
+    return kind
+
+
+def _tasks(sources: tuple[Path, ...], wanted: set[int] | None, options: dict, output: tuple) -> list[Task]:
+    """One task per recording (a bag is one task: it may hold several); each writes its outputs
+    atomically. Several bags are one task too: one source read as one recording. `output` is (outdir,
+    to, with_scene)."""
+    from samllm.engine import Task
+    from samllm.engine.jobs import source_tasks
+    from samllm.store.paths import input_paths
+
+    input_path = sources[0]
     inputs = [p for src in sources for p in input_paths(src)]
-    # One task per recording (a bag is one task: it may hold several); each writes its outputs atomically.
-    # Several bags are one task too: one source read as one recording.
     found = (
         source_tasks(input_path, wanted, **options)
         if len(sources) == 1
         else [Task(input_path.name, ("rosbag", list(sources), options))]
     )
-    tasks = [Task(t.name, (*t.args, outdir, to, not no_scene, inputs)) for t in found]
+    return [Task(t.name, (*t.args, *output, inputs)) for t in found]
+
+
+def _run(tasks: list[Task], outdir: Path, engine_args: tuple) -> None:
+    """Convert on the engine, one log line per recording written, then the summary and the failures."""
+    import logging
+
+    from samllm.engine.jobs import convert_one
+    from samllm.engine.options import make_engine, report_failures
+
+    log = logging.getLogger("samllm.convert")
     done = 0
 
     def report(outcome) -> None:
@@ -170,7 +196,7 @@ def convert(
                 f"{r['recording_id']}: {r['agents']} agents, {r['rows']} rows -> " + ", ".join(r["outputs"])
             )
 
-    with make_engine(engine_name, address, workers, cpus_per_worker) as engine:
+    with make_engine(*engine_args) as engine:
         outcomes = engine.map(convert_one, tasks, desc="convert", unit="recording", on_result=report)
     click.echo(f"converted {done} recording(s) into {outdir}")
     report_failures(outcomes)
