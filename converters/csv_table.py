@@ -11,6 +11,8 @@ import os
 import re
 import zlib
 from collections import Counter
+from collections.abc import Mapping
+from collections.abc import Set as AbstractSet
 from pathlib import Path
 from typing import IO
 
@@ -33,7 +35,7 @@ MAX_DECOMPRESSED_BYTES = 4 * 1024**3
 
 
 def read_typed_csv(
-    path: Path, column_types: dict[str, pa.DataType], optional: set[str] | None = None
+    path: Path, column_types: Mapping[str, pa.DataType], optional: AbstractSet[str] | None = None
 ) -> pa.Table:
     """Read a CSV file whose header must contain every column of `column_types` (extra columns are ignored).
 
@@ -48,7 +50,7 @@ def read_typed_csv(
     Raises:
         SourceError: missing file, empty file, missing column, bad cell (with line and column), ragged line.
     """
-    optional = optional or set()
+    optional = optional or frozenset()
     if not path.is_file():
         raise SourceNotFound("file not found", path)
     if path.stat().st_size == 0:
@@ -137,7 +139,9 @@ def check_decompressed_size(path: Path, limit: int | None = None) -> None:
         raise SourceError(f"damaged gzip file: {exc}", path) from None
 
 
-def _locate(path: Path, header: list[str], column_types: dict[str, pa.DataType], message: str) -> SourceError:
+def _locate(
+    path: Path, header: list[str], column_types: Mapping[str, pa.DataType], message: str
+) -> SourceError:
     """Turn a pyarrow CSV error into a SourceError with the line and column."""
     m = _COL_RE.search(message)
     if m:

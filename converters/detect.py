@@ -5,12 +5,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from samllm.converters.highd_layout import tracks_glob
 from samllm.errors import SourceError
 
 
 def highd_prefix_exists(path: Path) -> bool:
     """A highD prefix (`data/01`) names no file itself; its `01_tracks.csv` does."""
-    return any(path.parent.glob(f"{path.name}_tracks.csv*")) if path.parent.is_dir() else False
+    return any(path.parent.glob(tracks_glob(path.name))) if path.parent.is_dir() else False
 
 
 def mcap_problem(path: Path) -> str:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import csv
 import io
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,92 +16,22 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from samllm import schema
+from samllm.converters import highd_layout as layout
+from samllm.converters.build import Agents, Column, States, build_recording, straight_road
 from samllm.converters.csv_table import open_binary, read_typed_csv
 from samllm.errors import SourceError, SourceNotFound
-from samllm.lanes import assign_lane_ids, count_lane_changes, lanes_table, straight_lanes
 from samllm.recording import Recording
 
 SOURCE = "highD"
 F64, I32, I64, I16 = pa.float64(), pa.int32(), pa.int64(), pa.int16()
 
-TRACKS_COLUMNS: dict[str, pa.DataType] = {
-    "frame": I32,
-    "id": I64,
-    "x": F64,
-    "y": F64,
-    "width": F64,
-    "height": F64,
-    "xVelocity": F64,
-    "yVelocity": F64,
-    "xAcceleration": F64,
-    "yAcceleration": F64,
-    "frontSightDistance": F64,
-    "backSightDistance": F64,
-    "dhw": F64,
-    "thw": F64,
-    "ttc": F64,
-    "precedingXVelocity": F64,
-    "precedingId": I64,
-    "followingId": I64,
-    "leftPrecedingId": I64,
-    "leftAlongsideId": I64,
-    "leftFollowingId": I64,
-    "rightPrecedingId": I64,
-    "rightAlongsideId": I64,
-    "rightFollowingId": I64,
-    "laneId": I16,
-}
-TRACKS_OPTIONAL = {
-    "frontSightDistance",
-    "backSightDistance",
-    "dhw",
-    "thw",
-    "ttc",
-    "precedingXVelocity",
-    "precedingId",
-    "followingId",
-    "leftPrecedingId",
-    "leftAlongsideId",
-    "leftFollowingId",
-    "rightPrecedingId",
-    "rightAlongsideId",
-    "rightFollowingId",
-    "laneId",
-}
-TRACKS_META_COLUMNS: dict[str, pa.DataType] = {
-    "id": I64,
-    "width": F64,
-    "height": F64,
-    "initialFrame": I32,
-    "finalFrame": I32,
-    "numFrames": I32,
-    "class": pa.string(),
-    "drivingDirection": pa.int8(),
-    "numLaneChanges": I16,
-}
-RECORDING_META_REQUIRED = ("id", "frameRate", "upperLaneMarkings", "lowerLaneMarkings")
-NEIGHBOUR_COLUMNS = {
-    "precedingId": "preceding_id",
-    "followingId": "following_id",
-    "leftPrecedingId": "left_preceding_id",
-    "leftAlongsideId": "left_alongside_id",
-    "leftFollowingId": "left_following_id",
-    "rightPrecedingId": "right_preceding_id",
-    "rightAlongsideId": "right_alongside_id",
-    "rightFollowingId": "right_following_id",
-}
-CLASSES = {
-    "car": "car",
-    "truck": "truck",
-    "bus": "bus",
-    "van": "van",
-    "motorcycle": "motorcycle",
-    "motorbike": "motorcycle",
-    "bicycle": "bicycle",
-    "pedestrian": "pedestrian",
-}
-_PREFIX_RE = re.compile(r"^(\d+)_tracks\.csv(\.gz)?$")
+# The file layout lives in highd_layout; these names are kept for callers of this module.
+TRACKS_COLUMNS = layout.TRACKS_COLUMNS
+TRACKS_OPTIONAL = layout.TRACKS_OPTIONAL
+TRACKS_META_COLUMNS = layout.TRACKS_META_READ
+RECORDING_META_REQUIRED = layout.RECORDING_META_REQUIRED
+NEIGHBOUR_COLUMNS = layout.NEIGHBOUR_COLUMNS
+CLASSES = layout.CLASSES
 
 
 @dataclass(frozen=True)
@@ -131,13 +60,13 @@ def find_recordings(path: Path, recordings: set[int] | None = None) -> list[High
             {
                 (p.parent / m.group(1))
                 for p in path.iterdir()
-                if (m := _PREFIX_RE.match(p.name)) and p.is_file()
+                if (m := layout.TRACKS_FILE_RE.match(p.name)) and p.is_file()
             }
         )
         if not prefixes:
             raise SourceError("no highD recording (XX_tracks.csv) in this folder", path)
     else:
-        m = re.match(r"^(\d+)(_tracks|_tracksMeta|_recordingMeta)?(\.csv|\.csv\.gz)?$", path.name)
+        m = layout.ANY_FILE_RE.match(path.name)
         if not m:
             raise SourceError(
                 "not a highD recording: expected a folder, a prefix like 01, or 01_tracks.csv", path
@@ -146,9 +75,9 @@ def find_recordings(path: Path, recordings: set[int] | None = None) -> list[High
     found = [
         HighDFiles(
             recording_id=p.name,
-            tracks=_csv_path(p, "tracks"),
-            tracks_meta=_csv_path(p, "tracksMeta"),
-            recording_meta=_csv_path(p, "recordingMeta"),
+            tracks=layout.file_path(p, layout.TRACKS),
+            tracks_meta=layout.file_path(p, layout.TRACKS_META),
+            recording_meta=layout.file_path(p, layout.RECORDING_META),
         )
         for p in prefixes
     ]
@@ -159,13 +88,6 @@ def find_recordings(path: Path, recordings: set[int] | None = None) -> list[High
             raise SourceError(f"recording(s) {', '.join(map(str, missing))} not found", path)
         found = [f for f in found if int(f.recording_id) in recordings]
     return found
-
-
-def _csv_path(prefix: Path, kind: str) -> Path:
-    """`XX_<kind>.csv`, or `XX_<kind>.csv.gz` when only the compressed file exists."""
-    plain = prefix.parent / f"{prefix.name}_{kind}.csv"
-    gz = prefix.parent / f"{prefix.name}_{kind}.csv.gz"
-    return gz if gz.is_file() and not plain.is_file() else plain
 
 
 def looks_like_highd(path: Path) -> bool:
@@ -192,7 +114,7 @@ def read_recording(files: HighDFiles) -> Recording:
             line=2,
             column="id",
         )
-    tmeta = read_typed_csv(files.tracks_meta, TRACKS_META_COLUMNS, optional={"numLaneChanges"})
+    tmeta = read_typed_csv(files.tracks_meta, TRACKS_META_COLUMNS, optional=layout.TRACKS_META_OPTIONAL)
     raw = read_typed_csv(files.tracks, TRACKS_COLUMNS, optional=TRACKS_OPTIONAL)
 
     _check_finite(raw, files.tracks)
@@ -204,117 +126,102 @@ def read_recording(files: HighDFiles) -> Recording:
     _check_recording_meta(meta, tmeta, files.recording_meta)
     _check_carriageways(meta, tmeta, files)
 
-    fps = meta["frameRate"]
-    upper, lower = meta["upperLaneMarkings"], meta["lowerLaneMarkings"]
+    states = _map_states(raw, ids, frame, agents_info)
+    upper, lower = (meta[name] for name in layout.MARKINGS.values())
+    x_lo = float(np.floor(np.min(raw.column("x").to_numpy())))
+    x_hi = float(np.ceil(np.max(states.x + raw.column("width").to_numpy() / 2.0)))
+    # Marking y's are image y (down): negated into the map frame; direction 1 travels towards -x.
+    lanes = straight_road(rid, [(1, -1, [-v for v in upper]), (2, +1, [-v for v in lower])], (x_lo, x_hi))
+    speed_limit = meta.get("speedLimit")
+    return build_recording(
+        rid,
+        states,
+        Agents(
+            agent_id=agents_info["ids"],
+            cls=agents_info["class"],
+            length=agents_info["length"],
+            width=agents_info["width"],
+            driving_direction=agents_info["direction"],
+            first_frame=agents_info["first"],
+            last_frame=agents_info["last"],
+        ),
+        lanes,
+        source=SOURCE,
+        source_path=str(files.tracks.parent),
+        frame_rate=meta["frameRate"],
+        first_frame=layout.FIRST_FRAME,
+        lanes_inferred=False,
+        meta={
+            "speed_limit": None if speed_limit is None or speed_limit < 0 else float(speed_limit),
+            "location_id": meta.get("locationId"),
+            "month": meta.get("month"),
+            "weekday": meta.get("weekDay"),
+            "start_time": meta.get("startTime"),
+        },
+        columns=_source_columns(raw),
+        where=str(files.tracks.parent),
+        tracks_where=str(files.tracks),
+        agents_where=str(files.tracks_meta),
+    )
 
-    # Map frame, vectorised over all rows.
+
+def _map_states(raw: pa.Table, ids: np.ndarray, frame: np.ndarray, agents_info: dict) -> States:
+    """highD's image-frame rows in the map frame (x kept, y flipped, box corner -> centre), vectorised."""
     xc = raw.column("x").to_numpy() + raw.column("width").to_numpy() / 2.0
     yc = 0.0 - (raw.column("y").to_numpy() + raw.column("height").to_numpy() / 2.0)
     vx = raw.column("xVelocity").to_numpy()
     vy = 0.0 - raw.column("yVelocity").to_numpy()  # 0.0 - v keeps +0.0 (no -0.0 in output)
     ax = raw.column("xAcceleration").to_numpy()
     ay = 0.0 - raw.column("yAcceleration").to_numpy()
-    dir_of_agent = agents_info["direction"]
-    row_dir = dir_of_agent[np.searchsorted(agents_info["ids"], ids)]
+    row_dir = agents_info["direction"][np.searchsorted(agents_info["ids"], ids)]
     travel = np.where(row_dir == 1, -1.0, 1.0)
     speed = np.hypot(vx, vy)
     heading = np.where(speed >= 0.5, np.arctan2(vy, vx), np.where(travel > 0, 0.0, np.pi))
-
-    x_lo = float(np.floor(np.min(raw.column("x").to_numpy())))
-    x_hi = float(np.ceil(np.max(xc + raw.column("width").to_numpy() / 2.0)))
-    lane_rows = straight_lanes(rid, 1, -1, [-v for v in upper], (x_lo, x_hi)) + straight_lanes(
-        rid, 2, +1, [-v for v in lower], (x_lo, x_hi)
+    return States(
+        frame=frame,
+        agent_id=ids,
+        x=xc,
+        y=yc,
+        vx=vx,
+        vy=vy,
+        ax=ax,
+        ay=ay,
+        heading=heading,
+        length=raw.column("width").to_numpy(),
+        width=raw.column("height").to_numpy(),
+        carriageway=row_dir,
     )
-    lanes = lanes_table(lane_rows)
-    lane_id = assign_lane_ids(xc, yc, row_dir, lanes)
 
-    first_frame = 1  # highD frames start at 1: t = 0 at frame 1, the start of the recording
-    # Output order (frame, agent): reorder numpy columns with one index array rather than an Arrow take of
-    # the whole table (string and nullable columns make that the slowest step of the conversion).
-    order = np.lexsort((ids, frame))
-    fr = frame[order]
 
-    def arr(values: np.ndarray, typ: pa.DataType = F64, mask: np.ndarray | None = None) -> pa.Array:
-        return pa.array(values[order], typ, mask=None if mask is None else mask[order])
+#: highD's headway columns and their unified names; highD writes 0 when there is no preceding vehicle.
+_HEADWAYS = {"dhw": "dhw", "thw": "thw", "ttc": "ttc", "precedingXVelocity": "preceding_vx"}
+_SIGHT = {"frontSightDistance": "front_sight_distance", "backSightDistance": "back_sight_distance"}
+
+
+def _source_columns(raw: pa.Table) -> dict[str, Column]:
+    """The optional tracks columns the file has, as unified columns (0 = none stored as null)."""
+    names = set(raw.column_names)
 
     def src(name: str) -> np.ndarray:
         return raw.column(name).to_numpy()
 
-    cols: dict[str, pa.Array] = {
-        "recording_id": pa.repeat(pa.scalar(rid, pa.string()), len(fr)),
-        "frame": pa.array(fr, I32),
-        "t": pa.array((fr - first_frame) / fps),
-        "agent_id": arr(ids, I64),
-        "x": arr(xc),
-        "y": arr(yc),
-        "vx": arr(vx),
-        "vy": arr(vy),
-        "ax": arr(ax),
-        "ay": arr(ay),
-        "heading": arr(heading),
-        "length": arr(src("width")),
-        "width": arr(src("height")),
-        "lane_id": arr(lane_id, I16, mask=lane_id == 0),
-    }
-    names = set(raw.column_names)
+    cols: dict[str, Column] = {}
     if "laneId" in names:
-        cols["src_lane_id"] = arr(src("laneId"), I16)
+        cols["src_lane_id"] = (src("laneId"), I16, None)
     # highD writes 0 for headways (and -1 in tracksMeta) when there is no preceding vehicle: store null.
     no_leader = src("precedingId") == 0 if "precedingId" in names else None
-    for name, dst in (("dhw", "dhw"), ("thw", "thw"), ("ttc", "ttc"), ("precedingXVelocity", "preceding_vx")):
+    for name, dst in _HEADWAYS.items():
         if name in names:
             v = src(name)
-            cols[dst] = arr(v, F64, mask=no_leader if no_leader is not None else v == 0)
-    for name, dst in (
-        ("frontSightDistance", "front_sight_distance"),
-        ("backSightDistance", "back_sight_distance"),
-    ):
+            cols[dst] = (v, F64, no_leader if no_leader is not None else v == 0)
+    for name, dst in _SIGHT.items():
         if name in names:
-            cols[dst] = arr(src(name))
+            cols[dst] = (src(name), F64, None)
     for name, dst in NEIGHBOUR_COLUMNS.items():
         if name in names:
             v = src(name)
-            cols[dst] = arr(v, I64, mask=v == 0)
-    tracks = schema.conform("tracks", pa.table(cols), str(files.tracks))
-
-    changes = count_lane_changes(ids, frame, lane_id)
-    aid = agents_info["ids"]
-    agents = schema.conform(
-        "agents",
-        pa.table(
-            {
-                "recording_id": pa.array([rid] * len(aid), pa.string()),
-                "agent_id": pa.array(aid),
-                "class": pa.array(agents_info["class"], pa.string()),
-                "length": pa.array(agents_info["length"]),
-                "width": pa.array(agents_info["width"]),
-                "driving_direction": pa.array(dir_of_agent, pa.int8()),
-                "first_frame": pa.array(agents_info["first"], I32),
-                "last_frame": pa.array(agents_info["last"], I32),
-                "num_lane_changes": pa.array([changes[int(a)] for a in aid], I16),
-            }
-        ),
-        str(files.tracks_meta),
-    )
-    speed_limit = meta.get("speedLimit")
-    rec_meta = {
-        "recording_id": rid,
-        "source": SOURCE,
-        "source_path": str(files.tracks.parent),
-        "frame_rate": float(fps),
-        "first_frame": first_frame,
-        "num_frames": int(frame.max()) - first_frame + 1,
-        "duration": (int(frame.max()) - first_frame) / fps,
-        "speed_limit": None if speed_limit is None or speed_limit < 0 else float(speed_limit),
-        "location_id": meta.get("locationId"),
-        "month": meta.get("month"),
-        "weekday": meta.get("weekDay"),
-        "start_time": meta.get("startTime"),
-        "num_agents": len(aid),
-        "lanes_inferred": False,
-        "schema_version": schema.version(),
-    }
-    return Recording(rec_meta, tracks, agents, lanes).validated(str(files.tracks.parent))
+            cols[dst] = (v, I64, v == 0)
+    return cols
 
 
 #: A real recordingMeta file is ~300 bytes.
@@ -322,6 +229,43 @@ MAX_RECORDING_META_BYTES = 1 << 20
 
 
 def _read_recording_meta(path: Path) -> dict:
+    """The one row of a recordingMeta file: numbers parsed and checked, text fields, markings as lists.
+
+    Raises:
+        SourceNotFound, SourceError: naming the file, and the line and column where there is one.
+    """
+    header, row = _recording_meta_row(path)
+    values = dict(zip(header, (c.strip() for c in row), strict=True))
+    out: dict = {}
+    for name, kind in layout.RECORDING_META_NUMERIC.items():
+        if name not in values:
+            continue
+        try:
+            v = kind(float(values[name])) if kind is int else float(values[name])
+        except ValueError:
+            raise SourceError(f"{values[name]!r} is not a number", path, line=2, column=name) from None
+        if not np.isfinite(v):
+            raise SourceError(f"{values[name]!r} is not a finite number", path, line=2, column=name)
+        out[name] = v
+    if not 0 < out["frameRate"] <= 1000:
+        raise SourceError(
+            f"frame rate must be in (0, 1000] Hz, got {out['frameRate']}", path, line=2, column="frameRate"
+        )
+    for name in layout.RECORDING_META_TEXT:
+        if values.get(name):
+            out[name] = values[name]
+    for name in layout.MARKINGS.values():
+        out[name] = _parse_markings(values[name], path, name)
+    # A one-direction camera (or a ROS recording written as highD) has one carriageway: the other's
+    # markings are empty. At least one carriageway must have lanes.
+    upper, lower = layout.MARKINGS[1], layout.MARKINGS[2]
+    if not out[upper] and not out[lower]:
+        raise SourceError(f"no lane markings: {upper} and {lower} are both empty", path, line=2, column=upper)
+    return out
+
+
+def _recording_meta_row(path: Path) -> tuple[list[str], list[str]]:
+    """(header, the one data row) of a recordingMeta file, read as bounded UTF-8 CSV text."""
     if not path.is_file():
         raise SourceNotFound("file not found", path)
     try:
@@ -354,54 +298,14 @@ def _read_recording_meta(path: Path) -> dict:
     row = data_rows[0]
     if len(row) != len(header):
         raise SourceError(f"line has {len(row)} fields, the header has {len(header)}", path, line=2)
-    values = dict(zip(header, (c.strip() for c in row), strict=True))
-    out: dict = {}
-    numeric = {
-        "id": int,
-        "frameRate": float,
-        "locationId": int,
-        "speedLimit": float,
-        "duration": float,
-        "numVehicles": int,
-        "numCars": int,
-        "numTrucks": int,
-    }
-    for name, kind in numeric.items():
-        if name not in values:
-            continue
-        try:
-            v = kind(float(values[name])) if kind is int else float(values[name])
-        except ValueError:
-            raise SourceError(f"{values[name]!r} is not a number", path, line=2, column=name) from None
-        if not np.isfinite(v):
-            raise SourceError(f"{values[name]!r} is not a finite number", path, line=2, column=name)
-        out[name] = v
-    if not 0 < out["frameRate"] <= 1000:
-        raise SourceError(
-            f"frame rate must be in (0, 1000] Hz, got {out['frameRate']}", path, line=2, column="frameRate"
-        )
-    for name in ("month", "weekDay", "startTime"):
-        if values.get(name):
-            out[name] = values[name]
-    for name in ("upperLaneMarkings", "lowerLaneMarkings"):
-        out[name] = _parse_markings(values[name], path, name)
-    # A one-direction camera (or a ROS recording written as highD) has one carriageway: the other's
-    # markings are empty. At least one carriageway must have lanes.
-    if not out["upperLaneMarkings"] and not out["lowerLaneMarkings"]:
-        raise SourceError(
-            "no lane markings: upperLaneMarkings and lowerLaneMarkings are both empty",
-            path,
-            line=2,
-            column="upperLaneMarkings",
-        )
-    return out
+    return header, row
 
 
 def _parse_markings(text: str, path: Path, column: str) -> list[float]:
     """';'-separated marking positions (image y, m), or [] for an empty field (no carriageway there)."""
     if not text.strip():
         return []
-    parts = [p.strip() for p in text.split(";")]
+    parts = [p.strip() for p in text.split(layout.MARKING_SEPARATOR)]
     try:
         vals = [float(p) for p in parts]
     except ValueError:
@@ -598,7 +502,7 @@ def _check_recording_meta(meta: dict, tmeta: pa.Table, path: Path) -> None:
 def _check_carriageways(meta: dict, tmeta: pa.Table, files: HighDFiles) -> None:
     """Every vehicle drives on a carriageway that has lane markings (drivingDirection 1: upper, 2: lower)."""
     direction = tmeta.column("drivingDirection").to_numpy()
-    for d, name in ((1, "upperLaneMarkings"), (2, "lowerLaneMarkings")):
+    for d, name in layout.MARKINGS.items():
         if meta[name]:
             continue
         on = np.flatnonzero(direction == d)

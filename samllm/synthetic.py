@@ -13,21 +13,13 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pcsv
 
+from samllm.converters import highd_layout as layout
+
 UPPER = (8.51, 12.26, 16.01, 19.76)
 LOWER = (23.26, 27.01, 30.76, 34.51)
-TRACKS_HEADER = (
-    "frame,id,x,y,width,height,xVelocity,yVelocity,xAcceleration,yAcceleration,frontSightDistance,"
-    "backSightDistance,dhw,thw,ttc,precedingXVelocity,precedingId,followingId,leftPrecedingId,"
-    "leftAlongsideId,leftFollowingId,rightPrecedingId,rightAlongsideId,rightFollowingId,laneId"
-)
-TRACKS_META_HEADER = (
-    "id,width,height,initialFrame,finalFrame,numFrames,class,drivingDirection,traveledDistance,"
-    "minXVelocity,maxXVelocity,meanXVelocity,minDHW,minTHW,minTTC,numLaneChanges"
-)
-RECORDING_META_HEADER = (
-    "id,frameRate,locationId,speedLimit,month,weekDay,startTime,duration,totalDrivenDistance,"
-    "totalDrivenTime,numVehicles,numCars,numTrucks,upperLaneMarkings,lowerLaneMarkings"
-)
+TRACKS_HEADER = layout.header(layout.TRACKS_COLUMNS)
+TRACKS_META_HEADER = layout.header(layout.TRACKS_META_COLUMNS)
+RECORDING_META_HEADER = layout.header(layout.RECORDING_META_COLUMNS)
 
 
 def write_synthetic_highd(
@@ -132,19 +124,7 @@ def write_synthetic_highd(
                 "thw": zeros,
                 "ttc": zeros,
                 "precedingXVelocity": zeros,
-                **{
-                    k: np.zeros(n, dtype=np.int64)
-                    for k in (
-                        "precedingId",
-                        "followingId",
-                        "leftPrecedingId",
-                        "leftAlongsideId",
-                        "leftFollowingId",
-                        "rightPrecedingId",
-                        "rightAlongsideId",
-                        "rightFollowingId",
-                    )
-                },
+                **{k: np.zeros(n, dtype=np.int64) for k in layout.NEIGHBOUR_COLUMNS},
                 "laneId": lane_id,
             }
         )
@@ -156,7 +136,7 @@ def write_synthetic_highd(
                 int(frames[0]),
                 int(frames[-1]),
                 n,
-                "Truck" if truck else "Car",
+                layout.TRUCK if truck else layout.CAR,
                 direction,
                 round(float(dist[-1]), 2),
                 round(float(vx.min()), 2),
@@ -169,15 +149,15 @@ def write_synthetic_highd(
             )
         )
     cols = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
-    _write_csv(outdir / f"{rid}_tracks.csv", TRACKS_HEADER, cols)
-    meta_cols = {name: [m[i] for m in metas] for i, name in enumerate(TRACKS_META_HEADER.split(","))}
-    _write_csv(outdir / f"{rid}_tracksMeta.csv", TRACKS_META_HEADER, meta_cols)
-    n_trucks = sum(1 for m in metas if m[6] == "Truck")
+    _write_csv(outdir / layout.file_name(rid, layout.TRACKS), TRACKS_HEADER, cols)
+    meta_cols = {name: [m[i] for m in metas] for i, name in enumerate(layout.TRACKS_META_COLUMNS)}
+    _write_csv(outdir / layout.file_name(rid, layout.TRACKS_META), TRACKS_META_HEADER, meta_cols)
+    n_trucks = sum(1 for m in metas if m[6] == layout.TRUCK)
     rec = [
         recording_id,
         frame_rate,
         1,
-        -1,
+        int(layout.NO_SPEED_LIMIT),
         "09.2017",
         "Tue",
         "08:38",
@@ -187,10 +167,10 @@ def write_synthetic_highd(
         len(metas),
         len(metas) - n_trucks,
         n_trucks,
-        ";".join(f"{v:.2f}" for v in UPPER),
-        ";".join(f"{v:.2f}" for v in LOWER),
+        layout.MARKING_SEPARATOR.join(f"{v:.2f}" for v in UPPER),
+        layout.MARKING_SEPARATOR.join(f"{v:.2f}" for v in LOWER),
     ]
-    (outdir / f"{rid}_recordingMeta.csv").write_text(
+    (outdir / layout.file_name(rid, layout.RECORDING_META)).write_text(
         RECORDING_META_HEADER + "\n" + ",".join(str(v) for v in rec) + "\n", encoding="utf-8"
     )
     return outdir / rid

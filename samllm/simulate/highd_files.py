@@ -13,76 +13,19 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pcsv
 
+from samllm.converters import highd_layout as layout
 from samllm.simulate.to_highd import HighDTables
 
-TRACKS_COLUMNS = (
-    "frame",
-    "id",
-    "x",
-    "y",
-    "width",
-    "height",
-    "xVelocity",
-    "yVelocity",
-    "xAcceleration",
-    "yAcceleration",
-    "frontSightDistance",
-    "backSightDistance",
-    "dhw",
-    "thw",
-    "ttc",
-    "precedingXVelocity",
-    "precedingId",
-    "followingId",
-    "leftPrecedingId",
-    "leftAlongsideId",
-    "leftFollowingId",
-    "rightPrecedingId",
-    "rightAlongsideId",
-    "rightFollowingId",
-    "laneId",
-)
-TRACKS_META_COLUMNS = (
-    "id",
-    "width",
-    "height",
-    "initialFrame",
-    "finalFrame",
-    "numFrames",
-    "class",
-    "drivingDirection",
-    "traveledDistance",
-    "minXVelocity",
-    "maxXVelocity",
-    "meanXVelocity",
-    "minDHW",
-    "minTHW",
-    "minTTC",
-    "numLaneChanges",
-)
-RECORDING_META_COLUMNS = (
-    "id",
-    "frameRate",
-    "locationId",
-    "speedLimit",
-    "month",
-    "weekDay",
-    "startTime",
-    "duration",
-    "totalDrivenDistance",
-    "totalDrivenTime",
-    "numVehicles",
-    "numCars",
-    "numTrucks",
-    "upperLaneMarkings",
-    "lowerLaneMarkings",
-)
+# Column order is highD's (samllm.converters.highd_layout); kept as tuples under their old names.
+TRACKS_COLUMNS = tuple(layout.TRACKS_COLUMNS)
+TRACKS_META_COLUMNS = tuple(layout.TRACKS_META_COLUMNS)
+RECORDING_META_COLUMNS = tuple(layout.RECORDING_META_COLUMNS)
 
 
 def _csv_bytes(columns: dict[str, np.ndarray], names: tuple[str, ...]) -> bytes:
     table = pa.table({k: pa.array(np.asarray(columns[k])) for k in names})
     buf = io.BytesIO()
-    buf.write((",".join(names) + "\n").encode())
+    buf.write((layout.header(names) + "\n").encode())
     pcsv.write_csv(table, buf, write_options=pcsv.WriteOptions(include_header=False, quoting_style="none"))
     return buf.getvalue()
 
@@ -92,7 +35,7 @@ def _recording_meta_bytes(meta: dict) -> bytes:
     for k in RECORDING_META_COLUMNS:
         v = meta[k]
         values.append(repr(float(v)) if isinstance(v, float) else str(v))
-    return (",".join(RECORDING_META_COLUMNS) + "\n" + ",".join(values) + "\n").encode()
+    return (layout.header(RECORDING_META_COLUMNS) + "\n" + ",".join(values) + "\n").encode()
 
 
 def write_highd(
@@ -117,12 +60,13 @@ def write_highd(
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     rid = f"{recording_id:02d}"
-    suffix = ".csv.gz" if compress else ".csv"
     contents = {
         **(extra or {}),
-        f"{rid}_recordingMeta{suffix}": _recording_meta_bytes(tables.recording_meta),
-        f"{rid}_tracksMeta{suffix}": _csv_bytes(tables.tracks_meta, TRACKS_META_COLUMNS),
-        f"{rid}_tracks{suffix}": _csv_bytes(tables.tracks, TRACKS_COLUMNS),
+        layout.file_name(rid, layout.RECORDING_META, compress): _recording_meta_bytes(tables.recording_meta),
+        layout.file_name(rid, layout.TRACKS_META, compress): _csv_bytes(
+            tables.tracks_meta, TRACKS_META_COLUMNS
+        ),
+        layout.file_name(rid, layout.TRACKS, compress): _csv_bytes(tables.tracks, TRACKS_COLUMNS),
     }
     tmp = Path(tempfile.mkdtemp(prefix=f".{rid}-", dir=outdir))
     try:

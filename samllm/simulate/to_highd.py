@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
+from samllm.converters import highd_layout as layout
 from samllm.errors import SamllmError
 from samllm.simulate.config import SimConfig
 from samllm.simulate.demand import VehicleType
@@ -249,7 +250,7 @@ def _tracks_meta(
         "initialFrame": tracks["frame"][starts],
         "finalFrame": tracks["frame"][last],
         "numFrames": counts,
-        "class": np.where(vtypes_truck, "Truck", "Car"),
+        "class": np.where(vtypes_truck, layout.TRUCK, layout.CAR),
         "drivingDirection": direction[starts],
         "traveledDistance": _r(np.abs(xc[last] - xc[starts])),
         "minXVelocity": _r(np.minimum.reduceat(speed, starts)),
@@ -263,12 +264,12 @@ def _tracks_meta(
 
 
 def _recording_meta(cfg: SimConfig, geom: Geometry, meta: dict) -> dict:
-    trucks = int(np.sum(meta["class"] == "Truck"))
+    trucks = int(np.sum(meta["class"] == layout.TRUCK))
     return {
         "id": cfg.recording_id,
         "frameRate": cfg.frame_rate,
         "locationId": 0,  # 0 = simulated (highD's real locations are 1-6)
-        "speedLimit": round(cfg.speed_limit, 2) if cfg.speed_limit_signed else -1.0,  # highD: -1 = no limit
+        "speedLimit": round(cfg.speed_limit, 2) if cfg.speed_limit_signed else layout.NO_SPEED_LIMIT,
         "month": "",
         "weekDay": "",
         "startTime": "",
@@ -278,6 +279,6 @@ def _recording_meta(cfg: SimConfig, geom: Geometry, meta: dict) -> dict:
         "numVehicles": len(meta["id"]),
         "numCars": len(meta["id"]) - trucks,
         "numTrucks": trucks,
-        "upperLaneMarkings": ";".join(f"{v:.2f}" for v in geom.upper_markings),
-        "lowerLaneMarkings": ";".join(f"{v:.2f}" for v in geom.lower_markings),
+        "upperLaneMarkings": layout.MARKING_SEPARATOR.join(f"{v:.2f}" for v in geom.upper_markings),
+        "lowerLaneMarkings": layout.MARKING_SEPARATOR.join(f"{v:.2f}" for v in geom.lower_markings),
     }
