@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import click
 from click.core import ParameterSource
+
+if TYPE_CHECKING:
+    from samllm.simulate import SimConfig
 
 # Options that still apply with --varied (everything else is drawn by samllm.simulate.variety).
 _WITH_VARIED = {
@@ -247,58 +251,73 @@ def simulate(
     reference settings (3 lanes of 3.75 m, 130 km/h, no tracking noise). Needs the `sim` extra
     (pip install 'samllm[sim]'); a 15-minute recording takes about 2-3 CPU-minutes.
     """
-    from samllm.simulate import SimConfig
     from samllm.simulate import simulate as run_simulation
-    from samllm.simulate.config import KMH
 
-    if varied:
-        from samllm.simulate.variety import describe, varied_config
-
-        clash = sorted(
-            p.opts[0]
-            for p in ctx.command.params
-            if p.name not in _WITH_VARIED
-            and ctx.get_parameter_source(p.name) in (ParameterSource.COMMANDLINE, ParameterSource.ENVIRONMENT)
-        )
-        if clash:
-            raise click.UsageError(f"--varied draws these settings itself: drop {', '.join(clash)}")
-        cfg = varied_config(
-            recording_id, seed, minutes=minutes, window=window, road_length=road_length, warmup=warmup
-        )
-        click.echo(f"varied settings (seed {seed}): {describe(cfg)}")
-    else:
-        cfg = SimConfig(
-            recording_id=recording_id,
-            minutes=minutes,
-            seed=seed,
-            lanes=int(lanes),
-            lane_width=lane_width,
-            median=median,
-            flow=flow,
-            truck_share=truck_share,
-            window=window,
-            road_length=road_length,
-            speed_limit=speed_limit_kmh * KMH,
-            warmup=warmup,
-            speed_limit_signed=not unlimited,
-            car_max_speed_lat=car_max_speed_lat,
-            truck_max_speed_lat=truck_max_speed_lat,
-            car_tau=car_tau,
-            truck_tau=truck_tau,
-            car_speed_mean=car_speed_mean,
-            car_speed_sd=car_speed_sd,
-            car_speed_clip=car_speed_clip,
-            truck_speed=truck_speed,
-            lc_cooperative=lc_cooperative,
-            lc_assertive=lc_assertive,
-            car_lc_speed_gain=car_lc_speed_gain,
-            truck_lc_speed_gain=truck_lc_speed_gain,
-            position_noise=position_noise,
-            noise_corr_s=noise_corr_s,
-            bottleneck_speed=bottleneck_speed,
-        )
+    cfg = _varied_config(ctx) if varied else _config(ctx.params)
     result = run_simulation(outdir, cfg, compress=compress, keep_workdir=keep_workdir)
     click.echo(
         f"{result.prefix}: {result.num_vehicles} vehicles, {result.num_lane_changes} lane changes, "
         f"{result.collisions} collisions, {result.cpu_seconds:.0f} CPU-s"
+    )
+
+
+def _varied_config(ctx: click.Context) -> SimConfig:
+    """The --varied draw for the command's seed; an option it would override, given, is a usage error."""
+    from samllm.simulate.variety import describe, varied_config
+
+    clash = sorted(
+        p.opts[0]
+        for p in ctx.command.params
+        if p.name not in _WITH_VARIED
+        and ctx.get_parameter_source(p.name) in (ParameterSource.COMMANDLINE, ParameterSource.ENVIRONMENT)
+    )
+    if clash:
+        raise click.UsageError(f"--varied draws these settings itself: drop {', '.join(clash)}")
+    p = ctx.params
+    cfg = varied_config(
+        p["recording_id"],
+        p["seed"],
+        minutes=p["minutes"],
+        window=p["window"],
+        road_length=p["road_length"],
+        warmup=p["warmup"],
+    )
+    click.echo(f"varied settings (seed {p['seed']}): {describe(cfg)}")
+    return cfg
+
+
+def _config(p: dict[str, Any]) -> SimConfig:
+    """The SimConfig of the command's options `p` (click's parameter values by name)."""
+    from samllm.simulate import SimConfig
+    from samllm.simulate.config import KMH
+
+    return SimConfig(
+        recording_id=p["recording_id"],
+        minutes=p["minutes"],
+        seed=p["seed"],
+        lanes=int(p["lanes"]),
+        lane_width=p["lane_width"],
+        median=p["median"],
+        flow=p["flow"],
+        truck_share=p["truck_share"],
+        window=p["window"],
+        road_length=p["road_length"],
+        speed_limit=p["speed_limit_kmh"] * KMH,
+        warmup=p["warmup"],
+        speed_limit_signed=not p["unlimited"],
+        car_max_speed_lat=p["car_max_speed_lat"],
+        truck_max_speed_lat=p["truck_max_speed_lat"],
+        car_tau=p["car_tau"],
+        truck_tau=p["truck_tau"],
+        car_speed_mean=p["car_speed_mean"],
+        car_speed_sd=p["car_speed_sd"],
+        car_speed_clip=p["car_speed_clip"],
+        truck_speed=p["truck_speed"],
+        lc_cooperative=p["lc_cooperative"],
+        lc_assertive=p["lc_assertive"],
+        car_lc_speed_gain=p["car_lc_speed_gain"],
+        truck_lc_speed_gain=p["truck_lc_speed_gain"],
+        position_noise=p["position_noise"],
+        noise_corr_s=p["noise_corr_s"],
+        bottleneck_speed=p["bottleneck_speed"],
     )
