@@ -52,8 +52,7 @@ class Mixed(Predictor):
 def outputs(synthetic_recording, tmp_path_factory):
     d = tmp_path_factory.mktemp("channels")
     src = save_mcap(synthetic_recording, d / "in.mcap")
-    pred = Mixed()
-    replay(src, d / "out.mcap", pred, mode="stream", every=2.0)
+    replay(src, d / "out.mcap", Mixed(), mode="stream", every=2.0)
     return src, d / "out.mcap"
 
 
@@ -127,9 +126,10 @@ def test_prediction_items_are_the_predictions_table_rows(outputs):
 
 
 def test_shipped_schema_files_are_the_generated_ones():
-    for file, name in channel_schemas.SHIPPED.items():
-        assert (SCHEMAS / file).read_text() == channel_schemas.shipped_text(name), (
-            f"schemas/{file} is stale: run `python -m samllm.store.channel_schemas`"
+    for file, channel in channels.SHIPPED.items():
+        assert (SCHEMAS / file).read_text() == channels.shipped_text(channel), (
+            f"schemas/{file} is stale: run python -c 'import samllm.store.channels as c; "
+            'c.write_shipped("schemas")\''
         )
 
 
@@ -216,7 +216,7 @@ def test_aligned_errors_are_prediction_minus_truth():
 
 
 def test_generic_face_round_trip(tmp_path):
-    toy = Channel("/toy", "toy.Msg", lambda unit: {"type": "object", "description": unit}, json_bytes)
+    toy = Channel("/toy", "toy.Msg", lambda name, unit: {"title": name, "description": unit}, json_bytes)
     path = tmp_path / "toy.mcap"
     with open_writer(path) as writer:
         reg = toy.register(writer, unit="m")
@@ -225,7 +225,7 @@ def test_generic_face_round_trip(tmp_path):
         ((sch, ch, msg),) = list(open_reader(fh).iter_messages())
     assert (ch.topic, ch.message_encoding, sch.encoding, sch.name) == ("/toy", JSON, JSON_SCHEMA, "toy.Msg")
     assert (JSON, JSON_SCHEMA) == ("json", "jsonschema")
-    assert json.loads(sch.data) == {"type": "object", "description": "m"}
+    assert json.loads(sch.data) == {"title": "toy.Msg", "description": "m"}
     assert (
         msg.data == b'{"x":1.5}' and msg.log_time == msg.publish_time == 2_000_000_000 and msg.sequence == 3
     )

@@ -214,9 +214,10 @@ def test_independent_typescript_reader(synthetic_recording, written):
 
 
 def test_json_schema_of_tracks_lists_units():
-    from samllm.store.mcap_writer import track_frame_schema
+    from samllm.store.channels import TRACKS
 
-    s = track_frame_schema(schema.field_names("tracks"))
+    s = json.loads(TRACKS.schema_text(columns=schema.field_names("tracks")))
+    assert s["title"] == TRACKS.schema_name == "samllm.TrackFrame"
     props = s["properties"]["agents"]["items"]["properties"]
     assert "[m/s]" in props["vx"]["description"] and props["lane_id"]["type"] == ["integer", "null"]
 

@@ -20,6 +20,7 @@ import pyarrow.compute as pc
 from samllm import foxglove
 from samllm.replay.aligned import Aligned
 from samllm.store.channel_schemas import message_fields
+from samllm.store.channels import PREDICTION
 from samllm.store.json_rows import json_values, template
 from samllm.vocab import INTENTION_NAMES, SAM_PARAMS
 
@@ -206,7 +207,7 @@ def prediction_texts(
         ),
         **_truth_columns(paths, al),
     }
-    names = [f["name"] for f in message_fields("samllm.Predictions")]
+    names = [f["name"] for f in message_fields(PREDICTION.schema_name)]
     if sorted(names) != sorted(cols):
         raise RuntimeError(
             f"internal: /samllm/prediction fields {sorted(set(names) ^ set(cols))} are in only one of "

@@ -3,16 +3,13 @@
 `/tracks`, `/agents` and `/lanes` come from the recording tables; `/samllm/prediction` and `/samllm/metrics`
 from the file's `messages` section (a prediction item is a row of the `predictions` table plus the replay's
 context), so each message is defined once. schemas/samllm_prediction.json and samllm_metrics.json are
-these schemas written out for readers without samllm (tests keep them equal; `python -m
-samllm.store.channel_schemas` rewrites them).
+these schemas written out for readers without samllm (`samllm.store.channels.SHIPPED`).
 """
 
 from __future__ import annotations
 
-import json
 from functools import cache
 from importlib import resources
-from pathlib import Path
 from typing import Any
 
 from samllm import schema
@@ -39,8 +36,10 @@ _PATH = {
 
 @cache
 def foxglove_schema(name: str) -> str:
-    """The JSON schema of a Foxglove message (`SceneUpdate`, `Log`) as shipped in schemas/foxglove/."""
-    return resources.files("samllm.schemas").joinpath("foxglove", f"{name}.json").read_text(encoding="utf-8")
+    """The JSON schema of a Foxglove message (`foxglove.SceneUpdate`, `foxglove.Log`) as shipped in
+    schemas/foxglove/ (one file per message, named by its type)."""
+    file = name.removeprefix("foxglove.") + ".json"
+    return resources.files("samllm.schemas").joinpath("foxglove", file).read_text(encoding="utf-8")
 
 
 def _time_schema() -> dict:
@@ -52,8 +51,8 @@ def _time_schema() -> dict:
     }
 
 
-def track_frame_schema(columns: list[str]) -> dict:
-    """JSON schema of a `/tracks` message for a recording holding `columns` of the tracks table."""
+def track_frame_schema(name: str, columns: list[str]) -> dict:
+    """JSON schema `name` of a `/tracks` message for a recording holding `columns` of the tracks table."""
     agent_cols = [c for c in columns if c not in FRAME_LEVEL]
     row = schema.json_schema_for_rows(
         "tracks", agent_cols, "agent state", "One agent in one frame (map frame)."
@@ -61,7 +60,7 @@ def track_frame_schema(columns: list[str]) -> dict:
     row.pop("$schema")
     return {
         "$schema": DRAFT,
-        "title": "samllm.TrackFrame",
+        "title": name,
         "description": f"Every agent's state in one frame, unified schema v{schema.version()}. "
         "Units in field descriptions.",
         "type": "object",
@@ -77,7 +76,7 @@ def track_frame_schema(columns: list[str]) -> dict:
 
 
 def table_message_schema(table: str, title: str) -> dict:
-    """JSON schema of a one-message channel holding every row of `table` under the key `table`."""
+    """JSON schema `title` of a one-message channel holding every row of `table` under the key `table`."""
     cols = schema.field_names(table)
     row = schema.json_schema_for_rows(table, cols, table, schema.load()["tables"][table]["description"])
     row.pop("$schema")
@@ -151,27 +150,3 @@ def message_schema(name: str) -> dict[str, Any]:
         "$defs": {"time": TIME, "path": _PATH},
         **out,
     }
-
-
-#: The shipped copies: file name in schemas/ -> message name.
-SHIPPED = {"samllm_prediction.json": "samllm.Predictions", "samllm_metrics.json": "samllm.Metrics"}
-
-
-def shipped_text(name: str) -> str:
-    """The text of a shipped copy (indented, one trailing newline), as `write_shipped` writes it."""
-    return json.dumps(message_schema(name), indent=2) + "\n"
-
-
-def write_shipped(folder: Path) -> list[Path]:
-    """Rewrite schemas/samllm_prediction.json and samllm_metrics.json in `folder` from unified.json."""
-    out = []
-    for file, name in SHIPPED.items():
-        path = Path(folder) / file
-        path.write_text(shipped_text(name), encoding="utf-8")
-        out.append(path)
-    return out
-
-
-if __name__ == "__main__":
-    for p in write_shipped(Path(__file__).resolve().parents[2] / "schemas"):
-        print(p)

@@ -40,8 +40,8 @@ class Channel:
     Attributes:
         topic: the MCAP topic.
         schema_name: the schema record's name (e.g. `foxglove.SceneUpdate`).
-        schema: the schema text, or a function of the writer's context (keyword arguments of `register`)
-            returning the schema as text or as a dict (then JSON-encoded).
+        schema: the schema text, or a function called as `schema(schema_name, **context)` (context: the
+            keyword arguments of `register`) returning the schema as text or as a dict (then JSON-encoded).
         encode: message -> bytes (`text_bytes` for ready JSON text, `json_bytes` for objects).
         description: one line for readers of the declaration list (README, `samllm info`).
     """
@@ -56,7 +56,7 @@ class Channel:
 
     def schema_text(self, **context: Any) -> str:
         """The schema's text; `context` goes to a schema function (e.g. `columns` of `/tracks`)."""
-        value = self.schema(**context) if callable(self.schema) else self.schema
+        value = self.schema(self.schema_name, **context) if callable(self.schema) else self.schema
         return value if isinstance(value, str) else json.dumps(value)
 
     def register(self, writer: Any, **context: Any) -> Registered:

@@ -13,7 +13,7 @@ from samllm import schema
 from samllm.errors import SourceError, SourceNotFound
 from samllm.recording import Recording
 from samllm.store.channel_schemas import FRAME_LEVEL
-from samllm.store.channels import AGENTS, LANES, TRACKS
+from samllm.store.channels import AGENTS, LANES, RECORDING_METADATA, SCHEMA_METADATA, TRACKS
 from samllm.store.metadata import decode_text, decode_value
 
 
@@ -93,9 +93,9 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
                 meta_records[m.name] = dict(m.metadata)
                 if copy_to is not None:
                     copy_to(None, None, m)
-            if "samllm.recording" not in meta_records:
+            if RECORDING_METADATA not in meta_records:
                 raise SourceError("not a samllm recording: no 'samllm.recording' metadata record", path)
-            sch = meta_records.get("samllm.schema", {})
+            sch = meta_records.get(SCHEMA_METADATA, {})
             version = _schema_version(sch.get("version", "0"), path)
             if version not in schema.readable_versions():
                 raise SourceError(
@@ -104,7 +104,7 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
                     path,
                 )
             columns = _decode_metadata(
-                {"tracks_columns": sch.get("tracks_columns", "null")}, "samllm.schema", path
+                {"tracks_columns": sch.get("tracks_columns", "null")}, SCHEMA_METADATA, path
             )["tracks_columns"]
             if not isinstance(columns, list) or not all(isinstance(c, str) for c in columns):
                 raise SourceError(
@@ -136,7 +136,7 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
         raise SourceError(f"cannot read MCAP file ({type(exc).__name__}: {exc})", path) from None
     if agents_rows is None or lanes_rows is None:
         raise SourceError("missing /agents or /lanes channel", path)
-    meta = _decode_metadata(meta_records["samllm.recording"], "samllm.recording", path)
+    meta = _decode_metadata(meta_records[RECORDING_METADATA], RECORDING_METADATA, path)
     try:
         schema.check_recording_id(meta.get("recording_id"))
     except schema.SchemaError as exc:
@@ -160,7 +160,7 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
     extra = {
         k: decode_text(v["value"])
         for k, v in meta_records.items()
-        if k not in ("samllm.recording", "samllm.schema") and "value" in v
+        if k not in (RECORDING_METADATA, SCHEMA_METADATA) and "value" in v
     }
     try:
         return Recording(meta, tracks, agents, lanes, extra).validated()

@@ -21,12 +21,12 @@ from samllm.errors import SamllmError
 from samllm.recording import Recording
 from samllm.store import channels
 from samllm.store.atomic import atomic_file
-from samllm.store.channel_schemas import FRAME_LEVEL, track_frame_schema
+from samllm.store.channel_schemas import FRAME_LEVEL
 from samllm.store.json_rows import json_objects, json_values
 from samllm.store.mcap_face import open_writer
 from samllm.store.metadata import encode as encode_metadata
 
-__all__ = ["FRAME_LEVEL", "save_mcap", "table_from_rows", "track_frame_schema", "write_recording_channels"]
+__all__ = ["FRAME_LEVEL", "save_mcap", "table_from_rows", "write_recording_channels"]
 FRAMES_PER_SLICE = 1000
 
 
