@@ -11,9 +11,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
 
-from samllm import schema
+from samllm.converters.build import Agents, States, build_recording, straight_road
 from samllm.converters.rosbag import messages as M
 from samllm.converters.rosbag.resample import resample, track_derivative
 from samllm.converters.rosbag.road import (
@@ -28,7 +27,6 @@ from samllm.converters.rosbag.transforms import DEFAULT_FIXED_FRAMES, FrameGraph
 from samllm.converters.rosbag.typedefs import DefinitionError, candidates
 from samllm.converters.rosbag.walker import Walker, WalkerError
 from samllm.errors import SourceError
-from samllm.lanes import assign_lane_ids, count_lane_changes, lanes_table, straight_lanes
 from samllm.recording import Recording
 
 BATCH_BYTES = 4 << 20  # raw bytes walked at once per topic: bounds memory, keeps numpy calls few
@@ -596,9 +594,78 @@ def _tables(
     odometry: bool,
     has_acc: bool,
 ) -> Recording:
+    """The Recording of resampled states `rs`: agent ids, the road frame, headings, carriageways, sizes."""
     v = rs.values
+    order, agent_of_seg, agent = _agent_ids(rs, keys)
+    n_ag = len(order)
+    moved = v["moved"] > 0.5
+    k, heading, origin = _road_kinematics(v, agent, rate, moved, has_acc, road)
+    psi, travel = _headings(k, v, agent, n_ag)
+    road, agent_cw = _carriageways(road, heading, origin, travel, k["y"], agent, n_ag)
+    cls = np.rint(v["cls"]).astype(np.int64)
+    length, width = _sizes(v, cls, path, names, odometry)
+    frame = rs.frame
+    x_range = road.x_range or (float(np.floor(k["x"].min())), float(np.ceil(k["x"].max())))
+    lanes = straight_road(
+        rid, [(cw.id, cw.travel_direction, cw.markings) for cw in road.carriageways], x_range
+    )
+    states = States(
+        frame=frame,
+        agent_id=agent,
+        x=k["x"],
+        y=k["y"],
+        vx=k["vx"],
+        vy=k["vy"],
+        ax=k["ax"],
+        ay=k["ay"],
+        heading=psi,
+        length=length,
+        width=width,
+        carriageway=agent_cw[agent],
+    )
+    cls_mode = _mode_per_agent(cls, agent, n_ag, len(M.CLASSES))
+    agents = Agents(
+        agent_id=np.arange(1, n_ag + 1),
+        cls=[M.CLASSES[c] for c in cls_mode[1:]],
+        length=_median_per_agent(length, agent, n_ag)[1:],
+        width=_median_per_agent(width, agent, n_ag)[1:],
+        driving_direction=agent_cw[1:],
+        first_frame=_reduce(frame, agent, n_ag, np.minimum)[1:],
+        last_frame=_reduce(frame, agent, n_ag, np.maximum)[1:],
+    )
+    seg_index = _segment_index(rs.seg_key)
+    mapping = [[int(agent_of_seg[s]), keys[int(rs.seg_key[s])], int(seg_index[s])] for s in order]
+    extra = {
+        "rosbag.topics": json.dumps(names.split(", ")),
+        "rosbag.msgtypes": json.dumps(msgtypes),
+        "rosbag.time_source": time_source,
+        "rosbag.t0_ns": str(t0),
+        "rosbag.fixed_frame": fixed,
+        "rosbag.velocity": "derived from positions" if moved.any() else "message",
+        "rosbag.agent_ids": json.dumps({"columns": ["agent_id", "source_id", "segment"], "rows": mapping}),
+        "rosbag.road_frame": json.dumps({"heading_rad": heading, "origin": list(origin)}),
+    }
+    return build_recording(
+        rid,
+        states,
+        agents,
+        lanes,
+        source=src.kind,
+        source_path=str(path),
+        frame_rate=rate,
+        first_frame=0,
+        lanes_inferred=road.inferred,
+        # The bag clock at t = 0: MCAP outputs keep it, so they overlay the bag in Foxglove.
+        meta={"time_origin_ns": int(t0)},
+        extra_metadata=extra,
+        where=str(path),
+    )
+
+
+def _agent_ids(rs: Any, keys: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(segments in agent order, agent id of each segment, agent id of each row): agent ids 1..N in order
+    of first frame, then source id, so they are stable for a given bag."""
     n_seg = len(rs.seg_key)
-    # Agent ids 1..N in order of first frame, then source id: stable for a given bag.
     first_frame = np.full(n_seg, np.iinfo(np.int64).max)
     np.minimum.at(first_frame, rs.seg, rs.frame)
     present = np.flatnonzero(first_frame < np.iinfo(np.int64).max)
@@ -606,11 +673,17 @@ def _tables(
     order = present[np.lexsort((key_text, first_frame[present]))]
     agent_of_seg = np.zeros(n_seg, np.int64)
     agent_of_seg[order] = np.arange(1, len(order) + 1)
-    agent = agent_of_seg[rs.seg]
-    # Rows come sorted by segment then frame: derivatives first, while each agent's rows are together.
-    moved = v["moved"] > 0.5
+    return order, agent_of_seg, agent_of_seg[rs.seg]
+
+
+def _road_kinematics(
+    v: dict, agent: np.ndarray, rate: float, moved: np.ndarray, has_acc: bool, road: Road | None
+) -> tuple[dict[str, np.ndarray], float, tuple[float, float]]:
+    """Positions (m), velocities (m/s), accelerations (m/s^2) and yaw (rad) in the road frame (from the
+    lanes file, or the inferred direction of travel), with the road's heading (rad) and origin (m)."""
     vx, vy, ax, ay = v["vx"], v["vy"], v["ax"], v["ay"]
     x, y, psi = v["x"], v["y"], v["yaw"]
+    # Rows come sorted by segment then frame: derivatives first, while each agent's rows are together.
     if moved.any():
         # A twist measured in a moving (ego) frame is ambiguous; velocities come from the moved positions.
         dvx, dvy = track_derivative(x, agent, rate), track_derivative(y, agent, rate)
@@ -619,7 +692,6 @@ def _tables(
     if derive_acc.any():
         dax, day = track_derivative(vx, agent, rate), track_derivative(vy, agent, rate)
         ax, ay = np.where(derive_acc, dax, ax), np.where(derive_acc, day, ay)
-    # Road frame: from the lanes file, or the inferred direction of travel.
     heading = road.heading if road is not None else road_heading(vx, vy)
     origin = road.origin if road is not None else (0.0, 0.0)
     if road is None and abs(heading) < MIN_ROAD_ROTATION:
@@ -630,19 +702,43 @@ def _tables(
         vx, vy = c * vx + s * vy, -s * vx + c * vy
         ax, ay = c * ax + s * ay, -s * ax + c * ay
         psi = psi - heading
+    return {"x": x, "y": y, "vx": vx, "vy": vy, "ax": ax, "ay": ay, "psi": psi}, heading, origin
+
+
+def _headings(
+    k: dict[str, np.ndarray], v: dict, agent: np.ndarray, n_ag: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(heading per row in (-pi, pi] (rad), travel direction per agent: 1 along +x, -1 along -x).
+
+    A box whose sign is unknown is turned to its velocity; a yaw that is not trusted is the velocity's
+    direction, or the road's direction of travel below SLOW m/s.
+    """
+    vx, vy, psi = k["vx"], k["vy"], k["psi"]
     speed = np.hypot(vx, vy)
     vel_dir = np.arctan2(vy, vx)
     flip = (v["sign_unknown"] > 0.5) & (speed > SLOW) & (np.cos(psi - vel_dir) < 0)
     psi = np.where(flip, psi + np.pi, psi)
     psi = np.where(v["yaw_ok"] > 0.5, psi, vel_dir)
     # Carriageway per agent: the sign of its mean velocity along the road (1: towards -x, 2: towards +x).
-    n_ag = len(order)
     sum_vx = np.bincount(agent, weights=vx, minlength=n_ag + 1)
     travel = np.where(sum_vx >= 0, 1, -1)
     slow = (speed < SLOW) & (v["yaw_ok"] <= 0.5)
     psi = np.where(slow, np.where(travel[agent] > 0, 0.0, np.pi), psi)
     psi = np.angle(np.exp(1j * psi))
-    psi = np.where(psi <= -np.pi, np.pi, psi)
+    return np.where(psi <= -np.pi, np.pi, psi), travel
+
+
+def _carriageways(
+    road: Road | None,
+    heading: float,
+    origin: tuple[float, float],
+    travel: np.ndarray,
+    y: np.ndarray,
+    agent: np.ndarray,
+    n_ag: int,
+) -> tuple[Road, np.ndarray]:
+    """(the road, inferred from the lateral positions when no lanes file was given; carriageway id per
+    agent, index 0 unused)."""
     if road is None:
         cws = []
         for cid, td in ((1, -1), (2, 1)):
@@ -666,17 +762,11 @@ def _tables(
             centre = np.array([(min(c.markings) + max(c.markings)) / 2 for c in cws])
             pick = np.argmin(np.abs(med_y[ag][:, None] - centre[None, :]), axis=1)
             agent_cw[ag] = np.array([c.id for c in cws])[pick]
-    x_range = road.x_range or (float(np.floor(x.min())), float(np.ceil(x.max())))
-    lane_rows = [
-        r
-        for cw in road.carriageways
-        for r in straight_lanes(rid, cw.id, cw.travel_direction, cw.markings, x_range)
-    ]
-    lanes = lanes_table(lane_rows)
-    row_cw = agent_cw[agent]
-    lane_id = assign_lane_ids(x, y, row_cw, lanes)
-    # Sizes: the message's, else a default by class.
-    cls = np.rint(v["cls"]).astype(np.int64)
+    return road, agent_cw
+
+
+def _sizes(v: dict, cls: np.ndarray, path: Path, names: str, odometry: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(length, width) per row (m): the message's, else a default by class (warned for object lists)."""
     length, width = v["length"].copy(), v["width"].copy()
     missing = ~np.isfinite(length) | ~np.isfinite(width)
     if missing.any():
@@ -688,74 +778,7 @@ def _tables(
             _warn(
                 f"{path}: topic {names}: {int(missing.sum())} states give no box size; class defaults were used"
             )
-    frame = rs.frame
-    row_order = np.lexsort((agent, frame))
-    cols = {
-        "recording_id": pa.array(np.full(len(frame), rid, dtype=object), pa.string()),
-        "frame": pa.array(frame[row_order], pa.int32()),
-        "t": pa.array(frame[row_order] / rate),
-        "agent_id": pa.array(agent[row_order]),
-        "x": pa.array(x[row_order]),
-        "y": pa.array(y[row_order]),
-        "vx": pa.array(vx[row_order]),
-        "vy": pa.array(vy[row_order]),
-        "ax": pa.array(ax[row_order]),
-        "ay": pa.array(ay[row_order]),
-        "heading": pa.array(psi[row_order]),
-        "length": pa.array(length[row_order]),
-        "width": pa.array(width[row_order]),
-        "lane_id": pa.array(lane_id[row_order], pa.int16(), mask=lane_id[row_order] == 0),
-    }
-    tracks = pa.table(cols)
-    ids = np.arange(1, n_ag + 1)
-    changes = count_lane_changes(agent, frame, lane_id)
-    cls_mode = _mode_per_agent(cls, agent, n_ag, len(M.CLASSES))
-    agents = pa.table(
-        {
-            "recording_id": pa.array([rid] * n_ag, pa.string()),
-            "agent_id": pa.array(ids, pa.int64()),
-            "class": pa.array([M.CLASSES[c] for c in cls_mode[1:]], pa.string()),
-            "length": pa.array(_median_per_agent(length, agent, n_ag)[1:]),
-            "width": pa.array(_median_per_agent(width, agent, n_ag)[1:]),
-            "driving_direction": pa.array(agent_cw[1:], pa.int8()),
-            "first_frame": pa.array(_reduce(frame, agent, n_ag, np.minimum)[1:], pa.int32()),
-            "last_frame": pa.array(_reduce(frame, agent, n_ag, np.maximum)[1:], pa.int32()),
-            "num_lane_changes": pa.array([changes.get(int(a), 0) for a in ids], pa.int16()),
-        }
-    )
-    last = int(frame.max())
-    meta = {
-        "recording_id": rid,
-        "source": src.kind,
-        "source_path": str(path),
-        "frame_rate": float(rate),
-        "first_frame": 0,
-        "num_frames": last + 1,
-        "duration": last / rate,
-        "speed_limit": None,
-        "location_id": None,
-        "month": None,
-        "weekday": None,
-        "start_time": None,
-        "num_agents": int(n_ag),
-        "lanes_inferred": bool(road.inferred),
-        "schema_version": schema.version(),
-        # The bag clock at t = 0: MCAP outputs keep it, so they overlay the bag in Foxglove.
-        "time_origin_ns": int(t0),
-    }
-    seg_index = _segment_index(rs.seg_key)
-    mapping = [[int(agent_of_seg[s]), keys[int(rs.seg_key[s])], int(seg_index[s])] for s in order]
-    extra = {
-        "rosbag.topics": json.dumps(names.split(", ")),
-        "rosbag.msgtypes": json.dumps(msgtypes),
-        "rosbag.time_source": time_source,
-        "rosbag.t0_ns": str(t0),
-        "rosbag.fixed_frame": fixed,
-        "rosbag.velocity": "derived from positions" if moved.any() else "message",
-        "rosbag.agent_ids": json.dumps({"columns": ["agent_id", "source_id", "segment"], "rows": mapping}),
-        "rosbag.road_frame": json.dumps({"heading_rad": heading, "origin": list(origin)}),
-    }
-    return Recording(meta, tracks, agents, lanes, extra).validated(str(path))
+    return length, width
 
 
 def _segment_index(seg_key: np.ndarray) -> np.ndarray:
