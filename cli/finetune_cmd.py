@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import shlex
 import sys
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from samllm.cli.types import BATCH, SEED, THREADS, between, count
 from samllm.prompts.formats import format_names
+
+if TYPE_CHECKING:
+    from samllm.finetune import FinetuneConfig
 
 
 @click.command("finetune")
@@ -20,7 +24,8 @@ from samllm.prompts.formats import format_names
     type=click.Choice(list(format_names())),
     default="sam",
     show_default=True,
-    help="Answer format learned: sam (intention + 4 SAM parameters), sam_cv, lc4 / lc20 (4 or 20 trajectory points).",
+    help="Answer format learned: sam (intention + 4 SAM parameters), sam_cv, lc4 / lc20 (4 or 20 "
+    "trajectory points).",
 )
 @click.option(
     "--train-splits",
@@ -187,7 +192,9 @@ from samllm.prompts.formats import format_names
     default=True,
     help="Progress bar with the loss on stderr (hidden by samllm -q).",
 )
+@click.pass_context
 def finetune(
+    ctx: click.Context,
     dataset,
     outdir,
     fmt,
@@ -223,40 +230,9 @@ def finetune(
     progress,
 ):
     """LoRA-fine-tune a base model on DATASET (a `samllm dataset` folder) and write an adapter to OUTDIR."""
-    from samllm.finetune import FinetuneConfig
     from samllm.finetune import finetune as run
 
-    cfg = FinetuneConfig(
-        model=model,
-        dtype=dtype,
-        device=device,
-        format=fmt,
-        train_splits=tuple(s.strip() for s in train_splits.split(",") if s.strip()),
-        rank=rank,
-        alpha=alpha,
-        dropout=dropout,
-        targets=tuple(t.strip() for t in targets.split(",") if t.strip()),
-        lr=lr,
-        schedule=schedule,
-        warmup_steps=warmup_steps,
-        epochs=epochs,
-        batch_size=batch_size,
-        grad_accum=grad_accum,
-        max_length=max_length,
-        max_steps=max_steps,
-        max_train_samples=max_train_samples,
-        gradient_checkpointing=gradient_checkpointing,
-        seed=seed,
-        threads=threads,
-        eval_every=eval_every,
-        eval_samples=eval_samples,
-        eval_generate=eval_generate,
-        checkpoint_every=checkpoint_every,
-        save_dtype=save_dtype,
-        lc_oversample=lc_oversample,
-        init_adapter=init_adapter,
-        prompt_style=prompt_style,
-    )
+    cfg = _config(ctx.params)
     command = "samllm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     meta = run(dataset, outdir, cfg, resume=resume, progress=progress, command=command)
     t = meta["training"]
@@ -264,4 +240,47 @@ def finetune(
         f"adapter written to {outdir}: {t['steps']} steps, final loss {t['final_train_loss']:.4f}, "
         f"val loss {t['val_loss']}, val parse rate {t['val_parse_rate']}, "
         f"{t['cpu_hours']:.3f} CPU-h, peak RSS {t['peak_rss_mb']:.0f} MB"
+    )
+
+
+# FinetuneConfig fields that take the option's value as it is.
+_AS_GIVEN = (
+    "model",
+    "dtype",
+    "device",
+    "rank",
+    "alpha",
+    "dropout",
+    "lr",
+    "schedule",
+    "warmup_steps",
+    "epochs",
+    "batch_size",
+    "grad_accum",
+    "max_length",
+    "max_steps",
+    "max_train_samples",
+    "gradient_checkpointing",
+    "seed",
+    "threads",
+    "eval_every",
+    "eval_samples",
+    "eval_generate",
+    "checkpoint_every",
+    "save_dtype",
+    "lc_oversample",
+    "init_adapter",
+    "prompt_style",
+)
+
+
+def _config(p: dict[str, Any]) -> FinetuneConfig:
+    """The FinetuneConfig of the command's options `p` (click's parameter values by name)."""
+    from samllm.finetune import FinetuneConfig
+
+    return FinetuneConfig(
+        format=p["fmt"],
+        train_splits=tuple(s.strip() for s in p["train_splits"].split(",") if s.strip()),
+        targets=tuple(t.strip() for t in p["targets"].split(",") if t.strip()),
+        **{name: p[name] for name in _AS_GIVEN},
     )
