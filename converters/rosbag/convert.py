@@ -380,117 +380,20 @@ def _build(
     time_source: str,
     rid: str,
 ) -> Recording:
+    """One Recording from decoded topics: states moved into the fixed frame, filtered, resampled, tabled."""
     use_log = time_source == "log"
     for st in sts:
         _check_stamps(path, st, use_log)
     odometry = isinstance(sts[0].decoder, M.OdometryDecoder)
     names = ", ".join(st.topic.name for st in sts)
-    if odometry:
-        cols = _odometry_states(sts)
-    else:
-        cols = _object_states(sts[0])
+    cols = _odometry_states(sts) if odometry else _object_states(sts[0])
     keys: list[str] = cols.pop("keys")
     frames: list[str] = cols.pop("frames")
-    # Frames: identity for fixed frames, else the transform chain to the topmost fixed frame.
-    n = len(cols["key"])
-    q_chain = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
-    t_chain = np.zeros((n, 3))
-    moved = np.zeros(n, bool)
-    valid = np.ones(n, bool)
-    targets: dict[str, int] = {}
-    for code in np.unique(cols["frame"]):
-        fname = frames[code]
-        sel = cols["frame"] == code
-        edges, target = graph.chain(fname)
-        if edges is None:
-            if not graph.edges:
-                raise SourceError(
-                    f"missing transform: topic {names} has states in frame {fname!r}, which is not a fixed frame "
-                    f"({', '.join(sorted(graph.fixed))}), and the bag has no /tf and no ego nav_msgs/Odometry "
-                    "to move them into one",
-                    path,
-                )
-            raise SourceError(
-                f"cannot resolve frame {fname!r} of topic {names}: it is not a fixed frame "
-                f"({', '.join(sorted(graph.fixed))}) and no /tf transform or odometry child_frame_id connects it "
-                f"to one (its transform chain ends at {target!r}); known frames: "
-                f"{', '.join(sorted(set(graph.edges) | {e.parent for e in graph.edges.values()}))}",
-                path,
-            )
-        targets[target] = targets.get(target, 0) + int(sel.sum())
-        if not edges:
-            continue
-        q, tr, ok = graph.to_fixed(edges, cols["t_ns"][sel])
-        q_chain[sel], t_chain[sel], valid[sel] = q, tr, ok
-        moved[sel] = True
-        if not ok.any():
-            chain = " -> ".join([fname] + [e.parent for e in edges])
-            raise SourceError(
-                f"missing transform: no transform {chain} within {graph.tolerance_ns / 1e9:g} s of any stamp of "
-                f"topic {names} (transform samples from {edges[0].source} cover "
-                f"{edges[0].t_ns[0] / 1e9:.3f}..{edges[0].t_ns[-1] / 1e9:.3f} s, the objects "
-                f"{cols['t_ns'][sel].min() / 1e9:.3f}..{cols['t_ns'][sel].max() / 1e9:.3f} s)",
-                path,
-            )
-    if len(targets) > 1:
-        raise SourceError(
-            f"topic {names} has states in several fixed frames ({', '.join(targets)}); convert "
-            "them separately or publish the transform between them",
-            path,
-        )
-    if not valid.all():
-        _warn(
-            f"{path}: topic {names}: {int((~valid).sum())} of {n} states have no transform into "
-            f"{next(iter(targets))} within {graph.tolerance_ns / 1e9:g} s and were dropped"
-        )
-    # NaN/inf anywhere in a state's kinematics would reach the JSON of the MCAP as bare `nan` (invalid JSON);
-    # speeds beyond any road vehicle's are sensor or encoding garbage. Both are dropped, as highD's NaNs are refused.
-    finite = np.isfinite(cols["pos"][:, :2]).all(axis=1) & np.isfinite(cols["vel"]).all(axis=1)
-    finite &= np.isfinite(cols["quat"]).all(axis=1)
-    if cols["acc"] is not None:
-        finite &= np.isfinite(cols["acc"]).all(axis=1)
-    if not finite.all():
-        _warn(
-            f"{path}: topic {names}: {int((~finite).sum())} states with non-finite positions, velocities, "
-            "accelerations or orientations were dropped"
-        )
-    plausible = np.hypot(np.nan_to_num(cols["vel"][:, 0]), np.nan_to_num(cols["vel"][:, 1])) <= MAX_SPEED
-    plausible &= np.abs(np.nan_to_num(cols["pos"][:, :2])).max(axis=1) <= MAX_POSITION
-    if not (plausible | ~finite).all():
-        _warn(
-            f"{path}: topic {names}: {int((~plausible & finite).sum())} states beyond physical bounds (speed > "
-            f"{MAX_SPEED:g} m/s or position beyond {MAX_POSITION:g} m) were dropped"
-        )
-    keep = valid & finite & plausible
-    pos = rotate(q_chain, cols["pos"]) + t_chain
-    q = qmul(q_chain, cols["quat"])
-    psi = yaw(q)
-    vel = np.c_[cols["vel"], np.zeros(n)]
-    acc = np.c_[cols["acc"], np.zeros(n)] if cols["acc"] is not None else None
-    if cols["vel_body"]:
-        # Twist in the object's own frame: its orientation in the fixed frame turns it into fixed axes.
-        vel = rotate(q, vel)
-        acc = rotate(q, acc) if acc is not None else None
-    else:
-        vel = rotate(q_chain, vel)
-        acc = rotate(q_chain, acc) if acc is not None else None
-    t0 = int(cols["t_ns"][keep].min()) if keep.any() else 0
-    values = {
-        "x": pos[:, 0],
-        "y": pos[:, 1],
-        "vx": vel[:, 0],
-        "vy": vel[:, 1],
-        "ax": acc[:, 0] if acc is not None else np.zeros(n),
-        "ay": acc[:, 1] if acc is not None else np.zeros(n),
-        "yaw": psi,
-        "yaw_ok": cols["yaw_ok"].astype(float),
-        "sign_unknown": cols["sign_unknown"].astype(float),
-        "length": cols["length"],
-        "width": cols["width"],
-        "cls": cols["cls"].astype(float),
-        "moved": moved.astype(float),
-    }
+    chain = _frame_chains(cols, frames, graph, names, path)
+    keep = chain.valid & _plausible(cols, names, path)
+    values = _fixed_frame_values(cols, chain)
     values = {k: v[keep] for k, v in values.items()}
+    t0 = int(cols["t_ns"][keep].min()) if keep.any() else 0
     rs = resample(
         cols["key"][keep],
         cols["t_ns"][keep],
@@ -519,11 +422,141 @@ def _build(
         t0,
         time_source,
         names,
-        next(iter(targets)),
+        chain.target,
         [st.topic.msgtype for st in sts],
         odometry,
         cols["acc"] is not None,
     )
+
+
+@dataclass
+class _Chain:
+    """Per state: the rotation (quaternion x, y, z, w) and translation (m) into the fixed frame, whether it
+    moved (its frame is not fixed), whether a transform was found; and the fixed frame reached."""
+
+    q: np.ndarray
+    t: np.ndarray
+    moved: np.ndarray
+    valid: np.ndarray
+    target: str
+
+
+def _frame_chains(cols: dict, frames: list[str], graph: FrameGraph, names: str, path: Path) -> _Chain:
+    """Identity for states in a fixed frame, else the transform chain to the topmost fixed frame.
+
+    Raises:
+        SourceError: a frame that no transform connects to a fixed frame, no transform near any stamp,
+            or states in several fixed frames.
+    """
+    n = len(cols["key"])
+    q_chain = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    t_chain = np.zeros((n, 3))
+    moved = np.zeros(n, bool)
+    valid = np.ones(n, bool)
+    targets: dict[str, int] = {}
+    for code in np.unique(cols["frame"]):
+        fname = frames[code]
+        sel = cols["frame"] == code
+        edges, target = graph.chain(fname)
+        if edges is None:
+            raise _unresolved_frame(fname, target, graph, names, path)
+        targets[target] = targets.get(target, 0) + int(sel.sum())
+        if not edges:
+            continue
+        q, tr, ok = graph.to_fixed(edges, cols["t_ns"][sel])
+        q_chain[sel], t_chain[sel], valid[sel] = q, tr, ok
+        moved[sel] = True
+        if not ok.any():
+            chain = " -> ".join([fname] + [e.parent for e in edges])
+            raise SourceError(
+                f"missing transform: no transform {chain} within {graph.tolerance_ns / 1e9:g} s of any stamp of "
+                f"topic {names} (transform samples from {edges[0].source} cover "
+                f"{edges[0].t_ns[0] / 1e9:.3f}..{edges[0].t_ns[-1] / 1e9:.3f} s, the objects "
+                f"{cols['t_ns'][sel].min() / 1e9:.3f}..{cols['t_ns'][sel].max() / 1e9:.3f} s)",
+                path,
+            )
+    if len(targets) > 1:
+        raise SourceError(
+            f"topic {names} has states in several fixed frames ({', '.join(targets)}); convert "
+            "them separately or publish the transform between them",
+            path,
+        )
+    if not valid.all():
+        _warn(
+            f"{path}: topic {names}: {int((~valid).sum())} of {n} states have no transform into "
+            f"{next(iter(targets))} within {graph.tolerance_ns / 1e9:g} s and were dropped"
+        )
+    return _Chain(q_chain, t_chain, moved, valid, next(iter(targets)))
+
+
+def _unresolved_frame(fname: str, target: str, graph: FrameGraph, names: str, path: Path) -> SourceError:
+    """The error for states in a frame that no transform connects to a fixed frame."""
+    if not graph.edges:
+        return SourceError(
+            f"missing transform: topic {names} has states in frame {fname!r}, which is not a fixed frame "
+            f"({', '.join(sorted(graph.fixed))}), and the bag has no /tf and no ego nav_msgs/Odometry "
+            "to move them into one",
+            path,
+        )
+    return SourceError(
+        f"cannot resolve frame {fname!r} of topic {names}: it is not a fixed frame "
+        f"({', '.join(sorted(graph.fixed))}) and no /tf transform or odometry child_frame_id connects it "
+        f"to one (its transform chain ends at {target!r}); known frames: "
+        f"{', '.join(sorted(set(graph.edges) | {e.parent for e in graph.edges.values()}))}",
+        path,
+    )
+
+
+def _plausible(cols: dict, names: str, path: Path) -> np.ndarray:
+    """States with finite kinematics within physical bounds (the others are dropped with a warning)."""
+    # NaN/inf anywhere in a state's kinematics would reach the JSON of the MCAP as bare `nan` (invalid JSON);
+    # speeds beyond any road vehicle's are sensor or encoding garbage. Both are dropped, as highD's NaNs
+    # are refused.
+    finite = np.isfinite(cols["pos"][:, :2]).all(axis=1) & np.isfinite(cols["vel"]).all(axis=1)
+    finite &= np.isfinite(cols["quat"]).all(axis=1)
+    if cols["acc"] is not None:
+        finite &= np.isfinite(cols["acc"]).all(axis=1)
+    if not finite.all():
+        _warn(
+            f"{path}: topic {names}: {int((~finite).sum())} states with non-finite positions, velocities, "
+            "accelerations or orientations were dropped"
+        )
+    plausible = np.hypot(np.nan_to_num(cols["vel"][:, 0]), np.nan_to_num(cols["vel"][:, 1])) <= MAX_SPEED
+    plausible &= np.abs(np.nan_to_num(cols["pos"][:, :2])).max(axis=1) <= MAX_POSITION
+    if not (plausible | ~finite).all():
+        _warn(
+            f"{path}: topic {names}: {int((~plausible & finite).sum())} states beyond physical bounds (speed > "
+            f"{MAX_SPEED:g} m/s or position beyond {MAX_POSITION:g} m) were dropped"
+        )
+    return finite & plausible
+
+
+def _fixed_frame_values(cols: dict, chain: _Chain) -> dict[str, np.ndarray]:
+    """Per-state values in the fixed frame (m, m/s, m/s^2, rad), as `resample` takes them."""
+    n = len(cols["key"])
+    pos = rotate(chain.q, cols["pos"]) + chain.t
+    q = qmul(chain.q, cols["quat"])
+    vel = np.c_[cols["vel"], np.zeros(n)]
+    acc = np.c_[cols["acc"], np.zeros(n)] if cols["acc"] is not None else None
+    # Twist in the object's own frame: its orientation in the fixed frame turns it into fixed axes.
+    axes = q if cols["vel_body"] else chain.q
+    vel = rotate(axes, vel)
+    acc = rotate(axes, acc) if acc is not None else None
+    return {
+        "x": pos[:, 0],
+        "y": pos[:, 1],
+        "vx": vel[:, 0],
+        "vy": vel[:, 1],
+        "ax": acc[:, 0] if acc is not None else np.zeros(n),
+        "ay": acc[:, 1] if acc is not None else np.zeros(n),
+        "yaw": yaw(q),
+        "yaw_ok": cols["yaw_ok"].astype(float),
+        "sign_unknown": cols["sign_unknown"].astype(float),
+        "length": cols["length"],
+        "width": cols["width"],
+        "cls": cols["cls"].astype(float),
+        "moved": chain.moved.astype(float),
+    }
 
 
 def _object_states(st: _TopicState) -> dict:
