@@ -72,59 +72,15 @@ def demo(outdir: Path, limit: int, predictors: tuple[str, ...], source: Path | N
     how long). A rerun replaces these; an OUTDIR holding other files is refused (exit 2).
     """
     from samllm.embedded_sample import sample_dir
-    from samllm.store.paths import refuse_foreign
 
     src = Path(source) if source is not None else sample_dir()
     chosen = tuple(dict.fromkeys(predictors)) or PREDICTORS
     if "llm" in chosen:
-        from importlib.util import find_spec
-
-        if find_spec("torch") is None or find_spec("transformers") is None:  # importing torch takes seconds
-            raise click.UsageError(
-                "the llm predictor needs the llm extra: pip install 'samllm[llm]' "
-                "(or run only the baselines: --predictor cv --predictor ca)"
-            ) from None
-    refuse_foreign(outdir, OWN)
-    for name in OWN:
-        old = outdir / name
-        if old.is_dir():
-            shutil.rmtree(old)
-        elif old.exists():
-            old.unlink()
-    outdir.mkdir(parents=True, exist_ok=True)
+        _require_llm_extra()
+    _clear(outdir)
     started = time.perf_counter()
     steps: list[dict] = []
-
-    def step(title: str, args: list[str]) -> None:
-        t = time.perf_counter()
-        _run(args)
-        steps.append(
-            {
-                "step": title,
-                "command": "samllm " + " ".join(args),
-                "wall_s": round(time.perf_counter() - t, 3),
-            }
-        )
-
-    conv = outdir / "converted"
-    click.echo(f"== 1. convert {src} into the unified schema", err=True)
-    step("convert", ["convert", str(src), str(conv)])
-    mcaps = sorted(conv.glob("*.mcap"))
-    for m in mcaps:
-        step("check", ["info", str(m), "--check"])
-    click.echo("== 2. prediction samples and training texts", err=True)
-    step("dataset", ["dataset", str(conv), str(outdir / "dataset")])
-    click.echo("== 3. replay every recording through " + ", ".join(chosen), err=True)
-    lim = ["--limit", str(limit)] if limit > 0 else []
-    replays: dict[str, list[str]] = {p: [] for p in chosen}
-    for m in mcaps:
-        for p in chosen:
-            out = outdir / "replay" / f"{m.stem}_{p}.mcap"
-            step("replay", ["replay", str(m), str(out), "--predictor", p, *lim])
-            replays[p].append(str(out))
-    click.echo("== 4. evaluate (the paper's tables)", err=True)
-    files = [f for p in chosen for f in replays[p]]
-    step("evaluate", ["evaluate", *files, "--out", str(outdir / "eval"), *([] if plots else ["--no-plots"])])
+    replays = _pipeline(src, outdir, chosen, limit, plots, steps)
     summary = {
         "source": str(src),
         "limit": limit or None,
@@ -140,3 +96,68 @@ def demo(outdir: Path, limit: int, predictors: tuple[str, ...], source: Path | N
         f"`samllm layout > samllm.json` for the panels), report and plots in {outdir / 'eval'}/",
         err=True,
     )
+
+
+def _require_llm_extra() -> None:
+    from importlib.util import find_spec
+
+    if find_spec("torch") is None or find_spec("transformers") is None:  # importing torch takes seconds
+        raise click.UsageError(
+            "the llm predictor needs the llm extra: pip install 'samllm[llm]' "
+            "(or run only the baselines: --predictor cv --predictor ca)"
+        ) from None
+
+
+def _clear(outdir: Path) -> None:
+    """Remove what an earlier demo wrote into OUTDIR (OWN); refuse a folder holding anything else."""
+    from samllm.store.paths import refuse_foreign
+
+    refuse_foreign(outdir, OWN)
+    for name in OWN:
+        old = outdir / name
+        if old.is_dir():
+            shutil.rmtree(old)
+        elif old.exists():
+            old.unlink()
+    outdir.mkdir(parents=True, exist_ok=True)
+
+
+def _step(steps: list[dict], title: str, args: list[str]) -> None:
+    """Run one step and append what ran and its wall time (s) to `steps`."""
+    t = time.perf_counter()
+    _run(args)
+    steps.append(
+        {
+            "step": title,
+            "command": "samllm " + " ".join(args),
+            "wall_s": round(time.perf_counter() - t, 3),
+        }
+    )
+
+
+def _pipeline(
+    src: Path, outdir: Path, chosen: tuple[str, ...], limit: int, plots: bool, steps: list[dict]
+) -> dict[str, list[str]]:
+    """convert -> check -> dataset -> replay (each recording, each predictor) -> evaluate; returns the
+    replay files of each predictor."""
+    conv = outdir / "converted"
+    click.echo(f"== 1. convert {src} into the unified schema", err=True)
+    _step(steps, "convert", ["convert", str(src), str(conv)])
+    mcaps = sorted(conv.glob("*.mcap"))
+    for m in mcaps:
+        _step(steps, "check", ["info", str(m), "--check"])
+    click.echo("== 2. prediction samples and training texts", err=True)
+    _step(steps, "dataset", ["dataset", str(conv), str(outdir / "dataset")])
+    click.echo("== 3. replay every recording through " + ", ".join(chosen), err=True)
+    lim = ["--limit", str(limit)] if limit > 0 else []
+    replays: dict[str, list[str]] = {p: [] for p in chosen}
+    for m in mcaps:
+        for p in chosen:
+            out = outdir / "replay" / f"{m.stem}_{p}.mcap"
+            _step(steps, "replay", ["replay", str(m), str(out), "--predictor", p, *lim])
+            replays[p].append(str(out))
+    click.echo("== 4. evaluate (the paper's tables)", err=True)
+    files = [f for p in chosen for f in replays[p]]
+    eval_args = ["evaluate", *files, "--out", str(outdir / "eval"), *([] if plots else ["--no-plots"])]
+    _step(steps, "evaluate", eval_args)
+    return replays
