@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from samllm.engine.options import engine_options
+
+if TYPE_CHECKING:
+    from samllm.evaluate import EvalSet
 
 
 @click.command("evaluate")
@@ -55,13 +59,25 @@ def evaluate_cmd(
     """Evaluate replay MCAPs and/or prediction Parquets the way the paper does: Table 1 (accuracy and RMSE
     per class, time per sample), Table 2 (RMSE at 1-4 s), confusion matrices, output sizes; several
     predictors side by side. Files of the same predictor (e.g. one replay per recording) are pooled."""
+    from samllm.evaluate import evaluate, markdown_report, parse_gates
+
+    gates = parse_gates(fail_under)
+    sets = _load_sets(predictions, against, (engine_name, address, workers, cpus_per_worker))
+    results = [evaluate(s) for s in sets]
+    md = markdown_report(results)
+    click.echo(json.dumps(results, indent=2) if as_json else md)
+    if outdir is not None:
+        _write_report(outdir, md, results, sets, plots=not no_plots)
+    _check_gates(results, gates)
+
+
+def _load_sets(predictions: tuple[Path, ...], against: Path | None, engine_args: tuple) -> list[EvalSet]:
+    """The files read on the engine (one task per file: on Ray, on the workers), then pooled here: files
+    of the same predictor (one replay per recording, say) become one set. A file given twice or one that
+    cannot be read is an error (a report over part of the files would mislead)."""
     from samllm.engine import Task
     from samllm.engine.jobs import load_eval_one
     from samllm.engine.options import make_engine
-    from samllm.evaluate import check_gates, evaluate, markdown_report, parse_gates
-    from samllm.store.atomic import atomic_file
-
-    gates = parse_gates(fail_under)
     from samllm.errors import SamllmError
     from samllm.evaluate.metrics import pool
 
@@ -70,35 +86,40 @@ def evaluate_cmd(
         if p.resolve() in seen:
             raise SamllmError(f"{p} is given twice (as {seen[p.resolve()]}); each file is evaluated once")
         seen[p.resolve()] = p
-
-    # Files of the same predictor (one replay per recording, say) are pooled into one column.
-    # Files are read by the engine (one task per file: on Ray, on the workers); the pooling happens here.
-    with make_engine(engine_name, address, workers, cpus_per_worker) as engine:
+    with make_engine(*engine_args) as engine:
         loaded = engine.map(
             load_eval_one, [Task(str(p), (p, against)) for p in predictions], desc="evaluate", unit="file"
         )
     bad = [o for o in loaded if not o.ok]
-    if bad:  # a report over part of the files would mislead: bad input, exit code 2
+    if bad:  # bad input, exit code 2
         raise SamllmError("; ".join(o.error or o.name for o in bad))
-    sets = pool([o.value for o in loaded])
-    results = [evaluate(s) for s in sets]
-    md = markdown_report(results)
-    click.echo(json.dumps(results, indent=2) if as_json else md)
-    if outdir is not None:
-        outdir.mkdir(parents=True, exist_ok=True)
-        with atomic_file(outdir / "report.md") as tmp:
-            tmp.write_text(md, encoding="utf-8")
-        with atomic_file(outdir / "report.json") as tmp:
-            tmp.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
-        if not no_plots:
-            from samllm.evaluate.plots import write_plots
+    return pool([o.value for o in loaded])
 
-            written = write_plots(sets, results, outdir)
-            if not written:
-                click.echo(
-                    "plots skipped: matplotlib is not installed (pip install 'samllm[plot]')", err=True
-                )
-        click.echo(f"report written to {outdir}", err=True)
+
+def _write_report(
+    outdir: Path, md: str, results: list[dict[str, Any]], sets: list[EvalSet], plots: bool
+) -> None:
+    """report.md, report.json and (with matplotlib) the plots in outdir, each file written atomically."""
+    from samllm.store.atomic import atomic_file
+
+    outdir.mkdir(parents=True, exist_ok=True)
+    with atomic_file(outdir / "report.md") as tmp:
+        tmp.write_text(md, encoding="utf-8")
+    with atomic_file(outdir / "report.json") as tmp:
+        tmp.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    if plots:
+        from samllm.evaluate.plots import write_plots
+
+        written = write_plots(sets, results, outdir)
+        if not written:
+            click.echo("plots skipped: matplotlib is not installed (pip install 'samllm[plot]')", err=True)
+    click.echo(f"report written to {outdir}", err=True)
+
+
+def _check_gates(results: list[dict[str, Any]], gates: dict[str, float]) -> None:
+    """Print each missed gate and exit 1 if any; else say how many passed."""
+    from samllm.evaluate import check_gates
+
     failed = [msg for r in results for msg in check_gates(r, gates)]
     for msg in failed:
         click.echo(f"GATE FAILED: {msg}", err=True)
