@@ -1,4 +1,5 @@
-"""`samllm import lcllm FILE OUTDIR` and `samllm export lcllm SAMPLES OUT`: LC-LLM's released text data in and out."""
+"""`samllm import lcllm FILE OUTDIR` and `samllm export lcllm SAMPLES OUT`: LC-LLM's released text data in
+and out."""
 
 from __future__ import annotations
 
@@ -105,8 +106,9 @@ def export_group() -> None:
     help="Only the samples of this split.",
 )
 def export_lcllm_cmd(samples: Path, out: Path, split: str) -> None:
-    """Write SAMPLES (a dataset folder or its samples.parquet) as LC-LLM's released data: a JSON array of {"text": ...} records in
-    Llama-2 chat format (LC-LLM's system text, scene wording, thought and 4-point answer)."""
+    """Write SAMPLES (a dataset folder or its samples.parquet) as LC-LLM's released data: a JSON array of
+    {"text": ...} records in Llama-2 chat format (LC-LLM's system text, scene wording, thought and 4-point
+    answer)."""
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
