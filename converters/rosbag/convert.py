@@ -118,28 +118,73 @@ def read_bag(
     if not paths:
         raise SourceError("no bag given")
     path = paths[0]  # names the recording and the messages; source_path lists every bag
+    _check_options(path, time_source, rate, max_gap)
+    road = read_road(lanes) if lanes is not None else None
+    src, (chosen, ego, tf_topics), states = _decode_topics(paths, topic, exclude_topics, time_source == "log")
+    graph = _frame_graph(states, tf_topics, ego, fixed_frames, tf_tolerance)
+    recs = []
+    groups = _groups(chosen, src.topics)
+    for gi, names in enumerate(groups):
+        usable = [n for n in names if n in states and not states[n].failed and states[n].parts]
+        if usable:
+            rid = _recording_id(path, names, len(groups), recording_id, first=gi == 0)
+            rec = _build(path, src, [states[n] for n in usable], graph, road, rate, max_gap, time_source, rid)
+            recs.append(_with_paths(rec, paths))
+    if not recs:
+        tried = ", ".join(f"{n} ({src.topics[n].msgtype})" for n in chosen)
+        raise SourceError(f"no object states could be read from the selected topics: {tried}", path)
+    return recs
+
+
+def _with_paths(rec: Recording, paths: list[Path]) -> Recording:
+    """A recording read from several bags lists them all (source_path, rosbag.paths)."""
+    if len(paths) > 1:
+        rec.meta["source_path"] = ", ".join(str(p) for p in paths)
+        rec.extra_metadata["rosbag.paths"] = json.dumps([str(p) for p in paths])
+    return rec
+
+
+def _decode_topics(
+    paths: list[Path], topic: str | Sequence[str] | None, exclude: Sequence[str], use_log: bool
+) -> tuple[BagSource | MultiBagSource, tuple[list[str], list[str], list[str]], dict[str, _TopicState]]:
+    """(the bag source, its (object, ego odometry, tf) topics, their decoded states); skipped topics and
+    skipped messages are warned about."""
+    with open_bags(paths) as src:
+        chosen, ego, tf_topics = _select_topics(src, topic, exclude)
+        states = {}
+        for name in chosen + ego + tf_topics:
+            st = _prepare(src, src.topics[name])
+            if st is not None:
+                states[name] = st
+        _decode_all(src, states, use_log)
+    for st in states.values():
+        if st.failed:
+            _warn(f"{paths[0]}: topic {st.topic.name} ({st.topic.msgtype}) skipped: {st.failed}")
+        elif st.bad:
+            _warn(
+                f"{paths[0]}: topic {st.topic.name}: {st.bad} messages do not match its definition and were "
+                "skipped"
+            )
+    return src, (chosen, ego, tf_topics), states
+
+
+def _check_options(path: Path, time_source: str, rate: float, max_gap: float) -> None:
     if time_source not in ("header", "log"):
         raise SourceError(f"time_source must be 'header' or 'log', got {time_source!r}", path)
     if not rate > 0:
         raise SourceError(f"rate must be positive, got {rate}", path)
     if not max_gap > 0:
         raise SourceError(f"max_gap must be positive, got {max_gap}", path)
-    road = read_road(lanes) if lanes is not None else None
-    with open_bags(paths) as src:
-        chosen, ego, tf_topics = _select_topics(src, topic, exclude_topics)
-        states = {}
-        for name in chosen + ego + tf_topics:
-            st = _prepare(src, src.topics[name])
-            if st is not None:
-                states[name] = st
-        _decode_all(src, states, time_source == "log")
-    for st in states.values():
-        if st.failed:
-            _warn(f"{path}: topic {st.topic.name} ({st.topic.msgtype}) skipped: {st.failed}")
-        elif st.bad:
-            _warn(
-                f"{path}: topic {st.topic.name}: {st.bad} messages do not match its definition and were skipped"
-            )
+
+
+def _frame_graph(
+    states: dict[str, _TopicState],
+    tf_topics: list[str],
+    ego: list[str],
+    fixed_frames: Sequence[str],
+    tf_tolerance: float,
+) -> FrameGraph:
+    """The transforms of the /tf topics and the ego odometry topics, as one graph over frame ids."""
     graph = FrameGraph(tuple(fixed_frames), tf_tolerance)
     for name in tf_topics + ego:
         st = states.get(name)
@@ -157,26 +202,7 @@ def read_bag(
                 odometry=name in ego,
             )
     graph.finish()
-    groups = _groups(chosen, src.topics)
-    recs = []
-    for gi, names in enumerate(groups):
-        usable = [n for n in names if n in states and not states[n].failed and states[n].parts]
-        if not usable:
-            continue
-        rid = (
-            recording_id
-            if (recording_id and gi == 0)
-            else _recording_id(path, names, len(groups), recording_id)
-        )
-        rec = _build(path, src, [states[n] for n in usable], graph, road, rate, max_gap, time_source, rid)
-        if len(paths) > 1:
-            rec.meta["source_path"] = ", ".join(str(p) for p in paths)
-            rec.extra_metadata["rosbag.paths"] = json.dumps([str(p) for p in paths])
-        recs.append(rec)
-    if not recs:
-        tried = ", ".join(f"{n} ({src.topics[n].msgtype})" for n in chosen)
-        raise SourceError(f"no object states could be read from the selected topics: {tried}", path)
-    return recs
+    return graph
 
 
 def _is_pattern(text: str) -> bool:
@@ -197,53 +223,67 @@ def _select_topics(
     objects = [n for ty in M.OBJECT_TYPES for n in by_type.get(ty, [])]
     odoms = by_type.get(M.ODOMETRY, [])
     tfs = by_type.get(M.TF, [])
-    convertible = objects + odoms
-    listing = ", ".join(f"{n} ({src.topics[n].msgtype})" for n in convertible) or "none"
     if topic is not None:
         given = [topic] if isinstance(topic, str) else list(topic)
-        wanted = []
-        for pat in given:
-            if not _is_pattern(pat):
-                if pat in excluded:
-                    raise SourceError(f"topic {pat!r} is both selected and excluded", src.path)
-                wanted.append(pat)
-                continue
-            hits = [n for n in convertible if fnmatchcase(n, pat)]
-            if not hits:
-                raise SourceError(
-                    f"no convertible topic matches {pat!r}; convertible topics: {listing}", src.path
-                )
-            wanted.extend(h for h in hits if h not in wanted)
-        for name in wanted:
-            if name not in src.topics:
-                raise SourceError(
-                    f"topic {name!r} is not in the bag; convertible topics: {listing}", src.path
-                )
-            if name not in convertible:
-                raise SourceError(
-                    f"topic {name!r} has type {src.topics[name].msgtype}, which samllm does not convert; "
-                    f"convertible topics: {listing}",
-                    src.path,
-                )
-            if src.topics[name].count == 0:
-                raise SourceError(f"topic {name!r} has no messages", src.path)
-        chosen = wanted
+        chosen = _given_topics(src, given, excluded, objects + odoms)
     else:
-        if not convertible:
-            types = ", ".join(sorted({t.msgtype for t in src.topics.values()})) or "no topics"
-            raise SourceError(
-                "no topic of a convertible type (derived_object_msgs/ObjectArray, autoware(_auto)_perception_msgs/"
-                f"TrackedObjects, nav_msgs/Odometry); the bag has {types}",
-                src.path,
-            )
-        chosen = objects if objects else odoms
-        for name in [n for n in chosen if src.topics[n].count == 0]:
-            _warn(f"{src.path}: topic {name} ({src.topics[name].msgtype}) has no messages; skipped")
-        chosen = [n for n in chosen if src.topics[n].count > 0]
-        if not chosen:
-            raise SourceError(f"every convertible topic is empty: {listing}", src.path)
+        chosen = _default_topics(src, objects, odoms)
     ego = [n for n in odoms if n not in chosen and src.topics[n].count > 0]
     return chosen, ego, [n for n in tfs if src.topics[n].count > 0]
+
+
+def _given_topics(
+    src: BagSource | MultiBagSource, given: list[str], excluded: set[str], convertible: list[str]
+) -> list[str]:
+    """The topics named (or matched by glob patterns) in `given`, each checked to be convertible and not empty."""
+    from fnmatch import fnmatchcase
+
+    listing = ", ".join(f"{n} ({src.topics[n].msgtype})" for n in convertible) or "none"
+    wanted = []
+    for pat in given:
+        if not _is_pattern(pat):
+            if pat in excluded:
+                raise SourceError(f"topic {pat!r} is both selected and excluded", src.path)
+            wanted.append(pat)
+            continue
+        hits = [n for n in convertible if fnmatchcase(n, pat)]
+        if not hits:
+            raise SourceError(
+                f"no convertible topic matches {pat!r}; convertible topics: {listing}", src.path
+            )
+        wanted.extend(h for h in hits if h not in wanted)
+    for name in wanted:
+        if name not in src.topics:
+            raise SourceError(f"topic {name!r} is not in the bag; convertible topics: {listing}", src.path)
+        if name not in convertible:
+            raise SourceError(
+                f"topic {name!r} has type {src.topics[name].msgtype}, which samllm does not convert; "
+                f"convertible topics: {listing}",
+                src.path,
+            )
+        if src.topics[name].count == 0:
+            raise SourceError(f"topic {name!r} has no messages", src.path)
+    return wanted
+
+
+def _default_topics(src: BagSource | MultiBagSource, objects: list[str], odoms: list[str]) -> list[str]:
+    """Every non-empty object-list topic, or when there is none, every non-empty odometry topic."""
+    convertible = objects + odoms
+    if not convertible:
+        types = ", ".join(sorted({t.msgtype for t in src.topics.values()})) or "no topics"
+        raise SourceError(
+            "no topic of a convertible type (derived_object_msgs/ObjectArray, autoware(_auto)_perception_msgs/"
+            f"TrackedObjects, nav_msgs/Odometry); the bag has {types}",
+            src.path,
+        )
+    chosen = objects if objects else odoms
+    for name in [n for n in chosen if src.topics[n].count == 0]:
+        _warn(f"{src.path}: topic {name} ({src.topics[name].msgtype}) has no messages; skipped")
+    chosen = [n for n in chosen if src.topics[n].count > 0]
+    if not chosen:
+        listing = ", ".join(f"{n} ({src.topics[n].msgtype})" for n in convertible) or "none"
+        raise SourceError(f"every convertible topic is empty: {listing}", src.path)
+    return chosen
 
 
 def _groups(chosen: list[str], topics: dict[str, Topic]) -> list[list[str]]:
@@ -253,7 +293,10 @@ def _groups(chosen: list[str], topics: dict[str, Topic]) -> list[list[str]]:
     return objects + ([odoms] if odoms else [])
 
 
-def _recording_id(path: Path, names: list[str], n_groups: int, base: str | None) -> str:
+def _recording_id(path: Path, names: list[str], n_groups: int, base: str | None, first: bool = False) -> str:
+    """`base` for the first group, else the bag's name (or `base`), plus the topic when there are several."""
+    if base and first:
+        return base
     stem = base or (path.name[: -len(path.suffix)] if path.is_file() and path.suffix else path.name)
     if n_groups == 1:
         return stem
@@ -642,30 +685,7 @@ def _tables(
     lanes = straight_road(
         rid, [(cw.id, cw.travel_direction, cw.markings) for cw in road.carriageways], x_range
     )
-    states = States(
-        frame=frame,
-        agent_id=agent,
-        x=k["x"],
-        y=k["y"],
-        vx=k["vx"],
-        vy=k["vy"],
-        ax=k["ax"],
-        ay=k["ay"],
-        heading=psi,
-        length=length,
-        width=width,
-        carriageway=agent_cw[agent],
-    )
-    cls_mode = _mode_per_agent(cls, agent, n_ag, len(M.CLASSES))
-    agents = Agents(
-        agent_id=np.arange(1, n_ag + 1),
-        cls=[M.CLASSES[c] for c in cls_mode[1:]],
-        length=_median_per_agent(length, agent, n_ag)[1:],
-        width=_median_per_agent(width, agent, n_ag)[1:],
-        driving_direction=agent_cw[1:],
-        first_frame=_reduce(frame, agent, n_ag, np.minimum)[1:],
-        last_frame=_reduce(frame, agent, n_ag, np.maximum)[1:],
-    )
+    states, agents = _states_agents(frame, agent, k, psi, length, width, cls, agent_cw)
     seg_index = _segment_index(rs.seg_key)
     mapping = [[int(agent_of_seg[s]), keys[int(rs.seg_key[s])], int(seg_index[s])] for s in order]
     extra = {
@@ -692,6 +712,44 @@ def _tables(
         meta={"time_origin_ns": int(t0)},
         extra_metadata=extra,
         where=str(path),
+    )
+
+
+def _states_agents(
+    frame: np.ndarray,
+    agent: np.ndarray,
+    k: dict[str, np.ndarray],
+    psi: np.ndarray,
+    length: np.ndarray,
+    width: np.ndarray,
+    cls: np.ndarray,
+    agent_cw: np.ndarray,
+) -> tuple[States, Agents]:
+    """The rows and the agents (class: the most frequent; size: the median) for build_recording."""
+    n_ag = len(agent_cw) - 1
+    states = States(
+        frame=frame,
+        agent_id=agent,
+        x=k["x"],
+        y=k["y"],
+        vx=k["vx"],
+        vy=k["vy"],
+        ax=k["ax"],
+        ay=k["ay"],
+        heading=psi,
+        length=length,
+        width=width,
+        carriageway=agent_cw[agent],
+    )
+    cls_mode = _mode_per_agent(cls, agent, n_ag, len(M.CLASSES))
+    return states, Agents(
+        agent_id=np.arange(1, n_ag + 1),
+        cls=[M.CLASSES[c] for c in cls_mode[1:]],
+        length=_median_per_agent(length, agent, n_ag)[1:],
+        width=_median_per_agent(width, agent, n_ag)[1:],
+        driving_direction=agent_cw[1:],
+        first_frame=_reduce(frame, agent, n_ag, np.minimum)[1:],
+        last_frame=_reduce(frame, agent, n_ag, np.maximum)[1:],
     )
 
 
