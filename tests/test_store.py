@@ -242,9 +242,12 @@ def test_an_interrupt_during_the_folder_swap_waits_until_the_swap_is_done(tmp_pa
             os.kill(os.getpid(), signal.SIGINT)
 
     monkeypatch.setattr(atomic.os, "replace", replace)
+    # Python's own SIGINT handler: a shell's background job (nohup ... &) starts with SIGINT ignored
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     with pytest.raises(KeyboardInterrupt):
         with atomic.atomic_dir(target) as tmp:
             (tmp / "a").write_text("new")
+    signal.signal(signal.SIGINT, previous)
     monkeypatch.undo()
     assert len(calls) == 2 and (target / "a").read_text() == "new"  # the swap finished, then the interrupt
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no temporary folder left
