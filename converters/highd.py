@@ -132,37 +132,47 @@ def read_recording(files: HighDFiles) -> Recording:
     x_hi = float(np.ceil(np.max(states.x + raw.column("width").to_numpy() / 2.0)))
     # Marking y's are image y (down): negated into the map frame; direction 1 travels towards -x.
     lanes = straight_road(rid, [(1, -1, [-v for v in upper]), (2, +1, [-v for v in lower])], (x_lo, x_hi))
-    speed_limit = meta.get("speedLimit")
     return build_recording(
         rid,
         states,
-        Agents(
-            agent_id=agents_info["ids"],
-            cls=agents_info["class"],
-            length=agents_info["length"],
-            width=agents_info["width"],
-            driving_direction=agents_info["direction"],
-            first_frame=agents_info["first"],
-            last_frame=agents_info["last"],
-        ),
+        _agents(agents_info),
         lanes,
         source=SOURCE,
         source_path=str(files.tracks.parent),
         frame_rate=meta["frameRate"],
         first_frame=layout.FIRST_FRAME,
         lanes_inferred=False,
-        meta={
-            "speed_limit": None if speed_limit is None or speed_limit < 0 else float(speed_limit),
-            "location_id": meta.get("locationId"),
-            "month": meta.get("month"),
-            "weekday": meta.get("weekDay"),
-            "start_time": meta.get("startTime"),
-        },
+        meta=_recording_fields(meta),
         columns=_source_columns(raw),
         where=str(files.tracks.parent),
         tracks_where=str(files.tracks),
         agents_where=str(files.tracks_meta),
     )
+
+
+def _agents(info: dict) -> Agents:
+    """The agents as tracksMeta describes them (checked against tracks by _check_tracks_meta)."""
+    return Agents(
+        agent_id=info["ids"],
+        cls=info["class"],
+        length=info["length"],
+        width=info["width"],
+        driving_direction=info["direction"],
+        first_frame=info["first"],
+        last_frame=info["last"],
+    )
+
+
+def _recording_fields(meta: dict) -> dict:
+    """The recordings-row fields only highD has, from recordingMeta (speedLimit -1: no limit, null)."""
+    speed_limit = meta.get("speedLimit")
+    return {
+        "speed_limit": None if speed_limit is None or speed_limit < 0 else float(speed_limit),
+        "location_id": meta.get("locationId"),
+        "month": meta.get("month"),
+        "weekday": meta.get("weekDay"),
+        "start_time": meta.get("startTime"),
+    }
 
 
 def _map_states(raw: pa.Table, ids: np.ndarray, frame: np.ndarray, agents_info: dict) -> States:
@@ -385,6 +395,8 @@ def _check_contiguous(ids: np.ndarray, frame: np.ndarray, order: np.ndarray, pat
 def _check_tracks_meta(
     tmeta: pa.Table, raw: pa.Table, ids: np.ndarray, frame: np.ndarray, order: np.ndarray, files: HighDFiles
 ) -> dict:
+    """Check tracksMeta against tracks (ids, frame counts and spans, direction, class, box size) and return
+    the agents' facts sorted by id: ids, direction, class (unified), length, width (m), first, last frame."""
     path = files.tracks_meta
     mid = tmeta.column("id").to_numpy()
     if len(np.unique(mid)) != len(mid):
@@ -409,67 +421,13 @@ def _check_tracks_meta(
         )
     pos = np.searchsorted(uid, mid)
     for col, expected in (("numFrames", counts), ("initialFrame", first), ("finalFrame", last)):
-        got = tmeta.column(col).to_numpy()
-        bad = got != expected[pos]
-        if bad.any():
-            k = int(np.argmax(bad))
-            raise SourceError(
-                f"id {mid[k]}: {col} is {got[k]} but {files.tracks.name} has {expected[pos][k]}",
-                path,
-                line=k + 2,
-                column=col,
-            )
-    direction = tmeta.column("drivingDirection").to_numpy()
-    bad = (direction != 1) & (direction != 2)
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise SourceError(
-            f"drivingDirection must be 1 or 2, got {direction[k]}",
-            path,
-            line=k + 2,
-            column="drivingDirection",
-        )
-    # Mean xVelocity per track (direction 1 drives towards -x, direction 2 towards +x).
-    vx_sorted = raw.column("xVelocity").to_numpy()[order]
-    mean_vx = np.add.reduceat(vx_sorted, starts) / counts
-    sign = np.sign(mean_vx[pos])
-    wrong = ((direction == 1) & (sign > 0)) | ((direction == 2) & (sign < 0))
-    if wrong.any():
-        k = int(np.argmax(wrong))
-        raise SourceError(
-            f"id {mid[k]}: drivingDirection {direction[k]} but its mean xVelocity in {files.tracks.name} is "
-            f"{mean_vx[pos][k]:.2f} m/s (direction 1 drives towards -x, 2 towards +x)",
-            path,
-            line=k + 2,
-            column="drivingDirection",
-        )
-    raw_class = tmeta.column("class").to_pylist()
-    classes = []
-    for k, c in enumerate(raw_class):
-        norm = CLASSES.get(c.strip().lower())
-        if norm is None:
-            raise SourceError(
-                f"unknown class {c!r} (expected one of Car, Truck, Bus, Van, Motorcycle)",
-                path,
-                line=k + 2,
-                column="class",
-            )
-        classes.append(norm)
-    length_sorted = raw.column("width").to_numpy()[order]
-    width_sorted = raw.column("height").to_numpy()[order]
-    for col, values in (("width", length_sorted), ("height", width_sorted)):
-        got = tmeta.column(col).to_numpy()
+        _check_column(tmeta, col, expected[pos], files, lambda got, want: got != want)
+    direction = _check_direction(tmeta, raw, order, starts, counts, pos, files)
+    classes = _classes(tmeta, path)
+    for col, src_col in (("width", "width"), ("height", "height")):
         # highD keeps the box size constant per track; first value of each track stands for it.
-        expected = values[starts][pos]
-        bad = np.abs(got - expected) > 0.01
-        if bad.any():
-            k = int(np.argmax(bad))
-            raise SourceError(
-                f"id {mid[k]}: {col} is {got[k]} but {files.tracks.name} has {expected[k]}",
-                path,
-                line=k + 2,
-                column=col,
-            )
+        expected = raw.column(src_col).to_numpy()[order][starts][pos]
+        _check_column(tmeta, col, expected, files, lambda got, want: np.abs(got - want) > 0.01)
     sort = np.argsort(mid)
     return {
         "ids": mid[sort],
@@ -482,6 +440,75 @@ def _check_tracks_meta(
     }
 
 
+def _check_column(tmeta: pa.Table, col: str, expected: np.ndarray, files: HighDFiles, differs) -> None:
+    """tracksMeta column `col` against the value `expected` from tracks for each row (`differs(got, want)`)."""
+    got = tmeta.column(col).to_numpy()
+    bad = differs(got, expected)
+    if bad.any():
+        k = int(np.argmax(bad))
+        mid = tmeta.column("id")[k].as_py()
+        raise SourceError(
+            f"id {mid}: {col} is {got[k]} but {files.tracks.name} has {expected[k]}",
+            files.tracks_meta,
+            line=k + 2,
+            column=col,
+        )
+
+
+def _check_direction(
+    tmeta: pa.Table,
+    raw: pa.Table,
+    order: np.ndarray,
+    starts: np.ndarray,
+    counts: np.ndarray,
+    pos: np.ndarray,
+    files: HighDFiles,
+) -> np.ndarray:
+    """drivingDirection per tracksMeta row: 1 or 2, and agreeing with the sign of the track's mean
+    xVelocity (direction 1 drives towards -x, direction 2 towards +x)."""
+    path = files.tracks_meta
+    direction = tmeta.column("drivingDirection").to_numpy()
+    bad = (direction != 1) & (direction != 2)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise SourceError(
+            f"drivingDirection must be 1 or 2, got {direction[k]}",
+            path,
+            line=k + 2,
+            column="drivingDirection",
+        )
+    vx_sorted = raw.column("xVelocity").to_numpy()[order]
+    mean_vx = np.add.reduceat(vx_sorted, starts) / counts
+    sign = np.sign(mean_vx[pos])
+    wrong = ((direction == 1) & (sign > 0)) | ((direction == 2) & (sign < 0))
+    if wrong.any():
+        k = int(np.argmax(wrong))
+        raise SourceError(
+            f"id {tmeta.column('id')[k].as_py()}: drivingDirection {direction[k]} but its mean xVelocity in "
+            f"{files.tracks.name} is {mean_vx[pos][k]:.2f} m/s (direction 1 drives towards -x, 2 towards +x)",
+            path,
+            line=k + 2,
+            column="drivingDirection",
+        )
+    return direction
+
+
+def _classes(tmeta: pa.Table, path: Path) -> list[str]:
+    """The unified class of every tracksMeta row (highD's `Car`, `Truck`, ... case-insensitive)."""
+    classes = []
+    for k, c in enumerate(tmeta.column("class").to_pylist()):
+        norm = CLASSES.get(c.strip().lower())
+        if norm is None:
+            raise SourceError(
+                f"unknown class {c!r} (expected one of Car, Truck, Bus, Van, Motorcycle)",
+                path,
+                line=k + 2,
+                column="class",
+            )
+        classes.append(norm)
+    return classes
+
+
 def _check_recording_meta(meta: dict, tmeta: pa.Table, path: Path) -> None:
     n = tmeta.num_rows
     if "numVehicles" in meta and meta["numVehicles"] != n:
@@ -492,7 +519,7 @@ def _check_recording_meta(meta: dict, tmeta: pa.Table, path: Path) -> None:
             column="numVehicles",
         )
     classes = pc.utf8_lower(tmeta.column("class")).to_pylist()
-    for col, cls in (("numCars", "car"), ("numTrucks", "truck")):
+    for col, cls in layout.CLASS_COUNTS.items():
         if col in meta:
             have = sum(1 for c in classes if c.strip() == cls)
             if meta[col] != have:
