@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -88,68 +89,23 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
     try:
         with budget(path), open(path, "rb") as fh:
             reader = open_reader(fh)
-            meta_records = {}
-            for m in reader.iter_metadata():
-                meta_records[m.name] = dict(m.metadata)
-                if copy_to is not None:
-                    copy_to(None, None, m)
-            if RECORDING_METADATA not in meta_records:
-                raise SourceError("not a samllm recording: no 'samllm.recording' metadata record", path)
-            sch = meta_records.get(SCHEMA_METADATA, {})
-            version = _schema_version(sch.get("version", "0"), path)
-            if version not in schema.readable_versions():
-                raise SourceError(
-                    f"written with unified schema v{version}, this samllm reads "
-                    + ", ".join(f"v{v}" for v in schema.readable_versions()),
-                    path,
-                )
-            columns = _decode_metadata(
-                {"tracks_columns": sch.get("tracks_columns", "null")}, SCHEMA_METADATA, path
-            )["tracks_columns"]
-            if not isinstance(columns, list) or not all(isinstance(c, str) for c in columns):
-                raise SourceError(
-                    "metadata 'samllm.schema' field 'tracks_columns' is not a list of names", path
-                )
-            agent_cols = [c for c in columns if c not in FRAME_LEVEL]
-            bodies: list[bytes] = []
-            frames: list[int] = []
-            counts: list[int] = []
-            ts: list[float] = []
-            agents_rows = lanes_rows = None
-            topics = None if copy_to is not None else [TRACKS.topic, AGENTS.topic, LANES.topic]
-            for msg_schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
-                if copy_to is not None:
-                    copy_to(msg_schema, channel, message)
-                if channel.topic == TRACKS.topic:
-                    head, body, n = _split_track_frame(message.data)
-                    bodies.append(body)
-                    frames.append(head["frame"])
-                    ts.append(head["t"])
-                    counts.append(n)
-                elif channel.topic == AGENTS.topic:
-                    agents_rows = json.loads(message.data)["agents"]
-                elif channel.topic == LANES.topic:
-                    lanes_rows = json.loads(message.data)["lanes"]
+            meta_records, columns = _read_metadata(reader, copy_to, path)
+            ch = _read_channels(reader, copy_to)
     except SourceError:
         raise
     except Exception as exc:  # the mcap library raises several unrelated types for damaged files
         raise SourceError(f"cannot read MCAP file ({type(exc).__name__}: {exc})", path) from None
-    if agents_rows is None or lanes_rows is None:
+    if ch.agents_rows is None or ch.lanes_rows is None:
         raise SourceError("missing /agents or /lanes channel", path)
     meta = _decode_metadata(meta_records[RECORDING_METADATA], RECORDING_METADATA, path)
     try:
         schema.check_recording_id(meta.get("recording_id"))
     except schema.SchemaError as exc:
         raise SourceError(f"metadata 'samllm.recording': {exc}", path) from None
-    if len(frames) > 1 and not (np.diff(frames) > 0).all():
-        # Messages were read in file order; a writer may have stored frames out of order.
-        order = np.argsort(frames, kind="stable")
-        bodies, frames = [bodies[i] for i in order], [frames[i] for i in order]
-        counts, ts = [counts[i] for i in order], [ts[i] for i in order]
+    ch.sort_by_frame()
+    agent_cols = [c for c in columns if c not in FRAME_LEVEL]
     try:
-        tracks, agents, lanes = _tables(
-            columns, agent_cols, bodies, frames, counts, ts, meta, agents_rows, lanes_rows, path
-        )
+        tracks, agents, lanes = _tables(columns, agent_cols, ch, meta, path)
     except SourceError:
         raise
     except (pa.ArrowException, TypeError, ValueError, KeyError, AttributeError) as exc:
@@ -166,6 +122,72 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
         return Recording(meta, tracks, agents, lanes, extra).validated()
     except Exception as exc:
         raise SourceError(str(exc), path) from None
+
+
+def _read_metadata(reader, copy_to: Callable | None, path: Path) -> tuple[dict[str, dict], list[str]]:
+    """(every metadata record by name, the tracks columns): the records are handed to copy_to as they are
+    read; the file must be a samllm recording of a readable schema version."""
+    meta_records = {}
+    for m in reader.iter_metadata():
+        meta_records[m.name] = dict(m.metadata)
+        if copy_to is not None:
+            copy_to(None, None, m)
+    if RECORDING_METADATA not in meta_records:
+        raise SourceError("not a samllm recording: no 'samllm.recording' metadata record", path)
+    sch = meta_records.get(SCHEMA_METADATA, {})
+    version = _schema_version(sch.get("version", "0"), path)
+    if version not in schema.readable_versions():
+        raise SourceError(
+            f"written with unified schema v{version}, this samllm reads "
+            + ", ".join(f"v{v}" for v in schema.readable_versions()),
+            path,
+        )
+    columns = _decode_metadata({"tracks_columns": sch.get("tracks_columns", "null")}, SCHEMA_METADATA, path)[
+        "tracks_columns"
+    ]
+    if not isinstance(columns, list) or not all(isinstance(c, str) for c in columns):
+        raise SourceError("metadata 'samllm.schema' field 'tracks_columns' is not a list of names", path)
+    return meta_records, columns
+
+
+@dataclass
+class _Channels:
+    """The /tracks frames (their agent objects as NDJSON, frame numbers, agent counts, times in s) and the
+    /agents and /lanes rows, in file order."""
+
+    bodies: list[bytes] = field(default_factory=list)
+    frames: list[int] = field(default_factory=list)
+    counts: list[int] = field(default_factory=list)
+    ts: list[float] = field(default_factory=list)
+    agents_rows: list | None = None
+    lanes_rows: list | None = None
+
+    def sort_by_frame(self) -> None:
+        if len(self.frames) > 1 and not (np.diff(self.frames) > 0).all():
+            # Messages were read in file order; a writer may have stored frames out of order.
+            order = np.argsort(self.frames, kind="stable")
+            self.bodies, self.frames = [self.bodies[i] for i in order], [self.frames[i] for i in order]
+            self.counts, self.ts = [self.counts[i] for i in order], [self.ts[i] for i in order]
+
+
+def _read_channels(reader, copy_to: Callable | None) -> _Channels:
+    """The samllm channels of the file; with copy_to every message is handed to it and read (one pass)."""
+    ch = _Channels()
+    topics = None if copy_to is not None else [TRACKS.topic, AGENTS.topic, LANES.topic]
+    for msg_schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
+        if copy_to is not None:
+            copy_to(msg_schema, channel, message)
+        if channel.topic == TRACKS.topic:
+            head, body, n = _split_track_frame(message.data)
+            ch.bodies.append(body)
+            ch.frames.append(head["frame"])
+            ch.ts.append(head["t"])
+            ch.counts.append(n)
+        elif channel.topic == AGENTS.topic:
+            ch.agents_rows = json.loads(message.data)["agents"]
+        elif channel.topic == LANES.topic:
+            ch.lanes_rows = json.loads(message.data)["lanes"]
+    return ch
 
 
 def _schema_version(text: str, path: Path) -> int:
@@ -192,21 +214,23 @@ def _decode_metadata(record: dict[str, str], name: str, path: Path) -> dict:
     return out
 
 
-def _tables(columns, agent_cols, bodies, frames, counts, ts, meta, agents_rows, lanes_rows, path):
+def _tables(
+    columns: list[str], agent_cols: list[str], ch: _Channels, meta: dict, path: Path
+) -> tuple[pa.Table, pa.Table, pa.Table]:
     """The tracks, agents and lanes tables of the decoded channels."""
-    n = np.asarray(counts, dtype=np.int64)
+    n = np.asarray(ch.counts, dtype=np.int64)
     arrow = schema.arrow_schema("tracks", columns)
     agent_schema = pa.schema([arrow.field(c) for c in agent_cols])
-    rows = _agent_rows(bodies, agent_schema, path)
+    rows = _agent_rows(ch.bodies, agent_schema, path)
     if rows.num_rows != int(n.sum()):
         raise SourceError(
             f"/tracks holds {rows.num_rows} agent states but the frames announce {int(n.sum())}", path
         )
     data = {c: rows.column(c) for c in agent_cols}
     data["recording_id"] = pa.repeat(pa.scalar(meta["recording_id"], pa.string()), rows.num_rows)
-    data["frame"] = pa.array(np.repeat(np.asarray(frames, dtype=np.int32), n))
-    data["t"] = pa.array(np.repeat(np.asarray(ts, dtype=np.float64), n))
+    data["frame"] = pa.array(np.repeat(np.asarray(ch.frames, dtype=np.int32), n))
+    data["t"] = pa.array(np.repeat(np.asarray(ch.ts, dtype=np.float64), n))
     tracks = pa.Table.from_arrays([data[c] for c in arrow.names], schema=arrow)
-    agents = pa.Table.from_pylist(agents_rows, schema=schema.arrow_schema("agents"))
-    lanes = pa.Table.from_pylist(lanes_rows, schema=schema.arrow_schema("lanes"))
+    agents = pa.Table.from_pylist(ch.agents_rows or [], schema=schema.arrow_schema("agents"))
+    lanes = pa.Table.from_pylist(ch.lanes_rows or [], schema=schema.arrow_schema("lanes"))
     return tracks, agents, lanes
