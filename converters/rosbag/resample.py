@@ -68,7 +68,17 @@ def resample(
         empty = np.zeros(0, np.int64)
         return Resampled(empty, empty, {k: np.zeros(0) for k in vals}, empty, empty, int(dup.sum()))
     t = (t_ns - t0_ns) / 1e9
-    gap_ns = int(max_gap_s * 1e9)
+    seg_of, starts, ends, seg, frame = _frame_grid(key, t_ns, t, rate, int(max_gap_s * 1e9))
+    out = _interpolate(vals, t, seg_of, starts, ends, seg, frame / rate, angles, nearest)
+    return Resampled(seg, frame, out, key[starts], t_ns[starts], int(dup.sum()))
+
+
+def _frame_grid(
+    key: np.ndarray, t_ns: np.ndarray, t: np.ndarray, rate: float, gap_ns: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Segments (a source's states without a gap over `gap_ns`) and the frames each spans: (segment of
+    each state, first and last state of each segment, segment and frame number of each output row)."""
+    n = len(key)
     new = np.r_[True, (key[1:] != key[:-1]) | ((t_ns[1:] - t_ns[:-1]) > gap_ns)]
     seg_of = np.cumsum(new) - 1
     starts = np.flatnonzero(new)
@@ -79,7 +89,22 @@ def resample(
     rows = int(nk.sum())
     seg = np.repeat(np.arange(len(starts)), nk)
     frame = np.repeat(k0, nk) + (np.arange(rows) - np.repeat(np.cumsum(nk) - nk, nk))
-    tq = frame / rate
+    return seg_of, starts, ends, seg, frame
+
+
+def _interpolate(
+    vals: dict[str, np.ndarray],
+    t: np.ndarray,
+    seg_of: np.ndarray,
+    starts: np.ndarray,
+    ends: np.ndarray,
+    seg: np.ndarray,
+    tq: np.ndarray,
+    angles: tuple[str, ...],
+    nearest: tuple[str, ...],
+) -> dict[str, np.ndarray]:
+    """Every column at times `tq` (s) within segment `seg`: linear, angles along the shorter arc, or
+    the nearer state's value."""
     # Locate each frame between two states of its segment: search a key that orders by segment, then time.
     span = float(t.max() - min(t.min(), 0.0)) + 10.0
     comp = seg_of * span + t
@@ -98,7 +123,7 @@ def resample(
             out[name] = np.angle(np.exp(1j * (v[i] + w * d)))
         else:
             out[name] = v[i] + w * (v[j] - v[i])
-    return Resampled(seg, frame, out, key[starts], t_ns[starts], int(dup.sum()))
+    return out
 
 
 def track_derivative(values: np.ndarray, agent: np.ndarray, rate: float, window_s: float = 0.2) -> np.ndarray:

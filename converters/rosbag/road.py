@@ -69,6 +69,34 @@ def read_road(path: str | Path) -> Road:
         SourceError: unreadable file, bad syntax, or a field that is missing or wrong (named).
     """
     p = Path(path)
+    data = _load_mapping(p)
+    road = data.get("road") or {}
+    if not isinstance(road, dict):
+        raise SourceError("'road' must be a mapping", p, column="road")
+    heading = np.deg2rad(_number(road.get("heading_deg", 0.0), p, "road.heading_deg"))
+    origin = road.get("origin", [0.0, 0.0])
+    if not (isinstance(origin, list) and len(origin) == 2):
+        raise SourceError("'road.origin' must be [x, y] in metres", p, column="road.origin")
+    origin_t = (_number(origin[0], p, "road.origin"), _number(origin[1], p, "road.origin"))
+    xr = road.get("x_range")
+    x_range = None
+    if xr is not None:
+        if not (isinstance(xr, list) and len(xr) == 2):
+            raise SourceError("'road.x_range' must be [x_min, x_max] in metres", p, column="road.x_range")
+        x_range = (_number(xr[0], p, "road.x_range"), _number(xr[1], p, "road.x_range"))
+        if not x_range[1] > x_range[0]:
+            raise SourceError("'road.x_range' must be increasing", p, column="road.x_range")
+    cws = data.get("carriageways")
+    if not isinstance(cws, list) or not cws:
+        raise SourceError("'carriageways' must be a non-empty list", p, column="carriageways")
+    out = [_carriageway(cw, p, f"carriageways[{i}]") for i, cw in enumerate(cws)]
+    if len({c.id for c in out}) != len(out):
+        raise SourceError("carriageway ids must be unique", p, column="carriageways")
+    return Road(float(heading), origin_t, x_range, out, inferred=False)
+
+
+def _load_mapping(p: Path) -> dict:
+    """The file's top-level mapping, parsed as JSON (`.json`) or YAML (anything else)."""
     if not p.is_file():
         raise SourceNotFound("lanes file not found", p)
     if p.stat().st_size > 16 << 20:
@@ -91,49 +119,29 @@ def read_road(path: str | Path) -> Road:
         ) from None
     if not isinstance(data, dict):
         raise SourceError("expected a mapping with a 'carriageways' list", p)
-    road = data.get("road") or {}
-    if not isinstance(road, dict):
-        raise SourceError("'road' must be a mapping", p, column="road")
-    heading = np.deg2rad(_number(road.get("heading_deg", 0.0), p, "road.heading_deg"))
-    origin = road.get("origin", [0.0, 0.0])
-    if not (isinstance(origin, list) and len(origin) == 2):
-        raise SourceError("'road.origin' must be [x, y] in metres", p, column="road.origin")
-    origin_t = (_number(origin[0], p, "road.origin"), _number(origin[1], p, "road.origin"))
-    xr = road.get("x_range")
-    x_range = None
-    if xr is not None:
-        if not (isinstance(xr, list) and len(xr) == 2):
-            raise SourceError("'road.x_range' must be [x_min, x_max] in metres", p, column="road.x_range")
-        x_range = (_number(xr[0], p, "road.x_range"), _number(xr[1], p, "road.x_range"))
-        if not x_range[1] > x_range[0]:
-            raise SourceError("'road.x_range' must be increasing", p, column="road.x_range")
-    cws = data.get("carriageways")
-    if not isinstance(cws, list) or not cws:
-        raise SourceError("'carriageways' must be a non-empty list", p, column="carriageways")
-    out = []
-    for i, cw in enumerate(cws):
-        where = f"carriageways[{i}]"
-        if not isinstance(cw, dict):
-            raise SourceError("each carriageway must be a mapping", p, column=where)
-        for name in ("id", "travel_direction", "markings"):
-            if name not in cw:
-                raise SourceError(f"missing field {name!r}", p, column=where)
-        cid = cw["id"]
-        if not isinstance(cid, int) or not 0 < cid < 128:
-            raise SourceError("'id' must be an integer 1..127", p, column=f"{where}.id")
-        td = cw["travel_direction"]
-        if td not in (1, -1):
-            raise SourceError("'travel_direction' must be 1 or -1", p, column=f"{where}.travel_direction")
-        marks = cw["markings"]
-        if not isinstance(marks, list) or len(marks) < 2:
-            raise SourceError("'markings' must list at least two offsets (m)", p, column=f"{where}.markings")
-        vals = sorted(_number(m, p, f"{where}.markings") for m in marks)
-        if any(b - a <= 0 for a, b in zip(vals, vals[1:], strict=False)):
-            raise SourceError("'markings' must be distinct", p, column=f"{where}.markings")
-        out.append(Carriageway(cid, td, vals))
-    if len({c.id for c in out}) != len(out):
-        raise SourceError("carriageway ids must be unique", p, column="carriageways")
-    return Road(float(heading), origin_t, x_range, out, inferred=False)
+    return data
+
+
+def _carriageway(cw: object, p: Path, where: str) -> Carriageway:
+    """One `carriageways` entry: id 1..127, travel_direction +1/-1, at least two distinct markings (m)."""
+    if not isinstance(cw, dict):
+        raise SourceError("each carriageway must be a mapping", p, column=where)
+    for name in ("id", "travel_direction", "markings"):
+        if name not in cw:
+            raise SourceError(f"missing field {name!r}", p, column=where)
+    cid = cw["id"]
+    if not isinstance(cid, int) or not 0 < cid < 128:
+        raise SourceError("'id' must be an integer 1..127", p, column=f"{where}.id")
+    td = cw["travel_direction"]
+    if td not in (1, -1):
+        raise SourceError("'travel_direction' must be 1 or -1", p, column=f"{where}.travel_direction")
+    marks = cw["markings"]
+    if not isinstance(marks, list) or len(marks) < 2:
+        raise SourceError("'markings' must list at least two offsets (m)", p, column=f"{where}.markings")
+    vals = sorted(_number(m, p, f"{where}.markings") for m in marks)
+    if any(b - a <= 0 for a, b in zip(vals, vals[1:], strict=False)):
+        raise SourceError("'markings' must be distinct", p, column=f"{where}.markings")
+    return Carriageway(cid, td, vals)
 
 
 def _number(v: object, p: Path, field: str) -> float:

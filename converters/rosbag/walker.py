@@ -208,44 +208,52 @@ class Walker:
         kind, info = desc
         wanted = path in self._wanted
         if kind == BASE:
-            tname = info[0]
-            if tname == "string":
-                self._string(path, indent, level, wanted)
-                return
-            if tname not in PRIMITIVES:
-                raise WalkerError(f"{path}: unsupported primitive type {tname!r}")
-            size, dtype = PRIMITIVES[tname]
-            self._align(size, indent)
-            if wanted:
-                self.leaves[path] = Leaf(path, "prim", dtype, size, level=level)
-                self._emit(f"o{self._leaf_index(path)}(pos + {self._d})", indent)
-            self._d += size
-            return
-        if kind == NAME:
+            self._base_field(path, info[0], indent, level, wanted)
+        elif kind == NAME:
             if wanted:
                 raise WalkerError(f"{path} is a message, not a field; name one of its fields")
             self._type(info, path + ".", indent, level)
+        elif kind == ARRAY:
+            self._array_field(path, info, indent, level, wanted)
+        else:
+            self._sequence_field(path, info[0], indent, level)
+
+    def _base_field(self, path: str, tname: str, indent: int, level: int, wanted: bool) -> None:
+        if tname == "string":
+            self._string(path, indent, level, wanted)
             return
+        if tname not in PRIMITIVES:
+            raise WalkerError(f"{path}: unsupported primitive type {tname!r}")
+        size, dtype = PRIMITIVES[tname]
+        self._align(size, indent)
+        if wanted:
+            self.leaves[path] = Leaf(path, "prim", dtype, size, level=level)
+            self._emit(f"o{self._leaf_index(path)}(pos + {self._d})", indent)
+        self._d += size
+
+    def _array_field(self, path: str, info: Any, indent: int, level: int, wanted: bool) -> None:
+        """A fixed-length array: primitives as one block, strings and messages unrolled."""
         sub, n = info
         elem_path = path + "[]"
-        if kind == ARRAY:
-            if sub[0] == BASE and sub[1][0] != "string":
-                size, dtype = PRIMITIVES[sub[1][0]]
-                self._align(size, indent)
-                if wanted or elem_path in self._wanted:
-                    key = elem_path if elem_path in self._wanted else path
-                    self.leaves[key] = Leaf(key, "array", dtype, size, n, level=level)
-                    self._emit(f"o{self._leaf_index(key)}(pos + {self._d})", indent)
-                self._d += size * n
-                return
-            # Arrays of strings or messages: unrolled, each element walked like a field.
-            for _ in range(n):
-                if sub[0] == BASE:
-                    self._field(elem_path, sub, indent, level + 1)
-                else:
-                    self._type(sub[1], elem_path + ".", indent, level + 1)
+        if sub[0] == BASE and sub[1][0] != "string":
+            size, dtype = PRIMITIVES[sub[1][0]]
+            self._align(size, indent)
+            if wanted or elem_path in self._wanted:
+                key = elem_path if elem_path in self._wanted else path
+                self.leaves[key] = Leaf(key, "array", dtype, size, n, level=level)
+                self._emit(f"o{self._leaf_index(key)}(pos + {self._d})", indent)
+            self._d += size * n
             return
-        # SEQUENCE: a uint32 count, then the elements.
+        # Arrays of strings or messages: unrolled, each element walked like a field.
+        for _ in range(n):
+            if sub[0] == BASE:
+                self._field(elem_path, sub, indent, level + 1)
+            else:
+                self._type(sub[1], elem_path + ".", indent, level + 1)
+
+    def _sequence_field(self, path: str, sub: Any, indent: int, level: int) -> None:
+        """A sequence: a uint32 count, then the elements."""
+        elem_path = path + "[]"
         self._align(4, indent)
         v = self._var()
         self._emit(f"{v} = U32(buf, pos + {self._d})[0]", indent)
@@ -267,11 +275,8 @@ class Walker:
             self._emit(f"pos += {v} * {size}", indent)
             self._after_runtime_advance(min(4, size))
             return
-        if not self._wants(elem_path):
-            # Not wanted: still walk every element, since elements may hold strings or sequences.
-            self._loop(v, elem_path, sub, indent, level, record=False)
-            return
-        self._loop(v, elem_path, sub, indent, level, record=True)
+        # Not wanted: still walk every element, since elements may hold strings or sequences.
+        self._loop(v, elem_path, sub, indent, level, record=self._wants(elem_path))
 
     def _loop(self, v: str, elem_path: str, sub: Any, indent: int, level: int, record: bool) -> None:
         if record:
@@ -347,6 +352,13 @@ class Walker:
             leaf.counts.clear()
         for p in self.seq_paths:
             self._seq_counts[p].clear()
+        buf, spans = self._pack(raws)
+        for k, (start, end) in enumerate(spans):
+            self._walk_one(buf, k, start, end)
+        return self._gather_values(buf, len(raws))
+
+    def _pack(self, raws: list[bytes]) -> tuple[bytes, list[tuple[int, int]]]:
+        """The messages in one buffer, and each payload's (start, end) in it."""
         ba = bytearray()
         spans = []
         hdr = 4 if self.cdr else 0
@@ -360,25 +372,29 @@ class Walker:
             start = len(ba) + hdr
             ba += raw
             spans.append((start, len(ba)))
-        buf = bytes(ba)
-        walk = self._walk
-        for k, (start, end) in enumerate(spans):
-            if self.cdr:
-                if buf[start - 3] != 1:
-                    raise WalkerError(
-                        f"message {k}: not little-endian CDR (header {buf[start - 4 : start].hex()})"
-                    )
-            try:
-                stop = walk(buf, start, end)
-            except (struct.error, IndexError) as exc:
-                raise WalkerError(f"message {k}: shorter than its type {self.msgtype} ({exc})") from None
-            # rmw implementations may pad a CDR payload to a multiple of 4 bytes; nothing else may be left.
-            slack = end - stop
-            if slack != 0 and not (self.cdr and 0 < slack < 4 and (end - start) % 4 == 0):
+        return bytes(ba), spans
+
+    def _walk_one(self, buf: bytes, k: int, start: int, end: int) -> None:
+        """Walk message `k` (payload buf[start:end]), recording the offsets of the wanted values."""
+        if self.cdr:
+            if buf[start - 3] != 1:
                 raise WalkerError(
-                    f"message {k}: {end - start} bytes, but its type {self.msgtype} accounts for "
-                    f"{stop - start} (the definition does not match the data)"
+                    f"message {k}: not little-endian CDR (header {buf[start - 4 : start].hex()})"
                 )
+        try:
+            stop = self._walk(buf, start, end)
+        except (struct.error, IndexError) as exc:
+            raise WalkerError(f"message {k}: shorter than its type {self.msgtype} ({exc})") from None
+        # rmw implementations may pad a CDR payload to a multiple of 4 bytes; nothing else may be left.
+        slack = end - stop
+        if slack != 0 and not (self.cdr and 0 < slack < 4 and (end - start) % 4 == 0):
+            raise WalkerError(
+                f"message {k}: {end - start} bytes, but its type {self.msgtype} accounts for "
+                f"{stop - start} (the definition does not match the data)"
+            )
+
+    def _gather_values(self, buf: bytes, n_messages: int) -> Batch:
+        """The recorded offsets turned into value arrays (strings decoded, sequences expanded)."""
         u8 = np.frombuffer(buf, np.uint8)
         values: dict[str, np.ndarray] = {}
         strings: dict[str, list[str]] = {}
@@ -389,8 +405,7 @@ class Walker:
                 values[path] = off
                 strings[path] = [b.decode("utf-8", "replace") for b in leaf.codes]
                 leaf.codes.clear()
-                continue
-            if leaf.kind == "pseq":
+            elif leaf.kind == "pseq":
                 cnt = np.asarray(leaf.counts, np.int64)
                 counts[path] = cnt
                 if cnt.sum():
@@ -400,17 +415,16 @@ class Walker:
                 else:
                     off = np.zeros(0, np.int64)
                 values[path] = _gather(u8, off, leaf.size, leaf.dtype)
-                continue
-            if leaf.kind == "array":
+            elif leaf.kind == "array":
                 block = (
                     u8[off[:, None] + np.arange(leaf.size * leaf.count)]
                     if len(off)
                     else np.zeros((0, leaf.size * leaf.count), np.uint8)
                 )
                 values[path] = np.ascontiguousarray(block).view(leaf.dtype).reshape(len(off), leaf.count)
-                continue
-            values[path] = _gather(u8, off, leaf.size, leaf.dtype)
-        return Batch(values, counts, strings, len(raws))
+            else:
+                values[path] = _gather(u8, off, leaf.size, leaf.dtype)
+        return Batch(values, counts, strings, n_messages)
 
 
 def _gather(u8: np.ndarray, offsets: np.ndarray, size: int, dtype: str) -> np.ndarray:
