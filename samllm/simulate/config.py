@@ -98,6 +98,8 @@ class SimConfig:
     bottleneck_speed: float = 0.0
 
     def __post_init__(self) -> None:
+        # Over 60 lines on purpose: a flat table of one check per field, read top to bottom like the field
+        # list; split into pieces it would only scatter the ranges.
         # Ranges may arrive as lists (from JSON or click); store tuples so the config stays hashable.
         for f in fields(self):
             v = getattr(self, f.name)
@@ -166,7 +168,8 @@ class SimConfig:
                 self.bottleneck_speed == 0
                 or self.road_length - (self.window_start + self.window + BOTTLENECK_OFFSET)
                 >= BOTTLENECK_MIN_LENGTH,
-                f"bottleneck_speed needs at least {BOTTLENECK_OFFSET + BOTTLENECK_MIN_LENGTH:g} m of road after the window",
+                f"bottleneck_speed needs at least {BOTTLENECK_OFFSET + BOTTLENECK_MIN_LENGTH:g} m of road "
+                "after the window",
             ),
         ]
         for ok, message in checks:

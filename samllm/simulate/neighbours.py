@@ -13,16 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-NEIGHBOUR_FIELDS = (
-    "precedingId",
-    "followingId",
-    "leftPrecedingId",
-    "leftAlongsideId",
-    "leftFollowingId",
-    "rightPrecedingId",
-    "rightAlongsideId",
-    "rightFollowingId",
-)
+from samllm.converters import highd_layout as layout
+
+NEIGHBOUR_FIELDS = tuple(layout.NEIGHBOUR_COLUMNS)  # highD's neighbour id columns, in file order
 # Boxes closer than this (m) count as touching, not overlapping: positions are sums of cm-rounded values.
 EPS = 1e-6
 _CANDIDATES = 6  # vehicles looked at on each side in the adjacent lane (a long truck overlaps ~4 cars)
@@ -53,10 +46,9 @@ def neighbours(
     s = x_centre * sign
     group = frame.astype(np.int64) * 64 + lane.astype(np.int64)
     order = np.lexsort((s, group))
-    g_sorted, s_sorted = group[order], s[order]
     out = {name: np.zeros(n, dtype=np.int64) for name in NEIGHBOUR_FIELDS}
-
     # Same lane: the next/previous row in (group, s) order.
+    g_sorted = group[order]
     same_next = np.zeros(n, dtype=bool)
     same_next[:-1] = g_sorted[1:] == g_sorted[:-1]
     pre = np.full(n, -1, dtype=np.int64)
@@ -65,39 +57,52 @@ def neighbours(
     fol[order[1:][same_next[:-1]]] = order[:-1][same_next[:-1]]
     out["precedingId"] = np.where(pre >= 0, vid[np.maximum(pre, 0)], 0)
     out["followingId"] = np.where(fol >= 0, vid[np.maximum(fol, 0)], 0)
-
-    # Adjacent lanes: look up candidates around our s in the target lane's group.
-    span = float(np.max(np.abs(s)) * 2 + 100.0) if n else 1.0
-    key_sorted = g_sorted * span + s_sorted
-    half = length / 2.0
     for side, step in (("left", 1), ("right", -1)):
         target_lane = lane + np.where(direction == 1, step, -step)
-        target_group = frame.astype(np.int64) * 64 + target_lane
-        pos = np.searchsorted(key_sorted, target_group * span + s)
-        best = {
-            k: (np.full(n, -1, dtype=np.int64), np.full(n, np.inf))
-            for k in ("Preceding", "Alongside", "Following")
-        }
-        for off in range(-_CANDIDATES, _CANDIDATES):
-            idx = pos + off
-            ok = (idx >= 0) & (idx < n)
-            cand = order[np.clip(idx, 0, n - 1)]
-            ok &= group[cand] == target_group
-            ds = s[cand] - s
-            gap_ahead = ds - half[cand] - half  # > 0: wholly ahead
-            gap_behind = -ds - half[cand] - half  # > 0: wholly behind
-            for kind, mask, score in (
-                ("Preceding", ok & (gap_ahead >= -EPS), gap_ahead),
-                ("Following", ok & (gap_behind >= -EPS), gap_behind),
-                ("Alongside", ok & (gap_ahead < -EPS) & (gap_behind < -EPS), np.abs(ds)),
-            ):
-                ids, dist = best[kind]
-                better = mask & (score < dist)
-                ids[better] = cand[better]
-                dist[better] = score[better]
-        for kind, (ids, _) in best.items():
+        best = _adjacent(frame.astype(np.int64) * 64 + target_lane, group, order, s, length / 2.0)
+        for kind, ids in best.items():
             out[f"{side}{kind}Id"] = np.where(ids >= 0, vid[np.maximum(ids, 0)], 0)
+    return {**_headways(pre, s, length / 2.0, x_velocity), **out}
 
+
+def _adjacent(
+    target_group: np.ndarray, group: np.ndarray, order: np.ndarray, s: np.ndarray, half: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Row index (-1: none) of the preceding, alongside and following vehicle of every row in the
+    (frame, lane) group `target_group`: candidates around the row's s are looked up in that group."""
+    n = len(s)
+    g_sorted, s_sorted = group[order], s[order]
+    span = float(np.max(np.abs(s)) * 2 + 100.0) if n else 1.0
+    key_sorted = g_sorted * span + s_sorted
+    pos = np.searchsorted(key_sorted, target_group * span + s)
+    best = {
+        k: (np.full(n, -1, dtype=np.int64), np.full(n, np.inf))
+        for k in ("Preceding", "Alongside", "Following")
+    }
+    for off in range(-_CANDIDATES, _CANDIDATES):
+        idx = pos + off
+        ok = (idx >= 0) & (idx < n)
+        cand = order[np.clip(idx, 0, n - 1)]
+        ok &= group[cand] == target_group
+        ds = s[cand] - s
+        gap_ahead = ds - half[cand] - half  # > 0: wholly ahead
+        gap_behind = -ds - half[cand] - half  # > 0: wholly behind
+        for kind, mask, score in (
+            ("Preceding", ok & (gap_ahead >= -EPS), gap_ahead),
+            ("Following", ok & (gap_behind >= -EPS), gap_behind),
+            ("Alongside", ok & (gap_ahead < -EPS) & (gap_behind < -EPS), np.abs(ds)),
+        ):
+            ids, dist = best[kind]
+            better = mask & (score < dist)
+            ids[better] = cand[better]
+            dist[better] = score[better]
+    return {kind: ids for kind, (ids, _) in best.items()}
+
+
+def _headways(
+    pre: np.ndarray, s: np.ndarray, half: np.ndarray, x_velocity: np.ndarray
+) -> dict[str, np.ndarray]:
+    """dhw (m), thw and ttc (s) to the preceding row `pre` (-1: none, then 0) and its xVelocity (m/s)."""
     has = pre >= 0
     p = np.maximum(pre, 0)
     dhw = np.where(has, (s[p] - half[p]) - (s + half), 0.0)
@@ -106,10 +111,9 @@ def neighbours(
     with np.errstate(divide="ignore", invalid="ignore"):
         thw = np.where(has & (speed > 0), dhw / speed, 0.0)
         ttc = np.where(has & (closing > 0) & (dhw > 0), dhw / closing, 0.0)
-    out_f = {
+    return {
         "dhw": dhw,
         "thw": thw,
         "ttc": ttc,
         "precedingXVelocity": np.where(has, x_velocity[p], 0.0),
     }
-    return {**out_f, **out}

@@ -88,6 +88,37 @@ def write_network(cfg: SimConfig, workdir: Path) -> Path:
     Raises:
         SamllmError: netconvert is missing or fails.
     """
+    nodes, edges = _plain_xml(cfg)
+    (workdir / "road.nod.xml").write_text(nodes, encoding="utf-8")
+    (workdir / "road.edg.xml").write_text(edges, encoding="utf-8")
+    net = workdir / "road.net.xml"
+    cmd = [
+        _sumo_binary("netconvert"),
+        "--node-files",
+        str(workdir / "road.nod.xml"),
+        "--edge-files",
+        str(workdir / "road.edg.xml"),
+        "--output-file",
+        str(net),
+        "--no-turnarounds",
+        "true",
+        "--no-internal-links",
+        "true",
+        "--offset.disable-normalization",
+        "true",
+        "--default.lanewidth",
+        str(cfg.lane_width),
+        "--no-warnings",
+        "true",
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SamllmError(f"netconvert failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
+    return net
+
+
+def _plain_xml(cfg: SimConfig) -> tuple[str, str]:
+    """(nodes, edges) of the road in SUMO's plain XML (m, m/s)."""
     n, w, m, length = cfg.lanes, cfg.lane_width, cfg.median, cfg.road_length
     yc = m / 2 + n * w / 2  # carriageway centre line offset from the median's centre
     # Germany: trucks keep out of the leftmost lane from 3 lanes per carriageway on; on 2 they may overtake.
@@ -113,52 +144,27 @@ def write_network(cfg: SimConfig, workdir: Path) -> Path:
             + edge(EDGE_WEST, "w0", "w1", cfg.speed_limit)
             + "</edges>\n"
         )
-    else:
-        # The westbound slow stretch mirrors the eastbound one: it starts as far past the window's end
-        # (its low-x side) as the eastbound one does past the high-x side.
-        nodes = (
-            "<nodes>\n"
-            f'  <node id="e0" x="0" y="{-yc}"/>\n  <node id="eb" x="{xb}" y="{-yc}"/>\n'
-            f'  <node id="e1" x="{length}" y="{-yc}"/>\n'
-            f'  <node id="w0" x="{length}" y="{yc}"/>\n  <node id="wb" x="{length - xb}" y="{yc}"/>\n'
-            f'  <node id="w1" x="0" y="{yc}"/>\n'
-            "</nodes>\n"
-        )
-        slow = cfg.bottleneck_speed
-        edges = (
-            "<edges>\n"
-            + edge(EDGE_EAST, "e0", "eb", cfg.speed_limit)
-            + edge(EDGE_EAST + BOTTLENECK_SUFFIX, "eb", "e1", slow)
-            + edge(EDGE_WEST, "w0", "wb", cfg.speed_limit)
-            + edge(EDGE_WEST + BOTTLENECK_SUFFIX, "wb", "w1", slow)
-            + "</edges>\n"
-        )
-    (workdir / "road.nod.xml").write_text(nodes, encoding="utf-8")
-    (workdir / "road.edg.xml").write_text(edges, encoding="utf-8")
-    net = workdir / "road.net.xml"
-    cmd = [
-        _sumo_binary("netconvert"),
-        "--node-files",
-        str(workdir / "road.nod.xml"),
-        "--edge-files",
-        str(workdir / "road.edg.xml"),
-        "--output-file",
-        str(net),
-        "--no-turnarounds",
-        "true",
-        "--no-internal-links",
-        "true",
-        "--offset.disable-normalization",
-        "true",
-        "--default.lanewidth",
-        str(w),
-        "--no-warnings",
-        "true",
-    ]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise SamllmError(f"netconvert failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
-    return net
+        return nodes, edges
+    # The westbound slow stretch mirrors the eastbound one: it starts as far past the window's end
+    # (its low-x side) as the eastbound one does past the high-x side.
+    nodes = (
+        "<nodes>\n"
+        f'  <node id="e0" x="0" y="{-yc}"/>\n  <node id="eb" x="{xb}" y="{-yc}"/>\n'
+        f'  <node id="e1" x="{length}" y="{-yc}"/>\n'
+        f'  <node id="w0" x="{length}" y="{yc}"/>\n  <node id="wb" x="{length - xb}" y="{yc}"/>\n'
+        f'  <node id="w1" x="0" y="{yc}"/>\n'
+        "</nodes>\n"
+    )
+    slow = cfg.bottleneck_speed
+    edges = (
+        "<edges>\n"
+        + edge(EDGE_EAST, "e0", "eb", cfg.speed_limit)
+        + edge(EDGE_EAST + BOTTLENECK_SUFFIX, "eb", "e1", slow)
+        + edge(EDGE_WEST, "w0", "wb", cfg.speed_limit)
+        + edge(EDGE_WEST + BOTTLENECK_SUFFIX, "wb", "w1", slow)
+        + "</edges>\n"
+    )
+    return nodes, edges
 
 
 def _sumo_binary(name: str) -> str:

@@ -64,7 +64,60 @@ def run(cfg: SimConfig, net: Path, routes: Path, workdir: Path) -> RawStates:
     """
     libsumo = _import_libsumo()
     tc = libsumo.constants
-    args = [
+    variables = (tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ACCELERATION)
+    lo = cfg.window_start - COLLECT_MARGIN
+    hi = cfg.window_start + cfg.window + COLLECT_MARGIN
+    warmup_steps = int(round(cfg.warmup / cfg.step_length))
+    index: dict[str, int] = {}
+    cols: dict[str, list] = {k: [] for k in ("frame", "vehicle", "x", "y", "angle", "speed", "accel")}
+    collisions = 0
+    old = os.getcwd()
+    try:
+        os.chdir(workdir)  # SUMO writes nothing else, but keep relative paths inside the work folder
+        libsumo.start(_sumo_args(cfg, net, routes, workdir))
+        for step in range(warmup_steps + cfg.num_frames):
+            libsumo.simulationStep()
+            for vid in libsumo.simulation.getDepartedIDList():
+                libsumo.vehicle.subscribe(vid, variables)
+            if step < warmup_steps:
+                continue
+            frame = step - warmup_steps + 1
+            collisions += libsumo.simulation.getCollidingVehiclesNumber()
+            for vid, res in libsumo.vehicle.getAllSubscriptionResults().items():
+                x, y = res[tc.VAR_POSITION]
+                if not lo <= x <= hi:
+                    continue
+                k = index.get(vid)
+                if k is None:
+                    k = index[vid] = len(index)
+                for name, value in zip(
+                    cols,
+                    (frame, k, x, y, res[tc.VAR_ANGLE], res[tc.VAR_SPEED], res[tc.VAR_ACCELERATION]),
+                    strict=True,
+                ):
+                    cols[name].append(value)
+    except libsumo.TraCIException as exc:
+        raise SamllmError(f"SUMO failed: {exc}") from None
+    finally:
+        with contextlib.suppress(Exception):
+            libsumo.close()
+        os.chdir(old)
+    return RawStates(
+        frame=np.asarray(cols["frame"], dtype=np.int32),
+        vehicle=np.asarray(cols["vehicle"], dtype=np.int64),
+        x=np.asarray(cols["x"]),
+        y=np.asarray(cols["y"]),
+        angle=np.asarray(cols["angle"]),
+        speed=np.asarray(cols["speed"]),
+        accel=np.asarray(cols["accel"]),
+        vehicle_ids=list(index),
+        collisions=int(collisions),
+    )
+
+
+def _sumo_args(cfg: SimConfig, net: Path, routes: Path, workdir: Path) -> list[str]:
+    """SUMO's command line: one step per frame, sublane model at 0.5 m, seeded, one thread, warnings off."""
+    return [
         "sumo",
         "-n",
         str(net),
@@ -89,56 +142,6 @@ def run(cfg: SimConfig, net: Path, routes: Path, workdir: Path) -> RawStates:
         "--error-log",
         str(workdir / "sumo-errors.txt"),
     ]
-    variables = (tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ACCELERATION)
-    lo = cfg.window_start - COLLECT_MARGIN
-    hi = cfg.window_start + cfg.window + COLLECT_MARGIN
-    warmup_steps = int(round(cfg.warmup / cfg.step_length))
-    index: dict[str, int] = {}
-    cols: dict[str, list] = {k: [] for k in ("frame", "vehicle", "x", "y", "angle", "speed", "accel")}
-    collisions = 0
-    old = os.getcwd()
-    try:
-        os.chdir(workdir)  # SUMO writes nothing else, but keep relative paths inside the work folder
-        libsumo.start(args)
-        for step in range(warmup_steps + cfg.num_frames):
-            libsumo.simulationStep()
-            for vid in libsumo.simulation.getDepartedIDList():
-                libsumo.vehicle.subscribe(vid, variables)
-            if step < warmup_steps:
-                continue
-            frame = step - warmup_steps + 1
-            collisions += libsumo.simulation.getCollidingVehiclesNumber()
-            for vid, res in libsumo.vehicle.getAllSubscriptionResults().items():
-                x, y = res[tc.VAR_POSITION]
-                if not lo <= x <= hi:
-                    continue
-                k = index.get(vid)
-                if k is None:
-                    k = index[vid] = len(index)
-                cols["frame"].append(frame)
-                cols["vehicle"].append(k)
-                cols["x"].append(x)
-                cols["y"].append(y)
-                cols["angle"].append(res[tc.VAR_ANGLE])
-                cols["speed"].append(res[tc.VAR_SPEED])
-                cols["accel"].append(res[tc.VAR_ACCELERATION])
-    except libsumo.TraCIException as exc:
-        raise SamllmError(f"SUMO failed: {exc}") from None
-    finally:
-        with contextlib.suppress(Exception):
-            libsumo.close()
-        os.chdir(old)
-    return RawStates(
-        frame=np.asarray(cols["frame"], dtype=np.int32),
-        vehicle=np.asarray(cols["vehicle"], dtype=np.int64),
-        x=np.asarray(cols["x"]),
-        y=np.asarray(cols["y"]),
-        angle=np.asarray(cols["angle"]),
-        speed=np.asarray(cols["speed"]),
-        accel=np.asarray(cols["accel"]),
-        vehicle_ids=list(index),
-        collisions=int(collisions),
-    )
 
 
 def is_westbound(vehicle_id: str) -> bool:

@@ -75,10 +75,61 @@ def _gradient_per_track(values: np.ndarray, starts: np.ndarray, ends: np.ndarray
 
 def build(raw: RawStates, types: dict[str, VehicleType], geom: Geometry, cfg: SimConfig) -> HighDTables:
     """The highD tables of one simulated recording (values rounded to cm as highD writes them)."""
+    vtypes = [types[v] for v in raw.vehicle_ids]
+    b = _body_states(raw, vtypes, geom, cfg)
+    rows = _visible_rows(b, geom, cfg)
+    b = {k: v[rows] for k, v in b.items()}
+    x_csv = _r(b["xc"] - b["length"] / 2)
+    y_csv = _r(geom.y0 - b["y_pos"] - b["width"] / 2)
+    y_centre = y_csv + b["width"] / 2  # the converter's centre, from the written (rounded) values
+    lane = geom.lane_id(b["direction"], y_centre)
+    cols = {
+        "veh": b["veh"],
+        "frame": b["frame"],
+        "direction": b["direction"],
+        "x": x_csv,
+        "y": y_csv,
+        "width": b["length"],
+        "height": b["width"],
+        "xVelocity": _r(b["vx"]),
+        "yVelocity": _r(-b["vy"]),
+        "xAcceleration": _r(b["ax"]),
+        "yAcceleration": _r(-b["ay"]),
+        "lane": lane,
+    }
+    keep, cuts = _resolve_shared_lanes(
+        cols["frame"], cols["veh"], lane, cols["direction"], x_csv + b["length"] / 2, b["length"]
+    )
+    sel = np.flatnonzero(keep)
+    cols = {k: v[sel] for k, v in cols.items()}
+    # highD ids 1..N in order of first appearance (ties: SUMO id order of first collection).
+    uveh, first_row = np.unique(cols["veh"], return_index=True)
+    rank = np.lexsort((uveh, cols["frame"][first_row]))
+    new_id = np.empty(len(uveh), dtype=np.int64)
+    new_id[rank] = np.arange(1, len(uveh) + 1)
+    cols["id"] = new_id[np.searchsorted(uveh, cols["veh"])]
+    order = np.lexsort((cols["frame"], cols["id"]))
+    cols = {k: v[order] for k, v in cols.items()}
+    tracks = _tracks_columns(cols, geom)
+    meta = _tracks_meta(
+        tracks,
+        cols["direction"],
+        vtypes_truck=np.array([t.truck for t in vtypes])[uveh[rank]],
+        dt=cfg.step_length,
+    )
+    rec = _recording_meta(cfg, geom, meta)
+    return HighDTables(tracks, meta, rec, cuts)
+
+
+def _body_states(
+    raw: RawStates, vtypes: list[VehicleType], geom: Geometry, cfg: SimConfig
+) -> dict[str, np.ndarray]:
+    """SUMO's states sorted by (vehicle, frame) as body centres in the window's frame (x image x, y SUMO
+    y, m), lateral motion smoothed, velocities (m/s) and accelerations (m/s^2) along SUMO x and y, and
+    `y_pos` (the lateral position to write: smoothed, plus the tracking noise when configured)."""
     dt = cfg.step_length
     order = np.lexsort((raw.frame, raw.vehicle))
     veh, frame = raw.vehicle[order], raw.frame[order]
-    vtypes = [types[v] for v in raw.vehicle_ids]
     length = np.array([t.length for t in vtypes])[veh]
     width = np.array([t.width for t in vtypes])[veh]
     direction = np.array([1 if is_westbound(v) else 2 for v in raw.vehicle_ids], dtype=np.int8)[veh]
@@ -91,8 +142,6 @@ def build(raw: RawStates, types: dict[str, VehicleType], geom: Geometry, cfg: Si
     y_smooth = _smooth_per_track(yc_sumo, starts, ends, sigma)
     vy_sumo = _gradient_per_track(y_smooth, starts, ends, dt)
     ay_sumo = _smooth_per_track(_gradient_per_track(vy_sumo, starts, ends, dt), starts, ends, sigma)
-    vx = raw.speed[order] * hx
-    ax = raw.accel[order] * hx
     # Tracking noise goes on the written positions only (velocities stay SUMO's), before the window and
     # lane assignment: as in highD, the box a tracker reports decides where the vehicle is seen and in
     # which lane. It is shaped (`shape_noise`) so that this lane is still the noise-free one: unshaped
@@ -107,8 +156,28 @@ def build(raw: RawStates, types: dict[str, VehicleType], geom: Geometry, cfg: Si
         )
         xc = xc + nx
         y_pos = y_smooth + ny
+    return {
+        "veh": veh,
+        "frame": frame,
+        "direction": direction,
+        "length": length,
+        "width": width,
+        "xc": xc,
+        "y_pos": y_pos,
+        "vx": raw.speed[order] * hx,
+        "vy": vy_sumo,
+        "ax": raw.accel[order] * hx,
+        "ay": ay_sumo,
+    }
 
-    # Visible rows: the whole box inside [0, window]; vehicles move forward, so this is one span each.
+
+def _visible_rows(b: dict[str, np.ndarray], geom: Geometry, cfg: SimConfig) -> np.ndarray:
+    """Rows in which the whole box is inside [0, window], each vehicle's first contiguous span only.
+
+    Raises:
+        SamllmError: no vehicle reached the window.
+    """
+    veh, frame, xc, length = b["veh"], b["frame"], b["xc"], b["length"]
     visible = (xc - length / 2 >= 0) & (xc + length / 2 <= geom.window)
     rows = np.flatnonzero(visible)
     if not len(rows):
@@ -120,48 +189,20 @@ def build(raw: RawStates, types: dict[str, VehicleType], geom: Geometry, cfg: Si
     brk = np.r_[False, (veh[rows][1:] == veh[rows][:-1]) & (np.diff(frame[rows]) != 1)]
     new_veh = np.r_[True, veh[rows][1:] != veh[rows][:-1]]
     span = np.cumsum(brk) - np.maximum.accumulate(np.where(new_veh, np.cumsum(brk), 0))
-    rows = rows[span == 0]
-    veh, frame, direction = veh[rows], frame[rows], direction[rows]
-    length, width = length[rows], width[rows]
-    x_csv = _r(xc[rows] - length / 2)
-    y_csv = _r(geom.y0 - y_pos[rows] - width / 2)
-    y_centre = y_csv + width / 2  # the converter's centre, from the written (rounded) values
-    lane = geom.lane_id(direction, y_centre)
-    x_velocity, y_velocity = _r(vx[rows]), _r(-vy_sumo[rows])
-    x_accel, y_accel = _r(ax[rows]), _r(-ay_sumo[rows])
+    return rows[span == 0]
 
-    keep, cuts = _resolve_shared_lanes(frame, veh, lane, direction, x_csv + length / 2, length)
-    sel = np.flatnonzero(keep)
-    veh, frame, direction, length, width = veh[sel], frame[sel], direction[sel], length[sel], width[sel]
-    x_csv, y_csv, lane = x_csv[sel], y_csv[sel], lane[sel]
-    x_velocity, y_velocity, x_accel, y_accel = x_velocity[sel], y_velocity[sel], x_accel[sel], y_accel[sel]
 
-    # highD ids 1..N in order of first appearance (ties: SUMO id order of first collection).
-    uveh, first_row = np.unique(veh, return_index=True)
-    rank = np.lexsort((uveh, frame[first_row]))
-    new_id = np.empty(len(uveh), dtype=np.int64)
-    new_id[rank] = np.arange(1, len(uveh) + 1)
-    vid = new_id[np.searchsorted(uveh, veh)]
-    order = np.lexsort((frame, vid))
-    cols = {
-        "frame": frame,
-        "id": vid,
-        "x": x_csv,
-        "y": y_csv,
-        "width": length,
-        "height": width,
-        "xVelocity": x_velocity,
-        "yVelocity": y_velocity,
-        "xAcceleration": x_accel,
-        "yAcceleration": y_accel,
-    }
-    cols = {k: v[order] for k, v in cols.items()}
-    lane, direction = lane[order], direction[order]
+def _tracks_columns(cols: dict[str, np.ndarray], geom: Geometry) -> dict[str, np.ndarray]:
+    """tracks.csv's columns (named as highD names them) from the box columns, with neighbours and headways."""
+    box = {k: cols[k] for k in ("frame", "id", "x", "y", "width", "height")}
+    kin = {k: cols[k] for k in ("xVelocity", "yVelocity", "xAcceleration", "yAcceleration")}
+    lane, direction = cols["lane"], cols["direction"]
     x_centre = cols["x"] + cols["width"] / 2
     nb = neighbours(cols["frame"], cols["id"], lane, direction, x_centre, cols["width"], cols["xVelocity"])
     front = np.where(direction == 1, x_centre, geom.window - x_centre)
-    tracks = {
-        **cols,
+    return {
+        **box,
+        **kin,
         "frontSightDistance": _r(front),
         "backSightDistance": _r(geom.window - front),
         "dhw": _r(nb["dhw"]),
@@ -171,11 +212,6 @@ def build(raw: RawStates, types: dict[str, VehicleType], geom: Geometry, cfg: Si
         **{k: nb[k] for k in nb if k.endswith("Id")},
         "laneId": lane,
     }
-    meta = _tracks_meta(
-        tracks, direction, vtypes_truck=np.array([t.truck for t in vtypes])[uveh[rank]], dt=dt
-    )
-    rec = _recording_meta(cfg, geom, meta)
-    return HighDTables(tracks, meta, rec, cuts)
 
 
 def _r(v: np.ndarray) -> np.ndarray:

@@ -97,6 +97,23 @@ def varied_config(
         The `SimConfig` (validated).
     """
     rng = np.random.default_rng([VARIETY_STREAM, seed])
+    # Drawn in this order (road and demand, then drivers and noise): the same seed gives the same settings.
+    road = _draw_road(rng, road_length, window)
+    drivers = _draw_drivers(rng)
+    return SimConfig(
+        recording_id=recording_id,
+        minutes=minutes,
+        seed=seed,
+        window=window,
+        road_length=road_length,
+        warmup=warmup,
+        **road,
+        **drivers,
+    )
+
+
+def _draw_road(rng: np.random.Generator, road_length: float, window: float) -> dict:
+    """SimConfig fields of the road and its demand: lanes, widths (m), limit (m/s), speeds, flow, bottleneck."""
     lanes = int(rng.choice(LANES, p=LANES_P))
     lane_width = round(float(rng.uniform(3.0, 3.9)), 2)
     median = round(float(rng.uniform(2.0, 4.0)), 2)
@@ -115,46 +132,36 @@ def varied_config(
     # Leave room for the slow stretch (SimConfig's check); on a short road no bottleneck is used.
     if (road_length - window) / 2 - BOTTLENECK_OFFSET < BOTTLENECK_MIN_LENGTH:
         bottleneck = 0.0
-    car_lat = _span(rng, (0.30, 0.55), (0.45, 0.8), 1.3)
-    truck_lat = _span(rng, (0.30, 0.50), (0.25, 0.5), 1.0)
-    car_tau = _span(rng, (0.5, 0.85), (0.3, 0.7), 5.0)
-    truck_tau = _span(rng, (0.8, 1.3), (0.3, 0.6), 5.0)
-    coop = _span(rng, (0.2, 0.8), (0.2, 0.6), 1.0)
-    assertive = _span(rng, (0.8, 1.2), (0.3, 1.5), 10.0)
-    car_gain = _span(rng, (0.3, 0.7), (0.2, 0.8), 20.0)
-    truck_gain = _span(rng, (1.0, 2.5), (0.5, 2.0), 20.0)
-    noise = round(float(rng.uniform(0.05, 0.20)), 3)
-    noise_corr = round(float(rng.uniform(0.3, 1.5)), 3)
-    return SimConfig(
-        recording_id=recording_id,
-        minutes=minutes,
-        seed=seed,
-        lanes=lanes,
-        lane_width=lane_width,
-        median=median,
-        flow=round(flow, -1),
-        truck_share=truck_share,
-        window=window,
-        road_length=road_length,
-        speed_limit=limit,
-        warmup=warmup,
-        speed_limit_signed=limit_kmh is not None,
-        car_max_speed_lat=car_lat,
-        truck_max_speed_lat=truck_lat,
-        car_tau=car_tau,
-        truck_tau=truck_tau,
-        car_speed_mean=round(car_mean / limit, 4),
-        car_speed_sd=round(car_sd / limit, 4),
-        car_speed_clip=(round(clip[0], 4), _round_down(clip[1], 4)),
-        truck_speed=truck_speed,
-        lc_cooperative=coop,
-        lc_assertive=assertive,
-        car_lc_speed_gain=car_gain,
-        truck_lc_speed_gain=truck_gain,
-        position_noise=noise,
-        noise_corr_s=noise_corr,
-        bottleneck_speed=bottleneck,
-    )
+    return {
+        "lanes": lanes,
+        "lane_width": lane_width,
+        "median": median,
+        "flow": round(flow, -1),
+        "truck_share": truck_share,
+        "speed_limit": limit,
+        "speed_limit_signed": limit_kmh is not None,
+        "car_speed_mean": round(car_mean / limit, 4),
+        "car_speed_sd": round(car_sd / limit, 4),
+        "car_speed_clip": (round(clip[0], 4), _round_down(clip[1], 4)),
+        "truck_speed": truck_speed,
+        "bottleneck_speed": bottleneck,
+    }
+
+
+def _draw_drivers(rng: np.random.Generator) -> dict:
+    """SimConfig fields of the drivers (lateral speeds m/s, headways s, lane-change manners) and the noise."""
+    return {
+        "car_max_speed_lat": _span(rng, (0.30, 0.55), (0.45, 0.8), 1.3),
+        "truck_max_speed_lat": _span(rng, (0.30, 0.50), (0.25, 0.5), 1.0),
+        "car_tau": _span(rng, (0.5, 0.85), (0.3, 0.7), 5.0),
+        "truck_tau": _span(rng, (0.8, 1.3), (0.3, 0.6), 5.0),
+        "lc_cooperative": _span(rng, (0.2, 0.8), (0.2, 0.6), 1.0),
+        "lc_assertive": _span(rng, (0.8, 1.2), (0.3, 1.5), 10.0),
+        "car_lc_speed_gain": _span(rng, (0.3, 0.7), (0.2, 0.8), 20.0),
+        "truck_lc_speed_gain": _span(rng, (1.0, 2.5), (0.5, 2.0), 20.0),
+        "position_noise": round(float(rng.uniform(0.05, 0.20)), 3),
+        "noise_corr_s": round(float(rng.uniform(0.3, 1.5)), 3),
+    }
 
 
 def describe(cfg: SimConfig) -> str:
