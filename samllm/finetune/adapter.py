@@ -112,32 +112,7 @@ def verify_adapter(folder: Path, meta: dict) -> None:
                 f"{meta_path}: adapter_sha256 is {str(recorded)[:23]}... but {WEIGHTS_NAME} hashes to "
                 f"{actual[:23]}... (changed or damaged weights)"
             )
-    peft_path = folder / "adapter_config.json"
-    try:
-        peft_cfg = json.loads(peft_path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SamllmError(f"{folder}: adapter_config.json missing") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise SamllmError(f"{peft_path}: invalid JSON ({exc})") from None
-    if not isinstance(peft_cfg, dict):
-        raise SamllmError(f"{peft_path}: expected a JSON object")
-    checks = (("r", "rank"), ("lora_alpha", "alpha"))
-    for peft_key, card_key in checks:
-        if (
-            card_key in cfg
-            and peft_cfg.get(peft_key) is not None
-            and float(peft_cfg[peft_key]) != float(cfg[card_key])
-        ):
-            raise SamllmError(
-                f"{peft_path}: {peft_key} is {peft_cfg[peft_key]!r} but the card's {card_key} is {cfg[card_key]!r}"
-            )
-    targets = peft_cfg.get("target_modules")
-    if "targets" in cfg and (
-        not isinstance(targets, list) or sorted(map(str, targets)) != sorted(cfg["targets"])
-    ):
-        raise SamllmError(
-            f"{peft_path}: target_modules is {targets!r} but the card's targets are {cfg['targets']!r}"
-        )
+    _check_peft_config(folder, cfg)
     try:
         from safetensors import safe_open
 
@@ -147,6 +122,36 @@ def verify_adapter(folder: Path, meta: dict) -> None:
         raise SamllmError(f"{folder / WEIGHTS_NAME}: not a readable safetensors file ({exc})") from None
     if not names:
         raise SamllmError(f"{folder / WEIGHTS_NAME}: holds no tensors")
+
+
+def _check_peft_config(folder: Path, cfg: dict) -> None:
+    """peft's adapter_config.json against the card's config: rank, alpha and target modules."""
+    peft_path = folder / "adapter_config.json"
+    try:
+        peft_cfg = json.loads(peft_path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SamllmError(f"{folder}: adapter_config.json missing") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise SamllmError(f"{peft_path}: invalid JSON ({exc})") from None
+    if not isinstance(peft_cfg, dict):
+        raise SamllmError(f"{peft_path}: expected a JSON object")
+    for peft_key, card_key in (("r", "rank"), ("lora_alpha", "alpha")):
+        if (
+            card_key in cfg
+            and peft_cfg.get(peft_key) is not None
+            and float(peft_cfg[peft_key]) != float(cfg[card_key])
+        ):
+            raise SamllmError(
+                f"{peft_path}: {peft_key} is {peft_cfg[peft_key]!r} but the card's {card_key} is "
+                f"{cfg[card_key]!r}"
+            )
+    targets = peft_cfg.get("target_modules")
+    if "targets" in cfg and (
+        not isinstance(targets, list) or sorted(map(str, targets)) != sorted(cfg["targets"])
+    ):
+        raise SamllmError(
+            f"{peft_path}: target_modules is {targets!r} but the card's targets are {cfg['targets']!r}"
+        )
 
 
 def training_stages(meta: dict) -> list[dict]:
