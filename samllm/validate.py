@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -74,53 +75,102 @@ def check_recording(rec: Recording) -> list[str]:
 
 def inspect_recording(rec: Recording) -> CheckResult:
     """Errors and warnings of `rec` (see CheckResult)."""
-    problems: list[str] = []
-    warnings: list[str] = []
-    tr, ag = rec.tracks, rec.agents
-    names = set(tr.column_names)
-    frame = tr.column("frame").to_numpy().astype(np.int64)
-    agent = tr.column("agent_id").to_numpy().astype(np.int64)
-    ids = ag.column("agent_id").to_numpy().astype(np.int64)
-    meta = rec.meta
+    c = _Rows.of(rec)
+    _check_values(c)
+    _check_meta(c, rec)
+    _check_agents(c)
+    _geometry(c, rec)
+    for col, (offset, side) in NEIGHBOURS.items():
+        if col in c.names:
+            _check_neighbour(c, col, offset, side)
+    _check_gaps(c)
+    _check_src_lanes(c)
+    return CheckResult(c.problems, c.warnings)
 
-    # Values: positions, speeds and sizes must be finite (a crafted MCAP can carry NaN where highD cannot).
+
+@dataclass
+class _Rows:
+    """The tracks' columns the checks share, and what they found (in the order they are run)."""
+
+    tr: Any
+    ag: Any
+    names: set[str]
+    frame: np.ndarray
+    agent: np.ndarray
+    ids: np.ndarray
+    lane: np.ndarray
+    problems: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    # Geometry per row (`_geometry`): carriageway, s along the road and lateral offset (m, + to the
+    # driver's left), half length and half width (m), straddling a marking, vx (m/s).
+    cw: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    lat: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    half: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    half_w: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    straddle: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    vx: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @classmethod
+    def of(cls, rec: Recording) -> _Rows:
+        tr, ag = rec.tracks, rec.agents
+        return cls(
+            tr=tr,
+            ag=ag,
+            names=set(tr.column_names),
+            frame=tr.column("frame").to_numpy().astype(np.int64),
+            agent=tr.column("agent_id").to_numpy().astype(np.int64),
+            ids=ag.column("agent_id").to_numpy().astype(np.int64),
+            lane=tr.column("lane_id").fill_null(0).to_numpy().astype(np.int64),
+        )
+
+
+def _check_values(c: _Rows) -> None:
+    """Positions, speeds and sizes must be finite (a crafted MCAP can carry NaN where highD cannot)."""
     for col in ("x", "y", "vx", "vy", "ax", "ay", "heading", "length", "width"):
-        if col in names:
-            v = tr.column(col).to_numpy(zero_copy_only=False).astype(np.float64)
-            bad = ~np.isfinite(v) & ~np.asarray(tr.column(col).is_null())
+        if col in c.names:
+            v = c.tr.column(col).to_numpy(zero_copy_only=False).astype(np.float64)
+            bad = ~np.isfinite(v) & ~np.asarray(c.tr.column(col).is_null())
             if bad.any():
-                problems.append(
-                    f"tracks.{col}: {int(bad.sum())} non-finite value(s) (e.g. {_examples(bad, frame, agent)})"
+                c.problems.append(
+                    f"tracks.{col}: {int(bad.sum())} non-finite value(s) "
+                    f"(e.g. {_examples(bad, c.frame, c.agent)})"
                 )
 
-    # Meta counts.
-    if meta.get("num_agents") is not None and int(meta["num_agents"]) != ag.num_rows:
-        problems.append(f"recordings.num_agents is {meta['num_agents']} but agents has {ag.num_rows} rows")
-    in_tracks = np.unique(agent)
-    no_rows = np.setdiff1d(ids, in_tracks)
+
+def _check_meta(c: _Rows, rec: Recording) -> None:
+    """The recordings row's counts (num_agents, num_frames, duration) against the tables."""
+    meta, frame = rec.meta, c.frame
+    if meta.get("num_agents") is not None and int(meta["num_agents"]) != c.ag.num_rows:
+        c.problems.append(
+            f"recordings.num_agents is {meta['num_agents']} but agents has {c.ag.num_rows} rows"
+        )
+    no_rows = np.setdiff1d(c.ids, np.unique(c.agent))
     if len(no_rows):
-        problems.append(
+        c.problems.append(
             f"agents: {len(no_rows)} agent(s) have no rows in tracks (e.g. {no_rows[:3].tolist()})"
         )
-    if len(frame):
-        first = int(meta.get("first_frame", frame.min()))
-        span = int(frame.max()) - first + 1
-        if meta.get("num_frames") is not None and int(meta["num_frames"]) != span:
-            problems.append(
-                f"recordings.num_frames is {meta['num_frames']} but tracks span frames {first}..{frame.max()} ({span})"
-            )
-        if (
-            meta.get("duration") is not None
-            and abs(float(meta["duration"]) - (span - 1) / rec.frame_rate) > 1e-6
-        ):
-            problems.append(
-                f"recordings.duration is {meta['duration']} s but (num_frames - 1) / frame_rate is "
-                f"{(span - 1) / rec.frame_rate} s"
-            )
+    if not len(frame):
+        return
+    first = int(meta.get("first_frame", frame.min()))
+    span = int(frame.max()) - first + 1
+    if meta.get("num_frames") is not None and int(meta["num_frames"]) != span:
+        c.problems.append(
+            f"recordings.num_frames is {meta['num_frames']} but tracks span frames {first}..{frame.max()} "
+            f"({span})"
+        )
+    if meta.get("duration") is not None and abs(float(meta["duration"]) - (span - 1) / rec.frame_rate) > 1e-6:
+        c.problems.append(
+            f"recordings.duration is {meta['duration']} s but (num_frames - 1) / frame_rate is "
+            f"{(span - 1) / rec.frame_rate} s"
+        )
 
-    # Agents against tracks.
-    order = np.lexsort((frame, agent))
-    a_s, f_s = agent[order], frame[order]
+
+def _check_agents(c: _Rows) -> None:
+    """agents' first/last frame and num_lane_changes against the tracks; contiguous frames per track."""
+    ids, ag = c.ids, c.ag
+    order = np.lexsort((c.frame, c.agent))
+    a_s, f_s = c.agent[order], c.frame[order]
     starts = np.flatnonzero(np.r_[True, a_s[1:] != a_s[:-1]]) if len(a_s) else np.zeros(0, dtype=np.int64)
     ends = np.r_[starts[1:], len(a_s)]
     uid = a_s[starts]
@@ -135,176 +185,204 @@ def inspect_recording(rec: Recording) -> CheckResult:
         bad = got != values[known]
         if bad.any():
             k = np.flatnonzero(bad)[:3]
-            problems.append(
+            c.problems.append(
                 f"agents.{col} disagrees with tracks for {int(bad.sum())} agent(s): "
                 + ", ".join(f"agent {uid[known][i]}: {got[i]} vs {values[known][i]}" for i in k)
             )
     gap = (a_s[1:] == a_s[:-1]) & (np.diff(f_s) != 1)
     if gap.any():
         k = np.flatnonzero(gap)[:3]
-        problems.append(
+        c.problems.append(
             f"tracks: {int(gap.sum())} gap(s) in a track's frames: "
             + ", ".join(f"agent {a_s[i]} frame {f_s[i]} -> {f_s[i + 1]}" for i in k)
         )
-    lane = tr.column("lane_id").fill_null(0).to_numpy().astype(np.int64)
-    changes = count_lane_changes(agent, frame, lane)
+    changes = count_lane_changes(c.agent, c.frame, c.lane)
     nlc = ag.column("num_lane_changes").to_numpy()
-    bad = [
+    bad_lc = [
         (int(a), int(n), changes.get(int(a), 0))
         for a, n in zip(ids, nlc, strict=True)
         if changes.get(int(a), 0) != n
     ]
-    if bad:
-        problems.append(
-            f"agents.num_lane_changes disagrees with lane_id changes for {len(bad)} agent(s): "
-            + ", ".join(f"agent {a}: {n} vs {c}" for a, n, c in bad[:3])
+    if bad_lc:
+        c.problems.append(
+            f"agents.num_lane_changes disagrees with lane_id changes for {len(bad_lc)} agent(s): "
+            + ", ".join(f"agent {a}: {n} vs {ch}" for a, n, ch in bad_lc[:3])
         )
 
-    # Geometry per row, for the neighbour and gap checks.
-    cw_agent = ag.column("driving_direction").to_numpy().astype(np.int64)
+
+def _geometry(c: _Rows, rec: Recording) -> None:
+    """Per-row carriageway and road-frame geometry, for the neighbour and gap checks."""
+    tr, ids, agent = c.tr, c.ids, c.agent
+    cw_agent = c.ag.column("driving_direction").to_numpy().astype(np.int64)
     row_pos = np.clip(np.searchsorted(ids, agent), 0, max(len(ids) - 1, 0))
     cw = cw_agent[row_pos] if len(ids) else np.zeros(len(agent), np.int64)
     travel = {
         int(r["carriageway"]): int(r["travel_direction"])
         for r in rec.lanes.select(["carriageway", "travel_direction"]).to_pylist()
     }
-    td = np.array([travel.get(int(c), 1) for c in range(int(cw.max()) + 1)])[cw] if len(cw) else np.zeros(0)
-    s = tr.column("x").to_numpy() * td
-    half = tr.column("length").to_numpy() / 2.0
-    lat = tr.column("y").to_numpy() * td  # across the road, + to the driver's left
-    half_w = tr.column("width").to_numpy() / 2.0
-    straddle = _straddles_marking(rec, cw, lane, tr.column("x").to_numpy(), tr.column("y").to_numpy(), half_w)
-    vx = tr.column("vx").to_numpy()
+    td = np.array([travel.get(int(k), 1) for k in range(int(cw.max()) + 1)])[cw] if len(cw) else np.zeros(0)
+    c.cw = cw
+    c.s = tr.column("x").to_numpy() * td
+    c.half = tr.column("length").to_numpy() / 2.0
+    c.lat = tr.column("y").to_numpy() * td  # across the road, + to the driver's left
+    c.half_w = tr.column("width").to_numpy() / 2.0
+    c.straddle = _straddles_marking(
+        rec, cw, c.lane, tr.column("x").to_numpy(), tr.column("y").to_numpy(), c.half_w
+    )
+    c.vx = tr.column("vx").to_numpy()
 
-    # Row lookup by (frame, agent).
-    key = frame * (int(agent.max()) + 1 if len(agent) else 1) + agent
+
+def _check_neighbour(c: _Rows, col: str, offset: int, side: str) -> None:
+    """One neighbour column: the neighbour has a row in the frame, on the same carriageway, on the lane
+    `offset` to the driver's left and on `side` ("ahead", "behind", "alongside"); preceding_vx matches."""
+    arr = c.tr.column(col)
+    valid = ~np.asarray(arr.is_null())
+    if not valid.any():
+        return
+    frame, agent = c.frame, c.agent
+    nb = arr.fill_null(0).to_numpy().astype(np.int64)
+    rows = np.flatnonzero(valid)
+    found, hit = _find_rows(frame, agent, frame[rows], nb[rows])
+
+    def report(mask: np.ndarray, text: str, to: list[str], show: np.ndarray | None = nb) -> None:
+        m = np.zeros(len(frame), bool)
+        m[rows[mask]] = True
+        to.append(text.format(n=int(mask.sum()), e=_examples(m, frame, agent, show)))
+
+    if (~found).any():
+        report(
+            ~found,
+            f"tracks.{col}: {{n}} row(s) name an agent with no row in that frame (e.g. {{e}})",
+            c.problems,
+        )
+    rows, other = rows[found], hit[found]
+    wrong_cw, wrong_lane, wrong_side = _misplaced(c, rows, other, offset, side)
+    # A box across a marking is in the lane of its centre for samllm and maybe not for the source.
+    artefact = wrong_lane & (c.straddle[rows] | c.straddle[other])
+    lane_word = "same" if offset == 0 else ("left" if offset > 0 else "right")
+    if artefact.any():
+        report(
+            artefact,
+            f"tracks.{col}: {{n}} row(s) where the neighbour is not on the {lane_word} lane by lane_id "
+            "but one "
+            "of the two rides a lane marking (lane-assignment artefact; e.g. {e})",
+            c.warnings,
+        )
+    wrong_lane &= ~artefact
+    side_text = {
+        "ahead": "is not ahead",
+        "behind": "is not behind",
+        "alongside": "does not overlap along the road",
+    }
+    for bad_m, what in (
+        (wrong_cw, "is on another carriageway"),
+        (wrong_lane, f"is not on the {lane_word} lane"),
+        (wrong_side, side_text[side]),
+    ):
+        if bad_m.any():
+            report(bad_m, f"tracks.{col}: {{n}} row(s) where the neighbour {what} (e.g. {{e}})", c.problems)
+    if col == "preceding_id" and "preceding_vx" in c.names:
+        pvx = c.tr.column("preceding_vx").to_numpy(zero_copy_only=False)[rows].astype(np.float64)
+        bad_v = np.isfinite(pvx) & (np.abs(pvx - c.vx[other]) > VX_TOLERANCE)
+        if bad_v.any():
+            report(
+                bad_v,
+                "tracks.preceding_vx: {n} row(s) differ from the preceding vehicle's vx (e.g. {e})",
+                c.problems,
+                show=None,
+            )
+
+
+def _find_rows(
+    frame: np.ndarray, agent: np.ndarray, q_frame: np.ndarray, q_agent: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(found, row index) of each (q_frame, q_agent) among the tracks' (frame, agent) rows."""
+    mult = int(agent.max()) + 1 if len(agent) else 1
+    key = frame * mult + agent
     key_order = np.argsort(key, kind="stable")
     key_sorted = key[key_order]
-    mult = int(agent.max()) + 1 if len(agent) else 1
-    for col, (offset, side) in NEIGHBOURS.items():
-        if col not in names:
-            continue
-        arr = tr.column(col)
-        valid = ~np.asarray(arr.is_null())
-        if not valid.any():
-            continue
-        nb = arr.fill_null(0).to_numpy().astype(np.int64)
-        rows = np.flatnonzero(valid)
-        q = frame[rows] * mult + nb[rows]
-        p = np.minimum(np.searchsorted(key_sorted, q), len(key_sorted) - 1)
-        # Compare the row found, not only its key: an id outside [0, mult) would alias another frame's agent.
-        hit = key_order[p]
-        found = (agent[hit] == nb[rows]) & (frame[hit] == frame[rows])
-        if (~found).any():
-            m = np.zeros(len(frame), bool)
-            m[rows[~found]] = True
-            problems.append(
-                f"tracks.{col}: {int((~found).sum())} row(s) name an agent with no row in that frame "
-                f"(e.g. {_examples(m, frame, agent, nb)})"
-            )
-        rows = rows[found]
-        other = key_order[p[found]]
-        wrong_cw = cw[other] != cw[rows]
-        has_lanes = (lane[rows] != 0) & (lane[other] != 0)
-        wrong_lane = ~wrong_cw & has_lanes & (lane[other] != lane[rows] + offset)
-        ds = s[other] - s[rows]
-        if side == "ahead":
-            wrong_side = ds <= 0
-        elif side == "behind":
-            wrong_side = ds >= 0
-        else:
-            wrong_side = np.abs(ds) >= half[other] + half[rows] + EPS
-        wrong_side &= ~wrong_cw
-        # A box across a marking is in the lane of its centre for samllm and maybe not for the source.
-        artefact = wrong_lane & (straddle[rows] | straddle[other])
-        if artefact.any():
-            m = np.zeros(len(frame), bool)
-            m[rows[artefact]] = True
-            lane_word = "same" if offset == 0 else ("left" if offset > 0 else "right")
-            warnings.append(
-                f"tracks.{col}: {int(artefact.sum())} row(s) where the neighbour is not on the {lane_word} "
-                f"lane by lane_id but one of the two rides a lane marking (lane-assignment artefact; e.g. "
-                f"{_examples(m, frame, agent, nb)})"
-            )
-        wrong_lane &= ~artefact
-        for bad_m, what in (
-            (wrong_cw, "is on another carriageway"),
-            (
-                wrong_lane,
-                f"is not on the {'same' if offset == 0 else ('left' if offset > 0 else 'right')} lane",
-            ),
-            (
-                wrong_side,
-                {
-                    "ahead": "is not ahead",
-                    "behind": "is not behind",
-                    "alongside": "does not overlap along the road",
-                }[side],
-            ),
-        ):
-            if bad_m.any():
-                m = np.zeros(len(frame), bool)
-                m[rows[bad_m]] = True
-                problems.append(
-                    f"tracks.{col}: {int(bad_m.sum())} row(s) where the neighbour {what} "
-                    f"(e.g. {_examples(m, frame, agent, nb)})"
-                )
-        if col == "preceding_id" and "preceding_vx" in names:
-            pvx = tr.column("preceding_vx").to_numpy(zero_copy_only=False)[rows].astype(np.float64)
-            bad_v = np.isfinite(pvx) & (np.abs(pvx - vx[other]) > VX_TOLERANCE)
-            if bad_v.any():
-                m = np.zeros(len(frame), bool)
-                m[rows[bad_v]] = True
-                problems.append(
-                    f"tracks.preceding_vx: {int(bad_v.sum())} row(s) differ from the preceding "
-                    f"vehicle's vx (e.g. {_examples(m, frame, agent)})"
-                )
+    p = np.minimum(np.searchsorted(key_sorted, q_frame * mult + q_agent), len(key_sorted) - 1)
+    # Compare the row found, not only its key: an id outside [0, mult) would alias another frame's agent.
+    hit = key_order[p]
+    return (agent[hit] == q_agent) & (frame[hit] == q_frame), hit
 
-    # Gaps.
-    if "dhw" in names:
-        dhw = tr.column("dhw").to_numpy(zero_copy_only=False).astype(np.float64)
+
+def _misplaced(
+    c: _Rows, rows: np.ndarray, other: np.ndarray, offset: int, side: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(on another carriageway, not on the lane `offset` to the left, not on `side`) per neighbour pair."""
+    wrong_cw = c.cw[other] != c.cw[rows]
+    has_lanes = (c.lane[rows] != 0) & (c.lane[other] != 0)
+    wrong_lane = ~wrong_cw & has_lanes & (c.lane[other] != c.lane[rows] + offset)
+    ds = c.s[other] - c.s[rows]
+    if side == "ahead":
+        wrong_side = ds <= 0
+    elif side == "behind":
+        wrong_side = ds >= 0
+    else:
+        wrong_side = np.abs(ds) >= c.half[other] + c.half[rows] + EPS
+    return wrong_cw, wrong_lane, wrong_side & ~wrong_cw
+
+
+def _check_gaps(c: _Rows) -> None:
+    """Negative source headways and boxes overlapping side by side on one lane (warnings); boxes that
+    intersect in 2-D (errors)."""
+    frame, agent, lane, s, half, lat, half_w, cw = (
+        c.frame,
+        c.agent,
+        c.lane,
+        c.s,
+        c.half,
+        c.lat,
+        c.half_w,
+        c.cw,
+    )
+    if "dhw" in c.names:
+        dhw = c.tr.column("dhw").to_numpy(zero_copy_only=False).astype(np.float64)
         neg = np.isfinite(dhw) & (dhw < 0)
         if neg.any():
             # Boxes that really intersect are reported below as errors; a negative source headway by itself
             # comes from the source's lane assignment (its "preceding" vehicle rides the marking beside).
-            warnings.append(
+            c.warnings.append(
                 f"tracks.dhw: {int(neg.sum())} negative gap(s) in the source's headways (lane-assignment "
                 f"artefact unless the boxes intersect; e.g. {_examples(neg, frame, agent)})"
             )
-    problems += _intersections(frame, agent, cw, s, lat, half, half_w)
+    c.problems += _intersections(frame, agent, cw, s, lat, half, half_w)
     on_lane = np.flatnonzero(lane != 0)
-    if len(on_lane):
-        group = frame[on_lane] * 1024 + cw[on_lane] * 64 + lane[on_lane]
-        o = on_lane[np.lexsort((s[on_lane], group))]
-        g = frame[o] * 1024 + cw[o] * 64 + lane[o]
-        a, b = o[:-1], o[1:]
-        overlap = (g[1:] == g[:-1]) & (s[b] - half[b] < s[a] + half[a] - EPS)
-        beside = overlap & (np.abs(lat[b] - lat[a]) >= half_w[a] + half_w[b] - EPS)
-        if beside.any():
-            k = np.flatnonzero(beside)[:3]
-            warnings.append(
-                f"tracks: {int(beside.sum())} pair(s) of boxes overlap along the road on one lane but "
-                "side by side (a vehicle riding a marking: lane-assignment artefact), e.g. "
-                + ", ".join(f"frame {frame[o[i]]} agents {agent[o[i]]}/{agent[o[i + 1]]}" for i in k)
-            )
-
-    # Source lane ids against the computed ones.
-    if "src_lane_id" in names:
-        src = tr.column("src_lane_id").fill_null(-1).to_numpy().astype(np.int64)
-        m = (lane != 0) & (src >= 0)
-        pairs = (
-            np.unique(np.stack([cw[m], src[m], lane[m]], axis=1), axis=0)
-            if m.any()
-            else np.zeros((0, 3), int)
+    if not len(on_lane):
+        return
+    group = frame[on_lane] * 1024 + cw[on_lane] * 64 + lane[on_lane]
+    o = on_lane[np.lexsort((s[on_lane], group))]
+    g = frame[o] * 1024 + cw[o] * 64 + lane[o]
+    a, b = o[:-1], o[1:]
+    overlap = (g[1:] == g[:-1]) & (s[b] - half[b] < s[a] + half[a] - EPS)
+    beside = overlap & (np.abs(lat[b] - lat[a]) >= half_w[a] + half_w[b] - EPS)
+    if beside.any():
+        k = np.flatnonzero(beside)[:3]
+        c.warnings.append(
+            f"tracks: {int(beside.sum())} pair(s) of boxes overlap along the road on one lane but "
+            "side by side (a vehicle riding a marking: lane-assignment artefact), e.g. "
+            + ", ".join(f"frame {frame[o[i]]} agents {agent[o[i]]}/{agent[o[i + 1]]}" for i in k)
         )
-        for c in np.unique(pairs[:, 0]):
-            pc_ = pairs[pairs[:, 0] == c]
-            if len(np.unique(pc_[:, 1])) != len(pc_) or len(np.unique(pc_[:, 2])) != len(pc_):
-                problems.append(
-                    f"tracks.src_lane_id does not map one-to-one to lane_id on carriageway {c}: pairs "
-                    + ", ".join(f"{a}->{b}" for _, a, b in pc_[:8])
-                )
-    return CheckResult(problems, warnings)
+
+
+def _check_src_lanes(c: _Rows) -> None:
+    """Source lane ids map one-to-one to the computed lane ids on each carriageway."""
+    if "src_lane_id" not in c.names:
+        return
+    lane, cw = c.lane, c.cw
+    src = c.tr.column("src_lane_id").fill_null(-1).to_numpy().astype(np.int64)
+    m = (lane != 0) & (src >= 0)
+    pairs = (
+        np.unique(np.stack([cw[m], src[m], lane[m]], axis=1), axis=0) if m.any() else np.zeros((0, 3), int)
+    )
+    for k in np.unique(pairs[:, 0]):
+        pc_ = pairs[pairs[:, 0] == k]
+        if len(np.unique(pc_[:, 1])) != len(pc_) or len(np.unique(pc_[:, 2])) != len(pc_):
+            c.problems.append(
+                f"tracks.src_lane_id does not map one-to-one to lane_id on carriageway {k}: pairs "
+                + ", ".join(f"{a}->{b}" for _, a, b in pc_[:8])
+            )
 
 
 def _intersections(frame, agent, cw, s, lat, half, half_w) -> list[str]:
@@ -350,7 +428,8 @@ def _intersections(frame, agent, cw, s, lat, half, half_w) -> list[str]:
 
 
 def _straddles_marking(rec: Recording, cw, lane, x, y, half_w) -> np.ndarray:
-    """Per row: the box crosses one of its lane's two markings (its centre is less than half its width away)."""
+    """Per row: the box crosses one of its lane's two markings (its centre is less than half its width
+    away)."""
     from samllm.samples.tracks import _LaneGeometry
 
     geo = _LaneGeometry(rec.lanes)
