@@ -1,1 +1,1 @@
-"""Source converters: each turns one log format into a unified `Recording` (see `samllm.converters.detect`)."""
+"""Source converters: each turns one log format into a unified `Recording` (see samllm.converters.detect)."""

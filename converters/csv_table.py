@@ -24,13 +24,17 @@ import pyarrow.csv as pcsv
 from samllm.errors import SourceError, SourceNotFound
 
 _INT_RE = r"^\s*[-+]?\d+\s*$"
-_FLOAT_RE = r"^\s*[-+]?((\d+\.?\d*)|(\.\d+))([eE][-+]?\d+)?\s*$|^\s*[-+]?(nan|NaN|NAN|inf|Inf|INF|infinity|Infinity)\s*$"
+_FLOAT_RE = (
+    r"^\s*[-+]?((\d+\.?\d*)|(\.\d+))([eE][-+]?\d+)?\s*$"
+    r"|^\s*[-+]?(nan|NaN|NAN|inf|Inf|INF|infinity|Infinity)\s*$"
+)
 _COL_RE = re.compile(r"In CSV column #(\d+): CSV conversion error to (\w+): invalid value '(.*)'", re.S)
 
 
 #: A highD header is ~300 bytes; anything near this is not a header.
 MAX_HEADER_BYTES = 64 * 1024
-#: 20x the largest real highD tracks file (~200 MB uncompressed); overridable by SAMLLM_MAX_DECOMPRESSED_BYTES.
+#: 20x the largest real highD tracks file (~200 MB uncompressed); overridable by
+#: SAMLLM_MAX_DECOMPRESSED_BYTES.
 MAX_DECOMPRESSED_BYTES = 4 * 1024**3
 
 

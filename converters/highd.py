@@ -45,7 +45,8 @@ class HighDFiles:
 
 
 def find_recordings(path: Path, recordings: set[int] | None = None) -> list[HighDFiles]:
-    """highD recordings at `path`: a dataset folder, a recording's file prefix (`data/01`) or one of its files.
+    """highD recordings at `path`: a dataset folder, a recording's file prefix (`data/01`) or one of its
+    files.
 
     Args:
         path: folder holding `XX_tracks.csv` files, a prefix `.../XX`, or a file `.../XX_tracks.csv`.
@@ -441,7 +442,7 @@ def _check_tracks_meta(
 
 
 def _check_column(tmeta: pa.Table, col: str, expected: np.ndarray, files: HighDFiles, differs) -> None:
-    """tracksMeta column `col` against the value `expected` from tracks for each row (`differs(got, want)`)."""
+    """tracksMeta column `col` against the value `expected` from tracks, row by row (`differs(got, want)`)."""
     got = tmeta.column(col).to_numpy()
     bad = differs(got, expected)
     if bad.any():
@@ -536,7 +537,8 @@ def _check_carriageways(meta: dict, tmeta: pa.Table, files: HighDFiles) -> None:
         if len(on):
             vid = tmeta.column("id")[int(on[0])].as_py()
             raise SourceError(
-                f"id {vid}: drivingDirection {d} but {files.recording_meta.name} has no {name} (that carriageway "
+                f"id {vid}: drivingDirection {d} but {files.recording_meta.name} has no {name} "
+                "(that carriageway "
                 f"has no lanes); {len(on)} vehicle(s) drive on it",
                 files.tracks_meta,
                 line=int(on[0]) + 2,

@@ -42,7 +42,8 @@ def file_name(recording_id: str, kind: str, compressed: bool = False) -> str:
 
 
 def file_path(prefix: Path, kind: str) -> Path:
-    """`XX_<kind>.csv` beside `prefix` (`.../XX`), or `XX_<kind>.csv.gz` when only the compressed one exists."""
+    """`XX_<kind>.csv` beside `prefix` (`.../XX`), or `XX_<kind>.csv.gz` when only the compressed one
+    exists."""
     plain = prefix.parent / file_name(prefix.name, kind)
     gz = prefix.parent / file_name(prefix.name, kind, compressed=True)
     return gz if gz.is_file() and not plain.is_file() else plain

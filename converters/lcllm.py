@@ -96,7 +96,8 @@ def _points(text: str, what: str) -> np.ndarray:
 
 
 def split_record(text: str) -> tuple[str, str]:
-    """(scene, answer) of one Llama-2 chat record: the scene between <</SYS>> and [/INST], the answer after."""
+    """(scene, answer) of one Llama-2 chat record: the scene between <</SYS>> and [/INST], the answer
+    after."""
     i = text.find("<</SYS>>")
     if not text.lstrip().startswith(("<s>[INST]", "[INST]")) or i < 0:
         raise SceneError("not a Llama-2 chat record: expected '<s>[INST] <<SYS>>...<</SYS>>' at the start")

@@ -37,11 +37,10 @@ def write_synthetic_highd(
 ) -> Path:
     """Write `XX_tracks.csv`, `XX_tracksMeta.csv`, `XX_recordingMeta.csv` into `outdir`.
 
-    Vehicles enter at a road end at a random frame, drive at a mean speed (25-40 m/s, trucks 22-25) with a slow
-    oscillation of up to `speed_wave` m/s
-    along their lane's centre, and a share of them makes one lane change (classical SAM, duration
-    `lane_change_duration` s, to an adjacent lane) in the middle of the road. Neighbour columns are 0 (none)
-    and headways 0, as highD writes them when there is no neighbour.
+    Vehicles enter at a road end at a random frame, drive at a mean speed (25-40 m/s, trucks 22-25) with a
+    slow oscillation of up to `speed_wave` m/s along their lane's centre, and a share of them makes one lane
+    change (classical SAM, duration `lane_change_duration` s, to an adjacent lane) in the middle of the road.
+    Neighbour columns are 0 (none) and headways 0, as highD writes them when there is no neighbour.
 
     Returns:
         The prefix path `outdir/XX` (pass it to `samllm convert`).

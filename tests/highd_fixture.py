@@ -21,12 +21,12 @@ def write_tiny(outdir: Path, rid: str = "07") -> Path:
     """Two vehicles, 5 frames each at 25 Hz.
 
     Vehicle 1 (car, direction 1, upper carriageway, drives towards -x): upper-left corner (100, 13.0), box
-    4.0 m long (highD `width`) and 2.0 m wide (`height`); centre image y = 14.0, i.e. between markings 12.5 and
-    16.5 = image lane area 3 = the middle lane of the upper carriageway. yVelocity +0.5 (image down = towards
-    the median = the driver's LEFT for direction 1).
-    Vehicle 2 (truck, direction 2, lower carriageway, towards +x): corner (50, 33.0), 15 x 2.5 m; centre image y
-    34.25, between 32 and 36 = the bottom lane = its rightmost lane. It follows nobody; vehicle 1 has a
-    preceding vehicle id 2 in frame 1 only (as a neighbour-column check, not a geometric truth).
+    4.0 m long (highD `width`) and 2.0 m wide (`height`); centre image y = 14.0, i.e. between markings 12.5
+    and 16.5 = image lane area 3 = the middle lane of the upper carriageway. yVelocity +0.5 (image down =
+    towards the median = the driver's LEFT for direction 1).
+    Vehicle 2 (truck, direction 2, lower carriageway, towards +x): corner (50, 33.0), 15 x 2.5 m; centre
+    image y 34.25, between 32 and 36 = the bottom lane = its rightmost lane. It follows nobody; vehicle 1 has
+    a preceding vehicle id 2 in frame 1 only (as a neighbour-column check, not a geometric truth).
     """
     outdir.mkdir(parents=True, exist_ok=True)
     rows = [TRACKS_HEADER]

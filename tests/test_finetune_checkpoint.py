@@ -1,4 +1,4 @@
-"""finetune/checkpoint.py: checkpoints are whole or absent (atomic_dir), pruned, and resume from the newest."""
+"""finetune/checkpoint.py: checkpoints are whole or absent (atomic_dir), pruned, resumed from the newest."""
 
 from __future__ import annotations
 

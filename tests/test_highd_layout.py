@@ -1,4 +1,4 @@
-"""The highD file layout is spelled once (converters/highd_layout.py) and every writer and reader agrees on it."""
+"""The highD file layout is spelled once (converters/highd_layout.py); every writer and reader agrees."""
 
 from __future__ import annotations
 

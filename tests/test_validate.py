@@ -101,7 +101,8 @@ def test_counts_lane_changes_and_meta(rec):
 
 def test_negative_gaps_and_overlaps(rec):
     r = _row_with(rec, "dhw")
-    # A negative source headway alone is a lane-assignment artefact (a warning); intersecting boxes are errors.
+    # A negative source headway alone is a lane-assignment artefact (a warning); intersecting boxes are
+    # errors.
     res = inspect_recording(_with_tracks(rec, _set(rec.tracks, "dhw", r, -0.5)))
     assert (
         res.errors == []

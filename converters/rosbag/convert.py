@@ -235,7 +235,7 @@ def _select_topics(
 def _given_topics(
     src: BagSource | MultiBagSource, given: list[str], excluded: set[str], convertible: list[str]
 ) -> list[str]:
-    """The topics named (or matched by glob patterns) in `given`, each checked to be convertible and not empty."""
+    """The topics named (or matched by glob patterns) in `given`, each checked: convertible, not empty."""
     from fnmatch import fnmatchcase
 
     listing = ", ".join(f"{n} ({src.topics[n].msgtype})" for n in convertible) or "none"
@@ -272,7 +272,8 @@ def _default_topics(src: BagSource | MultiBagSource, objects: list[str], odoms: 
     if not convertible:
         types = ", ".join(sorted({t.msgtype for t in src.topics.values()})) or "no topics"
         raise SourceError(
-            "no topic of a convertible type (derived_object_msgs/ObjectArray, autoware(_auto)_perception_msgs/"
+            "no topic of a convertible type (derived_object_msgs/ObjectArray, "
+            "autoware(_auto)_perception_msgs/"
             f"TrackedObjects, nav_msgs/Odometry); the bag has {types}",
             src.path,
         )
@@ -402,8 +403,9 @@ def _check_stamps(path: Path, st: _TopicState, use_log: bool) -> None:
     back = np.diff(s) < 0
     if back.any():
         _warn(
-            f"{path}: topic {st.topic.name}: {int(back.sum())} of {len(s)} messages have a header stamp earlier "
-            f"than the message before (largest step back {-np.diff(s).min() / 1e9:.3f} s); states were ordered "
+            f"{path}: topic {st.topic.name}: {int(back.sum())} of {len(s)} messages have a header stamp "
+            f"earlier than the message before (largest step back {-np.diff(s).min() / 1e9:.3f} s); states "
+            "were ordered "
             "by stamp (use time_source='log' for receive order)"
         )
 
@@ -512,7 +514,8 @@ def _frame_chains(cols: dict, frames: list[str], graph: FrameGraph, names: str, 
         if not ok.any():
             chain = " -> ".join([fname] + [e.parent for e in edges])
             raise SourceError(
-                f"missing transform: no transform {chain} within {graph.tolerance_ns / 1e9:g} s of any stamp of "
+                f"missing transform: no transform {chain} within {graph.tolerance_ns / 1e9:g} s of any "
+                "stamp of "
                 f"topic {names} (transform samples from {edges[0].source} cover "
                 f"{edges[0].t_ns[0] / 1e9:.3f}..{edges[0].t_ns[-1] / 1e9:.3f} s, the objects "
                 f"{cols['t_ns'][sel].min() / 1e9:.3f}..{cols['t_ns'][sel].max() / 1e9:.3f} s)",
@@ -568,7 +571,8 @@ def _plausible(cols: dict, names: str, path: Path) -> np.ndarray:
     plausible &= np.abs(np.nan_to_num(cols["pos"][:, :2])).max(axis=1) <= MAX_POSITION
     if not (plausible | ~finite).all():
         _warn(
-            f"{path}: topic {names}: {int((~plausible & finite).sum())} states beyond physical bounds (speed > "
+            f"{path}: topic {names}: {int((~plausible & finite).sum())} states beyond physical bounds "
+            "(speed > "
             f"{MAX_SPEED:g} m/s or position beyond {MAX_POSITION:g} m) were dropped"
         )
     return finite & plausible
@@ -867,7 +871,8 @@ def _sizes(v: dict, cls: np.ndarray, path: Path, names: str, odometry: bool) -> 
         width = np.where(np.isfinite(width), width, dw)
         if not odometry:
             _warn(
-                f"{path}: topic {names}: {int(missing.sum())} states give no box size; class defaults were used"
+                f"{path}: topic {names}: {int(missing.sum())} states give no box size; class defaults "
+                "were used"
             )
     return length, width
 

@@ -236,7 +236,8 @@ def load_adapter(
         _, model_id, model_hash = _resolve_folder(cfg)
         if model_hash != meta["base_model_hash"]:
             raise SamllmError(
-                f"{folder}: adapter was trained on base model {meta.get('base_model_id', meta['base_model'])} "
+                f"{folder}: adapter was trained on base model "
+                f"{meta.get('base_model_id', meta['base_model'])} "
                 f"({str(meta['base_model_hash'])[:19]}...), but {model_id} is {model_hash[:19]}..."
             )
         base = load_base(cfg)

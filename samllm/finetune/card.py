@@ -62,7 +62,8 @@ class AdapterCard:
         dataset: the training dataset (id, files, sample config, simulation summary).
         init_adapter: the card of the adapter it was warm-started from (None: trained from the base).
         training: this stage's record (steps, epochs, loss, wall time, ...).
-        adapter_sha256: sha256 of adapter_model.safetensors; adapter_dtype / adapter_bytes: its dtype and size.
+        adapter_sha256: sha256 of adapter_model.safetensors; adapter_dtype / adapter_bytes: its dtype and
+            size.
         version: the card's own version (samllm_adapter_version).
         extra: fields this samllm does not know, kept as they are when the card is saved again.
     """
@@ -189,7 +190,8 @@ class AdapterCard:
             f"- Time grid: {g.describe()}; SAM variant: {self.sam_model}",
             f"- LoRA: rank {self.config.get('rank')}, alpha {self.config.get('alpha')}, "
             f"targets {', '.join(self.config.get('targets') or [])}",
-            f"- Dataset: {self.dataset.get('id', 'unknown')} ({self.dataset.get('train_samples', '?')} training samples)",
+            f"- Dataset: {self.dataset.get('id', 'unknown')} "
+            f"({self.dataset.get('train_samples', '?')} training samples)",
             f"- Training: {len(stages)} stage(s), {sum(s.get('steps', 0) for s in stages)} steps",
             f"- Weights: `{(self.adapter_sha256 or 'not recorded')[:23]}...`",
         ]

@@ -1,4 +1,5 @@
-"""The optimisation loop: learning-rate schedule, micro-batch plan, optimizer steps, periodic log/eval/checkpoint.
+"""The optimisation loop: learning-rate schedule, micro-batch plan, optimizer steps, periodic log, validation
+and checkpoints.
 
 A plain torch loop rather than the HF Trainer: it needs few features (gradient accumulation, a warm-up
 + cosine schedule, periodic checkpoints, a JSON-lines log) and keeping them explicit makes the resume

@@ -1,4 +1,4 @@
-"""The training loss: answer-only causal-LM negative log-likelihood, optionally over a shared prompt prefix."""
+"""The training loss: answer-only causal-LM negative log-likelihood, optionally over a shared prefix."""
 
 from __future__ import annotations
 

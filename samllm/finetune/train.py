@@ -291,7 +291,8 @@ _META_ORDER = (
 
 
 def _adapter_meta(r: Run, setup: _Setup, files: DatasetFiles) -> dict:
-    """samllm_adapter.json but its "training" part: base model, format, dataset, decoding, lineage, weights."""
+    """samllm_adapter.json but its "training" part: base model, format, dataset, decoding, lineage and
+    weights."""
     cfg, base, init_meta, outdir = r.cfg, setup.base, setup.init_meta, r.outdir
     settings = _dataset_settings(files.root)
     return {
@@ -384,12 +385,14 @@ def model_card(meta: dict) -> str:
         f"- Base model: `{meta['base_model_id']}` (`{meta['base_model']}`), hash `{meta['base_model_hash']}`",
         f"- Answer format: `{meta['format']}` version {meta.get('format_version')}; prompt style "
         f"`{meta.get('prompt_style') or 'samllm'}`",
-        f"- LoRA: r={c['rank']}, alpha={c['alpha']}, dropout={c['dropout']}, targets {', '.join(c['targets'])}; "
+        f"- LoRA: r={c['rank']}, alpha={c['alpha']}, dropout={c['dropout']}, "
+        f"targets {', '.join(c['targets'])}; "
         f"weights stored as {meta['adapter_dtype']} ({meta['adapter_bytes'] / 1e6:.1f} MB)",
         f"- Data: `{d['path']}` (id `{d['id'][:23]}...`), {d['train_samples']} training samples "
         f"({d['dropped_too_long']} dropped as longer than {c['max_length']} tokens)"
         + (
-            f"; lane changes sampled {', '.join(f'{o:g}' for o in d['sample_config']['lc_offsets'])} s before the "
+            "; lane changes sampled "
+            f"{', '.join(f'{o:g}' for o in d['sample_config']['lc_offsets'])} s before the "
             f"crossing"
             if d.get("sample_config", {}).get("lc_offsets")
             else ""
@@ -397,7 +400,8 @@ def model_card(meta: dict) -> str:
         + (f"; recordings: {d['simulation']}" if d.get("simulation") else ""),
         f"- Training: {t['steps']} steps ({t['epochs']:.2f} epochs), batch {c['batch_size']} x accumulation "
         f"{c['grad_accum']}, lr {c['lr']} ({c['schedule']}), seed {c['seed']}, {t['dtype']} on {t['device']}",
-        f"- Cost: {t['wall_s'] / 3600:.2f} h wall, {t['cpu_hours']:.2f} CPU-hours, peak RSS {t['peak_rss_mb']:.0f} MB, "
+        f"- Cost: {t['wall_s'] / 3600:.2f} h wall, {t['cpu_hours']:.2f} CPU-hours, "
+        f"peak RSS {t['peak_rss_mb']:.0f} MB, "
         f"{t['threads']} threads",
         *(
             [

@@ -143,7 +143,8 @@ def write_routes(cfg: SimConfig, workdir: Path) -> tuple[Path, dict[str, Vehicle
             f'width="{t.width}" maxSpeed="{t.max_speed}" accel="{t.accel}" decel="{t.decel}" '
             f'emergencyDecel="{t.decel + 3}" tau="{t.tau}" minGap="{t.min_gap}" carFollowModel="IDM" '
             f'laneChangeModel="SL2015" latAlignment="center" maxSpeedLat="{t.max_speed_lat}" '
-            f'lcAccelLat="{t.accel_lat}" minGapLat="{t.min_gap_lat}" lcSigma="0.2" lcSpeedGain="{t.lc_speed_gain}" '
+            f'lcAccelLat="{t.accel_lat}" minGapLat="{t.min_gap_lat}" lcSigma="0.2" '
+            f'lcSpeedGain="{t.lc_speed_gain}" '
             f'lcKeepRight="0.5"{_lc_attributes(t)} speedDev="0"/>'
         )
     lines.append(f'  <route id="r{EDGE_EAST}" edges="{" ".join(edges_of(EDGE_EAST, cfg))}"/>')

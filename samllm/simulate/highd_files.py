@@ -1,4 +1,4 @@
-"""Write highD tables as the three CSV files (optionally gzip-compressed), atomically and byte-reproducibly."""
+"""Write highD tables as the three CSV files (optionally gzip-compressed), atomically and reproducibly."""
 
 from __future__ import annotations
 

@@ -39,7 +39,7 @@ LATERAL_SMOOTHING = 0.2  # s, standard deviation of the Gaussian applied to the 
 
 @dataclass
 class HighDTables:
-    """Columns of the three highD files, named and ordered as highD writes them (tracks sorted by id, frame)."""
+    """Columns of the three highD files, named and ordered as highD writes them (tracks by id, frame)."""
 
     tracks: dict[str, np.ndarray]
     tracks_meta: dict[str, np.ndarray]

@@ -7,27 +7,40 @@ with numpy seeded by `seed` alone, so the same arguments give the same `SimConfi
 seeded with `seed` too, the same files). Real figures are from highD and LC-LLM's real scenes; "sim" is
 today's default simulation (reference notes).
 
-| setting | range drawn per recording | real figure it aims at |
-|---|---|---|
-| lanes | 2 (35 %), 3 (45 %), 4 (20 %) per direction | 17 % of LC-LLM scenes are on four-lane roads |
-| lane_width | 3.0-3.9 m | German motorways 3.5-3.75 m, narrower at road works; highD's markings vary |
-| median | 2.0-4.0 m | highD's medians vary by location |
-| speed limit | 80, 100, 120, 130, 160 km/h or none (10/15/20/20/10/25 %); none: edge speed 200 km/h, recordingMeta speedLimit -1 | highD has limited and unlimited sections |
-| car desired speed | mean 22-25 (80), 26-30 (100), 29-34 (120), 31-36 (130), 33-39 (160), 33-41 (none) m/s; sd 2.5-5 m/s; clipped at mean ± 2.5 sd and 50 m/s | real vx median 25.4 m/s (22.2-33.5), right changers 31.4; sim 22.5 (21.6-24.7) |
-| truck desired speed | from 19.5-23 m/s to 2-5 m/s more (at most 26.5) | trucks drive 70-95 km/h; the spread lets trucks overtake trucks (46 % of real LC-LLM targets are trucks) |
-| truck_share | 0.10-0.45 | 46 % of real LC-LLM targets are trucks (sim default 0.2) |
-| flow | 700-1600 veh/h per lane times lanes, within 1200-4500 veh/h per direction (SUMO inserts at most ~1300 veh/h per lane) | real keep-lane distance to the vehicle ahead median 37 m, sim 73 m |
-| bottleneck | 20 %: a slow stretch (5-10 m/s) 100 m past the window, with flow at least 1200 veh/h per lane | congested and slow flow as well as free flow: at ~6 m/s the window sees a queue's tail (median 18, p5 3 m/s), at ~4 m/s a jam (median 2.4 m/s) |
-| car maxSpeedLat | from 0.30-0.55 m/s to 0.45-0.8 m/s more (at most 1.3) | real vy at the sample time median 0.54 m/s (p25 0.20, p95 1.14), sim 0.79 (0.35-1.01); peak 0.4-1.2 m/s, durations 4-9 s |
-| truck maxSpeedLat | from 0.30-0.50 m/s to 0.25-0.5 m/s more (at most 1.0) | trucks change lanes slower |
-| car tau | from 0.5-0.85 s to 0.3-0.7 s more | closer headways (real 37 m vs sim 73 m) |
-| truck tau | from 0.8-1.3 s to 0.3-0.6 s more | the same |
-| lcCooperative | from 0.2-0.8 to 0.2-0.6 more (at most 1) | drivers differ in making room for others (SUMO's default is 1 for all) |
-| lcAssertive | from 0.8-1.2 to 0.3-1.5 more | cut-ins into smaller gaps (closer headways at lane changes) |
-| car lcSpeedGain | from 0.3-0.7 to 0.2-0.8 more | drivers differ in eagerness to overtake (reference: 0.5 for all) |
-| truck lcSpeedGain | from 1-2.5 to 0.5-2 more | trucks overtaking trucks: 46 % of real LC-LLM targets are trucks; 2-min trial runs still give only 6-8 % (0.5 for all, or this range) |
-| position_noise | 0.05-0.20 m | real keep-lane lateral jitter of the 2 s history ±0.15 m (p5-p95), sim ±0.05 m |
-| noise_corr_s | 0.3-1.5 s | a tracker's error drifts over a few frames to seconds, it does not jump per frame |
+Per setting, the range drawn per recording, then (after "aim:") the real figure it aims at:
+
+- lanes: 2 (35 %), 3 (45 %), 4 (20 %) per direction; aim: 17 % of LC-LLM scenes are on four-lane roads
+- lane_width: 3.0-3.9 m; aim: German motorways 3.5-3.75 m, narrower at road works; highD's markings vary
+- median: 2.0-4.0 m; aim: highD's medians vary by location
+- speed limit: 80, 100, 120, 130, 160 km/h or none (10/15/20/20/10/25 %); none: edge speed 200 km/h,
+  recordingMeta speedLimit -1; aim: highD has limited and unlimited sections
+- car desired speed: mean 22-25 (80), 26-30 (100), 29-34 (120), 31-36 (130), 33-39 (160), 33-41 (none) m/s; sd
+  2.5-5 m/s; clipped at mean ± 2.5 sd and 50 m/s; aim: real vx median 25.4 m/s (22.2-33.5), right changers
+  31.4; sim 22.5 (21.6-24.7)
+- truck desired speed: from 19.5-23 m/s to 2-5 m/s more (at most 26.5); aim: trucks drive 70-95 km/h; the
+  spread lets trucks overtake trucks (46 % of real LC-LLM targets are trucks)
+- truck_share: 0.10-0.45; aim: 46 % of real LC-LLM targets are trucks (sim default 0.2)
+- flow: 700-1600 veh/h per lane times lanes, within 1200-4500 veh/h per direction (SUMO inserts at most ~1300
+  veh/h per lane); aim: real keep-lane distance to the vehicle ahead median 37 m, sim 73 m
+- bottleneck: 20 %: a slow stretch (5-10 m/s) 100 m past the window, with flow at least 1200 veh/h per lane;
+  aim: congested and slow flow as well as free flow: at ~6 m/s the window sees a queue's tail (median 18, p5 3
+  m/s), at ~4 m/s a jam (median 2.4 m/s)
+- car maxSpeedLat: from 0.30-0.55 m/s to 0.45-0.8 m/s more (at most 1.3); aim: real vy at the sample time
+  median 0.54 m/s (p25 0.20, p95 1.14), sim 0.79 (0.35-1.01); peak 0.4-1.2 m/s, durations 4-9 s
+- truck maxSpeedLat: from 0.30-0.50 m/s to 0.25-0.5 m/s more (at most 1.0); aim: trucks change lanes slower
+- car tau: from 0.5-0.85 s to 0.3-0.7 s more; aim: closer headways (real 37 m vs sim 73 m)
+- truck tau: from 0.8-1.3 s to 0.3-0.6 s more; aim: the same
+- lcCooperative: from 0.2-0.8 to 0.2-0.6 more (at most 1); aim: drivers differ in making room for others
+  (SUMO's default is 1 for all)
+- lcAssertive: from 0.8-1.2 to 0.3-1.5 more; aim: cut-ins into smaller gaps (closer headways at lane changes)
+- car lcSpeedGain: from 0.3-0.7 to 0.2-0.8 more; aim: drivers differ in eagerness to overtake (reference: 0.5
+  for all)
+- truck lcSpeedGain: from 1-2.5 to 0.5-2 more; aim: trucks overtaking trucks: 46 % of real LC-LLM targets are
+  trucks; 2-min trial runs still give only 6-8 % (0.5 for all, or this range)
+- position_noise: 0.05-0.20 m; aim: real keep-lane lateral jitter of the 2 s history ±0.15 m (p5-p95), sim
+  ±0.05 m
+- noise_corr_s: 0.3-1.5 s; aim: a tracker's error drifts over a few frames to seconds, it does not jump per
+  frame
 
 Speeds, car-following, lane-change traits and noise are drawn per recording as ranges; within a
 recording each of the 20 car and 20 truck types draws its own value from the range (demand.py).
@@ -113,7 +126,8 @@ def varied_config(
 
 
 def _draw_road(rng: np.random.Generator, road_length: float, window: float) -> dict:
-    """SimConfig fields of the road and its demand: lanes, widths (m), limit (m/s), speeds, flow, bottleneck."""
+    """SimConfig fields of the road and its demand: lanes, widths (m), limit (m/s), speeds, flow and
+    bottleneck."""
     lanes = int(rng.choice(LANES, p=LANES_P))
     lane_width = round(float(rng.uniform(3.0, 3.9)), 2)
     median = round(float(rng.uniform(2.0, 4.0)), 2)
@@ -169,7 +183,8 @@ def describe(cfg: SimConfig) -> str:
     limit = f"{cfg.speed_limit / KMH:.0f} km/h" if cfg.speed_limit_signed else "no limit"
     slow = f", bottleneck {cfg.bottleneck_speed:g} m/s" if cfg.bottleneck_speed else ""
     return (
-        f"{cfg.lanes} lanes x {cfg.lane_width:g} m, {limit}{slow}, {cfg.flow:g} veh/h, {cfg.truck_share:.0%} trucks, "
+        f"{cfg.lanes} lanes x {cfg.lane_width:g} m, {limit}{slow}, {cfg.flow:g} veh/h, "
+        f"{cfg.truck_share:.0%} trucks, "
         f"car v_lat {cfg.car_max_speed_lat[0]:g}-{cfg.car_max_speed_lat[1]:g} m/s, car tau "
         f"{cfg.car_tau[0]:g}-{cfg.car_tau[1]:g} s, noise {cfg.position_noise:g} m / {cfg.noise_corr_s:g} s"
     )
