@@ -137,16 +137,7 @@ def write_routes(cfg: SimConfig, workdir: Path) -> tuple[Path, dict[str, Vehicle
             vehicles.append((round(float(t), 2), edge, i, vtype, round(float(factor), 4)))
     vehicles.sort(key=lambda v: (v[0], v[1], v[2]))
     lines = ["<routes>"]
-    for t in types:
-        lines.append(
-            f'  <vType id="{t.id}" vClass="{"truck" if t.truck else "passenger"}" length="{t.length}" '
-            f'width="{t.width}" maxSpeed="{t.max_speed}" accel="{t.accel}" decel="{t.decel}" '
-            f'emergencyDecel="{t.decel + 3}" tau="{t.tau}" minGap="{t.min_gap}" carFollowModel="IDM" '
-            f'laneChangeModel="SL2015" latAlignment="center" maxSpeedLat="{t.max_speed_lat}" '
-            f'lcAccelLat="{t.accel_lat}" minGapLat="{t.min_gap_lat}" lcSigma="0.2" '
-            f'lcSpeedGain="{t.lc_speed_gain}" '
-            f'lcKeepRight="0.5"{_lc_attributes(t)} speedDev="0"/>'
-        )
+    lines += [_vtype_xml(t) for t in types]
     lines.append(f'  <route id="r{EDGE_EAST}" edges="{" ".join(edges_of(EDGE_EAST, cfg))}"/>')
     lines.append(f'  <route id="r{EDGE_WEST}" edges="{" ".join(edges_of(EDGE_WEST, cfg))}"/>')
     by_id: dict[str, VehicleType] = {}
@@ -161,6 +152,19 @@ def write_routes(cfg: SimConfig, workdir: Path) -> tuple[Path, dict[str, Vehicle
     path = workdir / "demand.rou.xml"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path, by_id
+
+
+def _vtype_xml(t: VehicleType) -> str:
+    """A vehicle type's `<vType>` line: IDM car following, SL2015 sublane lane changing."""
+    return (
+        f'  <vType id="{t.id}" vClass="{"truck" if t.truck else "passenger"}" length="{t.length}" '
+        f'width="{t.width}" maxSpeed="{t.max_speed}" accel="{t.accel}" decel="{t.decel}" '
+        f'emergencyDecel="{t.decel + 3}" tau="{t.tau}" minGap="{t.min_gap}" carFollowModel="IDM" '
+        f'laneChangeModel="SL2015" latAlignment="center" maxSpeedLat="{t.max_speed_lat}" '
+        f'lcAccelLat="{t.accel_lat}" minGapLat="{t.min_gap_lat}" lcSigma="0.2" '
+        f'lcSpeedGain="{t.lc_speed_gain}" '
+        f'lcKeepRight="0.5"{_lc_attributes(t)} speedDev="0"/>'
+    )
 
 
 def _lc_attributes(t: VehicleType) -> str:
