@@ -10,6 +10,7 @@ velocities (m/s) and accelerations (m/s^2) signed in the image frame; frames sta
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable
 from pathlib import Path
 
 import pyarrow as pa
@@ -175,6 +176,6 @@ CLASSES = {
 CLASS_COUNTS = {"numCars": "car", "numTrucks": "truck"}
 
 
-def header(columns: dict | tuple) -> str:
-    """The CSV header line (no line end) of a column list."""
+def header(columns: Iterable[str]) -> str:
+    """The CSV header line (no line end) of a column list (a dict gives its keys, in order)."""
     return ",".join(columns)
