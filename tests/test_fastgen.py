@@ -4,6 +4,7 @@ fit a prompt fall back to a whole prefill. Timing is measured in bench/llm.py, n
 
 from __future__ import annotations
 
+import dataclasses
 import zlib
 
 import numpy as np
@@ -21,9 +22,10 @@ from samllm.prompts import answer_text, build_prompt_messages  # noqa: E402
 from samllm.prompts.render import FORMATS, SAM_FORMATS  # noqa: E402
 
 VARIANTS = {
-    "prefix": Speedups(prefix_cache=True, fast_forward=False, sort=False),
-    "fast_forward": Speedups(prefix_cache=False, fast_forward=True, sort=False),
-    "sort": Speedups(prefix_cache=False, fast_forward=False, sort=True),
+    "prefix": dataclasses.replace(PLAIN, prefix_cache=True),
+    "fast_forward": dataclasses.replace(PLAIN, fast_forward=True),
+    "sort": dataclasses.replace(PLAIN, sort=True),
+    "buffer_cache": dataclasses.replace(PLAIN, buffer_cache=True),
     "all": Speedups(),
 }
 
@@ -349,3 +351,57 @@ def test_cli_speed_options_reach_the_predictor(command, monkeypatch, tmp_path):
         assert r.exit_code == 0, r.output
         assert got["prefix_cache"] is False and got["fast_forward"] is True and got["sort"] is True
         assert got["quantize"] == "int8"
+
+
+@pytest.fixture(scope="module")
+def tiny_bf16():
+    m = load_base(ModelConfig(TINY_MODEL, dtype="bfloat16", device="cpu"))
+    m.tokenizer.padding_side = "left"
+    return m
+
+
+def test_packed_bfloat16_linears_give_the_same_logits_and_answers(tiny_bf16):
+    """bfloat16 on the CPU: the oneDNN-prepacked Linear layers give bit-identical logits (so the same answers)
+    as the plain layers, and unpacking restores the modules' own forward."""
+    import torch
+
+    from samllm.models.packing import set_packed
+
+    model = tiny_bf16.model
+    ids = torch.tensor([[5, 17, 99, 3, 250, 41, 8]])
+    with torch.inference_mode():
+        set_packed(model, False)
+        plain = model(input_ids=ids).logits
+        n = set_packed(model, True)
+        packed = model(input_ids=ids).logits
+    if n == 0:
+        pytest.skip("this CPU/torch build has no oneDNN bfloat16 linear (nothing packed)")
+    assert n == sum(isinstance(m, torch.nn.Linear) for m in model.modules())
+    assert torch.equal(plain, packed)
+    assert set_packed(model, False) == 0
+    assert all("forward" not in vars(m) for m in model.modules())
+    prompts = [build_prompt_messages(r, "sam") for r in mixed_rows(5)]
+    con = AnswerGrammar(tiny_bf16.tokenizer, "sam")
+    ref = _run(tiny_bf16, prompts, PLAIN, con)
+    _same(_run(tiny_bf16, prompts, dataclasses.replace(PLAIN, packed=True), con), ref)
+    _same(_run(tiny_bf16, prompts, dataclasses.replace(PLAIN, buffer_cache=True), con), ref)
+
+
+def test_float32_and_training_are_never_packed(tiny):
+    """float32 weights stay on MKL's kernels (oneDNN's packed float32 linear is not bit-identical)."""
+    from samllm.models.packing import set_packed
+
+    assert set_packed(tiny.model, True) == 0
+    set_packed(tiny.model, False)
+
+
+def test_buffer_cache_that_must_grow_still_gives_the_plain_answers(tiny, monkeypatch):
+    """A planned capacity that is too small (chunks padded to the widest row) grows the buffer, same answers."""
+    import samllm.models.generate as g
+
+    prompts = [build_prompt_messages(r, "sam_cv") for r in mixed_rows(4)]
+    con = Scripted(tiny.tokenizer)
+    ref = _run(tiny, prompts, PLAIN, con)
+    real = g._new_cache
+    monkeypatch.setattr(g, "_new_cache", lambda model, cap, kv, n: real(model, 1 if cap else None, kv, n))
+    _same(_run(tiny, prompts, Speedups(), con), ref)

@@ -58,14 +58,21 @@ class Speedups:
         fast_forward: append the tokens the constraint forces without a choice and process a run of them in
             one forward pass (needs a constraint that forces, e.g. samllm.models.grammar.AnswerGrammar).
         sort: batch the prompts sorted by token length (less padding); without it, batches in input order.
+        buffer_cache: keep each batch's key/values in one buffer allocated for the whole answer and hand the
+            attention views of it (`BufferLayer`), instead of concatenating the cache at every step (17 % of a
+            decoding step's CPU time on SmolLM2-135M). The attention sees the same values and shapes.
+        packed: on the CPU in bfloat16, reorder the Linear weights for oneDNN once instead of at every call
+            (samllm.models.packing: bit-identical outputs, checked per layer shape).
     """
 
     prefix_cache: bool = True
     fast_forward: bool = True
     sort: bool = True
+    buffer_cache: bool = True
+    packed: bool = True
 
 
-PLAIN = Speedups(prefix_cache=False, fast_forward=False, sort=False)
+PLAIN = Speedups(prefix_cache=False, fast_forward=False, sort=False, buffer_cache=False, packed=False)
 
 
 def render_prompt(tokenizer, messages: Sequence[dict]) -> str:
@@ -141,6 +148,65 @@ def _cache_kwarg(model) -> str:
         model.get_base_model() if hasattr(model, "get_base_model") else model
     )  # a peft wrapper passes it on
     return "cache" if "cache" in inspect.signature(base.forward).parameters else "past_key_values"
+
+
+def _buffer_layer_class():
+    from transformers.cache_utils import DynamicLayer
+
+    class BufferLayer(DynamicLayer):
+        """A DynamicLayer whose keys/values live in one buffer of `capacity` positions, written in place; the
+        attention gets views of its filled part (the same values and shapes as DynamicLayer's concatenation)."""
+
+        def __init__(self, capacity: int):
+            super().__init__()
+            self.capacity = capacity
+            self.filled = 0
+
+        def update(self, key_states, value_states, *args, **kwargs):
+            import torch
+
+            if not self.is_initialized:
+                self.lazy_initialization(key_states, value_states)
+                b, h, _, d = key_states.shape
+                shape = (b, h, max(self.capacity, key_states.shape[-2]), d)
+                self._k = torch.empty(shape, dtype=key_states.dtype, device=key_states.device)
+                self._v = torch.empty(shape, dtype=value_states.dtype, device=value_states.device)
+            n, t = self.filled, key_states.shape[-2]
+            if n + t > self._k.shape[-2]:  # past the planned capacity: grow (not expected; kept correct)
+                import torch
+
+                grow = max(n + t, 2 * self._k.shape[-2]) - self._k.shape[-2]
+                pad = (*self._k.shape[:2], grow, self._k.shape[-1])
+                self._k = torch.cat([self._k, self._k.new_empty(pad)], dim=-2)
+                self._v = torch.cat([self._v, self._v.new_empty(pad)], dim=-2)
+            self._k[:, :, n : n + t] = key_states
+            self._v[:, :, n : n + t] = value_states
+            self.filled = n + t
+            self.keys, self.values = self._k[:, :, : n + t], self._v[:, :, : n + t]
+            return self.keys, self.values
+
+    return BufferLayer
+
+
+def _new_cache(model, capacity: int | None, prefix_kv, n_rows: int):
+    """A DynamicCache for a batch of `n_rows`, started from `prefix_kv` (batch-1 per-layer key/values) if any;
+    with `capacity`, its layers are BufferLayers of that many positions."""
+    from transformers import DynamicCache
+
+    if capacity is None:
+        if prefix_kv is None:
+            return DynamicCache(config=model.config)
+        data = [(k.expand(n_rows, -1, -1, -1), v.expand(n_rows, -1, -1, -1)) for k, v in prefix_kv]
+        return DynamicCache(ddp_cache_data=data, config=model.config)
+    cache = DynamicCache(config=model.config)
+    layer_cls = _buffer_layer_class()
+    if any(type(layer).__name__ != "DynamicLayer" for layer in cache.layers):
+        return _new_cache(model, None, prefix_kv, n_rows)  # sliding-window layers and the like: as they are
+    layers = [layer_cls(capacity) for _ in cache.layers]
+    for layer, (k, v) in zip(layers, prefix_kv or [], strict=False):
+        layer.update(k.expand(n_rows, -1, -1, -1), v.expand(n_rows, -1, -1, -1))
+    cache.layers = layers
+    return cache
 
 
 def _row_key(seed: int, ids: Sequence[int]) -> int:
@@ -221,6 +287,9 @@ def generate(
     if pieces is None:
         pieces = tokenizer.batch_decode([[i] for i in range(len(tokenizer))], skip_special_tokens=True)
     results: list[Generation | None] = [None] * len(prompts)
+    from samllm.models.packing import set_packed
+
+    set_packed(model, speed.packed)
     for rows in _batches(encoded, prefixes, batch_size, speed.sort):
         shared = {prefixes[i] for i in rows}
         prefix = shared.pop() if len(shared) == 1 else None  # a batch in input order may mix prefixes
@@ -242,6 +311,7 @@ def generate(
                 top_p=top_p,
                 keys=[_row_key(seed, encoded[i]) for i in rows],
                 fast_forward=speed.fast_forward,
+                buffer_cache=speed.buffer_cache,
             )
         elapsed = time.perf_counter() - t0
         for i, (token_ids, probes) in zip(rows, outs, strict=True):
@@ -272,6 +342,7 @@ def _decode_batch(
     top_p,
     keys,
     fast_forward,
+    buffer_cache=False,
 ) -> list[tuple[list[int], np.ndarray]]:
     """Decode one batch: [(token ids, probe logits)] per row.
 
@@ -281,7 +352,6 @@ def _decode_batch(
     it would see alone.
     """
     import torch
-    from transformers import DynamicCache
 
     device = _device(model)
     n_rows, n_probe = len(seqs), len(probe_ids)
@@ -293,35 +363,49 @@ def _decode_batch(
     for j, t in enumerate(tails):
         ids[j, width - len(t) :] = torch.tensor(t)
         real[j, width - len(t) :] = 1
+    # room for the prompt and the answer; chunks padded to the widest row may need more (the buffer grows)
+    capacity = plen + width + max_new_tokens + 32 if buffer_cache else None
+    cache = _new_cache(model, capacity, prefix_kv if plen else None, n_rows)
     if plen:
-        cache = DynamicCache(
-            ddp_cache_data=[
-                (k.expand(n_rows, -1, -1, -1), v.expand(n_rows, -1, -1, -1)) for k, v in prefix_kv
-            ],
-            config=model.config,
-        )
         mask = torch.cat([torch.ones((n_rows, plen), dtype=torch.long), real], dim=1)
     else:
-        cache = DynamicCache(config=model.config)
         mask = real
     pos = (plen + real.cumsum(1) - 1).masked_fill(real == 0, 1)
     lengths = [plen + len(t) for t in tails]  # next position of each row
     probe_idx = torch.tensor(probe_ids, dtype=torch.long)
     cache_arg = {_cache_kwarg(model): cache}
 
-    def forward(step_ids, step_pos, keep: int):
+    def forward(step_ids, step_pos, every: bool = False):
+        """Logits at the last position, and with `every` the probe logits at every position: from the final
+        hidden states and the output embedding's probe rows only, not from the whole vocabulary (the LM head
+        over 49k tokens at every forced position cost ~40 % of a fast-forward chunk)."""
         # the mask covers the whole cache; the queries' place in it comes from the cache's length
         out = model(
             input_ids=step_ids.to(device),
             attention_mask=mask.to(device),
             position_ids=step_pos.to(device),
             use_cache=True,
-            logits_to_keep=keep,
+            logits_to_keep=1,
+            output_hidden_states=every,
             **cache_arg,
         )
-        return out.logits
+        if not every:
+            return out.logits, None
+        hidden = out.hidden_states[-1]
+        if probe_w is None:
+            return out.logits, head(hidden)[:, :, probe_idx.to(hidden.device)]
+        return out.logits, torch.nn.functional.linear(hidden, probe_w, probe_b)
 
-    last = forward(ids, pos, 1)[:, -1].float().cpu()
+    head = model.get_output_embeddings()
+    weight = getattr(head, "weight", None)
+    probe_w: torch.Tensor | None = None
+    probe_b: torch.Tensor | None = None
+    if isinstance(weight, torch.Tensor):
+        probe_w = weight[probe_idx.to(weight.device)]
+        bias = getattr(head, "bias", None)
+        probe_b = bias[probe_idx.to(weight.device)] if isinstance(bias, torch.Tensor) else None
+    # else: a quantised head keeps its weight packed, and the probes are read from its full output
+    last = forward(ids, pos)[0][:, -1].float().cpu()
     tokens: list[list[int]] = [[] for _ in range(n_rows)]
     probes: list[list[np.ndarray]] = [[] for _ in range(n_rows)]
     texts = [""] * n_rows
@@ -373,11 +457,10 @@ def _decode_batch(
                 step_pos[j, width - len(c) :] = torch.arange(lengths[j], lengths[j] + len(c))
                 lengths[j] += len(c)
         mask = torch.cat([mask, step_real], dim=1)
-        keep = width if (n_probe and width > 1) else 1
-        logits = forward(step_ids, step_pos, keep)
-        if keep > 1:
+        logits, every = forward(step_ids, step_pos, bool(n_probe and width > 1))
+        if every is not None:
             # probe logits of forced tokens: the output at the position before each of them
-            lp = logits[:, :, probe_idx.to(logits.device)].float().cpu().numpy()
+            lp = every.float().cpu().numpy()
             for j, c in enumerate(chunks):
                 for i in range(1, len(c)):
                     probes[j].append(lp[j, width - len(c) + i - 1])
