@@ -5,7 +5,8 @@ interleave the variants (so a load change on a shared machine hits all of them a
 plain decoder of the same run. Rows:
 - main: the decoder samllm used before (transformers' generate, point-count constraint only);
 - plain: samllm's loop, answer grammar forced, no optimisation (the reference of "same answers");
-- prefix / fast-forward / sort: one exact optimisation alone; all: the three together (the default);
+- prefix / fast-forward / sort / buffer cache / packed weights: one exact optimisation alone; all: every
+  one together (the default);
 - float32 plain / all, int8 all: the same in float32 (when the main rows are bfloat16), and the default with
   torch dynamic int8 quantisation of the Linear layers (float32 model), compared with float32 plain;
 - batch 1: plain and all with one prompt per batch (latency).
@@ -15,6 +16,7 @@ Answers are compared with plain's text byte for byte; int8's accuracy (intention
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import resource
 import time
@@ -117,9 +119,11 @@ def speed_table(
             **common,
         ),
         "plain": ours(p.loaded.model, PLAIN),
-        "prefix cache": ours(p.loaded.model, Speedups(prefix_cache=True, fast_forward=False, sort=False)),
-        "fast-forward": ours(p.loaded.model, Speedups(prefix_cache=False, fast_forward=True, sort=False)),
-        "sort by length": ours(p.loaded.model, Speedups(prefix_cache=False, fast_forward=False, sort=True)),
+        "prefix cache": ours(p.loaded.model, dataclasses.replace(PLAIN, prefix_cache=True)),
+        "fast-forward": ours(p.loaded.model, dataclasses.replace(PLAIN, fast_forward=True)),
+        "sort by length": ours(p.loaded.model, dataclasses.replace(PLAIN, sort=True)),
+        "buffer cache": ours(p.loaded.model, dataclasses.replace(PLAIN, buffer_cache=True)),
+        "packed weights": ours(p.loaded.model, dataclasses.replace(PLAIN, packed=True)),
         "all (default)": ours(p.loaded.model, Speedups()),
         "batch 1 plain": ours(p.loaded.model, PLAIN, 1, batch1),
         "batch 1 all": ours(p.loaded.model, Speedups(), 1, batch1),

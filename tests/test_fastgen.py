@@ -270,6 +270,8 @@ def test_predictor_sorts_a_run_and_restores_its_order(tiny):
 
 
 def test_int8_quantisation_runs_on_cpu_and_is_refused_elsewhere():
+    import torch
+
     from samllm.errors import SamllmError
     from samllm.predictors.llm import LLMPredictor
 
@@ -277,7 +279,10 @@ def test_int8_quantisation_runs_on_cpu_and_is_refused_elsewhere():
         adapter="none", model=TINY_MODEL, format="sam", retries=0, max_new_tokens=8, quantize="int8"
     )
     assert q.describe()["config"]["quantize"] == "int8" and q.loaded.dtype == "float32"
-    assert "quantized.dynamic" in type(q.loaded.model.model.layers[0].self_attn.q_proj).__module__
+    q_proj = q.loaded.model.model.layers[0].self_attn.q_proj
+    assert "quantized.dynamic" in type(q_proj).__module__
+    assert q_proj.weight().qscheme() == torch.per_channel_affine  # one scale per output channel
+    assert type(q.loaded.model.get_output_embeddings()) is torch.nn.Linear  # the head stays float32
     (pred,) = q.predict([sample_row(0, 0)])
     assert 1 <= pred.tokens <= 8
     with pytest.raises(SamllmError, match="float32"):

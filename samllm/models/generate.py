@@ -375,37 +375,19 @@ def _decode_batch(
     probe_idx = torch.tensor(probe_ids, dtype=torch.long)
     cache_arg = {_cache_kwarg(model): cache}
 
-    def forward(step_ids, step_pos, every: bool = False):
-        """Logits at the last position, and with `every` the probe logits at every position: from the final
-        hidden states and the output embedding's probe rows only, not from the whole vocabulary (the LM head
-        over 49k tokens at every forced position cost ~40 % of a fast-forward chunk)."""
+    def forward(step_ids, step_pos, keep: int):
         # the mask covers the whole cache; the queries' place in it comes from the cache's length
         out = model(
             input_ids=step_ids.to(device),
             attention_mask=mask.to(device),
             position_ids=step_pos.to(device),
             use_cache=True,
-            logits_to_keep=1,
-            output_hidden_states=every,
+            logits_to_keep=keep,
             **cache_arg,
         )
-        if not every:
-            return out.logits, None
-        hidden = out.hidden_states[-1]
-        if probe_w is None:
-            return out.logits, head(hidden)[:, :, probe_idx.to(hidden.device)]
-        return out.logits, torch.nn.functional.linear(hidden, probe_w, probe_b)
+        return out.logits
 
-    head = model.get_output_embeddings()
-    weight = getattr(head, "weight", None)
-    probe_w: torch.Tensor | None = None
-    probe_b: torch.Tensor | None = None
-    if isinstance(weight, torch.Tensor):
-        probe_w = weight[probe_idx.to(weight.device)]
-        bias = getattr(head, "bias", None)
-        probe_b = bias[probe_idx.to(weight.device)] if isinstance(bias, torch.Tensor) else None
-    # else: a quantised head keeps its weight packed, and the probes are read from its full output
-    last = forward(ids, pos)[0][:, -1].float().cpu()
+    last = forward(ids, pos, 1)[:, -1].float().cpu()
     tokens: list[list[int]] = [[] for _ in range(n_rows)]
     probes: list[list[np.ndarray]] = [[] for _ in range(n_rows)]
     texts = [""] * n_rows
@@ -457,10 +439,13 @@ def _decode_batch(
                 step_pos[j, width - len(c) :] = torch.arange(lengths[j], lengths[j] + len(c))
                 lengths[j] += len(c)
         mask = torch.cat([mask, step_real], dim=1)
-        logits, every = forward(step_ids, step_pos, bool(n_probe and width > 1))
-        if every is not None:
+        # all of a chunk's positions: the probes read the forced tokens' logits, and keeping only the last
+        # position of a wider chunk made the unpacked bfloat16 decoder 3x slower (6.2 vs 2.0 CPU-s/sample)
+        keep = width if width > 1 else 1
+        logits = forward(step_ids, step_pos, keep)
+        if keep > 1 and n_probe:
             # probe logits of forced tokens: the output at the position before each of them
-            lp = every.float().cpu().numpy()
+            lp = logits[:, :, probe_idx.to(logits.device)].float().cpu().numpy()
             for j, c in enumerate(chunks):
                 for i in range(1, len(c)):
                     probes[j].append(lp[j, width - len(c) + i - 1])

@@ -60,6 +60,22 @@ def intention_probs(tokenizer, gen, text: str, digit_ids: list[int]) -> list[flo
     return None
 
 
+def quantize_int8(model):
+    """torch dynamic int8 quantisation of the Linear layers, with one scale per output channel, except the
+    output head (its 49k logits decide every token; per-tensor int8 of all layers, head included, left 12 of
+    16 answers unparsable on SmolLM2-135M, bench/RESULTS.md)."""
+    import torch
+    from torch.ao.quantization import per_channel_dynamic_qconfig
+
+    head = model.get_output_embeddings()
+    spec = {
+        name: per_channel_dynamic_qconfig
+        for name, module in model.named_modules()
+        if isinstance(module, torch.nn.Linear) and module is not head
+    }
+    return torch.ao.quantization.quantize_dynamic(model, spec, dtype=torch.qint8)
+
+
 class LLMPredictor(Predictor):
     """LoRA-adapted causal LM answering in one of the formats "sam", "lc4", "lc20".
 
@@ -186,9 +202,7 @@ class LLMPredictor(Predictor):
                 warnings.catch_warnings()
             ):  # torch.ao.quantization is deprecated for torchao, not installed here
                 warnings.simplefilter("ignore")
-                self.loaded.model = torch.ao.quantization.quantize_dynamic(
-                    self.loaded.model, {torch.nn.Linear}, dtype=torch.qint8
-                )
+                self.loaded.model = quantize_int8(self.loaded.model)
 
     def describe(self) -> dict:
         return {
