@@ -11,12 +11,15 @@ SPEED_KEYS = {
     "prefix_cache": "prefix_cache",
     "fast_forward": "fast_forward",
     "sort_by_length": "sort",
+    "buffer_cache": "buffer_cache",
+    "pack_weights": "packed",
     "quantize": "quantize",
 }
 
 
 def speed_options(fn: Callable) -> Callable:
-    """Add --prefix-cache, --fast-forward, --sort-by-length (exact, on by default) and --quantize (opt-in)."""
+    """Add --prefix-cache, --fast-forward, --sort-by-length, --buffer-cache, --pack-weights (exact, on by
+    default) and --quantize (opt-in)."""
     options = [
         click.option(
             "--prefix-cache/--no-prefix-cache",
@@ -39,12 +42,26 @@ def speed_options(fn: Callable) -> Callable:
             help="llm: batch prompts of similar token length (less padding), results in input order (exact).",
         ),
         click.option(
+            "--buffer-cache/--no-buffer-cache",
+            default=True,
+            show_default=True,
+            help="llm: keep a batch's key/values in one buffer allocated for the whole answer instead of "
+            "growing the cache at every token (exact).",
+        ),
+        click.option(
+            "--pack-weights/--no-pack-weights",
+            default=True,
+            show_default=True,
+            help="llm: on the CPU in bfloat16, reorder the Linear weights for oneDNN once, not at every "
+            "call (exact: bit-identical outputs).",
+        ),
+        click.option(
             "--quantize",
             type=click.Choice(["none", "int8"]),
             default="none",
             show_default=True,
-            help="llm: int8 dynamic quantisation of the Linear layers (CPU, float32; approximate, "
-            "accuracy in bench/RESULTS.md).",
+            help="llm: int8 dynamic quantisation of the Linear layers but the output head, per output "
+            "channel (CPU, float32; approximate, accuracy in bench/RESULTS.md).",
         ),
     ]
     for opt in reversed(options):

@@ -327,7 +327,14 @@ def test_cli_speed_options_reach_the_predictor(command, monkeypatch, tmp_path):
     from samllm.cli.main import cli as main
 
     help_text = CliRunner().invoke(main, [command, "--help"]).output
-    for opt in ("--prefix-cache", "--no-fast-forward", "--sort-by-length", "--quantize"):
+    for opt in (
+        "--prefix-cache",
+        "--no-fast-forward",
+        "--sort-by-length",
+        "--no-buffer-cache",
+        "--pack-weights",
+        "--quantize",
+    ):
         assert opt in help_text
     if command == "predict":
         import samllm.predictors.run as run_mod
@@ -349,12 +356,14 @@ def test_cli_speed_options_reach_the_predictor(command, monkeypatch, tmp_path):
                 "-o",
                 str(tmp_path / "p.parquet"),
                 "--no-prefix-cache",
+                "--no-pack-weights",
                 "--quantize",
                 "int8",
             ],
         )
         assert r.exit_code == 0, r.output
         assert got["prefix_cache"] is False and got["fast_forward"] is True and got["sort"] is True
+        assert got["buffer_cache"] is True and got["packed"] is False
         assert got["quantize"] == "int8"
 
 

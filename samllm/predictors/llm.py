@@ -93,11 +93,13 @@ class LLMPredictor(Predictor):
             (samllm.models.grammar).
         prompt_style: wording of the scene (default: the adapter's, samllm for adapters that record none);
             one other than the adapter's is refused.
-        prefix_cache, fast_forward, sort: the exact decoding optimisations of samllm.models.generate.Speedups
+        prefix_cache, fast_forward, sort, buffer_cache, packed: the exact decoding optimisations of
+            samllm.models.generate.Speedups
             (greedy answers are the same with and without them); `sort` also orders a whole replay's
             queries by prompt length (`batch_order`).
-        quantize: None, or "int8": torch dynamic int8 quantisation of the Linear layers (CPU, float32
-            weights; approximate: answers can change, see bench/RESULTS.md).
+        quantize: None, or "int8": torch dynamic int8 quantisation of the Linear layers but the output head,
+            one scale per output channel (CPU, float32 weights; approximate: answers can change, see
+            bench/RESULTS.md).
     """
 
     name = "llm"
@@ -121,6 +123,8 @@ class LLMPredictor(Predictor):
         fast_forward: bool = True,
         sort: bool = True,
         quantize: str | None = None,
+        buffer_cache: bool = True,
+        packed: bool = True,
     ):
         from samllm.finetune.adapter import load_adapter
         from samllm.finetune.config import default_max_new_tokens
@@ -190,7 +194,13 @@ class LLMPredictor(Predictor):
         self.sam_model = card_sam_model(self.meta) if self.meta else sam.DEFAULT_MODEL
         self.t = self.grid.traj_times()
         self.constraint = AnswerGrammar(tok, format) if constrain else None
-        self.speedups = Speedups(prefix_cache=prefix_cache, fast_forward=fast_forward, sort=sort)
+        self.speedups = Speedups(
+            prefix_cache=prefix_cache,
+            fast_forward=fast_forward,
+            sort=sort,
+            buffer_cache=buffer_cache,
+            packed=packed,
+        )
         self.prefix_cache = PrefixCache()  # the system prompt's key/values, computed once per predictor
         self.quantize = quantize
         if quantize == "int8":
@@ -229,6 +239,8 @@ class LLMPredictor(Predictor):
                 "prefix_cache": self.speedups.prefix_cache,
                 "fast_forward": self.speedups.fast_forward,
                 "sort_by_length": self.speedups.sort,
+                "buffer_cache": self.speedups.buffer_cache,
+                "packed_weights": self.speedups.packed,
                 "quantize": self.quantize,
             },
         }
