@@ -31,7 +31,8 @@ def run_child(args: list[str]) -> dict:
         "import resource, subprocess, sys, time, json\n"
         "t = time.perf_counter(); p = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL)\n"
         "w = time.perf_counter() - t; u = resource.getrusage(resource.RUSAGE_CHILDREN)\n"
-        "print(json.dumps({'rc': p.returncode, 'cpu': u.ru_utime + u.ru_stime, 'wall': w, 'rss_mb': u.ru_maxrss / 1024}))\n"
+        "print(json.dumps({'rc': p.returncode, 'cpu': u.ru_utime + u.ru_stime, 'wall': w, "
+        "'rss_mb': u.ru_maxrss / 1024}))\n"
     )
     out = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, check=True)
     import json
@@ -81,14 +82,16 @@ def main() -> None:
         ("samllm convert --to mcap", mcap),
     ):
         print(
-            f"{name:<28}{r['cpu']:>8.2f}{r['wall']:>8.2f}{r['rss_mb']:>13.0f}{r['cpu'] / pandas['cpu']:>14.2f}"
+            f"{name:<28}{r['cpu']:>8.2f}{r['wall']:>8.2f}{r['rss_mb']:>13.0f}"
+            f"{r['cpu'] / pandas['cpu']:>14.2f}"
         )
     print(f"outputs: parquet folder {pq_size:.1f} MB, mcap {mcap_size:.1f} MB")
     ok_pq = parquet["cpu"] <= 2 * pandas["cpu"]
     ok_mc = mcap["cpu"] <= 6 * pandas["cpu"]
     ok_rss = max(parquet["rss_mb"], mcap["rss_mb"]) <= 600
     print(
-        f"targets: parquet <= 2x: {'met' if ok_pq else 'MISSED'}; mcap <= 6x: {'met' if ok_mc else 'MISSED'}; "
+        f"targets: parquet <= 2x: {'met' if ok_pq else 'MISSED'}; mcap <= 6x: "
+        f"{'met' if ok_mc else 'MISSED'}; "
         f"peak RSS <= 600 MB: {'met' if ok_rss else 'MISSED'}"
     )
     print(

@@ -84,7 +84,8 @@ def main() -> None:
     rate = args.fits / t_fit
     print(
         f"batched fit: {args.fits} fits in {t_fit:.3f} CPU-s = {rate:,.0f} fits/s "
-        f"(target >= 5,000: {'met' if rate >= 5000 else 'MISSED'}, {rate / 5000:.1f}x); success {res.success.mean():.4f}"
+        f"(target >= 5,000: {'met' if rate >= 5000 else 'MISSED'}, {rate / 5000:.1f}x); success "
+        f"{res.success.mean():.4f}"
     )
 
     m = args.scipy_fits
@@ -104,7 +105,8 @@ def main() -> None:
     ref_data, _ = cpu(sam.fit_scipy, args.model, t, y[:m], x[:m], v[:m], start="data")
     worse = np.mean(ref_data.rmse > res.rmse[:m] + 1e-4)
     print(
-        f"(scipy from the plain data-driven start instead of the grid start: worse by > 0.1 mm in {worse:.1%})"
+        "(scipy from the plain data-driven start instead of the grid start: worse by > 0.1 mm in "
+        f"{worse:.1%})"
     )
 
 

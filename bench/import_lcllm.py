@@ -52,7 +52,8 @@ def main() -> None:
         whole = time.perf_counter() - t0
     n = args.scenes
     print(
-        f"{n} scenes ({len(texts)} distinct, {mb:.1f} MB JSON); lane changes {n - stats['by_intention']['keep']}"
+        f"{n} scenes ({len(texts)} distinct, {mb:.1f} MB JSON); lane changes "
+        f"{n - stats['by_intention']['keep']}"
     )
     print(f"json.load (floor)   {floor:7.2f} s  {n / floor:9.0f} scenes/s  1.00x")
     print(f"parse scenes        {parse:7.2f} s  {n / parse:9.0f} scenes/s  {parse / floor:.2f}x the floor")

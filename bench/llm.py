@@ -237,7 +237,8 @@ def main() -> None:
 def report(res: dict) -> None:
     runs = res["runs"]
     print(
-        f"{'predictor':<12} {'n':>5} {'acc':>7} {'keep':>7} {'left':>7} {'right':>7} {'latK@4':>7} {'latL@4':>7} "
+        f"{'predictor':<12} {'n':>5} {'acc':>7} {'keep':>7} {'left':>7} {'right':>7} {'latK@4':>7} "
+        f"{'latL@4':>7} "
         f"{'latR@4':>7} {'lcLat@4':>7} {'parse':>6} {'tok':>6} {'ms/smp':>8} {'smp/min':>8}"
     )
     for name, (summ, ev) in runs.items():
@@ -249,14 +250,17 @@ def report(res: dict) -> None:
         print(
             f"{name:<12} {ev['samples']:>5} {f(ev['overall_accuracy'], 4)} {f(c['keep']['accuracy'], 4)} "
             f"{f(c['left']['accuracy'], 4)} {f(c['right']['accuracy'], 4)} {f(c['keep']['lat_rmse_at'][-1])} "
-            f"{f(c['left']['lat_rmse_at'][-1])} {f(c['right']['lat_rmse_at'][-1])} {f(ev['lc_lat_rmse_last'])} "
+            f"{f(c['left']['lat_rmse_at'][-1])} {f(c['right']['lat_rmse_at'][-1])} "
+            f"{f(ev['lc_lat_rmse_last'])} "
             f"{summ['parse_rate']:6.3f} {ev['tokens_per_sample']:6.1f} {ev['time_per_sample_ms']:8.1f} "
             f"{summ['samples_per_min'] or 0:8.1f}"
         )
     p = PAPER
     print(
-        f"{'paper SAM':<12} {'2766':>5} {p['acc_overall']:7.4f} {p['acc']['keep']:7.4f} {p['acc']['left']:7.4f} "
-        f"{p['acc']['right']:7.4f} {p['lat4']['keep']:7.3f} {p['lat4']['left']:7.3f} {p['lat4']['right']:7.3f}"
+        f"{'paper SAM':<12} {'2766':>5} {p['acc_overall']:7.4f} {p['acc']['keep']:7.4f} "
+        f"{p['acc']['left']:7.4f} "
+        f"{p['acc']['right']:7.4f} {p['lat4']['keep']:7.3f} {p['lat4']['left']:7.3f} "
+        f"{p['lat4']['right']:7.3f}"
     )
     _, sam = runs["sam-llm"]
     _, cv = runs["cv"]
@@ -273,15 +277,18 @@ def report(res: dict) -> None:
     )
     lc, kp = sam["lc_lat_rmse_last"], sam["keep_lat_rmse_last"]
     print(
-        f"  lane-change lateral RMSE at 4 s {lc} <= {TARGETS['lc_lat4']}: {verdict(None if lc is None else lc <= TARGETS['lc_lat4'])}"
+        f"  lane-change lateral RMSE at 4 s {lc} <= {TARGETS['lc_lat4']}: "
+        f"{verdict(None if lc is None else lc <= TARGETS['lc_lat4'])}"
     )
     print(
-        f"  keep-lane lateral RMSE at 4 s {kp} <= {TARGETS['keep_lat4']}: {verdict(None if kp is None else kp <= TARGETS['keep_lat4'])}"
+        f"  keep-lane lateral RMSE at 4 s {kp} <= {TARGETS['keep_lat4']}: "
+        f"{verdict(None if kp is None else kp <= TARGETS['keep_lat4'])}"
     )
     if lc is not None and cv["lc_lat_rmse_last"]:
         red = 1 - lc / cv["lc_lat_rmse_last"]
         print(
-            f"  vs constant velocity ({cv['lc_lat_rmse_last']:.3f} m): {100 * red:.1f}% lower, target >= 70%: "
+            f"  vs constant velocity ({cv['lc_lat_rmse_last']:.3f} m): {100 * red:.1f}% lower, target >= "
+            "70%: "
             f"{verdict(red >= TARGETS['lc_vs_cv'])}"
         )
     if "lc20-llm" in runs:
@@ -290,16 +297,19 @@ def report(res: dict) -> None:
         tr = s_ev["tokens_per_sample"] / l_ev["tokens_per_sample"]
         ti = s_ev["time_per_sample_ms"] / l_ev["time_per_sample_ms"]
         print(
-            f"  tokens SAM/LC20 {s_ev['tokens_per_sample']:.1f}/{l_ev['tokens_per_sample']:.1f} = {tr:.2f} <= 0.50: "
+            f"  tokens SAM/LC20 {s_ev['tokens_per_sample']:.1f}/{l_ev['tokens_per_sample']:.1f} = {tr:.2f} "
+            "<= 0.50: "
             f"{verdict(tr <= TARGETS['tokens_ratio'])}"
         )
         print(
-            f"  time SAM/LC20 {s_ev['time_per_sample_ms']:.0f}/{l_ev['time_per_sample_ms']:.0f} ms = {ti:.2f} <= 0.60: "
+            f"  time SAM/LC20 {s_ev['time_per_sample_ms']:.0f}/{l_ev['time_per_sample_ms']:.0f} ms = "
+            f"{ti:.2f} <= 0.60: "
             f"{verdict(ti <= TARGETS['time_ratio'])} (paper 747/1628 ms = 0.46)"
         )
     rt = res["reference_tokens"]
     print(
-        f"  reference answers (ground-truth texts, same tokenizer): sam {rt['sam']:.1f}, lc4 {rt['lc4']:.1f}, "
+        f"  reference answers (ground-truth texts, same tokenizer): sam {rt['sam']:.1f}, lc4 "
+        f"{rt['lc4']:.1f}, "
         f"lc20 {rt['lc20']:.1f} tokens; sam/lc20 = {rt['sam'] / rt['lc20']:.2f}"
     )
     b1 = res["batch1"]
@@ -309,7 +319,8 @@ def report(res: dict) -> None:
     )
     t = res["training"]
     print(
-        f"training of the adapter ({t['stages']} stages): {t['steps']} steps, {t['cpu_hours']:.2f} CPU-h, {t['wall_s'] / 3600:.2f} h wall, "
+        f"training of the adapter ({t['stages']} stages): {t['steps']} steps, {t['cpu_hours']:.2f} CPU-h, "
+        f"{t['wall_s'] / 3600:.2f} h wall, "
         f"peak RSS {t['peak_rss_mb']:.0f} MB"
     )
 

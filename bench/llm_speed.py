@@ -243,8 +243,10 @@ def print_speed(res: dict) -> None:
         return statistics.median(runs[name][key])
 
     print(
-        f"\nLLM decoding speed: {res['samples']} held-out samples, batch {res['batch_size']}, {res['rounds']} "
-        f"round(s), dtype {res['dtype']}, {res['threads']} threads, load {res['load_before']} -> {res['load_after']}"
+        f"\nLLM decoding speed: {res['samples']} held-out samples, batch {res['batch_size']}, "
+        f"{res['rounds']} "
+        f"round(s), dtype {res['dtype']}, {res['threads']} threads, load {res['load_before']} -> "
+        f"{res['load_after']}"
     )
     print(
         f"{'variant':<30} {'s/sample':>9} {'CPU s':>7} {'smp/min':>8} {'x plain':>8} {'x main':>7} "
@@ -256,9 +258,10 @@ def print_speed(res: dict) -> None:
             base = "float32 plain"
         ref = base
         w = med(name)
+        vs_main = med("main (transformers generate)") / w if not name.startswith("batch 1") else float("nan")
         print(
             f"{name:<30} {w:9.3f} {med(name, 'cpu'):7.2f} {60 / w:8.1f} {med(base) / w:8.2f} "
-            f"{med('main (transformers generate)') / w if not name.startswith('batch 1') else float('nan'):7.2f} "
+            f"{vs_main:7.2f} "
             f"{run['tokens']:7.1f} {run['same_text']:>4}/{run['n']:<3} vs {ref}"
         )
     if "int8 all" in runs:

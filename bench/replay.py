@@ -89,7 +89,8 @@ def main() -> None:
             f"{name:<42}{r['cpu']:>8.2f}{r['wall']:>8.2f}{r['rss_mb']:>13.0f}{r['cpu'] / base['cpu']:>12.2f}"
         )
     print(
-        f"output {out.stat().st_size / 1e6:.1f} MB; target replay <= 10 CPU-s: {'met' if rep['cpu'] <= 10 else 'MISSED'}"
+        f"output {out.stat().st_size / 1e6:.1f} MB; target replay <= 10 CPU-s: "
+        f"{'met' if rep['cpu'] <= 10 else 'MISSED'}"
     )
     if ns.llm:
         llm_throughput(ns.llm_samples)
@@ -117,7 +118,8 @@ def llm_throughput(n: int) -> None:
             pred.predict(rows[i : i + bs])
         dt = time.perf_counter() - t
         print(
-            f"llm batch size {bs:>3}: {dt / len(rows) * 1000:8.0f} ms/sample, {len(rows) / dt * 60:6.1f} samples/min"
+            f"llm batch size {bs:>3}: {dt / len(rows) * 1000:8.0f} ms/sample, {len(rows) / dt * 60:6.1f} "
+            "samples/min"
         )
 
 

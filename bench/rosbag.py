@@ -44,7 +44,9 @@ from pathlib import Path
 sys.path.insert(0, "tests")
 from rosbag_fixtures import known_recording, write_bag
 work, frames, vehicles, bag, storage, msgtype = sys.argv[1:]
-rec = known_recording(Path(work), num_vehicles=int(vehicles), num_frames=int(frames), seed=7, road_length=500.0)
+rec = known_recording(
+    Path(work), num_vehicles=int(vehicles), num_frames=int(frames), seed=7, road_length=500.0
+)
 if not Path(bag).exists():
     write_bag(rec, Path(bag), storage, msgtype, "map")
 print(f"{rec.tracks.num_rows} object states, {rec.agents.num_rows} vehicles")

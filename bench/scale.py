@@ -152,7 +152,8 @@ def main() -> None:
         )
     size = sum(p.stat().st_size for p in (args.workdir / "raw").glob("*_tracks.csv")) / 1e6
     print(
-        f"{args.recordings} recordings x {args.vehicles} vehicles x {args.frames} frames, tracks CSV {size:.0f} MB "
+        f"{args.recordings} recordings x {args.vehicles} vehicles x {args.frames} frames, tracks CSV "
+        f"{size:.0f} MB "
         f"in all (generated in {time.perf_counter() - t:.1f} s); workdir {args.workdir}"
     )
     rows = []
@@ -189,7 +190,8 @@ def main() -> None:
             label += f" {r['threads']}t" if r["threads"] else ""
             sp = loc["wall_s"] / r["wall_s"]
             print(
-                f"{step:8s} {label:10s} {r['wall_s']:7.1f} {r['work_s']:7.1f} {r['startup_s']:7.1f} {r['shutdown_s']:7.1f} "
+                f"{step:8s} {label:10s} {r['wall_s']:7.1f} {r['work_s']:7.1f} {r['startup_s']:7.1f} "
+                f"{r['shutdown_s']:7.1f} "
                 f"{r['worker_peak_rss_mb'] or 0:14.0f} {r['driver_peak_rss_mb'] or 0:9.0f} {sp:7.2f}x"
             )
     preds = {r["step"]: r["predictions"] for r in rows if r["engine"] == "local"}

@@ -109,7 +109,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"  CPU {total:.1f} s ({total / 60:.2f} CPU-min), wall {wall:.1f} s, {size / 1e6:.1f} MB of CSV, "
-        f"{result.num_vehicles} vehicles, {result.collisions} collisions, {result.shared_lane_cuts} shared-lane cuts"
+        f"{result.num_vehicles} vehicles, {result.collisions} collisions, {result.shared_lane_cuts} "
+        "shared-lane cuts"
     )
     print(
         f"  per 15 recorded minutes: {total / args.minutes * 15 / 60:.2f} CPU-min (target 2-3 in the notes)"

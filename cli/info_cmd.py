@@ -14,7 +14,10 @@ import click
 @click.option(
     "--check",
     is_flag=True,
-    help="Also run the consistency validator; exit 1 if it finds errors (warnings: lane-assignment artefacts, exit 0).",
+    help=(
+        "Also run the consistency validator; exit 1 if it finds errors "
+        "(warnings: lane-assignment artefacts, exit 0)."
+    ),
 )
 def info(path: Path, as_json: bool, check: bool) -> None:
     """Summarise a raw (highD, ROS bag) or converted (Parquet folder, .mcap) recording: agents by class,

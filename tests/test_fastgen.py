@@ -410,7 +410,8 @@ def test_float32_and_training_are_never_packed(tiny):
 
 
 def test_buffer_cache_that_must_grow_still_gives_the_plain_answers(tiny, monkeypatch):
-    """A planned capacity that is too small (chunks padded to the widest row) grows the buffer, same answers."""
+    """A planned capacity that is too small (chunks padded to the widest row) grows the buffer, same
+    answers."""
     import samllm.models.generate as g
 
     prompts = [build_prompt_messages(r, "sam_cv") for r in mixed_rows(4)]

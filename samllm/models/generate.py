@@ -154,8 +154,9 @@ def _buffer_layer_class():
     from transformers.cache_utils import DynamicLayer
 
     class BufferLayer(DynamicLayer):
-        """A DynamicLayer whose keys/values live in one buffer of `capacity` positions, written in place; the
-        attention gets views of its filled part (the same values and shapes as DynamicLayer's concatenation)."""
+        """A DynamicLayer whose keys/values live in one buffer of `capacity` positions, written in place;
+        the attention gets views of its filled part (the same values and shapes as DynamicLayer's
+        concatenation)."""
 
         def __init__(self, capacity: int):
             super().__init__()
@@ -426,7 +427,8 @@ def _decode_batch(
                 add(j, int(arg))
                 chunks[j].append(int(arg))
         width = max(len(c) for c in chunks)
-        # run the chunk while a row goes on, or to read the probe logits of tokens forced after a row's last choice
+        # run the chunk while a row goes on, or to read the probe logits of tokens forced after a row's
+        # last choice
         if all(done) and not (n_probe and width > 1):
             break
         step_ids = torch.full((n_rows, width), pad, dtype=torch.long)
@@ -486,8 +488,8 @@ def generate_hf(
     seed: int = 0,
     constraint=None,
 ) -> list[Generation]:
-    """`generate` through transformers' `model.generate` (the decoder samllm used before its own loop): kept as
-    the reference the benchmark compares with. No prefix cache, no fast-forward.
+    """`generate` through transformers' `model.generate` (the decoder samllm used before its own loop):
+    kept as the reference the benchmark compares with. No prefix cache, no fast-forward.
 
     Prompts are sorted by length and batched (left padding) to limit padding; results come back in the
     input order. Greedy by default; `do_sample` draws with `temperature`/`top_p` from a generator seeded

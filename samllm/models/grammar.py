@@ -122,8 +122,9 @@ class AnswerGrammar:
         return ("", "eos") if pos == len(text) else None
 
     def forced_tokens(self, before: str, literal: str, follow: str) -> list[int]:
-        """Canonical tokens of the longest prefix of `literal` that every example continuation in FOLLOW[follow]
-        tokenizes the same way after `before` (the last characters written); [] when none does."""
+        """Canonical tokens of the longest prefix of `literal` that every example continuation in
+        FOLLOW[follow] tokenizes the same way after `before` (the last characters written); [] when none
+        does."""
         key = (before, literal, follow)
         if key in self._split:
             return self._split[key]

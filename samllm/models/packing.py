@@ -3,8 +3,9 @@
 On the CPU, torch runs a bfloat16 `nn.Linear` through oneDNN, which first reorders the weight into its
 blocked layout, on every call. For the small matrices of decoding (8 rows at batch 8) that reorder costs
 far more than the product itself (2-core AVX-512/AMX VM: 576x1536 at M=8, 11 ms plain vs 35 us packed).
-`set_packed(model, True)` reorders each bfloat16 Linear weight once (`torch.ops.mkldnn._reorder_linear_weight`,
-what torch.compile's CPU freezing pass uses) and routes the layer's forward to oneDNN's linear on it. The
+`set_packed(model, True)` reorders each bfloat16 Linear weight once
+(`torch.ops.mkldnn._reorder_linear_weight`, what torch.compile's CPU freezing pass uses) and routes the
+layer's forward to oneDNN's linear on it. The
 kernel is the same, so the outputs are bit-identical: `set_packed` checks this on each layer's shape before
 it switches, and leaves a layer unpacked where it is not (or where the ops are missing, the weight is not a
 CPU bfloat16 tensor, or autograd is needed: the packed op has no backward, so training never packs).

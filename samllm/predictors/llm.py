@@ -27,8 +27,9 @@ INTENTION_RE = re.compile(r"Intention\W{0,4}([012])")
 
 
 def default_adapter(fmt: str | None = "sam") -> Path | None:
-    """The shipped adapter for `fmt` (None: the default one, samllm.adapters.DEFAULT): $SAMLLM_ADAPTERS/<name>,
-    else the installed package data `samllm.adapters/<name>` (the repository's adapters/ in a checkout)."""
+    """The shipped adapter for `fmt` (None: the default one, samllm.adapters.DEFAULT):
+    $SAMLLM_ADAPTERS/<name>, else the installed package data `samllm.adapters/<name>` (the repository's
+    adapters/ in a checkout)."""
     from importlib.resources import files
 
     from samllm.adapters import DEFAULT
