@@ -1,7 +1,7 @@
 """Example epilogs of the commands, in one place (shown at the end of `samllm COMMAND --help`).
 
 Kept apart from the command modules so examples can be read and kept true together; a command that sets its
-own epilog keeps it. tests/test_help.py checks every command has one naming itself.
+own epilog keeps it. tests/cli/test_help.py checks every command has one naming itself.
 """
 
 from __future__ import annotations

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pytest
+
+# tests/ mirrors the source layout (tests/converters, tests/store, ...); the shared fixture modules stay here
+# (llm_fixtures, rosbag_fixtures, ...) and are imported by name from every folder
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from samllm.synthetic import write_synthetic_highd
 

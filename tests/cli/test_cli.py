@@ -12,7 +12,7 @@ import pytest
 from samllm.synthetic import write_synthetic_highd
 from tests.highd_fixture import write_tiny
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def samllm(*args, cwd=None):

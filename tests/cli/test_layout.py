@@ -14,7 +14,7 @@ from samllm.layout import REASONING_TOPIC, foxglove_layout, layout_topics
 from samllm.predictors import get_predictor
 from samllm.replay import replay
 from samllm.store import save_mcap
-from tests.test_replay import Spy
+from tests.replay.test_replay import Spy
 
 
 def channels_and_messages(path):

@@ -21,7 +21,7 @@ from samllm.samples.make import make_samples
 from samllm.samples.tracks import TrackIndex
 from samllm.synthetic import write_synthetic_highd
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ from samllm.engine import Setup, Task, get_engine  # noqa: E402
 from samllm.synthetic import write_synthetic_highd  # noqa: E402
 from tests.engine_helpers import kill_once, kill_once_stateful, mcap_content, tree_bytes  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 TINY_LLM = {
     "adapter": "none",
     "model": "tiny-random-llama",

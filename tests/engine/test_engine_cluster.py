@@ -15,7 +15,7 @@ from samllm.engine.jobs import convert_one, source_tasks  # noqa: E402
 from samllm.synthetic import write_synthetic_highd  # noqa: E402
 from tests.engine_helpers import slow, tree_bytes  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.slow

@@ -20,7 +20,7 @@ from samllm.replay import replay, stream_queries
 from samllm.schema import future_fields
 from samllm.store import save_mcap
 from samllm.store.mcap_reader import open_reader
-from tests.test_store import node_reader_available, read_with_node
+from tests.store.test_store import node_reader_available, read_with_node
 
 
 def truncate(rec: Recording, t_end: float) -> Recording:

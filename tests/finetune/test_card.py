@@ -12,7 +12,7 @@ from samllm.errors import SamllmError
 from samllm.finetune.card import AdapterCard
 from samllm.timegrid import TimeGrid
 
-SHIPPED = Path(__file__).resolve().parents[1] / "adapters" / "smollm2-135m-sam_cv"
+SHIPPED = Path(__file__).resolve().parents[2] / "adapters" / "smollm2-135m-sam_cv"
 
 
 def test_the_shipped_card_loads_typed_with_its_grid_and_sam_variant():

@@ -24,7 +24,7 @@ from samllm.simulate.to_highd import build
 from samllm.stats import lane_change_stats
 from samllm.validate import check_highd
 
-SAMPLE = Path(__file__).resolve().parent.parent / "sample"
+SAMPLE = Path(__file__).resolve().parents[2] / "sample"
 
 
 def test_geometry_markings_and_lane_ids():

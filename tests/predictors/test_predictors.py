@@ -253,7 +253,7 @@ def test_shipped_adapters_are_package_data(tmp_path, monkeypatch):
 
     from samllm.predictors.llm import default_adapter
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     globs = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"][
         "samllm.adapters"
     ]

@@ -21,7 +21,7 @@ from samllm.store import channel_schemas, channels, save_mcap
 from samllm.store.mcap_face import JSON, JSON_SCHEMA, Channel, json_bytes, open_writer
 from samllm.store.mcap_reader import open_reader
 
-SCHEMAS = Path(__file__).resolve().parents[1] / "schemas"
+SCHEMAS = Path(__file__).resolve().parents[2] / "schemas"
 
 
 class Mixed(Predictor):

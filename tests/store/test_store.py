@@ -16,7 +16,7 @@ from samllm import schema
 from samllm.errors import SourceError
 from samllm.store import load_recording, read_mcap, read_parquet, save_mcap, save_parquet
 
-JS_DIR = Path(__file__).parent / "js"
+JS_DIR = Path(__file__).resolve().parents[1] / "js"
 
 
 @pytest.fixture(scope="module")
