@@ -244,6 +244,59 @@ def _batches(encoded: list[list[int]], prefixes: list, batch_size: int, sort: bo
     return out
 
 
+def _prefixes(tokenizer, prompts, encoded, cache: PrefixCache) -> list[tuple[int, ...] | None]:
+    """Each prompt's cached system prefix (its token ids), or None where it has none that can be shared."""
+    prefixes: list[tuple[int, ...] | None] = [None] * len(prompts)
+    for i, p in enumerate(prompts):
+        if p and p[0].get("role") == "system":
+            ids = cache.prefix_ids(tokenizer, p[0]["content"])
+            # at least one prompt token must follow the prefix: its position gives the first logits
+            if ids and len(encoded[i]) > len(ids) and tuple(encoded[i][: len(ids)]) == ids:
+                prefixes[i] = ids
+    return prefixes
+
+
+def _pad_eos(tokenizer) -> tuple:
+    """(pad, eos) token ids; the end-of-sequence token pads when the tokenizer has no pad token."""
+    eos = tokenizer.eos_token_id
+    return (tokenizer.pad_token_id if tokenizer.pad_token_id is not None else eos), eos
+
+
+def _pieces(tokenizer, constraint) -> list[str]:
+    """Each token's text: the constraint's own table where it has one."""
+    pieces = getattr(constraint, "pieces", None)
+    if pieces is None:
+        pieces = tokenizer.batch_decode([[i] for i in range(len(tokenizer))], skip_special_tokens=True)
+    return pieces
+
+
+class _Timed:
+    """A block run in torch's inference mode; `seconds`: how long it took (inference mode included)."""
+
+    def __enter__(self) -> _Timed:
+        import torch
+
+        self.t0 = time.perf_counter()
+        self.mode = torch.inference_mode()
+        self.mode.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.mode.__exit__(*exc)
+        self.seconds = time.perf_counter() - self.t0
+
+
+def _generation(tokenizer, token_ids, probes, elapsed: float, n_rows: int, prompt_tokens: int) -> Generation:
+    """One row's result; the batch's time is shared evenly by its rows."""
+    return Generation(
+        text=tokenizer.decode(token_ids, skip_special_tokens=True),
+        token_ids=token_ids,
+        probe_logits=probes,
+        latency_s=elapsed / n_rows,
+        prompt_tokens=prompt_tokens,
+    )
+
+
 def generate(
     model,
     tokenizer,
@@ -269,24 +322,12 @@ def generate(
     after the probes have read the model's own logits. `speedups` (default: all on) picks the exact
     optimisations; `prefix_cache` keeps prefix key/values across calls (default: this call only).
     """
-    import torch
-
     speed = speedups or Speedups()
-    eos = tokenizer.eos_token_id
-    pad = tokenizer.pad_token_id if tokenizer.pad_token_id is not None else eos
+    pad, eos = _pad_eos(tokenizer)
     encoded = [tokenizer(render_prompt(tokenizer, p), add_special_tokens=False).input_ids for p in prompts]
     cache = prefix_cache if prefix_cache is not None else PrefixCache()
-    prefixes: list[tuple[int, ...] | None] = [None] * len(prompts)
-    if speed.prefix_cache:
-        for i, p in enumerate(prompts):
-            if p and p[0].get("role") == "system":
-                ids = cache.prefix_ids(tokenizer, p[0]["content"])
-                # at least one prompt token must follow the prefix: its position gives the first logits
-                if ids and len(encoded[i]) > len(ids) and tuple(encoded[i][: len(ids)]) == ids:
-                    prefixes[i] = ids
-    pieces = getattr(constraint, "pieces", None)
-    if pieces is None:
-        pieces = tokenizer.batch_decode([[i] for i in range(len(tokenizer))], skip_special_tokens=True)
+    prefixes = _prefixes(tokenizer, prompts, encoded, cache) if speed.prefix_cache else [None] * len(prompts)
+    pieces = _pieces(tokenizer, constraint)
     results: list[Generation | None] = [None] * len(prompts)
     from samllm.models.packing import set_packed
 
@@ -294,8 +335,7 @@ def generate(
     for rows in _batches(encoded, prefixes, batch_size, speed.sort):
         shared = {prefixes[i] for i in rows}
         prefix = shared.pop() if len(shared) == 1 else None  # a batch in input order may mix prefixes
-        t0 = time.perf_counter()
-        with torch.inference_mode():
+        with _Timed() as timed:
             outs = _decode_batch(
                 model,
                 [encoded[i] for i in rows],
@@ -314,16 +354,165 @@ def generate(
                 fast_forward=speed.fast_forward,
                 buffer_cache=speed.buffer_cache,
             )
-        elapsed = time.perf_counter() - t0
         for i, (token_ids, probes) in zip(rows, outs, strict=True):
-            results[i] = Generation(
-                text=tokenizer.decode(token_ids, skip_special_tokens=True),
-                token_ids=token_ids,
-                probe_logits=probes,
-                latency_s=elapsed / len(rows),
-                prompt_tokens=len(encoded[i]),
-            )
+            results[i] = _generation(tokenizer, token_ids, probes, timed.seconds, len(rows), len(encoded[i]))
     return results  # type: ignore[return-value]
+
+
+def _left_padded(seqs: Sequence[Sequence[int]], pad: int):
+    """(ids, real): the sequences left-padded with `pad` to the longest, and 1 where a token is real."""
+    import torch
+
+    width = max(len(s) for s in seqs)
+    ids = torch.full((len(seqs), width), pad, dtype=torch.long)
+    real = torch.zeros((len(seqs), width), dtype=torch.long)
+    for j, s in enumerate(seqs):
+        ids[j, width - len(s) :] = torch.tensor(s)
+        real[j, width - len(s) :] = 1
+    return ids, real
+
+
+class _Batch:
+    """The per-row state of one batch that `_decode_batch` decodes: tokens, probe logits, decoded text,
+    whether a row is done, the next position of each row, and the attention mask and KV cache of the batch."""
+
+    def __init__(
+        self,
+        model,
+        n_rows: int,
+        *,
+        eos,
+        max_new_tokens,
+        probe_ids,
+        constraint,
+        pieces,
+        do_sample,
+        temperature,
+        top_p,
+        keys,
+        fast_forward,
+    ) -> None:
+        import torch
+
+        self.model, self.device = model, _device(model)
+        self.eos, self.max_new_tokens = eos, max_new_tokens
+        self.constraint, self.pieces, self.keys, self.fast_forward = constraint, pieces, keys, fast_forward
+        self.do_sample, self.temperature, self.top_p = do_sample, temperature, top_p
+        self.n_rows, self.n_probe = n_rows, len(probe_ids)
+        self.probe_idx = torch.tensor(probe_ids, dtype=torch.long)
+        self.tokens: list[list[int]] = [[] for _ in range(n_rows)]
+        self.probes: list[list[np.ndarray]] = [[] for _ in range(n_rows)]
+        self.texts = [""] * n_rows
+        self.done = [False] * n_rows
+        self.lengths: list[int] = []  # next position of each row (from the prefill on)
+        self.mask: Any = None
+        self.cache_arg: dict = {}
+
+    def forward(self, step_ids, step_pos, keep: int):
+        # the mask covers the whole cache; the queries' place in it comes from the cache's length
+        out = self.model(
+            input_ids=step_ids.to(self.device),
+            attention_mask=self.mask.to(self.device),
+            position_ids=step_pos.to(self.device),
+            use_cache=True,
+            logits_to_keep=keep,
+            **self.cache_arg,
+        )
+        return out.logits
+
+    def prefill(self, seqs, prefix, prefix_kv, *, pad, buffer_cache: bool):
+        """Run the prompts (after the shared prefix, whose key/values start the cache): the last logits."""
+        import torch
+
+        plen = len(prefix) if prefix else 0
+        tails = [s[plen:] for s in seqs]
+        ids, real = _left_padded(tails, pad)
+        width = ids.shape[1]
+        # room for the prompt and the answer; chunks padded to the widest row may need more (the buffer grows)
+        capacity = plen + width + self.max_new_tokens + 32 if buffer_cache else None
+        cache = _new_cache(self.model, capacity, prefix_kv if plen else None, self.n_rows)
+        if plen:
+            self.mask = torch.cat([torch.ones((self.n_rows, plen), dtype=torch.long), real], dim=1)
+        else:
+            self.mask = real
+        pos = (plen + real.cumsum(1) - 1).masked_fill(real == 0, 1)
+        self.lengths = [plen + len(t) for t in tails]
+        self.cache_arg = {_cache_kwarg(self.model): cache}
+        return self.forward(ids, pos, 1)[:, -1].float().cpu()
+
+    def add(self, j: int, t: int) -> None:
+        self.tokens[j].append(t)
+        self.texts[j] += self.pieces[t]
+        self.done[j] = t == self.eos or len(self.tokens[j]) >= self.max_new_tokens
+
+    def choose(self, j: int, scores) -> int:
+        """Row j's next token: forced or banned by the constraint, else greedy or sampled."""
+        import torch
+
+        kind, arg = self.constraint.action(self.texts[j]) if self.constraint is not None else ("free", None)
+        if kind == "force":
+            return int(arg)  # type: ignore[arg-type]  # "force" always carries a token id
+        if kind == "ban":
+            scores = scores.clone()
+            scores[arg] = -torch.inf
+        if self.do_sample:
+            return _sample(scores, self.temperature, self.top_p, self.keys[j], len(self.tokens[j]))
+        return int(torch.argmax(scores))
+
+    def next_chunks(self, last) -> list[list[int]]:
+        """Each row's new tokens of this step: the chosen one, then with fast-forward the forced ones."""
+        chunks: list[list[int]] = [[] for _ in range(self.n_rows)]
+        for j in range(self.n_rows):
+            if self.done[j]:
+                continue
+            if self.n_probe:
+                self.probes[j].append(last[j, self.probe_idx].numpy())
+            t = self.choose(j, last[j])
+            self.add(j, t)
+            chunks[j].append(t)
+            while self.fast_forward and self.constraint is not None and not self.done[j]:
+                kind, arg = self.constraint.action(self.texts[j])
+                if kind != "force":
+                    break
+                self.add(j, int(arg))
+                chunks[j].append(int(arg))
+        return chunks
+
+    def run_chunks(self, chunks: list[list[int]], width: int, pad):
+        """Run one step's chunks (left-padded to `width`) through the model: its logits, all positions kept
+        when the chunk is wider than one token. Reads the probe logits of the forced tokens."""
+        import torch
+
+        step_ids = torch.full((self.n_rows, width), pad, dtype=torch.long)
+        step_real = torch.zeros((self.n_rows, width), dtype=torch.long)
+        step_pos = torch.tensor([[self.lengths[j]] * width for j in range(self.n_rows)], dtype=torch.long)
+        for j, c in enumerate(chunks):
+            if c:
+                step_ids[j, width - len(c) :] = torch.tensor(c)
+                step_real[j, width - len(c) :] = 1
+                step_pos[j, width - len(c) :] = torch.arange(self.lengths[j], self.lengths[j] + len(c))
+                self.lengths[j] += len(c)
+        self.mask = torch.cat([self.mask, step_real], dim=1)
+        # all of a chunk's positions: the probes read the forced tokens' logits, and keeping only the last
+        # position of a wider chunk made the unpacked bfloat16 decoder 3x slower (6.2 vs 2.0 CPU-s/sample)
+        keep = width if width > 1 else 1
+        logits = self.forward(step_ids, step_pos, keep)
+        if keep > 1 and self.n_probe:
+            # probe logits of forced tokens: the output at the position before each of them
+            lp = logits[:, :, self.probe_idx.to(logits.device)].float().cpu().numpy()
+            for j, c in enumerate(chunks):
+                for i in range(1, len(c)):
+                    self.probes[j].append(lp[j, width - len(c) + i - 1])
+        return logits
+
+    def results(self) -> list[tuple[list[int], np.ndarray]]:
+        return [
+            (
+                self.tokens[j],
+                np.array(self.probes[j], dtype=np.float32).reshape(len(self.tokens[j]), self.n_probe),
+            )
+            for j in range(self.n_rows)
+        ]
 
 
 def _decode_batch(
@@ -352,112 +541,33 @@ def _decode_batch(
     it). Padding is masked and position ids count real tokens only, so every row sees exactly the sequence
     it would see alone.
     """
-    import torch
-
-    device = _device(model)
-    n_rows, n_probe = len(seqs), len(probe_ids)
-    plen = len(prefix) if prefix else 0
-    tails = [s[plen:] for s in seqs]
-    width = max(len(t) for t in tails)
-    ids = torch.full((n_rows, width), pad, dtype=torch.long)
-    real = torch.zeros((n_rows, width), dtype=torch.long)
-    for j, t in enumerate(tails):
-        ids[j, width - len(t) :] = torch.tensor(t)
-        real[j, width - len(t) :] = 1
-    # room for the prompt and the answer; chunks padded to the widest row may need more (the buffer grows)
-    capacity = plen + width + max_new_tokens + 32 if buffer_cache else None
-    cache = _new_cache(model, capacity, prefix_kv if plen else None, n_rows)
-    if plen:
-        mask = torch.cat([torch.ones((n_rows, plen), dtype=torch.long), real], dim=1)
-    else:
-        mask = real
-    pos = (plen + real.cumsum(1) - 1).masked_fill(real == 0, 1)
-    lengths = [plen + len(t) for t in tails]  # next position of each row
-    probe_idx = torch.tensor(probe_ids, dtype=torch.long)
-    cache_arg = {_cache_kwarg(model): cache}
-
-    def forward(step_ids, step_pos, keep: int):
-        # the mask covers the whole cache; the queries' place in it comes from the cache's length
-        out = model(
-            input_ids=step_ids.to(device),
-            attention_mask=mask.to(device),
-            position_ids=step_pos.to(device),
-            use_cache=True,
-            logits_to_keep=keep,
-            **cache_arg,
-        )
-        return out.logits
-
-    last = forward(ids, pos, 1)[:, -1].float().cpu()
-    tokens: list[list[int]] = [[] for _ in range(n_rows)]
-    probes: list[list[np.ndarray]] = [[] for _ in range(n_rows)]
-    texts = [""] * n_rows
-    done = [False] * n_rows
-
-    def add(j: int, t: int) -> None:
-        tokens[j].append(t)
-        texts[j] += pieces[t]
-        done[j] = t == eos or len(tokens[j]) >= max_new_tokens
-
-    def choose(j: int, scores) -> int:
-        kind, arg = constraint.action(texts[j]) if constraint is not None else ("free", None)
-        if kind == "force":
-            return int(arg)  # type: ignore[arg-type]  # "force" always carries a token id
-        if kind == "ban":
-            scores = scores.clone()
-            scores[arg] = -torch.inf
-        if do_sample:
-            return _sample(scores, temperature, top_p, keys[j], len(tokens[j]))
-        return int(torch.argmax(scores))
-
+    batch = _Batch(
+        model,
+        len(seqs),
+        eos=eos,
+        max_new_tokens=max_new_tokens,
+        probe_ids=probe_ids,
+        constraint=constraint,
+        pieces=pieces,
+        do_sample=do_sample,
+        temperature=temperature,
+        top_p=top_p,
+        keys=keys,
+        fast_forward=fast_forward,
+    )
+    last = batch.prefill(seqs, prefix, prefix_kv, pad=pad, buffer_cache=buffer_cache)
     while True:
-        chunks: list[list[int]] = [[] for _ in range(n_rows)]
-        for j in range(n_rows):
-            if done[j]:
-                continue
-            if n_probe:
-                probes[j].append(last[j, probe_idx].numpy())
-            t = choose(j, last[j])
-            add(j, t)
-            chunks[j].append(t)
-            while fast_forward and constraint is not None and not done[j]:
-                kind, arg = constraint.action(texts[j])
-                if kind != "force":
-                    break
-                add(j, int(arg))
-                chunks[j].append(int(arg))
+        chunks = batch.next_chunks(last)
         width = max(len(c) for c in chunks)
         # run the chunk while a row goes on, or to read the probe logits of tokens forced after a row's
         # last choice
-        if all(done) and not (n_probe and width > 1):
+        if all(batch.done) and not (batch.n_probe and width > 1):
             break
-        step_ids = torch.full((n_rows, width), pad, dtype=torch.long)
-        step_real = torch.zeros((n_rows, width), dtype=torch.long)
-        step_pos = torch.tensor([[lengths[j]] * width for j in range(n_rows)], dtype=torch.long)
-        for j, c in enumerate(chunks):
-            if c:
-                step_ids[j, width - len(c) :] = torch.tensor(c)
-                step_real[j, width - len(c) :] = 1
-                step_pos[j, width - len(c) :] = torch.arange(lengths[j], lengths[j] + len(c))
-                lengths[j] += len(c)
-        mask = torch.cat([mask, step_real], dim=1)
-        # all of a chunk's positions: the probes read the forced tokens' logits, and keeping only the last
-        # position of a wider chunk made the unpacked bfloat16 decoder 3x slower (6.2 vs 2.0 CPU-s/sample)
-        keep = width if width > 1 else 1
-        logits = forward(step_ids, step_pos, keep)
-        if keep > 1 and n_probe:
-            # probe logits of forced tokens: the output at the position before each of them
-            lp = logits[:, :, probe_idx.to(logits.device)].float().cpu().numpy()
-            for j, c in enumerate(chunks):
-                for i in range(1, len(c)):
-                    probes[j].append(lp[j, width - len(c) + i - 1])
-        if all(done):
+        logits = batch.run_chunks(chunks, width, pad)
+        if all(batch.done):
             break
         last = logits[:, -1].float().cpu()
-    return [
-        (tokens[j], np.array(probes[j], dtype=np.float32).reshape(len(tokens[j]), n_probe))
-        for j in range(n_rows)
-    ]
+    return batch.results()
 
 
 def _probe_processor(probe_ids: list[int], store: list):
@@ -472,6 +582,25 @@ def _probe_processor(probe_ids: list[int], store: list):
             return scores
 
     return _Probe()
+
+
+def _hf_kwargs(
+    probe_ids, store: list, constraint, width: int, do_sample, temperature, top_p, seed: int
+) -> dict:
+    """`model.generate`'s logits processors (probes first, then the constraint) and sampling options; seeds
+    torch's generator with `seed` when sampling."""
+    import torch
+
+    processors = [_probe_processor(list(probe_ids), store)] if probe_ids else []
+    if constraint is not None:
+        processors.append(constraint.processor(width))
+    kwargs: dict[str, Any] = {"logits_processor": processors} if processors else {}
+    if do_sample:
+        torch.manual_seed(seed)
+        kwargs.update(do_sample=True, temperature=temperature, top_p=top_p, top_k=0)
+    else:
+        kwargs.update(do_sample=False, temperature=None, top_p=None, top_k=None)
+    return kwargs
 
 
 def generate_hf(
@@ -497,10 +626,7 @@ def generate_hf(
     `samllm.models.constraints.PointCount`) adds its logits processor after the probes, so probes see the
     model's own logits.
     """
-    import torch
-
-    eos = tokenizer.eos_token_id
-    pad = tokenizer.pad_token_id if tokenizer.pad_token_id is not None else eos
+    pad, eos = _pad_eos(tokenizer)
     texts = [render_prompt(tokenizer, p) for p in prompts]
     encoded = [tokenizer(t, add_special_tokens=False).input_ids for t in texts]
     order = np.argsort([len(e) for e in encoded], kind="stable")
@@ -508,25 +634,11 @@ def generate_hf(
     results: list[Generation | None] = [None] * len(prompts)
     for start in range(0, len(order), max(1, batch_size)):
         rows = order[start : start + batch_size]
-        width = max(len(encoded[i]) for i in rows)
-        ids = torch.full((len(rows), width), pad, dtype=torch.long)
-        mask = torch.zeros((len(rows), width), dtype=torch.long)
-        for j, i in enumerate(rows):
-            seq = encoded[i]
-            ids[j, width - len(seq) :] = torch.tensor(seq)
-            mask[j, width - len(seq) :] = 1
+        ids, mask = _left_padded([encoded[i] for i in rows], pad)
+        width = ids.shape[1]
         store: list[np.ndarray] = []
-        processors = [_probe_processor(list(probe_ids), store)] if probe_ids else []
-        if constraint is not None:
-            processors.append(constraint.processor(width))
-        kwargs: dict[str, Any] = {"logits_processor": processors} if processors else {}
-        if do_sample:
-            torch.manual_seed(seed + start)
-            kwargs.update(do_sample=True, temperature=temperature, top_p=top_p, top_k=0)
-        else:
-            kwargs.update(do_sample=False, temperature=None, top_p=None, top_k=None)
-        t0 = time.perf_counter()
-        with torch.inference_mode():
+        kwargs = _hf_kwargs(probe_ids, store, constraint, width, do_sample, temperature, top_p, seed + start)
+        with _Timed() as timed:
             out = model.generate(
                 input_ids=ids.to(device),
                 attention_mask=mask.to(device),
@@ -536,20 +648,14 @@ def generate_hf(
                 use_cache=True,
                 **kwargs,
             )
-        elapsed = time.perf_counter() - t0
+        elapsed = timed.seconds
         gen = out[:, width:].cpu().numpy()
         probes = np.stack(store, axis=1) if store else np.zeros((len(rows), gen.shape[1], 0), np.float32)
         for j, i in enumerate(rows):
             row = gen[j].tolist()
             n = row.index(eos) + 1 if eos in row else len(row)
             token_ids = row[:n]
-            results[i] = Generation(
-                text=tokenizer.decode(token_ids, skip_special_tokens=True),
-                token_ids=token_ids,
-                probe_logits=probes[j, :n],
-                latency_s=elapsed / len(rows),
-                prompt_tokens=len(encoded[i]),
-            )
+            results[i] = _generation(tokenizer, token_ids, probes[j, :n], elapsed, len(rows), len(encoded[i]))
     return results  # type: ignore[return-value]
 
 
