@@ -7,8 +7,10 @@ far more than the product itself (2-core AVX-512/AMX VM: 576x1536 at M=8, 11 ms 
 (`torch.ops.mkldnn._reorder_linear_weight`, what torch.compile's CPU freezing pass uses) and routes the
 layer's forward to oneDNN's linear on it. The
 kernel is the same, so the outputs are bit-identical: `set_packed` checks this on each layer's shape before
-it switches, and leaves a layer unpacked where it is not (or where the ops are missing, the weight is not a
-CPU bfloat16 tensor, or autograd is needed: the packed op has no backward, so training never packs).
+it switches, and leaves a layer unpacked where it is not (or where the ops are missing or the weight is not
+a CPU bfloat16 tensor). A packed layer still runs its own forward under autograd (the packed op has no
+backward: training a model that generated before), after its weight changed in place (a LoRA merge) and
+for long inputs (prefill).
 float32 is left alone: oneDNN's packed float32 linear does not give MKL's float32 results bit for bit.
 """
 
@@ -34,15 +36,22 @@ def _ops_available() -> bool:
 PACKED_MAX_ROWS = 256
 
 
-def _packed_forward(weight, packed, bias):
+def _packed_forward(lin, packed, bias):
     import torch
 
     op = torch.ops.mkldnn._linear_pointwise
     linear = torch.nn.functional.linear
+    version = lin.weight._version
 
     def forward(x):
-        if x.numel() > PACKED_MAX_ROWS * x.shape[-1]:
-            return linear(x, weight, bias)
+        # the module's own layer where the packed copy cannot stand in: autograd (training after a
+        # generate), a weight changed in place since it was packed (a LoRA merge), a long input (prefill)
+        if (
+            torch.is_grad_enabled()
+            or lin.weight._version != version
+            or x.numel() > PACKED_MAX_ROWS * x.shape[-1]
+        ):
+            return linear(x, lin.weight, lin.bias)
         return op(x, packed, bias, "none", [], "")
 
     return forward
@@ -57,7 +66,7 @@ def _pack_one(lin, checked: dict) -> bool:
     with torch.inference_mode():
         packed = torch.ops.mkldnn._reorder_linear_weight(w.detach(), 8)
         bias = lin.bias.detach() if lin.bias is not None else None
-        forward = _packed_forward(w.detach(), packed, bias)
+        forward = _packed_forward(lin, packed, bias)
         key = (tuple(w.shape), bias is not None)
         if key not in checked:  # bit-identical to the plain layer on a decode-sized and a prefill-sized input
             gen = torch.Generator().manual_seed(0)

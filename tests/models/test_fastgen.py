@@ -420,3 +420,38 @@ def test_buffer_cache_that_must_grow_still_gives_the_plain_answers(tiny, monkeyp
     real = g._new_cache
     monkeypatch.setattr(g, "_new_cache", lambda model, cap, kv, n: real(model, 1 if cap else None, kv, n))
     _same(_run(tiny, prompts, Speedups(), con), ref)
+
+
+def test_a_packed_model_still_trains_and_follows_weight_changes(tiny_bf16):
+    """Packing is for inference only: under autograd the layers run their own forward (gradients flow; seen
+    when a test trained LoRA on a model that had generated), and a weight changed in place since it was
+    packed (a LoRA merge) is used as it is now, not as it was packed."""
+    import torch
+
+    from samllm.models.packing import set_packed
+
+    model = tiny_bf16.model
+    if set_packed(model, True) == 0:
+        pytest.skip("this CPU/torch build has no oneDNN bfloat16 linear (nothing packed)")
+    ids = torch.tensor([[5, 17, 99, 3, 250, 41, 8]])
+    layer = model.model.layers[0].mlp.down_proj
+    try:
+        layer.weight.requires_grad_(True)
+        loss = model(input_ids=ids, labels=ids).loss
+        loss.backward()
+        assert layer.weight.grad is not None and float(layer.weight.grad.abs().sum()) > 0
+        layer.weight.grad = None
+        with torch.inference_mode():
+            before = model(input_ids=ids).logits
+        with torch.no_grad():
+            layer.weight.mul_(2)
+        with torch.inference_mode():
+            after = model(input_ids=ids).logits
+            set_packed(model, False)
+            plain = model(input_ids=ids).logits
+        assert not torch.equal(before, after) and torch.equal(after, plain)
+    finally:
+        with torch.no_grad():
+            layer.weight.div_(2)
+        layer.weight.requires_grad_(False)
+        set_packed(model, False)
