@@ -77,6 +77,21 @@ def quantize_int8(model):
     return torch.ao.quantization.quantize_dynamic(model, spec, dtype=torch.qint8)
 
 
+def _quantize_options(quantize: str | None, dtype: str, device: str) -> tuple[str | None, str, str]:
+    """(quantize, dtype, device) once `quantize` is checked: "none" is None; int8 is float32 on the CPU."""
+    if quantize not in (None, "none", "int8"):
+        raise SamllmError(f"unknown quantisation {quantize!r}: use int8 or none")
+    quantize = None if quantize == "none" else quantize
+    if quantize == "int8":
+        # dynamic int8 kernels exist for float32 CPU weights only
+        if device not in ("auto", "cpu"):
+            raise SamllmError(f"--quantize int8 runs on the CPU only, not on device {device!r}")
+        if dtype not in ("auto", "float32"):
+            raise SamllmError(f"--quantize int8 needs float32 weights, not dtype {dtype!r}")
+        dtype, device = "float32", "cpu"
+    return quantize, dtype, device
+
+
 class LLMPredictor(Predictor):
     """LoRA-adapted causal LM answering in one of the formats "sam", "lc4", "lc20".
 
@@ -127,26 +142,41 @@ class LLMPredictor(Predictor):
         buffer_cache: bool = True,
         packed: bool = True,
     ):
-        from samllm.finetune.adapter import load_adapter
         from samllm.finetune.config import default_max_new_tokens
-        from samllm.models import ModelConfig, load_base
-        from samllm.models.generate import PrefixCache, Speedups
 
-        if quantize not in (None, "none", "int8"):
-            raise SamllmError(f"unknown quantisation {quantize!r}: use int8 or none")
-        quantize = None if quantize == "none" else quantize
-        if quantize == "int8":
-            # dynamic int8 kernels exist for float32 CPU weights only
-            if device not in ("auto", "cpu"):
-                raise SamllmError(f"--quantize int8 runs on the CPU only, not on device {device!r}")
-            if dtype not in ("auto", "float32"):
-                raise SamllmError(f"--quantize int8 needs float32 weights, not dtype {dtype!r}")
-            dtype, device = "float32", "cpu"
-
+        quantize, dtype, device = _quantize_options(quantize, dtype, device)
         if threads:
             import torch
 
             torch.set_num_threads(threads)
+        adapter, format = self._load(adapter, model, format, dtype, device, merge)
+        self.format = format
+        trained = self.meta.get("prompt_style") or "samllm"
+        if prompt_style is not None and self.meta and prompt_style != trained:
+            raise SamllmError(f"adapter {adapter} was trained on {trained!r} prompts, not {prompt_style!r}")
+        self.prompt_style = prompt_style or trained
+        self.adapter = None if str(adapter) == "none" else Path(adapter)
+        self.batch_size = batch_size
+        self.max_new_tokens = max_new_tokens or default_max_new_tokens(format)
+        self.retries = retries
+        self.seed = seed
+        self.merge = merge
+        self._setup_decoding(format, constrain)
+        self._setup_speedups(
+            prefix_cache=prefix_cache,
+            fast_forward=fast_forward,
+            sort=sort,
+            buffer_cache=buffer_cache,
+            packed=packed,
+            quantize=quantize,
+        )
+
+    def _load(self, adapter, model, format, dtype, device, merge) -> tuple[str | Path, str]:
+        """Load the adapter (default: the shipped one for `format`) or, for "none", the bare base model into
+        `loaded` and `meta`: (adapter, format), the format the adapter's when none is given."""
+        from samllm.finetune.adapter import load_adapter
+        from samllm.models import ModelConfig, load_base
+
         if adapter is None:
             adapter = default_adapter(format)
             if adapter is None:
@@ -169,17 +199,11 @@ class LLMPredictor(Predictor):
                 mcfg = ModelConfig(model=read_meta(Path(adapter))["base_model"], dtype=dtype, device=device)
             self.loaded, self.meta = load_adapter(adapter, model=mcfg, expected_format=format, merge=merge)
             format = format or self.meta["format"]
-        self.format = format
-        trained = self.meta.get("prompt_style") or "samllm"
-        if prompt_style is not None and self.meta and prompt_style != trained:
-            raise SamllmError(f"adapter {adapter} was trained on {trained!r} prompts, not {prompt_style!r}")
-        self.prompt_style = prompt_style or trained
-        self.adapter = None if str(adapter) == "none" else Path(adapter)
-        self.batch_size = batch_size
-        self.max_new_tokens = max_new_tokens or default_max_new_tokens(format)
-        self.retries = retries
-        self.seed = seed
-        self.merge = merge
+        return adapter, format
+
+    def _setup_decoding(self, format, constrain: bool) -> None:
+        """The tokenizer (left padding), the intention digits' token ids, the answer grid, the SAM variant
+        and the answer grammar."""
         tok = self.loaded.tokenizer
         tok.padding_side = "left"
         self.digit_ids = [tok.convert_tokens_to_ids(d) for d in "012"]
@@ -195,6 +219,11 @@ class LLMPredictor(Predictor):
         self.sam_model = card_sam_model(self.meta) if self.meta else sam.DEFAULT_MODEL
         self.t = self.grid.traj_times()
         self.constraint = AnswerGrammar(tok, format) if constrain else None
+
+    def _setup_speedups(self, *, prefix_cache, fast_forward, sort, buffer_cache, packed, quantize) -> None:
+        """The exact decoding optimisations, the prefix cache, and int8 quantisation of the model if asked."""
+        from samllm.models.generate import PrefixCache, Speedups
+
         self.speedups = Speedups(
             prefix_cache=prefix_cache,
             fast_forward=fast_forward,
@@ -206,8 +235,6 @@ class LLMPredictor(Predictor):
         self.quantize = quantize
         if quantize == "int8":
             import warnings
-
-            import torch
 
             with (
                 warnings.catch_warnings()
