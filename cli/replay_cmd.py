@@ -93,23 +93,11 @@ def replay_cmd(
     Several LOGs, a folder of converted recordings, or an OUT folder (existing, or written with a trailing
     /): one OUT/<id>.mcap per recording, the predictor loaded once per worker (--engine ray: per actor);
     a recording that fails is named at the end (exit code 1) and the others are still written."""
-    from samllm.cli.progress import counting_bar, rate_text
+    from samllm.cli.progress import counting_bar
     from samllm.engine.options import make_engine, report_failures
     from samllm.engine.replay import plan_replays, run_replays
-    from samllm.evaluate import evaluate
 
-    opts: dict = {}
-    if predictor_name == "llm":
-        if adapter is not None:
-            opts["adapter"] = adapter
-        opts.update({k: v for k, v in (("device", device), ("dtype", dtype)) if v is not None})
-        opts.update(speed_kwargs(speed))
-    elif predictor_name == "mlp":
-        if mlp_model is None:
-            raise click.UsageError(
-                "--predictor mlp needs --mlp-model FILE (samllm predict --predictor mlp --save-mlp FILE)"
-            )
-        opts["model_path"] = mlp_model
+    opts = _predictor_options(predictor_name, adapter, mlp_model, device, dtype, speed)
     plan = plan_replays(list(logs), out)
     gpus = 1.0 if predictor_name == "llm" and (device or "").startswith("cuda") else 0.0  # one GPU per actor
     with make_engine(engine_name, address, workers, cpus_per_worker, gpus) as engine:
@@ -122,7 +110,34 @@ def replay_cmd(
             outcomes = run_replays(
                 engine, plan, predictor_name, opts, mode, every, batch_size, limit, progress
             )
-    log, result = plan.jobs[0][0], outcomes[0].value
+    _report_one(plan.jobs[0][0], out, predictor_name, outcomes[0].value, as_json)
+
+
+def _predictor_options(
+    predictor_name: str, adapter: Path | None, mlp_model: Path | None, device, dtype, speed: dict
+) -> dict:
+    """The predictor's keyword options from the command line (LLM: adapter, device, dtype, speedups; mlp: its
+    model file, which it needs)."""
+    opts: dict = {}
+    if predictor_name == "llm":
+        if adapter is not None:
+            opts["adapter"] = adapter
+        opts.update({k: v for k, v in (("device", device), ("dtype", dtype)) if v is not None})
+        opts.update(speed_kwargs(speed))
+    elif predictor_name == "mlp":
+        if mlp_model is None:
+            raise click.UsageError(
+                "--predictor mlp needs --mlp-model FILE (samllm predict --predictor mlp --save-mlp FILE)"
+            )
+        opts["model_path"] = mlp_model
+    return opts
+
+
+def _report_one(log: Path, out: Path, predictor_name: str, result, as_json: bool) -> None:
+    """The summary of one recording's replay (text, or a JSON document) and its evaluation."""
+    from samllm.cli.progress import rate_text
+    from samllm.evaluate import evaluate
+
     r = evaluate(result.evalset())
     if as_json:
         import json
