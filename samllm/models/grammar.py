@@ -38,6 +38,41 @@ _NUMBER_PART = re.compile(r"-?\d*(?:\.\d?)?")
 _TAIL = 16  # characters of preceding text that decide the first forced token's boundary
 
 
+class _Reader:
+    """A position in an answer's text, moved over the pieces of the grammar (`AnswerGrammar.expected`)."""
+
+    def __init__(self, text: str):
+        self.text = text
+        self.pos = 0
+
+    def lit(self, s: str):
+        """True past the literal `s`; its part still to write where the text ends inside it; else False."""
+        rest = self.text[self.pos :]
+        if len(rest) < len(s):
+            return s[len(rest) :] if s.startswith(rest) else False
+        if not rest.startswith(s):
+            return False
+        self.pos += len(s)
+        return True
+
+    def line(self):
+        """True past the end of the line; None where the line goes on to the end of the text."""
+        i = self.text.find("\n", self.pos)
+        if i < 0:
+            return None
+        self.pos = i + 1
+        return True
+
+    def number(self):
+        """True past a complete number; None inside one at the end of the text; False if not a number."""
+        m = _NUMBER_DONE.match(self.text, self.pos)
+        if m:
+            self.pos = m.end()
+            return True
+        m = _NUMBER_PART.match(self.text, self.pos)
+        return None if m.end() == len(self.text) else False  # inside a number, or not a number
+
+
 class AnswerGrammar:
     """Forces the fixed text of answers in format `fmt` (and exactly N_POINTS[fmt] trajectory points).
 
@@ -58,35 +93,7 @@ class AnswerGrammar:
     def expected(self, text: str) -> tuple[str, str] | None:
         """(literal still to write, kind of what follows it) at the end of `text`, "" + "eos" once the answer
         is complete; None where the next text is the model's (or the text has left the grammar)."""
-        pos = 0
-
-        def lit(s: str):
-            nonlocal pos
-            rest = text[pos:]
-            if len(rest) < len(s):
-                return s[len(rest) :] if s.startswith(rest) else False
-            if not rest.startswith(s):
-                return False
-            pos += len(s)
-            return True
-
-        def line():
-            nonlocal pos
-            i = text.find("\n", pos)
-            if i < 0:
-                return None
-            pos = i + 1
-            return True
-
-        def number():
-            nonlocal pos
-            m = _NUMBER_DONE.match(text, pos)
-            if m:
-                pos = m.end()
-                return True
-            m = _NUMBER_PART.match(text, pos)
-            return None if m.end() == len(text) else False  # inside a number, or not a number
-
+        rd = _Reader(text)
         steps: list = [
             ("lit", "Thought:\n- Notable features: ", "line"),
             ("line",),
@@ -95,31 +102,35 @@ class AnswerGrammar:
             ("lit", 'Final Answer:\n- Intention: "', "digit"),
         ]
         for st in steps:
-            r = lit(st[1]) if st[0] == "lit" else line()
+            r = rd.lit(st[1]) if st[0] == "lit" else rd.line()
             if r is not True:
                 return (r, st[2]) if isinstance(r, str) else None
-        if pos >= len(text):
+        if rd.pos >= len(text):
             return None  # the intention digit is the model's
-        digit = text[pos]
+        digit = text[rd.pos]
         if digit not in "012":
             return None
-        pos += 1
-        intention = int(digit)
+        rd.pos += 1
+        tail = self._tail(int(digit))
+        for i, s in enumerate(tail):
+            r = rd.lit(s)
+            if r is not True:
+                return (r, "eos" if i == len(tail) - 1 else "number") if isinstance(r, str) else None
+            if i < len(tail) - 1:
+                r = rd.number()
+                if r is not True:
+                    return None
+        return ("", "eos") if rd.pos == len(text) else None
+
+    def _tail(self, intention: int) -> list[str]:
+        """The literals after the intention digit; a number goes between each two of them."""
         if get_format(self.fmt).sam and intention in (1, 2):
             tail = [f': {INTENTION_LABELS[intention]}"\n- SAM: "W=', ", D=", ", v0=", ", dvx=", '"']
         else:
             tail = [f': {INTENTION_LABELS[intention]}"\n- Trajectory: "[(']
             for i in range(self.k):
                 tail += [",", "), (" if i < self.k - 1 else ')]"']
-        for i, s in enumerate(tail):
-            r = lit(s)
-            if r is not True:
-                return (r, "eos" if i == len(tail) - 1 else "number") if isinstance(r, str) else None
-            if i < len(tail) - 1:
-                r = number()
-                if r is not True:
-                    return None
-        return ("", "eos") if pos == len(text) else None
+        return tail
 
     def forced_tokens(self, before: str, literal: str, follow: str) -> list[int]:
         """Canonical tokens of the longest prefix of `literal` that every example continuation in
