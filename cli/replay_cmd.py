@@ -6,8 +6,8 @@ from pathlib import Path
 
 import click
 
-from samllm.cli.speed_options import speed_kwargs, speed_options
-from samllm.cli.types import BATCH, between, count
+from samllm.cli.llm_options import llm_kwargs, llm_options
+from samllm.cli.types import between, count
 from samllm.engine.options import engine_options
 from samllm.predictors import names as predictor_names
 
@@ -22,12 +22,6 @@ from samllm.predictors import names as predictor_names
     default="llm",
     show_default=True,
     help="Who predicts: the fine-tuned LLM or a baseline.",
-)
-@click.option(
-    "--adapter",
-    type=click.Path(path_type=Path, file_okay=False),
-    default=None,
-    help="LLM: adapter folder (default: the shipped adapter).",
 )
 @click.option(
     "--mlp-model",
@@ -50,15 +44,12 @@ from samllm.predictors import names as predictor_names
     show_default=True,
     help="Stream mode: seconds between predictions.",
 )
-@click.option("--batch-size", type=BATCH, default=16, show_default=True, help="Samples per predictor call.")
 @click.option(
     "--limit",
     type=count(1),
     default=None,
     help="Predict only N samples, evenly spaced in time (the same ones for every predictor).",
 )
-@click.option("--device", default=None, help="LLM: torch device (default: cuda when present, else cpu).")
-@click.option("--dtype", default=None, help="LLM: torch dtype (default: bfloat16 where supported).")
 @click.option(
     "--json",
     "as_json",
@@ -66,25 +57,21 @@ from samllm.predictors import names as predictor_names
     help="Print a JSON summary on stdout (counts, timings, predictor, the evaluation) instead of text.",
 )
 @engine_options
-@speed_options
+@llm_options
 def replay_cmd(
     logs: tuple[Path, ...],
     out: Path,
     predictor_name: str,
-    adapter: Path | None,
     mlp_model: Path | None,
     mode: str,
     every: float,
-    batch_size: int,
     limit: int | None,
-    device: str | None,
-    dtype: str | None,
     as_json: bool = False,
     engine_name: str = "local",
     address: str | None = None,
     workers: int | None = None,
     cpus_per_worker: float | None = None,
-    **speed,
+    **values,
 ) -> None:
     """Replay a recording through a predictor into OUT.mcap: every input channel plus the predictions
     (/samllm/prediction), their drawing (/samllm/prediction/scene), the chain of thought
@@ -97,9 +84,11 @@ def replay_cmd(
     from samllm.engine.options import make_engine, report_failures
     from samllm.engine.replay import plan_replays, run_replays
 
-    opts = _predictor_options(predictor_name, adapter, mlp_model, device, dtype, speed)
+    llm = llm_kwargs(values)
+    batch_size = llm["batch_size"]
+    opts = _predictor_options(predictor_name, llm, mlp_model)
     plan = plan_replays(list(logs), out)
-    gpus = 1.0 if predictor_name == "llm" and (device or "").startswith("cuda") else 0.0  # one GPU per actor
+    gpus = 1.0 if predictor_name == "llm" and llm["device"].startswith("cuda") else 0.0  # one GPU per actor
     with make_engine(engine_name, address, workers, cpus_per_worker, gpus) as engine:
         if not plan.single:
             outcomes = run_replays(engine, plan, predictor_name, opts, mode, every, batch_size, limit)
@@ -113,17 +102,12 @@ def replay_cmd(
     _report_one(plan.jobs[0][0], out, predictor_name, outcomes[0].value, as_json)
 
 
-def _predictor_options(
-    predictor_name: str, adapter: Path | None, mlp_model: Path | None, device, dtype, speed: dict
-) -> dict:
-    """The predictor's keyword options from the command line (LLM: adapter, device, dtype, speedups; mlp: its
-    model file, which it needs)."""
+def _predictor_options(predictor_name: str, llm: dict, mlp_model: Path | None) -> dict:
+    """The predictor's keyword options from the command line (LLM: the options shared with `samllm predict`,
+    cli/llm_options.py; mlp: its model file, which it needs)."""
     opts: dict = {}
     if predictor_name == "llm":
-        if adapter is not None:
-            opts["adapter"] = adapter
-        opts.update({k: v for k, v in (("device", device), ("dtype", dtype)) if v is not None})
-        opts.update(speed_kwargs(speed))
+        opts = dict(llm)
     elif predictor_name == "mlp":
         if mlp_model is None:
             raise click.UsageError(
