@@ -40,11 +40,12 @@ def is_samllm_mcap(path: Path) -> bool:
     """A `.mcap` file with a `samllm.recording` metadata record (a converted recording or a replay)."""
     if path.suffix != ".mcap":
         return False
+    from samllm.store.channels import RECORDING_METADATA
     from samllm.store.mcap_reader import open_reader
 
     try:
         with open(path, "rb") as fh:
-            return any(m.name == "samllm.recording" for m in open_reader(fh).iter_metadata())
+            return any(m.name == RECORDING_METADATA for m in open_reader(fh).iter_metadata())
     except Exception:
         return False
 
