@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
 import threading
 
@@ -92,8 +93,6 @@ def _terminate(signum, frame) -> None:  # noqa: ARG001
 
 
 def main(argv: list[str] | None = None) -> None:
-    import signal
-
     handled = threading.current_thread() is threading.main_thread()
     previous = {}
     if handled:
@@ -103,10 +102,10 @@ def main(argv: list[str] | None = None) -> None:
         _run(argv)
     finally:
         if handled:
-            _after_the_work(signal, previous if argv is not None else {})
+            _after_the_work(previous if argv is not None else {})
 
 
-def _after_the_work(signal, previous: dict) -> None:
+def _after_the_work(previous: dict) -> None:
     # The work is committed. Run as a program (argv None), a signal from here on lands in interpreter
     # shutdown (threading joining threads) and would print 'Exception ignored in threading' with a
     # traceback: flush what was printed, then let the signal's default action end the process (exit status

@@ -23,6 +23,7 @@ benchmark's reference.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 import zlib
 from collections.abc import Sequence
@@ -152,7 +153,9 @@ def _cache_kwarg(model) -> str:
     return "cache" if "cache" in inspect.signature(base.forward).parameters else "past_key_values"
 
 
+@functools.cache
 def _buffer_layer_class():
+    """BufferLayer, defined once on first use (transformers is imported lazily)."""
     from transformers.cache_utils import DynamicLayer
 
     class BufferLayer(DynamicLayer):
@@ -176,8 +179,6 @@ def _buffer_layer_class():
                 self._v = torch.empty(shape, dtype=value_states.dtype, device=value_states.device)
             n, t = self.filled, key_states.shape[-2]
             if n + t > self._k.shape[-2]:  # past the planned capacity: grow (not expected; kept correct)
-                import torch
-
                 grow = max(n + t, 2 * self._k.shape[-2]) - self._k.shape[-2]
                 pad = (*self._k.shape[:2], grow, self._k.shape[-1])
                 self._k = torch.cat([self._k, self._k.new_empty(pad)], dim=-2)
@@ -201,9 +202,11 @@ def _new_cache(model, capacity: int | None, prefix_kv, n_rows: int):
             return DynamicCache(config=model.config)
         data = [(k.expand(n_rows, -1, -1, -1), v.expand(n_rows, -1, -1, -1)) for k, v in prefix_kv]
         return DynamicCache(ddp_cache_data=data, config=model.config)
+    from transformers.cache_utils import DynamicLayer
+
     cache = DynamicCache(config=model.config)
     layer_cls = _buffer_layer_class()
-    if any(type(layer).__name__ != "DynamicLayer" for layer in cache.layers):
+    if any(type(layer) is not DynamicLayer for layer in cache.layers):
         return _new_cache(model, None, prefix_kv, n_rows)  # sliding-window layers and the like: as they are
     layers = [layer_cls(capacity) for _ in cache.layers]
     for layer, (k, v) in zip(layers, prefix_kv or [], strict=False):
