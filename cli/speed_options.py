@@ -13,13 +13,15 @@ SPEED_KEYS = {
     "sort_by_length": "sort",
     "buffer_cache": "buffer_cache",
     "pack_weights": "packed",
+    "packed_gqa": "packed_gqa",
+    "drafts": "drafts",
     "quantize": "quantize",
 }
 
 
 def speed_options(fn: Callable) -> Callable:
-    """Add --prefix-cache, --fast-forward, --sort-by-length, --buffer-cache, --pack-weights (exact, on by
-    default) and --quantize (opt-in)."""
+    """Add --prefix-cache, --fast-forward, --sort-by-length, --buffer-cache, --pack-weights, --packed-gqa,
+    --drafts (exact, on by default) and --quantize (opt-in)."""
     options = [
         click.option(
             "--prefix-cache/--no-prefix-cache",
@@ -54,6 +56,20 @@ def speed_options(fn: Callable) -> Callable:
             show_default=True,
             help="llm: on the CPU in bfloat16, reorder the Linear weights for oneDNN once, not at every "
             "call (exact: bit-identical outputs).",
+        ),
+        click.option(
+            "--packed-gqa/--no-packed-gqa",
+            default=True,
+            show_default=True,
+            help="llm: attention over several new tokens on the key/value heads as they are, instead of "
+            "copying the cache to every query head (exact up to float rounding).",
+        ),
+        click.option(
+            "--drafts/--no-drafts",
+            default=True,
+            show_default=True,
+            help="llm: speculative decoding: draft the next tokens from the answers already written and "
+            "keep those the model itself chooses, several tokens per pass (exact).",
         ),
         click.option(
             "--quantize",

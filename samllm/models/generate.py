@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from samllm.models.drafts import NgramDrafts
+
 
 @dataclasses.dataclass
 class Generation:
@@ -66,6 +68,11 @@ class Speedups:
             decoding step's CPU time on SmolLM2-135M). The attention sees the same values and shapes.
         packed: on the CPU in bfloat16, reorder the Linear weights for oneDNN once instead of at every call
             (samllm.models.packing: bit-identical outputs, checked per layer shape).
+        packed_gqa: attention over several new tokens without copying the KV cache to every query head
+            (samllm.models.attention; the same attention up to float rounding).
+        drafts: speculative decoding with n-gram drafts from the answers already written
+            (samllm.models.drafts): a row's likely next tokens go through the model with its chosen one and
+            the longest prefix the model agrees with is kept, so one pass often writes several tokens.
     """
 
     prefix_cache: bool = True
@@ -73,9 +80,19 @@ class Speedups:
     sort: bool = True
     buffer_cache: bool = True
     packed: bool = True
+    packed_gqa: bool = True
+    drafts: bool = True
 
 
-PLAIN = Speedups(prefix_cache=False, fast_forward=False, sort=False, buffer_cache=False, packed=False)
+PLAIN = Speedups(
+    prefix_cache=False,
+    fast_forward=False,
+    sort=False,
+    buffer_cache=False,
+    packed=False,
+    packed_gqa=False,
+    drafts=False,
+)
 
 
 def render_prompt(tokenizer, messages: Sequence[dict]) -> str:
@@ -317,6 +334,7 @@ def generate(
     constraint=None,
     speedups: Speedups | None = None,
     prefix_cache: PrefixCache | None = None,
+    drafts: NgramDrafts | None = None,
 ) -> list[Generation]:
     """Generate an answer for each prompt (a list of chat messages: system + user).
 
@@ -325,7 +343,8 @@ def generate(
     of unparsable answers), each row from a generator seeded by `seed`, its prompt and the step. `constraint`
     (`samllm.models.grammar.AnswerGrammar` or `samllm.models.constraints.PointCount`) bans or forces tokens
     after the probes have read the model's own logits. `speedups` (default: all on) picks the exact
-    optimisations; `prefix_cache` keeps prefix key/values across calls (default: this call only).
+    optimisations; `prefix_cache` keeps prefix key/values across calls, and `drafts` the answers that the
+    speculative drafts are looked up in (default: this call only).
     """
     speed = speedups or Speedups()
     pad, eos = _pad_eos(tokenizer)
@@ -334,9 +353,13 @@ def generate(
     prefixes = _prefixes(tokenizer, prompts, encoded, cache) if speed.prefix_cache else [None] * len(prompts)
     pieces = _pieces(tokenizer, constraint)
     results: list[Generation | None] = [None] * len(prompts)
+    from samllm.models.attention import set_packed_gqa
     from samllm.models.packing import set_packed
 
     set_packed(model, speed.packed)
+    set_packed_gqa(model, speed.packed_gqa)
+    if speed.drafts and drafts is None:
+        drafts = NgramDrafts()
     for rows in _batches(encoded, prefixes, batch_size, speed.sort):
         shared = {prefixes[i] for i in rows}
         prefix = shared.pop() if len(shared) == 1 else None  # a batch in input order may mix prefixes
@@ -358,6 +381,7 @@ def generate(
                 keys=[_row_key(seed, encoded[i]) for i in rows],
                 fast_forward=speed.fast_forward,
                 buffer_cache=speed.buffer_cache,
+                drafts=drafts if speed.drafts else None,
             )
         for i, (token_ids, probes) in zip(rows, outs, strict=True):
             results[i] = _generation(tokenizer, token_ids, probes, timed.seconds, len(rows), len(encoded[i]))
@@ -379,7 +403,11 @@ def _left_padded(seqs: Sequence[Sequence[int]], pad: int):
 
 class _Batch:
     """The per-row state of one batch that `_decode_batch` decodes: tokens, probe logits, decoded text,
-    whether a row is done, the next position of each row, and the attention mask and KV cache of the batch."""
+    whether a row is done, the next position of each row, and the attention mask and KV cache of the batch.
+
+    A step's chunk of a row is [the chosen token][tokens the grammar forces][draft tokens]: the first two are
+    the row's (committed), the drafts are kept only as far as the model, run on the chunk, chooses them
+    itself (`verify`); the cache positions of the rest are masked out for good."""
 
     def __init__(
         self,
@@ -396,6 +424,7 @@ class _Batch:
         top_p,
         keys,
         fast_forward,
+        drafts=None,
     ) -> None:
         import torch
 
@@ -412,6 +441,12 @@ class _Batch:
         self.lengths: list[int] = []  # next position of each row (from the prefill on)
         self.mask: Any = None
         self.cache_arg: dict = {}
+        self.drafts = drafts
+        self.sids = [drafts.track(t) for t in self.tokens] if drafts is not None else []
+        # per row, this step: committed tokens, and the draft tokens with the constraint's action before each
+        self.committed = [0] * n_rows
+        self.pending: list[tuple[list[int], list]] = [([], []) for _ in range(n_rows)]
+        self.lp: Any = None
 
     def forward(self, step_ids, step_pos, keep: int):
         # the mask covers the whole cache; the queries' place in it comes from the cache's length
@@ -433,8 +468,10 @@ class _Batch:
         tails = [s[plen:] for s in seqs]
         ids, real = _left_padded(tails, pad)
         width = ids.shape[1]
-        # room for the prompt and the answer; chunks padded to the widest row may need more (the buffer grows)
-        capacity = plen + width + self.max_new_tokens + 32 if buffer_cache else None
+        # room for the prompt and the answer; chunks padded to the widest row and rejected drafts may need
+        # more (the buffer then grows)
+        extra = self.max_new_tokens // 2 if self.drafts is not None else 0
+        capacity = plen + width + self.max_new_tokens + 32 + extra if buffer_cache else None
         cache = _new_cache(self.model, capacity, prefix_kv if plen else None, self.n_rows)
         if plen:
             self.mask = torch.cat([torch.ones((self.n_rows, plen), dtype=torch.long), real], dim=1)
@@ -450,13 +487,17 @@ class _Batch:
         self.texts[j] += self.pieces[t]
         self.done[j] = t == self.eos or len(self.tokens[j]) >= self.max_new_tokens
 
-    def choose(self, j: int, scores) -> int:
-        """Row j's next token: forced or banned by the constraint, else greedy or sampled."""
+    def action(self, text: str) -> tuple[str, Any]:
+        return self.constraint.action(text) if self.constraint is not None else ("free", None)
+
+    def choose(self, j: int, scores, action=None) -> int:
+        """Row j's next token: forced or banned by the constraint (`action`: its answer for the row's text,
+        computed here if not given), else greedy or sampled."""
         import torch
 
-        kind, arg = self.constraint.action(self.texts[j]) if self.constraint is not None else ("free", None)
+        kind, arg = action if action is not None else self.action(self.texts[j])
         if kind == "force":
-            return int(arg)  # type: ignore[arg-type]  # "force" always carries a token id
+            return int(arg)
         if kind == "ban":
             scores = scores.clone()
             scores[arg] = -torch.inf
@@ -465,9 +506,11 @@ class _Batch:
         return int(torch.argmax(scores))
 
     def next_chunks(self, last) -> list[list[int]]:
-        """Each row's new tokens of this step: the chosen one, then with fast-forward the forced ones."""
+        """Each row's new tokens of this step: the chosen one, then with fast-forward the forced ones, then
+        with drafts the draft tokens (not yet the row's)."""
         chunks: list[list[int]] = [[] for _ in range(self.n_rows)]
         for j in range(self.n_rows):
+            self.committed[j], self.pending[j] = 0, ([], [])
             if self.done[j]:
                 continue
             if self.n_probe:
@@ -481,11 +524,36 @@ class _Batch:
                     break
                 self.add(j, int(arg))
                 chunks[j].append(int(arg))
+            self.committed[j] = len(chunks[j])
+            if self.drafts is not None and not self.done[j]:
+                self.drafts.update(self.sids[j])
+                self.pending[j] = self._draft(j)
+                chunks[j] += self.pending[j][0]
         return chunks
 
-    def run_chunks(self, chunks: list[list[int]], width: int, pad):
-        """Run one step's chunks (left-padded to `width`) through the model: its logits, all positions kept
-        when the chunk is wider than one token. Reads the probe logits of the forced tokens."""
+    def _draft(self, j: int) -> tuple[list[int], list]:
+        """Row j's draft tokens that the constraint allows, each with the constraint's action before it."""
+        room = self.max_new_tokens - len(self.tokens[j])
+        proposal = self.drafts.propose(self.tokens[j], room)
+        text, toks, actions = self.texts[j], [], []
+        for t in proposal:
+            kind, arg = act = self.action(text)
+            if kind == "force":
+                t = int(arg)
+            elif kind == "ban" and bool((arg == t).any()):
+                break
+            toks.append(t)
+            actions.append(act)
+            if t == self.eos:
+                break
+            text += self.pieces[t]
+        return toks, actions
+
+    def run_chunks(self, chunks: list[list[int]], width: int, pad) -> list:
+        """Run one step's chunks (left-padded to `width`) through the model. Per row, the logits its
+        choices are made from: (1 + drafts, vocabulary), from the position of its last committed token on
+        (None for a row without a chunk). Reads the probe logits of the forced tokens (and keeps them for
+        the drafts)."""
         import torch
 
         step_ids = torch.full((self.n_rows, width), pad, dtype=torch.long)
@@ -498,17 +566,50 @@ class _Batch:
                 step_pos[j, width - len(c) :] = torch.arange(self.lengths[j], self.lengths[j] + len(c))
                 self.lengths[j] += len(c)
         self.mask = torch.cat([self.mask, step_real], dim=1)
-        # all of a chunk's positions: the probes read the forced tokens' logits, and keeping only the last
-        # position of a wider chunk made the unpacked bfloat16 decoder 3x slower (6.2 vs 2.0 CPU-s/sample)
-        keep = width if width > 1 else 1
-        logits = self.forward(step_ids, step_pos, keep)
-        if keep > 1 and self.n_probe:
+        first = [width - len(c) + self.committed[j] - 1 for j, c in enumerate(chunks)]
+        # all of a chunk's positions: drafts need their logits, the probes read the forced tokens', and
+        # keeping only the last position of a wider chunk made the unpacked bfloat16 decoder 3x slower (6.2
+        # vs 2.0 CPU-s/sample); applying the head only where a choice is made did not measurably help
+        logits = self.forward(step_ids, step_pos, width if width > 1 else 1)
+        if width > 1 and self.n_probe:
+            self.lp = logits[:, :, self.probe_idx.to(logits.device)].float().cpu().numpy()
+        rows = [logits[j, first[j] :] if c else None for j, c in enumerate(chunks)]
+        if width > 1 and self.n_probe:
             # probe logits of forced tokens: the output at the position before each of them
-            lp = logits[:, :, self.probe_idx.to(logits.device)].float().cpu().numpy()
             for j, c in enumerate(chunks):
-                for i in range(1, len(c)):
-                    self.probes[j].append(lp[j, width - len(c) + i - 1])
-        return logits
+                for i in range(1, self.committed[j]):
+                    self.probes[j].append(self.lp[j, width - len(c) + i - 1])
+        return rows
+
+    def verify(self, rows: list, width: int):
+        """Keep each row's draft tokens as far as the model chooses them itself and mask out the rest: the
+        logits each row's next token is chosen from, (rows, vocabulary) float32 on the CPU."""
+        import torch
+
+        last = None
+        for j, lg in enumerate(rows):
+            if lg is None:
+                continue
+            if last is None:
+                last = torch.zeros((self.n_rows, lg.shape[-1]), dtype=torch.float32)
+            draft, actions = self.pending[j]
+            kept = 0
+            for i, t in enumerate(draft):
+                if self.done[j] or self.choose(j, lg[i].float().cpu(), actions[i]) != t:
+                    break
+                if self.n_probe:
+                    self.probes[j].append(self.lp[j, width - len(draft) + i - 1])  # the position before it
+                self.add(j, t)
+                kept += 1
+            if self.drafts is not None and draft:
+                self.drafts.proposed += len(draft)
+                self.drafts.accepted += kept
+            rejected = len(draft) - kept
+            if rejected:
+                self.mask[j, self.mask.shape[1] - rejected :] = 0
+                self.lengths[j] -= rejected
+            last[j] = lg[kept].float().cpu()
+        return last
 
     def results(self) -> list[tuple[list[int], np.ndarray]]:
         return [
@@ -538,13 +639,15 @@ def _decode_batch(
     keys,
     fast_forward,
     buffer_cache=False,
+    drafts=None,
 ) -> list[tuple[list[int], np.ndarray]]:
     """Decode one batch: [(token ids, probe logits)] per row.
 
     Layout of each row in the KV cache: [shared prefix][left padding][rest of the prompt], then per step a
     chunk [padding][new tokens] (one token, or with fast-forward the chosen token and the forced ones after
-    it). Padding is masked and position ids count real tokens only, so every row sees exactly the sequence
-    it would see alone.
+    it, and with drafts the draft tokens, masked from the next step on where the model did not keep them).
+    Padding is masked and position ids count real tokens only, so every row sees exactly the sequence it
+    would see alone.
     """
     batch = _Batch(
         model,
@@ -559,6 +662,7 @@ def _decode_batch(
         top_p=top_p,
         keys=keys,
         fast_forward=fast_forward,
+        drafts=drafts,
     )
     last = batch.prefill(seqs, prefix, prefix_kv, pad=pad, buffer_cache=buffer_cache)
     while True:
@@ -568,10 +672,13 @@ def _decode_batch(
         # last choice
         if all(batch.done) and not (batch.n_probe and width > 1):
             break
-        logits = batch.run_chunks(chunks, width, pad)
+        rows = batch.run_chunks(chunks, width, pad)
+        last = batch.verify(rows, width)
         if all(batch.done):
             break
-        last = logits[:, -1].float().cpu()
+    if drafts is not None:
+        for sid in batch.sids:
+            drafts.update(sid)
     return batch.results()
 
 

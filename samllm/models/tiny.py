@@ -64,8 +64,9 @@ def build_tokenizer(vocab_size: int = 1024):
     return fast
 
 
-def build_model(tokenizer, seed: int = 0):
-    """The tiny Llama (2 layers, hidden 128), weights drawn with `seed`."""
+def build_model(tokenizer, seed: int = 0, kv_heads: int = 4):
+    """The tiny Llama (2 layers, hidden 128, 4 attention heads on `kv_heads` key/value heads), weights drawn
+    with `seed`."""
     import torch
     from transformers import LlamaConfig, LlamaForCausalLM
 
@@ -75,7 +76,7 @@ def build_model(tokenizer, seed: int = 0):
         intermediate_size=256,
         num_hidden_layers=2,
         num_attention_heads=4,
-        num_key_value_heads=4,
+        num_key_value_heads=kv_heads,
         max_position_embeddings=4096,
         tie_word_embeddings=True,
         bos_token_id=tokenizer.bos_token_id,

@@ -109,10 +109,10 @@ class LLMPredictor(Predictor):
             (samllm.models.grammar).
         prompt_style: wording of the scene (default: the adapter's, samllm for adapters that record none);
             one other than the adapter's is refused.
-        prefix_cache, fast_forward, sort, buffer_cache, packed: the exact decoding optimisations of
-            samllm.models.generate.Speedups
-            (greedy answers are the same with and without them); `sort` also orders a whole replay's
-            queries by prompt length (`batch_order`).
+        prefix_cache, fast_forward, sort, buffer_cache, packed, packed_gqa, drafts: the exact decoding
+            optimisations of samllm.models.generate.Speedups (greedy answers are the same with and without
+            them); `sort` also orders a whole replay's queries by prompt length (`batch_order`), and the
+            drafts table lives as long as the predictor (later queries draft from earlier answers).
         quantize: None, or "int8": torch dynamic int8 quantisation of the Linear layers but the output head,
             one scale per output channel (CPU, float32 weights; approximate: answers can change, see
             bench/RESULTS.md).
@@ -141,6 +141,8 @@ class LLMPredictor(Predictor):
         quantize: str | None = None,
         buffer_cache: bool = True,
         packed: bool = True,
+        packed_gqa: bool = True,
+        drafts: bool = True,
     ):
         from samllm.finetune.config import default_max_new_tokens
 
@@ -168,6 +170,8 @@ class LLMPredictor(Predictor):
             sort=sort,
             buffer_cache=buffer_cache,
             packed=packed,
+            packed_gqa=packed_gqa,
+            drafts=drafts,
             quantize=quantize,
         )
 
@@ -220,8 +224,12 @@ class LLMPredictor(Predictor):
         self.t = self.grid.traj_times()
         self.constraint = AnswerGrammar(tok, format) if constrain else None
 
-    def _setup_speedups(self, *, prefix_cache, fast_forward, sort, buffer_cache, packed, quantize) -> None:
-        """The exact decoding optimisations, the prefix cache, and int8 quantisation of the model if asked."""
+    def _setup_speedups(
+        self, *, prefix_cache, fast_forward, sort, buffer_cache, packed, packed_gqa, drafts, quantize
+    ) -> None:
+        """The exact decoding optimisations, the prefix cache and drafts table, and int8 quantisation of the
+        model if asked."""
+        from samllm.models.drafts import NgramDrafts
         from samllm.models.generate import PrefixCache, Speedups
 
         self.speedups = Speedups(
@@ -230,8 +238,11 @@ class LLMPredictor(Predictor):
             sort=sort,
             buffer_cache=buffer_cache,
             packed=packed,
+            packed_gqa=packed_gqa,
+            drafts=drafts,
         )
         self.prefix_cache = PrefixCache()  # the system prompt's key/values, computed once per predictor
+        self.drafts = NgramDrafts()  # the answers written so far, that later answers draft from
         self.quantize = quantize
         if quantize == "int8":
             import warnings
@@ -269,6 +280,8 @@ class LLMPredictor(Predictor):
                 "sort_by_length": self.speedups.sort,
                 "buffer_cache": self.speedups.buffer_cache,
                 "packed_weights": self.speedups.packed,
+                "packed_gqa": self.speedups.packed_gqa,
+                "drafts": self.speedups.drafts,
                 "quantize": self.quantize,
             },
         }
@@ -299,7 +312,11 @@ class LLMPredictor(Predictor):
 
         tok = self.loaded.tokenizer
         prompts = [build_prompt_messages(r, self.format, self.prompt_style, self.grid) for r in samples]
-        fast: dict[str, Any] = {"speedups": self.speedups, "prefix_cache": self.prefix_cache}
+        fast: dict[str, Any] = {
+            "speedups": self.speedups,
+            "prefix_cache": self.prefix_cache,
+            "drafts": self.drafts,
+        }
         gens = generate(
             self.loaded.model,
             tok,

@@ -26,6 +26,7 @@ VARIANTS = {
     "fast_forward": dataclasses.replace(PLAIN, fast_forward=True),
     "sort": dataclasses.replace(PLAIN, sort=True),
     "buffer_cache": dataclasses.replace(PLAIN, buffer_cache=True),
+    "drafts": dataclasses.replace(PLAIN, drafts=True),
     "all": Speedups(),
 }
 
