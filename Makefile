@@ -40,7 +40,7 @@ test-fast: venv js
 # i.e. `samllm demo` (which an installed wheel runs as well). DEMO_LIMIT=N predicts N samples per recording
 # (evenly spaced, the same for every predictor; the LLM on 2 CPU cores takes seconds per sample).
 # DEMO_LIMIT= (empty) predicts them all.
-DEMO_LIMIT ?= 56
+DEMO_LIMIT ?= 100
 demo: venv
 	rm -rf $(DEMO_OUT)
 	$(BIN)/samllm demo $(DEMO_OUT) --limit $(if $(DEMO_LIMIT),$(DEMO_LIMIT),0)

@@ -5,11 +5,14 @@ interleave the variants (so a load change on a shared machine hits all of them a
 plain decoder of the same run. Rows:
 - main: the decoder samllm used before (transformers' generate, point-count constraint only);
 - plain: samllm's loop, answer grammar forced, no optimisation (the reference of "same answers");
-- prefix / fast-forward / sort / buffer cache / packed weights: one exact optimisation alone; all: every
-  one together (the default);
+- prefix / fast-forward / sort / buffer cache / packed weights / packed gqa / drafts: one exact optimisation
+  alone; all: every one together (the default), also at batch 16;
 - float32 plain / all, int8 all: the same in float32 (when the main rows are bfloat16), and the default with
   torch dynamic int8 quantisation of the Linear layers (float32 model), compared with float32 plain;
-- batch 1: plain and all with one prompt per batch (latency).
+- batch 1: plain and all with one prompt per batch (latency); "warm drafts": all, with the drafts table of a
+  running predictor (filled from the answers of the other samples, never from the sample's own).
+Every variant starts from an empty drafts table (the first answers of a run have nothing to draft from),
+except "warm drafts".
 Answers are compared with plain's text byte for byte; int8's accuracy (intention, lane-change lateral RMSE at
 4 s) is set against the float32 decoder's on the same samples.
 """
@@ -82,6 +85,7 @@ def speed_table(
     import torch
 
     from samllm.models.constraints import PointCount
+    from samllm.models.drafts import NgramDrafts
     from samllm.models.generate import PLAIN, PrefixCache, Speedups, generate, generate_hf
     from samllm.predictors.llm import LLMPredictor
     from samllm.prompts import build_prompt_messages
@@ -97,17 +101,28 @@ def speed_table(
     common = dict(max_new_tokens=p.max_new_tokens, probe_ids=p.digit_ids)
     cache = PrefixCache()  # shared by the prefix variants, as in a predictor: computed once per run
 
-    def ours(model, speed, bs=batch_size, n=None):
-        return lambda: generate(
-            model,
-            tok,
-            prompts[:n],
-            batch_size=bs,
-            constraint=p.constraint,
-            speedups=speed,
-            prefix_cache=cache,
-            **common,
-        )
+    tables: dict = {}  # variant -> its drafts table (acceptance figures)
+
+    def ours(model, speed, bs=batch_size, n=None, name=None, warm=None):
+        def fn():
+            drafts = NgramDrafts()
+            if warm is not None:  # the answers of the other samples, as a predictor has them later in a run
+                for g in gens[warm][n:]:
+                    drafts.update(drafts.track(list(g.token_ids)))
+            tables[name] = drafts
+            return generate(
+                model,
+                tok,
+                prompts[:n],
+                batch_size=bs,
+                constraint=p.constraint,
+                speedups=speed,
+                prefix_cache=cache,
+                drafts=drafts,
+                **common,
+            )
+
+        return fn
 
     variants = {
         "main (transformers generate)": lambda: generate_hf(
@@ -124,10 +139,17 @@ def speed_table(
         "sort by length": ours(p.loaded.model, dataclasses.replace(PLAIN, sort=True)),
         "buffer cache": ours(p.loaded.model, dataclasses.replace(PLAIN, buffer_cache=True)),
         "packed weights": ours(p.loaded.model, dataclasses.replace(PLAIN, packed=True)),
-        "all (default)": ours(p.loaded.model, Speedups()),
+        "packed gqa": ours(p.loaded.model, dataclasses.replace(PLAIN, packed_gqa=True)),
+        "drafts": ours(p.loaded.model, dataclasses.replace(PLAIN, drafts=True), name="drafts"),
+        "all (default)": ours(p.loaded.model, Speedups(), name="all (default)"),
+        "all, batch 16": ours(p.loaded.model, Speedups(), 16, name="all, batch 16"),
         "batch 1 plain": ours(p.loaded.model, PLAIN, 1, batch1),
-        "batch 1 all": ours(p.loaded.model, Speedups(), 1, batch1),
+        "batch 1 all": ours(p.loaded.model, Speedups(), 1, batch1, name="batch 1 all"),
+        "batch 1 all, warm drafts": ours(
+            p.loaded.model, Speedups(), 1, batch1, name="batch 1 all, warm drafts", warm="all (default)"
+        ),
     }
+    gens: dict = {}
     ours(p.loaded.model, Speedups(), batch_size, 2)()  # warm-up: first calls pay for kernel set-up
     res: dict = {
         "samples": len(rows),
@@ -138,7 +160,6 @@ def speed_table(
         "load_before": _loadavg(),
         "runs": {},
     }
-    gens: dict = {}
     for r in range(rounds):
         for name, fn in variants.items():
             c0, t0 = time.process_time(), time.perf_counter()
@@ -151,6 +172,7 @@ def speed_table(
                 res["peak_rss_mb_after_plain"] = _peak_rss_mb()
             print(f"  round {r + 1} {name:<30} {wall / len(gens[name]):7.3f} s/sample", flush=True)
     res["peak_rss_mb_after_exact"] = _peak_rss_mb()
+    res["drafts"] = {k: {"proposed": t.proposed, "accepted": t.accepted} for k, t in tables.items()}
     for name, g in gens.items():
         ref = gens["batch 1 plain"] if name.startswith("batch 1") else gens["plain"]
         res["runs"][name]["same_text"] = sum(a.text == b.text for a, b in zip(g, ref, strict=False))
@@ -277,6 +299,9 @@ def print_speed(res: dict) -> None:
             f"accuracy {k:<9} intention {a['acc']:.4f}, lane-change lateral RMSE at 4 s {lat}, "
             f"parse failures {a['parse_failures']}"
         )
+    for k, d in res.get("drafts", {}).items():
+        if d["proposed"]:
+            print(f"drafts {k:<26} {d['accepted']}/{d['proposed']} draft tokens kept")
     print(
         f"peak RSS after plain {res['peak_rss_mb_after_plain']:.0f} MB, after every exact variant "
         f"{res['peak_rss_mb_after_exact']:.0f} MB"

@@ -32,7 +32,7 @@ def _run(args: list[str]) -> None:
     "demo",
     epilog="""\b
 Examples:
-  samllm demo                        # demo-out/, 56 samples per recording (about 5 minutes on 2 cores)
+  samllm demo                        # demo-out/, 100 samples per recording (about 5 minutes on 2 cores)
   samllm demo /tmp/d --limit 2       # a quick look: 2 samples per recording and predictor
   samllm demo --predictor cv --predictor ca --limit 0   # only the baselines, every sample
 """,
@@ -43,7 +43,7 @@ Examples:
 @click.option(
     "--limit",
     type=count(0),
-    default=56,  # 40 before the decoder was 1.43x faster (issue 15, bench/RESULTS.md): the same time
+    default=100,  # 40 before the decoder was 2.5x faster (issue 15, bench/RESULTS.md): the same time
     show_default=True,
     help="Samples predicted per recording and predictor, evenly spaced in time (the same ones for every "
     "predictor); 0 predicts them all (the LLM takes seconds per sample on a CPU).",

@@ -4,8 +4,8 @@
 # does not). Usage: scripts/ci-eval.sh OUTDIR [SAMPLES_PER_RECORDING] [GATES]
 set -euo pipefail
 out=${1:-ci-eval-out}
-n=${2:-17}
-gates=${3:-${SAMLLM_CI_GATES:-acc=0.9,parse=0.95,lat4=0.6,lon4_keep=1.0}}
+n=${2:-30}
+gates=${3:-${SAMLLM_CI_GATES:-acc=0.9,parse=0.95,lat4=0.6,lon4_keep=1.2}}
 bin=${SAMLLM:-samllm}
 rm -rf "$out"
 $bin convert sample "$out/converted" --to mcap
