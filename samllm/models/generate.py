@@ -5,7 +5,7 @@ example the digits 0/1/2 of the intention), so class probabilities can be read a
 model wrote its intention, without keeping the full vocabulary logits of every step.
 
 The decoder is samllm's own loop over the model's forward pass (the same on CPU and CUDA, any dtype), so it
-can use five exact optimisations (`Speedups`, all on by default):
+can use seven exact optimisations (`Speedups`, all on by default):
 - a shared-prefix KV cache: the system message is the same for every sample of an answer format, so its
   key/values are computed once (`PrefixCache`, per model, system message and dtype) and every batch starts
   from them, prefilling only the rest of each prompt;
@@ -13,8 +13,12 @@ can use five exact optimisations (`Speedups`, all on by default):
   and run through the model together, one forward pass for a whole run of fixed text;
 - batches of prompts sorted by token length (less left padding), results returned in the input order;
 - a KV buffer allocated once per batch (`BufferLayer`) instead of a cache concatenated at every step;
-- on the CPU in bfloat16, Linear weights prepacked for oneDNN once (samllm.models.packing).
-With greedy decoding the answers are the same with and without them (tests/models/test_fastgen.py); sampled
+- on the CPU in bfloat16, Linear weights prepacked for oneDNN once (samllm.models.packing);
+- grouped-query attention over several new tokens without copying the KV cache (samllm.models.attention);
+- speculative decoding: draft tokens looked up in the answers already written (samllm.models.drafts) run
+  with a row's next token in one pass, and the model keeps those it chooses itself (`_Batch.verify`).
+With greedy decoding the answers are the same with and without them (tests/models/test_fastgen.py,
+tests/models/test_drafts.py); sampled
 retries draw each row's token from a generator seeded by (seed, prompt, step), so they do not depend on how
 rows were batched either. `generate_hf` is the previous decoder (transformers' `generate`), kept as the
 benchmark's reference.
