@@ -8,7 +8,8 @@ proposal through the model together with the row's next token and keeps the long
 would have chosen, so a draft changes how many forward passes an answer costs, never which tokens it gets
 (greedy decoding, or sampling seeded per row and step). A wrong draft only costs the width of a pass.
 
-Memory is bounded: past `max_tokens` stored tokens the table starts again from the answers being written.
+Memory is bounded: finished answers are kept only as counts, and past `max_tokens` indexed tokens the table
+starts again from the answers being written.
 """
 
 from __future__ import annotations
@@ -70,6 +71,12 @@ class NgramDrafts:
                     succ[nxt] = succ.get(nxt, 0) + 1
         self._indexed += max(0, len(seq) - 1 - start)
         self._seen[sid] = max(start, len(seq) - 1)
+
+    def finish(self, sid: int) -> None:
+        """Index the rest of sequence `sid` and let go of it (its counts stay in the table)."""
+        self.update(sid)
+        if sid < len(self._seqs):
+            self._seqs[sid], self._seen[sid] = [], 0
 
     def _next(self, ctx: list[int]) -> int | None:
         for n in self.orders:

@@ -682,7 +682,7 @@ def _decode_batch(
             break
     if drafts is not None:
         for sid in batch.sids:
-            drafts.update(sid)
+            drafts.finish(sid)
     return batch.results()
 
 

@@ -24,6 +24,9 @@ def test_drafts_propose_what_followed_the_longest_known_ngram():
     seq.append(1)  # a live sequence: indexed from where the last update stopped
     d.update(0)
     assert d.propose([6, 7]) == [1]  # (7, 1) has no successor yet either
+    seq.append(2)
+    d.finish(0)  # the rest indexed, the sequence itself let go
+    assert d.propose([7, 1]) == [2, 3, 4, 5] and d._seqs[0] == []
 
 
 def test_an_ambiguous_continuation_ends_the_draft():
