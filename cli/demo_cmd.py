@@ -32,7 +32,7 @@ def _run(args: list[str]) -> None:
     "demo",
     epilog="""\b
 Examples:
-  samllm demo                        # demo-out/, 100 samples per recording (about 5 minutes on 2 cores)
+  samllm demo                        # demo-out/, 100 samples per recording (about 2 minutes on 2 cores)
   samllm demo /tmp/d --limit 2       # a quick look: 2 samples per recording and predictor
   samllm demo --predictor cv --predictor ca --limit 0   # only the baselines, every sample
 """,
