@@ -6,7 +6,8 @@ plain decoder of the same run. Rows:
 - main: the decoder samllm used before (transformers' generate, point-count constraint only);
 - plain: samllm's loop, answer grammar forced, no optimisation (the reference of "same answers");
 - prefix / fast-forward / sort / buffer cache / packed weights / packed gqa / drafts: one exact optimisation
-  alone; all: every one together (the default), also at batch 16;
+  alone (drop finished: with the buffer cache it needs); all: every one together (the default), also at
+  batch 16;
 - float32 plain / all, int8 all: the same in float32 (when the main rows are bfloat16), and the default with
   torch dynamic int8 quantisation of the Linear layers (float32 model), compared with float32 plain;
 - batch 1: plain and all with one prompt per batch (latency); "warm drafts": all, with the drafts table of a
@@ -141,6 +142,9 @@ def speed_table(
         "packed weights": ours(p.loaded.model, dataclasses.replace(PLAIN, packed=True)),
         "packed gqa": ours(p.loaded.model, dataclasses.replace(PLAIN, packed_gqa=True)),
         "drafts": ours(p.loaded.model, dataclasses.replace(PLAIN, drafts=True), name="drafts"),
+        "drop finished": ours(
+            p.loaded.model, dataclasses.replace(PLAIN, buffer_cache=True, drop_finished=True)
+        ),
         "all (default)": ours(p.loaded.model, Speedups(), name="all (default)"),
         "all, batch 16": ours(p.loaded.model, Speedups(), 16, name="all, batch 16"),
         "batch 1 plain": ours(p.loaded.model, PLAIN, 1, batch1),

@@ -15,13 +15,14 @@ SPEED_KEYS = {
     "pack_weights": "packed",
     "packed_gqa": "packed_gqa",
     "drafts": "drafts",
+    "drop_finished": "drop_finished",
     "quantize": "quantize",
 }
 
 
 def speed_options(fn: Callable) -> Callable:
     """Add --prefix-cache, --fast-forward, --sort-by-length, --buffer-cache, --pack-weights, --packed-gqa,
-    --drafts (exact, on by default) and --quantize (opt-in)."""
+    --drafts, --drop-finished (exact, on by default) and --quantize (opt-in)."""
     options = [
         click.option(
             "--prefix-cache/--no-prefix-cache",
@@ -70,6 +71,13 @@ def speed_options(fn: Callable) -> Callable:
             show_default=True,
             help="llm: speculative decoding: draft the next tokens from the answers already written and "
             "keep those the model itself chooses, several tokens per pass (exact).",
+        ),
+        click.option(
+            "--drop-finished/--no-drop-finished",
+            default=True,
+            show_default=True,
+            help="llm: with --buffer-cache, take finished answers out of the batch instead of carrying "
+            "them along as padding (exact).",
         ),
         click.option(
             "--quantize",

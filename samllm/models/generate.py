@@ -5,7 +5,7 @@ example the digits 0/1/2 of the intention), so class probabilities can be read a
 model wrote its intention, without keeping the full vocabulary logits of every step.
 
 The decoder is samllm's own loop over the model's forward pass (the same on CPU and CUDA, any dtype), so it
-can use seven exact optimisations (`Speedups`, all on by default):
+can use eight exact optimisations (`Speedups`, all on by default):
 - a shared-prefix KV cache: the system message is the same for every sample of an answer format, so its
   key/values are computed once (`PrefixCache`, per model, system message and dtype) and every batch starts
   from them, prefilling only the rest of each prompt;
@@ -16,7 +16,8 @@ can use seven exact optimisations (`Speedups`, all on by default):
 - on the CPU in bfloat16, Linear weights prepacked for oneDNN once (samllm.models.packing);
 - grouped-query attention over several new tokens without copying the KV cache (samllm.models.attention);
 - speculative decoding: draft tokens looked up in the answers already written (samllm.models.drafts) run
-  with a row's next token in one pass, and the model keeps those it chooses itself (`_Batch.verify`).
+  with a row's next token in one pass, and the model keeps those it chooses itself (`_Batch.verify`);
+- finished rows dropped from the batch (`_Batch.compact`) instead of carried along as padding.
 With greedy decoding the answers are the same with and without them (tests/models/test_fastgen.py,
 tests/models/test_drafts.py); sampled
 retries draw each row's token from a generator seeded by (seed, prompt, step), so they do not depend on how
@@ -77,6 +78,9 @@ class Speedups:
         drafts: speculative decoding with n-gram drafts from the answers already written
             (samllm.models.drafts): a row's likely next tokens go through the model with its chosen one and
             the longest prefix the model agrees with is kept, so one pass often writes several tokens.
+        drop_finished: with the buffer cache, take finished rows out of the batch's cache and mask once they
+            are a quarter of it, instead of running them as padding in every later pass (28 % of a batch's
+            row slots on SAM prompts at batch 8).
     """
 
     prefix_cache: bool = True
@@ -86,6 +90,7 @@ class Speedups:
     packed: bool = True
     packed_gqa: bool = True
     drafts: bool = True
+    drop_finished: bool = True
 
 
 PLAIN = Speedups(
@@ -96,6 +101,7 @@ PLAIN = Speedups(
     packed=False,
     packed_gqa=False,
     drafts=False,
+    drop_finished=False,
 )
 
 
@@ -386,6 +392,7 @@ def generate(
                 fast_forward=speed.fast_forward,
                 buffer_cache=speed.buffer_cache,
                 drafts=drafts if speed.drafts else None,
+                drop_finished=speed.drop_finished,
             )
         for i, (token_ids, probes) in zip(rows, outs, strict=True):
             results[i] = _generation(tokenizer, token_ids, probes, timed.seconds, len(rows), len(encoded[i]))
@@ -451,6 +458,8 @@ class _Batch:
         self.committed = [0] * n_rows
         self.pending: list[tuple[list[int], list]] = [([], []) for _ in range(n_rows)]
         self.lp: Any = None
+        self.slots = list(range(n_rows))  # the row each row of the batch's tensors holds (finished ones go)
+        self.slot_of = {j: j for j in self.slots}
 
     def forward(self, step_ids, step_pos, keep: int):
         # the mask covers the whole cache; the queries' place in it comes from the cache's length
@@ -560,14 +569,16 @@ class _Batch:
         the drafts)."""
         import torch
 
-        step_ids = torch.full((self.n_rows, width), pad, dtype=torch.long)
-        step_real = torch.zeros((self.n_rows, width), dtype=torch.long)
-        step_pos = torch.tensor([[self.lengths[j]] * width for j in range(self.n_rows)], dtype=torch.long)
-        for j, c in enumerate(chunks):
+        n = len(self.slots)
+        step_ids = torch.full((n, width), pad, dtype=torch.long)
+        step_real = torch.zeros((n, width), dtype=torch.long)
+        step_pos = torch.tensor([[self.lengths[j]] * width for j in self.slots], dtype=torch.long)
+        for i, j in enumerate(self.slots):
+            c = chunks[j]
             if c:
-                step_ids[j, width - len(c) :] = torch.tensor(c)
-                step_real[j, width - len(c) :] = 1
-                step_pos[j, width - len(c) :] = torch.arange(self.lengths[j], self.lengths[j] + len(c))
+                step_ids[i, width - len(c) :] = torch.tensor(c)
+                step_real[i, width - len(c) :] = 1
+                step_pos[i, width - len(c) :] = torch.arange(self.lengths[j], self.lengths[j] + len(c))
                 self.lengths[j] += len(c)
         self.mask = torch.cat([self.mask, step_real], dim=1)
         first = [width - len(c) + self.committed[j] - 1 for j, c in enumerate(chunks)]
@@ -577,12 +588,15 @@ class _Batch:
         logits = self.forward(step_ids, step_pos, width if width > 1 else 1)
         if width > 1 and self.n_probe:
             self.lp = logits[:, :, self.probe_idx.to(logits.device)].float().cpu().numpy()
-        rows = [logits[j, first[j] :] if c else None for j, c in enumerate(chunks)]
-        if width > 1 and self.n_probe:
-            # probe logits of forced tokens: the output at the position before each of them
-            for j, c in enumerate(chunks):
-                for i in range(1, self.committed[j]):
-                    self.probes[j].append(self.lp[j, width - len(c) + i - 1])
+        rows: list = [None] * self.n_rows
+        for i, j in enumerate(self.slots):
+            c = chunks[j]
+            if c:
+                rows[j] = logits[i, first[j] :]
+            if width > 1 and self.n_probe:
+                # probe logits of forced tokens: the output at the position before each of them
+                for k in range(1, self.committed[j]):
+                    self.probes[j].append(self.lp[i, width - len(c) + k - 1])
         return rows
 
     def verify(self, rows: list, width: int):
@@ -602,7 +616,9 @@ class _Batch:
                 if self.done[j] or self.choose(j, lg[i].float().cpu(), actions[i]) != t:
                     break
                 if self.n_probe:
-                    self.probes[j].append(self.lp[j, width - len(draft) + i - 1])  # the position before it
+                    self.probes[j].append(
+                        self.lp[self.slot_of[j], width - len(draft) + i - 1]
+                    )  # the one before
                 self.add(j, t)
                 kept += 1
             if self.drafts is not None and draft:
@@ -610,10 +626,30 @@ class _Batch:
                 self.drafts.accepted += kept
             rejected = len(draft) - kept
             if rejected:
-                self.mask[j, self.mask.shape[1] - rejected :] = 0
+                self.mask[self.slot_of[j], self.mask.shape[1] - rejected :] = 0
                 self.lengths[j] -= rejected
             last[j] = lg[kept].float().cpu()
         return last
+
+    def compact(self) -> None:
+        """Drop finished rows from the batch's tensors (cache, mask) once they are a quarter of it: a
+        finished row would otherwise be padding in every later pass."""
+        import torch
+
+        keep = [i for i, j in enumerate(self.slots) if not self.done[j]]
+        if len(self.slots) - len(keep) < max(1, len(self.slots) // 4) or not keep:
+            return
+        cache = next(iter(self.cache_arg.values()))
+        layer_cls = _buffer_layer_class()
+        if not all(type(layer) is layer_cls for layer in cache.layers):
+            return  # only samllm's own buffer layers are known to hold nothing else per row
+        idx = torch.tensor(keep, device=self.device)
+        for layer in cache.layers:
+            layer._k, layer._v = layer._k.index_select(0, idx), layer._v.index_select(0, idx)
+            layer.keys, layer.values = layer._k[:, :, : layer.filled], layer._v[:, :, : layer.filled]
+        self.mask = self.mask[idx.cpu()]
+        self.slots = [self.slots[i] for i in keep]
+        self.slot_of = {j: i for i, j in enumerate(self.slots)}
 
     def results(self) -> list[tuple[list[int], np.ndarray]]:
         return [
@@ -644,6 +680,7 @@ def _decode_batch(
     fast_forward,
     buffer_cache=False,
     drafts=None,
+    drop_finished=False,
 ) -> list[tuple[list[int], np.ndarray]]:
     """Decode one batch: [(token ids, probe logits)] per row.
 
@@ -680,6 +717,8 @@ def _decode_batch(
         last = batch.verify(rows, width)
         if all(batch.done):
             break
+        if drop_finished:
+            batch.compact()
     if drafts is not None:
         for sid in batch.sids:
             drafts.finish(sid)

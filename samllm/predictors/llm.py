@@ -109,10 +109,11 @@ class LLMPredictor(Predictor):
             (samllm.models.grammar).
         prompt_style: wording of the scene (default: the adapter's, samllm for adapters that record none);
             one other than the adapter's is refused.
-        prefix_cache, fast_forward, sort, buffer_cache, packed, packed_gqa, drafts: the exact decoding
-            optimisations of samllm.models.generate.Speedups (greedy answers are the same with and without
-            them); `sort` also orders a whole replay's queries by prompt length (`batch_order`), and the
-            drafts table lives as long as the predictor (later queries draft from earlier answers).
+        prefix_cache, fast_forward, sort, buffer_cache, packed, packed_gqa, drafts, drop_finished: the
+            exact decoding optimisations of samllm.models.generate.Speedups (greedy answers are the same
+            with and without them); `sort` also orders a whole replay's queries by prompt length
+            (`batch_order`), and the drafts table lives as long as the predictor (later queries draft from
+            earlier answers).
         quantize: None, or "int8": torch dynamic int8 quantisation of the Linear layers but the output head,
             one scale per output channel (CPU, float32 weights; approximate: answers can change, see
             bench/RESULTS.md).
@@ -143,6 +144,7 @@ class LLMPredictor(Predictor):
         packed: bool = True,
         packed_gqa: bool = True,
         drafts: bool = True,
+        drop_finished: bool = True,
     ):
         from samllm.finetune.config import default_max_new_tokens
 
@@ -172,6 +174,7 @@ class LLMPredictor(Predictor):
             packed=packed,
             packed_gqa=packed_gqa,
             drafts=drafts,
+            drop_finished=drop_finished,
             quantize=quantize,
         )
 
@@ -225,7 +228,17 @@ class LLMPredictor(Predictor):
         self.constraint = AnswerGrammar(tok, format) if constrain else None
 
     def _setup_speedups(
-        self, *, prefix_cache, fast_forward, sort, buffer_cache, packed, packed_gqa, drafts, quantize
+        self,
+        *,
+        prefix_cache,
+        fast_forward,
+        sort,
+        buffer_cache,
+        packed,
+        packed_gqa,
+        drafts,
+        drop_finished,
+        quantize,
     ) -> None:
         """The exact decoding optimisations, the prefix cache and drafts table, and int8 quantisation of the
         model if asked."""
@@ -240,6 +253,7 @@ class LLMPredictor(Predictor):
             packed=packed,
             packed_gqa=packed_gqa,
             drafts=drafts,
+            drop_finished=drop_finished,
         )
         self.prefix_cache = PrefixCache()  # the system prompt's key/values, computed once per predictor
         self.drafts = NgramDrafts()  # the answers written so far, that later answers draft from
@@ -282,6 +296,7 @@ class LLMPredictor(Predictor):
                 "packed_weights": self.speedups.packed,
                 "packed_gqa": self.speedups.packed_gqa,
                 "drafts": self.speedups.drafts,
+                "drop_finished": self.speedups.drop_finished,
                 "quantize": self.quantize,
             },
         }

@@ -27,6 +27,7 @@ VARIANTS = {
     "sort": dataclasses.replace(PLAIN, sort=True),
     "buffer_cache": dataclasses.replace(PLAIN, buffer_cache=True),
     "drafts": dataclasses.replace(PLAIN, drafts=True),
+    "drop_finished": dataclasses.replace(PLAIN, buffer_cache=True, drop_finished=True),
     "all": Speedups(),
 }
 
@@ -456,3 +457,28 @@ def test_a_packed_model_still_trains_and_follows_weight_changes(tiny_bf16):
             layer.weight.div_(2)
         layer.weight.requires_grad_(False)
         set_packed(model, False)
+
+
+def test_finished_rows_leave_the_batch_and_the_answers_stay_plain(tiny, monkeypatch):
+    """Rows that end early (sampled answers of different lengths) are dropped from the cache and mask; the
+    others go on to the plain decoder's answers, probe logits included."""
+    from samllm.models import generate as gen
+
+    prompts = [build_prompt_messages(r, "sam_cv") for r in mixed_rows(7)]
+    con = Scripted(tiny.tokenizer)
+    plain = _run(tiny, prompts, PLAIN, con, max_new_tokens=40, do_sample=True, seed=7)
+    assert len({len(g.token_ids) for g in plain}) >= 3
+    sizes = []
+    compact = gen._Batch.compact
+
+    def spy(self):
+        before = len(self.slots)
+        compact(self)
+        if len(self.slots) < before:
+            sizes.append((before, len(self.slots)))
+            assert self.mask.shape[0] == len(self.slots)
+            assert all(layer._k.shape[0] == len(self.slots) for layer in self.cache_arg["cache"].layers)
+
+    monkeypatch.setattr(gen._Batch, "compact", spy)
+    _same(_run(tiny, prompts, Speedups(), con, max_new_tokens=40, do_sample=True, seed=7), plain)
+    assert sizes  # some batch did shrink
