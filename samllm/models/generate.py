@@ -532,7 +532,7 @@ class _Batch:
             self.add(j, t)
             chunks[j].append(t)
             while self.fast_forward and self.constraint is not None and not self.done[j]:
-                kind, arg = self.constraint.action(self.texts[j])
+                kind, arg = self.action(self.texts[j])
                 if kind != "force":
                     break
                 self.add(j, int(arg))
@@ -668,19 +668,9 @@ def _decode_batch(
     prefix_kv,
     *,
     pad,
-    eos,
-    max_new_tokens,
-    probe_ids,
-    constraint,
-    pieces,
-    do_sample,
-    temperature,
-    top_p,
-    keys,
-    fast_forward,
     buffer_cache=False,
-    drafts=None,
     drop_finished=False,
+    **batch_kw,
 ) -> list[tuple[list[int], np.ndarray]]:
     """Decode one batch: [(token ids, probe logits)] per row.
 
@@ -690,21 +680,7 @@ def _decode_batch(
     Padding is masked and position ids count real tokens only, so every row sees exactly the sequence it
     would see alone.
     """
-    batch = _Batch(
-        model,
-        len(seqs),
-        eos=eos,
-        max_new_tokens=max_new_tokens,
-        probe_ids=probe_ids,
-        constraint=constraint,
-        pieces=pieces,
-        do_sample=do_sample,
-        temperature=temperature,
-        top_p=top_p,
-        keys=keys,
-        fast_forward=fast_forward,
-        drafts=drafts,
-    )
+    batch = _Batch(model, len(seqs), **batch_kw)  # eos, budget, probes, constraint, sampling, drafts
     last = batch.prefill(seqs, prefix, prefix_kv, pad=pad, buffer_cache=buffer_cache)
     while True:
         chunks = batch.next_chunks(last)
@@ -719,9 +695,9 @@ def _decode_batch(
             break
         if drop_finished:
             batch.compact()
-    if drafts is not None:
+    if batch.drafts is not None:
         for sid in batch.sids:
-            drafts.finish(sid)
+            batch.drafts.finish(sid)
     return batch.results()
 
 

@@ -166,7 +166,9 @@ class LLMPredictor(Predictor):
         self.seed = seed
         self.merge = merge
         self._setup_decoding(format, constrain)
-        self._setup_speedups(
+        from samllm.models.generate import Speedups
+
+        speedups = Speedups(
             prefix_cache=prefix_cache,
             fast_forward=fast_forward,
             sort=sort,
@@ -175,8 +177,8 @@ class LLMPredictor(Predictor):
             packed_gqa=packed_gqa,
             drafts=drafts,
             drop_finished=drop_finished,
-            quantize=quantize,
         )
+        self._setup_speedups(speedups, quantize)
 
     def _load(self, adapter, model, format, dtype, device, merge) -> tuple[str | Path, str]:
         """Load the adapter (default: the shipped one for `format`) or, for "none", the bare base model into
@@ -227,34 +229,13 @@ class LLMPredictor(Predictor):
         self.t = self.grid.traj_times()
         self.constraint = AnswerGrammar(tok, format) if constrain else None
 
-    def _setup_speedups(
-        self,
-        *,
-        prefix_cache,
-        fast_forward,
-        sort,
-        buffer_cache,
-        packed,
-        packed_gqa,
-        drafts,
-        drop_finished,
-        quantize,
-    ) -> None:
+    def _setup_speedups(self, speedups, quantize) -> None:
         """The exact decoding optimisations, the prefix cache and drafts table, and int8 quantisation of the
         model if asked."""
         from samllm.models.drafts import NgramDrafts
-        from samllm.models.generate import PrefixCache, Speedups
+        from samllm.models.generate import PrefixCache
 
-        self.speedups = Speedups(
-            prefix_cache=prefix_cache,
-            fast_forward=fast_forward,
-            sort=sort,
-            buffer_cache=buffer_cache,
-            packed=packed,
-            packed_gqa=packed_gqa,
-            drafts=drafts,
-            drop_finished=drop_finished,
-        )
+        self.speedups = speedups
         self.prefix_cache = PrefixCache()  # the system prompt's key/values, computed once per predictor
         self.drafts = NgramDrafts()  # the answers written so far, that later answers draft from
         self.quantize = quantize
