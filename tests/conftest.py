@@ -27,3 +27,24 @@ def synthetic_recording(synthetic_prefix):
     from samllm.converters.highd import find_recordings, read_recording
 
     return read_recording(find_recordings(synthetic_prefix)[0])
+
+
+@pytest.fixture(scope="session")
+def tiny_adapter(tmp_path_factory) -> Path:
+    """A LoRA adapter of the tiny random Llama, fine-tuned one epoch on 8 samples (read-only for tests)."""
+    pytest.importorskip("peft")
+    from llm_fixtures import write_dataset
+
+    from samllm.finetune import FinetuneConfig, finetune
+
+    root = tmp_path_factory.mktemp("llm")
+    ds = write_dataset(root / "ds", n_train=8, n_val=2)
+    finetune(
+        ds,
+        root / "adapter",
+        FinetuneConfig(
+            model="tiny-random-llama", dtype="float32", rank=4, epochs=1, batch_size=4, eval_generate=0
+        ),
+        progress=False,
+    )
+    return root / "adapter"

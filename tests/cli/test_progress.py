@@ -118,26 +118,6 @@ def test_quiet_and_verbose_flags(one_recording, tmp_path):
     assert bad.returncode == 2 and "no such file or folder" in bad.stderr  # errors still show
 
 
-@pytest.fixture(scope="module")
-def tiny_adapter(tmp_path_factory):
-    pytest.importorskip("peft")
-    from llm_fixtures import write_dataset
-
-    from samllm.finetune import FinetuneConfig, finetune
-
-    root = tmp_path_factory.mktemp("llm")
-    ds = write_dataset(root / "ds", n_train=8, n_val=2)
-    finetune(
-        ds,
-        root / "adapter",
-        FinetuneConfig(
-            model="tiny-random-llama", dtype="float32", rank=4, epochs=1, batch_size=4, eval_generate=0
-        ),
-        progress=False,
-    )
-    return root / "adapter"
-
-
 @pytest.mark.slow  # > 5 s (the durations list of a full run)
 def test_llm_replay_prints_only_samllm_lines(one_recording, tiny_adapter, tmp_path):
     # transformers' own bars ("Loading weights ... it/s") and advisory warnings must not reach the log.

@@ -230,7 +230,7 @@ def test_predictor_sorts_a_run_and_restores_its_order(tiny):
     from samllm.predictors.llm import LLMPredictor
 
     rows = mixed_rows(6)
-    fast = LLMPredictor(
+    common = dict(
         adapter="none",
         model=TINY_MODEL,
         format="sam",
@@ -239,14 +239,9 @@ def test_predictor_sorts_a_run_and_restores_its_order(tiny):
         max_new_tokens=24,
         batch_size=2,
     )
+    fast = LLMPredictor(**common)
     plain = LLMPredictor(
-        adapter="none",
-        model=TINY_MODEL,
-        format="sam",
-        dtype="float32",
-        retries=1,
-        max_new_tokens=24,
-        batch_size=2,
+        **common,
         prefix_cache=False,
         fast_forward=False,
         sort=False,

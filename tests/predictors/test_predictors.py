@@ -131,26 +131,6 @@ def test_predictions_table_round_trip_and_schema(tmp_path):
 # --- the LLM predictor --------------------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def tiny_adapter(tmp_path_factory):
-    pytest.importorskip("peft")
-    from llm_fixtures import write_dataset
-
-    from samllm.finetune import FinetuneConfig, finetune
-
-    root = tmp_path_factory.mktemp("llm")
-    ds = write_dataset(root / "ds", n_train=8, n_val=2)
-    finetune(
-        ds,
-        root / "adapter",
-        FinetuneConfig(
-            model="tiny-random-llama", dtype="float32", rank=4, epochs=1, batch_size=4, eval_generate=0
-        ),
-        progress=False,
-    )
-    return root / "adapter"
-
-
 def test_llm_unparsable_answers_are_counted_with_fallback(tiny_adapter):
     """The random tiny model writes no valid answer: every retry is used, parse_ok is False, the reason is
     kept, the intention is None and the trajectory is the flagged constant-velocity fallback."""
