@@ -1,5 +1,7 @@
 """Import LC-LLM's released scenes (Llama-2 chat text, `{"text": ...}` per scene, as a JSON array or JSON
-lines) as samllm sample rows, so that `samllm predict`, `finetune` and `evaluate` work on them unchanged.
+lines) and DRIV-EX's re-release of them (`{"val": [{"data_id", "goal_label", "scenario"}, ...]}`, Llama-3
+chat text, LC-LLM's wording lightly corrected) as samllm sample rows, so that `samllm predict`, `finetune`
+and `evaluate` work on them unchanged.
 
 What a scene gives and where it goes (wording: samllm.prompts.lcllm; notes: ../shared/reference/lc-llm.md):
 - road line -> num_lanes, lane_position, lane_id (1 rightmost, n leftmost, 2 for a three-lane middle;
@@ -13,7 +15,9 @@ What a scene gives and where it goes (wording: samllm.prompts.lcllm; notes: ../s
 - the answer -> intention and the truth at the answer points: ans4_x/ans4_y and gt_t = (1, 2, 3, 4) s with
   gt_x/gt_y (20-point answers also fill ans20_*).
 Not given, so null: frame, carriageway, origin_x/y, yaw, neighbour ids, dy and gap. Ids: recording_id is
-the file's stem (or --recording-id), agent_id the scene's 0-based position in the file, t_ins 0.
+the file's stem (or --recording-id), agent_id DRIV-EX's `data_id` where the scene has one (unique in the
+file), else the scene's 0-based position in the file, t_ins 0. DRIV-EX's `goal_label` is the label its
+counterfactual search aims at, not the truth: it is not read (the truth is the answer's Intention).
 """
 
 from __future__ import annotations
@@ -95,17 +99,48 @@ def _points(text: str, what: str) -> np.ndarray:
     return np.array([(float(a), float(b)) for a, b in _POINT.findall(text)], dtype=np.float64)
 
 
+_LLAMA3_TURN = re.compile(r"<\|start_header_id\|>(system|user|assistant)<\|end_header_id\|>")
+_LLAMA3_EOT = "<|eot_id|>"
+
+
 def split_record(text: str) -> tuple[str, str]:
-    """(scene, answer) of one Llama-2 chat record: the scene between <</SYS>> and [/INST], the answer
-    after."""
+    """(scene, answer) of one chat record: Llama-2 (LC-LLM: the scene between <</SYS>> and [/INST], the
+    answer after) or Llama-3 (DRIV-EX: the user turn and the assistant turn)."""
+    if "<|start_header_id|>" in text:
+        return _split_llama3(text)
     i = text.find("<</SYS>>")
     if not text.lstrip().startswith(("<s>[INST]", "[INST]")) or i < 0:
-        raise SceneError("not a Llama-2 chat record: expected '<s>[INST] <<SYS>>...<</SYS>>' at the start")
+        raise SceneError(
+            "not a chat record: expected Llama-2's '<s>[INST] <<SYS>>...<</SYS>>' (LC-LLM) or Llama-3's "
+            "'<|start_header_id|>user<|end_header_id|>' turns (DRIV-EX)"
+        )
     j = text.find("[/INST]", i)
     if j < 0:
         raise SceneError("no '[/INST]' after the scene")
     # Scene line numbers count from the scene's first line (after the blank line that ends the system block).
     return text[i + len("<</SYS>>") : j].lstrip("\n"), text[j + len("[/INST]") :]
+
+
+def _split_llama3(text: str) -> tuple[str, str]:
+    turns: dict[str, str] = {}
+    heads = list(_LLAMA3_TURN.finditer(text))
+    for k, m in enumerate(heads):
+        role = m.group(1)
+        end = heads[k + 1].start() if k + 1 < len(heads) else len(text)
+        body = text[m.end() : end]
+        if role in turns:
+            raise SceneError(f"Llama-3 record: a second {role} turn")
+        if role != "assistant" and _LLAMA3_EOT not in body:
+            raise SceneError(f"Llama-3 record: the {role} turn is not closed by {_LLAMA3_EOT}")
+        turns[role] = body.split(_LLAMA3_EOT, 1)[0]
+    for role in ("user", "assistant"):
+        if role not in turns:
+            raise SceneError(f"Llama-3 record: no {role} turn ('<|start_header_id|>{role}<|end_header_id|>')")
+    if heads[0].group(1) == "assistant" or [m.group(1) for m in heads].index("user") > [
+        m.group(1) for m in heads
+    ].index("assistant"):
+        raise SceneError("Llama-3 record: the assistant turn comes before the user turn")
+    return turns["user"].lstrip("\n"), turns["assistant"]
 
 
 def parse_scene(scene: str) -> dict[str, Any]:
@@ -227,67 +262,128 @@ def parse_record(text: str) -> dict[str, Any]:
     return row
 
 
+#: DRIV-EX's release: one object whose keys name splits, each a JSON array of scene objects.
+_CONTAINER = re.compile(r'\{\s*"(\w+)"\s*:\s*\[')
+_KEY = re.compile(r'"(\w+)"\s*:\s*')
+
+
 def iter_json_objects(path: Path) -> Iterator[tuple[int, Any]]:
-    """(line, object) of a JSON array file or a JSON-lines file; SourceError with file:line when malformed."""
+    """(line, object) of every scene in `path`: a JSON array, JSON lines, or DRIV-EX's container
+    `{"val": [...]}` (one array per key); SourceError with file:line when malformed."""
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:
         raise SourceError(f"not UTF-8 text (byte {exc.start})", path) from None
     except OSError as exc:
         raise SourceError(f"cannot read: {exc.strerror}", path) from None
-    dec = json.JSONDecoder()
-    pos, line = 0, 1
-    n = len(text)
+    walk = _JsonWalk(text, path)
+    p = walk.skip_ws(0)
+    if p == walk.n:
+        raise SourceError("empty file: expected a JSON array of scenes or JSON lines", path)
+    if text[p] == "[":
+        p = yield from walk.array(p)
+        if walk.skip_ws(p) != walk.n:
+            raise SourceError("text after the closing ']'", path, line=walk.line_at(walk.skip_ws(p)))
+        return
+    if _CONTAINER.match(text, p):
+        yield from walk.container(p)
+        return
+    while p < walk.n:  # JSON lines (or objects one after another)
+        start = walk.line_at(p)
+        obj, p = walk.value(p)
+        yield start, obj
+        p = walk.skip_ws(p)
 
-    def skip_ws(p: int) -> int:
-        while p < n and text[p] in " \t\r\n":
+
+class _JsonWalk:
+    """Decodes a JSON text value by value, keeping the line of each (for file:line messages)."""
+
+    def __init__(self, text: str, path: Path) -> None:
+        self.text, self.path, self.n = text, path, len(text)
+        self._dec = json.JSONDecoder()
+        self._pos, self._line = 0, 1
+
+    def skip_ws(self, p: int) -> int:
+        while p < self.n and self.text[p] in " \t\r\n":
             p += 1
         return p
 
-    def line_at(p: int) -> int:
-        nonlocal pos, line
-        line += text.count("\n", pos, p)
-        pos = p
-        return line
+    def line_at(self, p: int) -> int:
+        # positions are asked for in increasing order, so counting from the last one is enough
+        self._line += self.text.count("\n", self._pos, p)
+        self._pos = p
+        return self._line
 
-    p = skip_ws(0)
-    if p == n:
-        raise SourceError("empty file: expected a JSON array of scenes or JSON lines", path)
-    array = text[p] == "["
-    if array:
-        p = skip_ws(p + 1)
-        if p < n and text[p] == "]":
-            return
-    while p < n:
-        start = line_at(p)
+    def value(self, p: int) -> tuple[Any, int]:
         try:
-            obj, end = dec.raw_decode(text, p)
+            return self._dec.raw_decode(self.text, p)
         except json.JSONDecodeError as exc:
-            raise SourceError(f"invalid JSON: {exc.msg}", path, line=line_at(exc.pos)) from None
-        yield start, obj
-        p = skip_ws(end)
-        if array and p >= n:
-            break
-        if array:
+            raise SourceError(f"invalid JSON: {exc.msg}", self.path, line=self.line_at(exc.pos)) from None
+        except RecursionError:
+            raise SourceError("JSON nested too deeply", self.path, line=self.line_at(p)) from None
+
+    def array(self, p: int) -> Iterator[tuple[int, Any]]:
+        """The elements of the array whose '[' is at p; returns the position after its ']'."""
+        text, n = self.text, self.n
+        p = self.skip_ws(p + 1)
+        if p < n and text[p] == "]":
+            return p + 1
+        while p < n:
+            start = self.line_at(p)
+            obj, end = self.value(p)
+            yield start, obj
+            p = self.skip_ws(end)
             if p < n and text[p] == ",":
-                p = skip_ws(p + 1)
+                p = self.skip_ws(p + 1)
                 continue
             if p < n and text[p] == "]":
-                if skip_ws(p + 1) != n:
-                    raise SourceError("text after the closing ']'", path, line=line_at(skip_ws(p + 1)))
-                return
-            raise SourceError("expected ',' or ']' between scenes", path, line=line_at(p))
-    if array:
-        raise SourceError("the JSON array is not closed (truncated file?)", path, line=line_at(n))
+                return p + 1
+            if p < n:
+                raise SourceError("expected ',' or ']' between scenes", self.path, line=self.line_at(p))
+        raise SourceError("the JSON array is not closed (truncated file?)", self.path, line=self.line_at(n))
+
+    def container(self, p: int) -> Iterator[tuple[int, Any]]:
+        """DRIV-EX's `{"<split>": [scene, ...], ...}`: the scenes of every key, in file order."""
+        text, n = self.text, self.n
+        p = self.skip_ws(p + 1)
+        while True:
+            m = _KEY.match(text, p)
+            if not m or not text.startswith("[", m.end()):
+                raise SourceError(
+                    'expected "<split>": [scenes] in the scenes object (DRIV-EX\'s layout)',
+                    self.path,
+                    line=self.line_at(p),
+                )
+            p = yield from self.array(m.end())
+            p = self.skip_ws(p)
+            if p < n and text[p] == ",":
+                p = self.skip_ws(p + 1)
+                continue
+            if p < n and text[p] == "}":
+                break
+            raise SourceError("expected ',' or '}' after a list of scenes", self.path, line=self.line_at(min(p, n)))
+        if self.skip_ws(p + 1) != n:
+            raise SourceError("text after the closing '}'", self.path, line=self.line_at(self.skip_ws(p + 1)))
 
 
-def _record_text(obj: Any) -> str:
+def _record(obj: Any) -> tuple[str, int | None]:
+    """(chat text, scene id) of one released scene: LC-LLM's {"text"}, DRIV-EX's {"data_id", "scenario",
+    "goal_label"} (goal_label is DRIV-EX's counterfactual target, not the truth, so it is not read), or a
+    bare string."""
+    if isinstance(obj, dict) and isinstance(obj.get("scenario"), str):
+        sid = obj.get("data_id")
+        if sid is not None and (isinstance(sid, bool) or not isinstance(sid, int) or not 0 <= sid < 2**53):
+            raise SceneError(f"data_id must be a non-negative integer, got {str(sid)[:40]!r}")
+        return obj["scenario"], sid
     if isinstance(obj, dict) and isinstance(obj.get("text"), str):
-        return obj["text"]
+        return obj["text"], None
     if isinstance(obj, str):
-        return obj
-    keys = ", ".join(sorted(obj)) if isinstance(obj, dict) else type(obj).__name__
-    raise SceneError(f"expected an object with a 'text' string (LC-LLM's released format), got {keys}")
+        return obj, None
+    keys = ", ".join(sorted(obj)[:10]) if isinstance(obj, dict) else type(obj).__name__
+    raise SceneError(
+        "expected an object with a 'text' string (LC-LLM's released format) or with 'data_id' and "
+        f"'scenario' (DRIV-EX's), got {keys}"
+    )
 
 
 def read_scenes(path: Path, recording_id: str, skip_bad: bool = False) -> tuple[ImportedScenes, list[str]]:
@@ -295,9 +391,13 @@ def read_scenes(path: Path, recording_id: str, skip_bad: bool = False) -> tuple[
     in `errors` (file:line: what) and left out; without, the first one raises SourceError."""
     rows, lines, errors = [], [], []
     defects: Counter = Counter()
+    ids: dict[int, int] = {}
     for k, (line, obj) in enumerate(iter_json_objects(path)):
         try:
-            row = parse_record(_record_text(obj))
+            text, sid = _record(obj)
+            if sid is not None and sid in ids:
+                raise SceneError(f"data_id {sid} is also the id of the scene at line {ids[sid]}")
+            row = parse_record(text)
         except SceneError as exc:
             if not skip_bad:
                 raise SourceError(f"scene {k}: {exc}", path, line=line) from None
@@ -305,10 +405,12 @@ def read_scenes(path: Path, recording_id: str, skip_bad: bool = False) -> tuple[
             continue
         if row.get("ay") is None:
             defects["ay_equals_minus_ax"] += 1
+        agent = k if sid is None else sid
+        ids[agent] = line
         row.update(
-            sample_id=f"{recording_id}_{k}_0",
+            sample_id=f"{recording_id}_{agent}_0",
             recording_id=recording_id,
-            agent_id=k,
+            agent_id=agent,
             t_ins=0.0,
             kind="lane_change" if row["intention"] > 0 else "keep",
         )

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-import functools
+import logging
 from pathlib import Path
 
 from samllm.errors import SamllmError
@@ -24,8 +24,8 @@ class ModelConfig:
         model: `DEFAULT_MODEL`, `TINY_MODEL`, a Hugging Face model id (e.g. "meta-llama/Llama-2-7b-hf",
             read from the local Hugging Face cache; samllm never downloads by itself unless
             `allow_download`), or a local folder holding a saved causal LM and tokenizer.
-        dtype: "auto" (bfloat16 on CUDA with bf16 support and on CPUs with AVX-512 BF16/AMX, else
-            float32), or an explicit "float32" / "bfloat16" / "float16".
+        dtype: "auto" (bfloat16 on CUDA with bf16 support and on CPUs with native bf16, AVX-512 BF16/AMX,
+            where a probe shows torch's oneDNN bf16 path runs; else float32), or an explicit "float32" / "bfloat16" / "float16".
         device: "auto" (CUDA when present, else CPU), "cpu", "cuda", "cuda:1", ...
         allow_download: let transformers fetch a hub id that is not cached locally.
     """
@@ -56,14 +56,12 @@ def resolve_device(device: str = "auto") -> str:
     return device
 
 
-@functools.cache
 def cpu_supports_bf16() -> bool:
-    """True when the CPU has native bf16 arithmetic (AVX-512 BF16 or AMX), where bf16 is 1.4-1.9x cheaper."""
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
-    return "avx512_bf16" in flags or "amx_bf16" in flags
+    """True when the CPU has native bf16 arithmetic that torch's oneDNN path runs (probed once: see
+    samllm.models.capability), where bf16 is 1.4-1.9x cheaper than float32."""
+    from samllm.models.capability import cpu_bf16_native
+
+    return cpu_bf16_native()
 
 
 def resolve_dtype(dtype: str, device: str):
@@ -71,7 +69,14 @@ def resolve_dtype(dtype: str, device: str):
     import torch
 
     if dtype != "auto":
-        return getattr(torch, dtype)
+        out = getattr(torch, dtype)
+        if device == "cpu":
+            from samllm.models.capability import check_cpu_dtype
+
+            note = check_cpu_dtype(out)  # refuses a dtype the CPU cannot run
+            if note:
+                logging.getLogger("samllm.models").warning(note)
+        return out
     if device.startswith("cuda"):
         return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
     return torch.bfloat16 if cpu_supports_bf16() else torch.float32

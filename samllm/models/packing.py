@@ -8,7 +8,8 @@ far more than the product itself (2-core AVX-512/AMX VM: 576x1536 at M=8, 11 ms 
 layer's forward to oneDNN's linear on it. The
 kernel is the same, so the outputs are bit-identical: `set_packed` checks this on each layer's shape before
 it switches, and leaves a layer unpacked where it is not (or where the ops are missing or the weight is not
-a CPU bfloat16 tensor). A packed layer still runs its own forward under autograd (the packed op has no
+a CPU bfloat16 tensor, or where this CPU cannot run oneDNN's bf16 path at all: AVX2-only CPUs, probed once by
+samllm.models.capability). A packed layer still runs its own forward under autograd (the packed op has no
 backward: training a model that generated before), after its weight changed in place (a LoRA merge) and
 for long inputs (prefill).
 float32 is left alone: oneDNN's packed float32 linear does not give MKL's float32 results bit for bit.
@@ -20,14 +21,10 @@ _FLAG = "_samllm_packed"
 
 
 def _ops_available() -> bool:
-    import torch
+    # probed once: the reorder raises on CPUs without AVX-512 BW/VL/DQ or AVX-NE-CONVERT (AVX2-only ones)
+    from samllm.models.capability import cpu_bf16_packable
 
-    mkldnn = getattr(torch.ops, "mkldnn", None)
-    return bool(
-        torch.backends.mkldnn.is_available()
-        and hasattr(mkldnn, "_reorder_linear_weight")
-        and hasattr(mkldnn, "_linear_pointwise")
-    )
+    return cpu_bf16_packable()
 
 
 #: Rows (batch x tokens) up to which the packed weight is used; longer inputs (prefill) run the plain layer,
@@ -64,7 +61,10 @@ def _pack_one(lin, checked: dict) -> bool:
     if w.device.type != "cpu" or w.dtype != torch.bfloat16 or w.dim() != 2:
         return False
     with torch.inference_mode():
-        packed = torch.ops.mkldnn._reorder_linear_weight(w.detach(), 8)
+        try:
+            packed = torch.ops.mkldnn._reorder_linear_weight(w.detach(), 8)
+        except RuntimeError:  # a shape or CPU oneDNN's bf16 path refuses: the layer stays as it is
+            return False
         bias = lin.bias.detach() if lin.bias is not None else None
         forward = _packed_forward(lin, packed, bias)
         key = (tuple(w.shape), bias is not None)

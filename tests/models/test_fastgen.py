@@ -366,6 +366,10 @@ def test_cli_speed_options_reach_the_predictor(command, monkeypatch, tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_bf16():
+    from samllm.models.capability import cpu_bf16_runs
+
+    if not cpu_bf16_runs():
+        pytest.skip("bfloat16 is declared unusable on this CPU (SAMLLM_CPU_BF16=none)")
     m = load_base(ModelConfig(TINY_MODEL, dtype="bfloat16", device="cpu"))
     m.tokenizer.padding_side = "left"
     return m
@@ -376,8 +380,11 @@ def test_packed_bfloat16_linears_give_the_same_logits_and_answers(tiny_bf16):
     as the plain layers, and unpacking restores the modules' own forward."""
     import torch
 
+    from samllm.models.capability import cpu_bf16_packable
     from samllm.models.packing import set_packed
 
+    if not cpu_bf16_packable():
+        pytest.skip(NOT_PACKABLE)
     model = tiny_bf16.model
     ids = torch.tensor([[5, 17, 99, 3, 250, 41, 8]])
     with torch.inference_mode():
@@ -385,8 +392,6 @@ def test_packed_bfloat16_linears_give_the_same_logits_and_answers(tiny_bf16):
         plain = model(input_ids=ids).logits
         n = set_packed(model, True)
         packed = model(input_ids=ids).logits
-    if n == 0:
-        pytest.skip("this CPU/torch build has no oneDNN bfloat16 linear (nothing packed)")
     assert n == sum(isinstance(m, torch.nn.Linear) for m in model.modules())
     assert torch.equal(plain, packed)
     assert set_packed(model, False) == 0
@@ -396,6 +401,29 @@ def test_packed_bfloat16_linears_give_the_same_logits_and_answers(tiny_bf16):
     ref = _run(tiny_bf16, prompts, PLAIN, con)
     _same(_run(tiny_bf16, prompts, dataclasses.replace(PLAIN, packed=True), con), ref)
     _same(_run(tiny_bf16, prompts, dataclasses.replace(PLAIN, buffer_cache=True), con), ref)
+
+
+NOT_PACKABLE = (
+    "this CPU cannot run oneDNN's bfloat16 path (no AVX-512 BW/VL/DQ nor AVX-NE-CONVERT, or SAMLLM_CPU_BF16 "
+    "declares so): the portable path is tested by test_a_cpu_without_onednn_bf16_packs_nothing"
+)
+
+
+def test_a_cpu_without_onednn_bf16_packs_nothing_and_answers_the_same(tiny_bf16, monkeypatch):
+    """On an AVX2-only CPU (declared here, so that it runs on every machine) the decoder with packing asked
+    for packs no layer, raises nothing and gives the plain decoder's answers."""
+    from samllm.models import capability
+    from samllm.models.packing import set_packed
+
+    monkeypatch.setenv(capability.ENV, "emulated")
+    model = tiny_bf16.model
+    set_packed(model, False)
+    assert set_packed(model, True) == 0
+    set_packed(model, False)
+    prompts = [build_prompt_messages(r, "sam") for r in mixed_rows(3)]
+    con = AnswerGrammar(tiny_bf16.tokenizer, "sam")
+    ref = _run(tiny_bf16, prompts, PLAIN, con)
+    _same(_run(tiny_bf16, prompts, dataclasses.replace(PLAIN, packed=True), con), ref)
 
 
 def test_float32_and_training_are_never_packed(tiny):
@@ -427,9 +455,12 @@ def test_a_packed_model_still_trains_and_follows_weight_changes(tiny_bf16):
 
     from samllm.models.packing import set_packed
 
+    from samllm.models.capability import cpu_bf16_packable
+
+    if not cpu_bf16_packable():
+        pytest.skip(NOT_PACKABLE)
     model = tiny_bf16.model
-    if set_packed(model, True) == 0:
-        pytest.skip("this CPU/torch build has no oneDNN bfloat16 linear (nothing packed)")
+    assert set_packed(model, True) > 0
     ids = torch.tensor([[5, 17, 99, 3, 250, 41, 8]])
     layer = model.model.layers[0].mlp.down_proj
     try:
