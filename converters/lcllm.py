@@ -361,7 +361,9 @@ class _JsonWalk:
                 continue
             if p < n and text[p] == "}":
                 break
-            raise SourceError("expected ',' or '}' after a list of scenes", self.path, line=self.line_at(min(p, n)))
+            raise SourceError(
+                "expected ',' or '}' after a list of scenes", self.path, line=self.line_at(min(p, n))
+            )
         if self.skip_ws(p + 1) != n:
             raise SourceError("text after the closing '}'", self.path, line=self.line_at(self.skip_ws(p + 1)))
 

@@ -162,3 +162,55 @@ def write_json(path: Path, records: list[str] | None = None, lines: bool = False
     else:
         path.write_text(json.dumps([{"text": r} for r in records], indent=4) + "\n", encoding="utf-8")
     return path
+
+
+# DRIV-EX's re-release (layout: ../shared/reference/lc-llm.md): the same hand-written scenes in its lightly
+# corrected wording, as Llama-3 chat records inside {"val": [{"data_id", "goal_label", "scenario"}]}.
+DRIVEX_WORDING = [
+    ("located at the middle lane", "in the middle lane"),
+    ("located at the rightmost lane", "in the right lane"),
+    (
+        "The information of target vehicle is as follow:",
+        "The information about the target vehicle is as follows:",
+    ),
+    ("Velocity(km/h)", "Velocity (km/h)"),
+    ("Accelaration", "Acceleration"),
+    ("Type: Car", "Type: car"),
+    ("Type: Truck", "Type: truck"),
+    (
+        "The information of its surrounding vehicles (with a range of 200m) are listed as follow:",
+        "The information about its surrounding vehicles (within a range of 200 m) is listed as follows:",
+    ),
+]
+#: data_id of each scene, and a goal_label (DRIV-EX's counterfactual target) that is never the truth.
+DRIVEX_IDS = [(412, 0), (7, 1), (90031, 2)]
+
+
+def drivex_scene(scene: str) -> str:
+    for old, new in DRIVEX_WORDING:
+        scene = scene.replace(old, new)
+    return scene
+
+
+def drivex_record(scene: str, answer: str) -> str:
+    def turn(role: str, body: str) -> str:
+        return f"<|start_header_id|>{role}<|end_header_id|>\n\n{body}<|eot_id|>"
+
+    return (
+        "<|begin_of_text|>"
+        + turn("system", SYSTEM.removeprefix("Role: ") + "\n")
+        + turn("user", drivex_scene(scene))
+        + turn("assistant", " " + answer + "\n")
+    )
+
+
+def write_drivex(path: Path, items: list[dict] | None = None) -> Path:
+    """The scenes as DRIV-EX ships them: {"val": [{"data_id", "goal_label", "scenario"}, ...]}."""
+    if items is None:
+        items = [
+            {"data_id": i, "goal_label": g, "scenario": drivex_record(s, a)}
+            for (i, g), s, a in zip(DRIVEX_IDS, SCENES, ANSWERS, strict=True)
+        ]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"val": items}, indent=4) + "\n", encoding="utf-8")
+    return path

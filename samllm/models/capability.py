@@ -82,7 +82,9 @@ def _probe_packable() -> bool:
         with torch.inference_mode():
             w = torch.ones(16, 32, dtype=torch.bfloat16)
             packed = torch.ops.mkldnn._reorder_linear_weight(w, 4)
-            y = torch.ops.mkldnn._linear_pointwise(torch.ones(4, 32, dtype=torch.bfloat16), packed, None, "none", [], "")
+            y = torch.ops.mkldnn._linear_pointwise(
+                torch.ones(4, 32, dtype=torch.bfloat16), packed, None, "none", [], ""
+            )
         return bool(y.float().eq(32.0).all())
     except RuntimeError:  # the CPU lacks the instructions oneDNN's bf16 path needs
         return False

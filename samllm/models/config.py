@@ -25,7 +25,8 @@ class ModelConfig:
             read from the local Hugging Face cache; samllm never downloads by itself unless
             `allow_download`), or a local folder holding a saved causal LM and tokenizer.
         dtype: "auto" (bfloat16 on CUDA with bf16 support and on CPUs with native bf16, AVX-512 BF16/AMX,
-            where a probe shows torch's oneDNN bf16 path runs; else float32), or an explicit "float32" / "bfloat16" / "float16".
+            where a probe shows torch's oneDNN bf16 path runs; else float32), or an explicit "float32" /
+            "bfloat16" / "float16".
         device: "auto" (CUDA when present, else CPU), "cpu", "cuda", "cuda:1", ...
         allow_download: let transformers fetch a hub id that is not cached locally.
     """

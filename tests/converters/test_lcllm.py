@@ -137,7 +137,7 @@ def test_skip_bad_keeps_the_good_scenes(tmp_path, capsys):
 @pytest.mark.parametrize(
     "text,what",
     [
-        ('[{"text": "x"}', "not a Llama-2 chat record"),
+        ('[{"text": "x"}', "not a chat record"),
         ('[{"text": ' + json.dumps(RECORDS[0]) + "}", "not closed"),
         ('[{"txt": "x"}]', "expected an object with a 'text' string"),
         ("", "empty file"),

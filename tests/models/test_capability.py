@@ -1,4 +1,4 @@
-"""What the CPU can run in bfloat16: probed, declared by SAMLLM_CPU_BF16, and used by dtype auto and packing."""
+"""What the CPU can run in bfloat16: probed, declared by SAMLLM_CPU_BF16, used by dtype auto and packing."""
 
 from __future__ import annotations
 

@@ -453,9 +453,8 @@ def test_a_packed_model_still_trains_and_follows_weight_changes(tiny_bf16):
     packed (a LoRA merge) is used as it is now, not as it was packed."""
     import torch
 
-    from samllm.models.packing import set_packed
-
     from samllm.models.capability import cpu_bf16_packable
+    from samllm.models.packing import set_packed
 
     if not cpu_bf16_packable():
         pytest.skip(NOT_PACKABLE)
