@@ -36,6 +36,15 @@ if TYPE_CHECKING:
     help="Quality gates, e.g. acc=0.97,lat4=0.40 (exit code 1 if any predictor misses one). Gates: acc, "
     "acc_keep, acc_left, acc_right (at least), lat4, lat4_keep (m, at most), parse (at least).",
 )
+@click.option(
+    "--by",
+    "by",
+    multiple=True,
+    type=click.Choice(["vy", "lane", "road", "offset", "class"]),
+    help="Also break the results down by the scene at its time (needs --against): vy = |vy| band (m/s), "
+    "lane = lane position, road = number of lanes, offset = time to the crossing (s), class = vehicle class. "
+    "Repeat for several tables.",
+)
 @click.option("--no-plots", is_flag=True, help="Skip the PNG plots.")
 @click.option(
     "--json",
@@ -49,6 +58,7 @@ def evaluate_cmd(
     against: Path | None,
     outdir: Path | None,
     fail_under: str | None,
+    by: tuple[str, ...],
     no_plots: bool,
     as_json: bool = False,
     engine_name: str = "local",
@@ -62,13 +72,41 @@ def evaluate_cmd(
     from samllm.evaluate import evaluate, markdown_report, parse_gates
 
     gates = parse_gates(fail_under)
+    if by and against is None:
+        raise click.UsageError("--by needs --against DATASET (the samples whose scenes are grouped)")
     sets = _load_sets(predictions, against, (engine_name, address, workers, cpus_per_worker))
     results = [evaluate(s) for s in sets]
     md = markdown_report(results)
+    if by and against is not None:
+        md += "\n" + _breakdowns(sets, results, against, by)
     click.echo(json.dumps(results, indent=2) if as_json else md)
     if outdir is not None:
         _write_report(outdir, md, results, sets, plots=not no_plots)
     _check_gates(results, gates)
+
+
+def _breakdowns(
+    sets: list[EvalSet], results: list[dict[str, Any]], against: Path, by: tuple[str, ...]
+) -> str:
+    """The --by tables (Markdown), also stored in each result under "by"."""
+    import pyarrow.parquet as pq
+
+    from samllm.errors import SourceError
+    from samllm.evaluate import breakdown as bd
+    from samllm.predictors.run import samples_path
+
+    cols = sorted({"sample_id", *(c for b in by for c in bd.COLUMNS[b])})
+    try:
+        samples = pq.read_table(samples_path(against), columns=cols)
+    except (OSError, KeyError, ValueError) as exc:
+        raise SourceError(f"cannot read the columns {', '.join(cols)} ({str(exc)[:200]})", against) from None
+    parts = []
+    for b in by:
+        per = {s.name: bd.breakdown(s, bd.aligned_labels(s, samples, b)) for s in sets}
+        for s, r in zip(sets, results, strict=True):
+            r.setdefault("by", {})[b] = per[s.name]
+        parts.append(f"\n## By {b}\n\n" + bd.markdown(b, per) + "\n")
+    return "".join(parts)
 
 
 def _load_sets(predictions: tuple[Path, ...], against: Path | None, engine_args: tuple) -> list[EvalSet]:

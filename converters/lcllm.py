@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import re
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -322,7 +322,7 @@ class _JsonWalk:
         except RecursionError:
             raise SourceError("JSON nested too deeply", self.path, line=self.line_at(p)) from None
 
-    def array(self, p: int) -> Iterator[tuple[int, Any]]:
+    def array(self, p: int) -> Generator[tuple[int, Any], None, int]:
         """The elements of the array whose '[' is at p; returns the position after its ']'."""
         text, n = self.text, self.n
         p = self.skip_ws(p + 1)
