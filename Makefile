@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 BIN := $(VENV)/bin
 DEMO_OUT ?= demo-out
 
-.PHONY: demo test test-fast lint venv js clean ci-eval
+.PHONY: demo test test-fast test-portable lint venv js clean ci-eval
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,12 @@ lint: venv
 
 test: venv js
 	$(BIN)/ruff check . && $(BIN)/ruff format --check . && PY=$(PY) scripts/typecheck && $(BIN)/pytest -q
+
+# The decoder and model tests again as on an AVX2-only CPU, wherever this runs: bf16 declared emulated
+# (samllm.models.capability) and torch's and oneDNN's kernels limited to AVX2, so the portable paths are
+# tested on AVX-512 machines too (CI runs it after `make test`).
+test-portable: venv
+	SAMLLM_CPU_BF16=emulated ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 $(BIN)/pytest -q tests/models
 
 # The quick loop while developing: the tests not marked slow (CI runs everything with `make test`).
 test-fast: venv js

@@ -27,13 +27,14 @@ def _mix(text: str) -> tuple[int, int, int]:
     return parts
 
 
-def _offsets(text: str) -> tuple[float, ...]:
+def _offsets(text: str, horizon: float) -> tuple[float, ...]:
+    from samllm.errors import SamllmError
+    from samllm.samples.config import parse_offsets
+
     try:
-        return tuple(float(v) for v in text.split(",") if v.strip())
-    except ValueError:
-        raise click.BadParameter(
-            f"expected comma-separated seconds, e.g. 0,0.5,1,1.5,2, got {text!r}"
-        ) from None
+        return parse_offsets(text, horizon)
+    except SamllmError as exc:
+        raise click.BadParameter(str(exc), param_hint="--lc-offsets") from None
 
 
 @click.command("dataset")
@@ -70,8 +71,9 @@ def _offsets(text: str) -> tuple[float, ...]:
     "--lc-offsets",
     default="0",
     show_default=True,
-    help="Seconds before the boundary crossing at which each lane change is sampled, e.g. 0,0.5,1,1.5,2 "
-    "(0 = at the crossing, the paper's protocol; real scenes are taken earlier).",
+    help="Seconds before the boundary crossing at which each lane change is sampled: a list (0,0.5,1), a "
+    "range start:stop:step (0:4:0.25, stop excluded) or horizon[:step] = every step s (0.2) whose crossing "
+    "lies within the horizon (0 = at the crossing, the paper's protocol; real scenes are taken earlier).",
 )
 @click.option("--sam-model", default=None, help="SAM variant to fit (default: samllm.sam.DEFAULT_MODEL).")
 @click.option(
@@ -129,7 +131,7 @@ def dataset(
         num_keep=num_keep,
         seed=seed,
         sam_model=sam_model or sam.DEFAULT_MODEL,
-        lc_offsets=_offsets(lc_offsets),
+        lc_offsets=_offsets(lc_offsets, horizon),
     )
     engine_args = (engine_name, address, workers, cpus_per_worker)
     table, stats, outcomes = _sample_recordings(input_path, cfg, split_by, prompt_style, engine_args)

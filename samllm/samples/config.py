@@ -14,6 +14,52 @@ from samllm.errors import SamllmError
 from samllm.timegrid import TimeGrid
 
 
+#: At most this many lane-change offsets per event (each one is a sample per event: bounded work).
+MAX_OFFSETS = 200
+#: Spacing (s) of `--lc-offsets horizon`: every 0.2 s, LC-LLM's 20-point step.
+HORIZON_STEP_S = 0.2
+
+
+def parse_offsets(text: str, horizon_s: float = 4.0) -> tuple[float, ...]:
+    """Lane-change offsets (s before the crossing) from their text form:
+
+    - "0,0.5,1": those times;
+    - "0:4:0.25": start:stop:step, the stop excluded (0, 0.25, ..., 3.75);
+    - "horizon" or "horizon:STEP": every STEP s (default 0.2) from 0 to below `horizon_s`, i.e. every time
+      whose crossing lies within the prediction horizon after it (LC-LLM's scenes are such times).
+
+    Raises:
+        SamllmError: malformed text, a non-positive step, or more than MAX_OFFSETS offsets.
+    """
+    t = text.strip()
+    try:
+        if t.startswith("horizon"):
+            rest = t[len("horizon") :]
+            step = float(rest[1:]) if rest.startswith(":") else HORIZON_STEP_S
+            if rest and not rest.startswith(":"):
+                raise ValueError(t)
+            start, stop = 0.0, float(horizon_s)
+        elif ":" in t:
+            parts = [float(v) for v in t.split(":")]
+            if len(parts) != 3:
+                raise ValueError(t)
+            start, stop, step = parts
+        else:
+            return tuple(float(v) for v in t.split(",") if v.strip())
+    except ValueError:
+        raise SamllmError(
+            f"lane-change offsets: expected seconds like 0,0.5,1, a range start:stop:step like 0:4:0.25, or "
+            f"horizon[:step], got {text[:60]!r}"
+        ) from None
+    if not (np.isfinite([start, stop, step]).all() and step > 0):
+        raise SamllmError(f"lane-change offsets {text[:60]!r}: the step must be a positive number of seconds")
+    n = int(np.ceil((stop - start) / step - 1e-9)) if stop > start else 0
+    if n > MAX_OFFSETS:
+        raise SamllmError(f"lane-change offsets {text[:60]!r}: {n} offsets, at most {MAX_OFFSETS}")
+    # rounded to the microsecond so that 0.2 * 3 is 0.6 (the offsets name the samples' phases)
+    return tuple(round(start + k * step, 6) for k in range(n))
+
+
 @dataclass(frozen=True)
 class SampleConfig:
     """How samples are cut from a recording.
@@ -37,8 +83,9 @@ class SampleConfig:
             their window (double lane changes make the SAM fit meaningless).
         lc_offsets: times (s) before the boundary crossing at which each lane change is sampled (0 = at
             the crossing, the paper's protocol). Real scenes (LC-LLM's) are taken earlier in the
-            manoeuvre, often before any lateral motion shows: (0, 0.5, 1, 1.5, 2) covers that. The SAM
-            target of each sample is fitted from its own reference time.
+            manoeuvre, often before any lateral motion shows: a lane-change sample is any time whose
+            crossing lies within the horizon after it, which `parse_offsets("horizon")` (0, 0.2, ...,
+            3.8 s) covers. The SAM target of each sample is fitted from its own reference time.
     """
 
     history_s: float = 2.0
@@ -68,6 +115,8 @@ class SampleConfig:
         sam.get_model(self.sam_model)
         offs = tuple(float(v) for v in self.lc_offsets)
         object.__setattr__(self, "lc_offsets", offs)
+        if len(offs) > MAX_OFFSETS:
+            raise SamllmError(f"sample config: {len(offs)} lc_offsets, at most {MAX_OFFSETS}")
         if not offs or len(set(offs)) != len(offs) or not all(0 <= v < self.horizon_s for v in offs):
             raise SamllmError(
                 f"sample config: lc_offsets must be distinct times in [0, horizon_s) s, got {self.lc_offsets}"
