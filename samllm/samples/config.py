@@ -13,7 +13,6 @@ from samllm import sam
 from samllm.errors import SamllmError
 from samllm.timegrid import TimeGrid
 
-
 #: At most this many lane-change offsets per event (each one is a sample per event: bounded work).
 MAX_OFFSETS = 200
 #: Spacing (s) of `--lc-offsets horizon`: every 0.2 s, LC-LLM's 20-point step.
