@@ -14,16 +14,31 @@ import click
     default=None,
     help="Write the layout to this file instead of stdout.",
 )
-def layout_cmd(out: Path | None) -> None:
+@click.option(
+    "--recording",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Aim the 3D camera at this recording's road (a converted recording, replay MCAP, or a raw one such as sample/01); "
+    "without it the camera looks at the map origin.",
+)
+def layout_cmd(out: Path | None, recording: Path | None) -> None:
     """Print a Foxglove layout (JSON) for converted and replayed MCAPs: a 3D panel on /scene and
     /samllm/prediction/scene in display frame `map`, a Plot of the running errors in /samllm/metrics, a Log
     panel on /samllm/reasoning (LLM replays) and a Raw Messages panel on /samllm/prediction.
 
-    In Foxglove: Layouts > Import from file, then open the MCAP."""
+    In Foxglove: Layouts > Import from file, then open the MCAP. With --recording the 3D camera frames that
+    recording's road (highD roads lie far from the map origin, e.g. x 0-421 m, y -33 to -10 m)."""
     from samllm.layout import layout_text
     from samllm.store.atomic import atomic_file
 
-    text = layout_text()
+    target, distance = (0.0, 0.0), 250.0
+    if recording is not None:
+        from samllm.layout import road_view
+        from samllm.sources import load_recording
+
+        tracks = load_recording(recording).to_arrow("tracks")
+        target, distance = road_view(tracks.column("x").to_numpy(), tracks.column("y").to_numpy())
+    text = layout_text(target, distance)
     if out is None:
         click.echo(text, nl=False)
         return

@@ -35,17 +35,18 @@ PLOTTED_METRICS: tuple[tuple[str, str, str], ...] = (
 )
 
 
-def _three_d_panel() -> dict[str, Any]:
-    """The 3D panel: the scene and the predicted paths from above, in the `map` frame."""
+def _three_d_panel(target: tuple[float, float] = (0.0, 0.0), distance: float = 250.0) -> dict[str, Any]:
+    """The 3D panel: the scene and the predicted paths from above, in the `map` frame, the camera aimed at
+    `target` (map x, y in m) from `distance` m."""
     return {
         "followTf": FRAME_ID,  # the display frame: everything samllm draws is in `map`
         "followMode": "follow-none",
         "cameraState": {
             "perspective": False,
-            "distance": 250,
+            "distance": round(float(distance), 1),
             "phi": 0.01,
             "thetaOffset": 0,
-            "target": [0, 0, 0],
+            "target": [round(float(target[0]), 2), round(float(target[1]), 2), 0],
             "targetOffset": [0, 0, 0],
             "targetOrientation": [0, 0, 0, 1],
             "fovy": 45,
@@ -79,7 +80,7 @@ def _plot_panel() -> dict[str, Any]:
             }
             for field, label, colour in PLOTTED_METRICS
         ],
-        "title": "running errors (m)",
+        "foxglovePanelTitle": "running errors (m)",  # Foxglove reads a panel's title from this key
         "showLegend": True,
         "legendDisplay": "floating",
         "showXAxisLabels": True,
@@ -90,8 +91,24 @@ def _plot_panel() -> dict[str, Any]:
     }
 
 
-def foxglove_layout() -> dict[str, Any]:
-    """The layout as a dict (Foxglove's layout file format: configById, layout tree, globals)."""
+def road_view(x: Any, y: Any) -> tuple[tuple[float, float], float]:
+    """(camera target, distance) that frames positions x, y (m, map frame): the centre of their extent, from
+    a distance that shows all of it in the 45-degree view (at least 50 m)."""
+    import numpy as np
+
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    ok = np.isfinite(x) & np.isfinite(y)
+    if not ok.any():
+        return (0.0, 0.0), 250.0
+    x, y = x[ok], y[ok]
+    span = max(float(x.max() - x.min()), float(y.max() - y.min()), 50.0)
+    centre = (float(x.min() + x.max()) / 2, float(y.min() + y.max()) / 2)
+    return centre, span * 1.2  # tan(22.5 deg) ~ 0.41: 1.2 x span frames the whole road with a margin
+
+
+def foxglove_layout(target: tuple[float, float] = (0.0, 0.0), distance: float = 250.0) -> dict[str, Any]:
+    """The layout as a dict (Foxglove's layout file format: configById, layout tree, globals); the 3D camera
+    aims at `target` (map frame, m; `road_view` of a recording frames its road)."""
     log = {"searchTerms": [], "minLogLevel": 1, "topicToRender": REASONING_TOPIC}
     raw = {
         "topicPath": PREDICTION_TOPIC,
@@ -102,7 +119,7 @@ def foxglove_layout() -> dict[str, Any]:
     }
     return {
         "configById": {
-            "3D!samllm": _three_d_panel(),
+            "3D!samllm": _three_d_panel(target, distance),
             "Plot!samllm": _plot_panel(),
             "RosOut!samllm": log,
             "RawMessages!samllm": raw,
@@ -148,6 +165,6 @@ def layout_topics(layout: dict[str, Any]) -> dict[str, set[str]]:
     return out
 
 
-def layout_text() -> str:
+def layout_text(target: tuple[float, float] = (0.0, 0.0), distance: float = 250.0) -> str:
     """The layout as the JSON text Foxglove imports."""
-    return json.dumps(foxglove_layout(), indent=2) + "\n"
+    return json.dumps(foxglove_layout(target, distance), indent=2) + "\n"

@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 
@@ -124,3 +125,36 @@ def test_metadata_values_written_before_the_rule_still_read():
         "bad": "null",
         "nested": '{"x": [1.0, null]}',
     }
+
+
+def test_plot_title_uses_foxglove_s_key():
+    plot = foxglove_layout()["configById"]["Plot!samllm"]
+    assert plot["foxglovePanelTitle"] == "running errors (m)" and "title" not in plot
+
+
+def test_layout_aims_the_camera_at_the_recording_s_road(tmp_path):
+    from samllm.embedded_sample import sample_dir
+    from samllm.layout import road_view
+
+    assert road_view([0.0, 420.0, np.nan], [-33.0, -10.0, 5.0]) == ((210.0, -21.5), 504.0)
+    assert road_view([1.0], [2.0]) == ((1.0, 2.0), 60.0)  # at least 50 m of view
+    out = tmp_path / "l.json"
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "samllm",
+            "layout",
+            "--recording",
+            str(sample_dir() / "01"),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 0, res.stderr
+    cam = json.loads(out.read_text())["configById"]["3D!samllm"]["cameraState"]
+    # the embedded sample's road: x 0-420 m, y about -33 to -10 m
+    assert 150 < cam["target"][0] < 270 and -30 < cam["target"][1] < -12 and cam["distance"] > 400
