@@ -77,6 +77,16 @@ def evaluate_cmd(
     sets = _load_sets(predictions, against, (engine_name, address, workers, cpus_per_worker))
     results = [evaluate(s) for s in sets]
     md = markdown_report(results)
+    from samllm.evaluate.report import same_samples
+
+    if not same_samples(results):
+        counts = "; ".join(
+            f"{r['predictor']}: " + "/".join(str(r["classes"][c]["n"]) for c in ("keep", "left", "right"))
+            for r in results
+        )
+        click.echo(
+            f"warning: the predictors were scored on different samples (keep/left/right: {counts})", err=True
+        )
     if by and against is not None:
         md += "\n" + _breakdowns(sets, results, against, by)
     click.echo(json.dumps(results, indent=2) if as_json else md)

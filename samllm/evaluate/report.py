@@ -13,18 +13,33 @@ def _f(v: float | None, digits: int = 3, scale: float = 1.0) -> str:
     return "n/a" if v is None else f"{v * scale:.{digits}f}"
 
 
+def same_samples(results: list[dict[str, Any]]) -> bool:
+    """Whether every predictor was scored on as many samples of each class (else counts differ per row)."""
+    counts = {tuple(r["classes"][c]["n"] for c in CLASSES) for r in results}
+    return len(counts) <= 1
+
+
 def table1(results: list[dict[str, Any]]) -> str:
     """Table 1: accuracy (%), lateral and longitudinal RMSE (m) per class, overall accuracy, time per
-    sample."""
+    sample. The class counts go in the header when every predictor was scored on as many samples of each
+    class, else in a column of their own per predictor."""
+    same = same_samples(results)
+
+    def label(c: str) -> str:
+        return f"{LABELS[c]} ({results[0]['classes'][c]['n']})" if same else LABELS[c]
+
     head = (
         "| Method | "
-        + " | ".join(f"{LABELS[c]} ({results[0]['classes'][c]['n']}) Acc | Lat | Lon" for c in CLASSES)
+        + ("" if same else "n (keep/left/right) | ")
+        + " | ".join(f"{label(c)} Acc | Lat | Lon" for c in CLASSES)
         + " | Overall Acc | ms/sample | tokens/sample |"
     )
-    sep = "|---" * (1 + 3 * len(CLASSES) + 3) + "|"
+    sep = "|---" * (1 + (0 if same else 1) + 3 * len(CLASSES) + 3) + "|"
     rows = [head, sep]
     for r in results:
         cells = [r["predictor"]]
+        if not same:
+            cells.append("/".join(str(r["classes"][c]["n"]) for c in CLASSES))
         for c in CLASSES:
             k = r["classes"][c]
             cells += [_f(k["accuracy"], 2, 100), _f(k["lat_rmse"]), _f(k["lon_rmse"])]
@@ -86,6 +101,11 @@ def markdown_report(results: list[dict[str, Any]], title: str = "samllm evaluati
         table1(results),
         "",
         "Lat/Lon pool the errors at 1, 2, 3 and 4 s; classes are the TRUE intentions.",
+        *(
+            []
+            if same_samples(results)
+            else ["", "**Warning: the predictors were scored on different samples; compare with care.**"]
+        ),
         "",
         "## Table 2: RMSE (m) per time point",
         "",

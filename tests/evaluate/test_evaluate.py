@@ -81,6 +81,30 @@ def test_markdown_report_has_paper_tables():
     assert "| llm | 50.00 |" in md and "| cv | 50.00 |" in md
     assert "Keep Lane (2) Acc" in md and "| 4s | Lateral |" in md
     assert "## Confusion matrix: llm" in md
+    assert "different samples" not in md
+
+
+def test_report_counts_per_predictor_when_they_were_scored_on_different_samples():
+    """Header counts from the first predictor would mislabel the others (issue: "Keep Lane (2850)" shown for
+    a predictor scored on 150): each row then carries its own counts, and the report warns."""
+    import dataclasses
+
+    full = make_set("ca")
+    part = dataclasses.replace(
+        full,
+        name="cv",
+        true_intention=full.true_intention[1:],
+        pred_intention=full.pred_intention[1:],
+        pred_xy=full.pred_xy[1:],
+        true_xy=full.true_xy[1:],
+        latency_s=full.latency_s[1:],
+        tokens=full.tokens[1:],
+        parse_ok=full.parse_ok[1:],
+    )
+    md = markdown_report([evaluate(full), evaluate(part)])
+    assert "Keep Lane (2)" not in md and "| Method | n (keep/left/right) | Keep Lane Acc |" in md
+    assert "| ca | 2/1/1 |" in md and "| cv | 1/1/1 |" in md
+    assert "scored on different samples" in md
 
 
 def test_plots_are_written(tmp_path):
