@@ -140,3 +140,26 @@ def test_llm_replay_prints_only_samllm_lines(one_recording, tiny_adapter, tmp_pa
     assert lines and all(line.startswith("replay (llm): ") for line in lines), res.stderr
     assert lines[-1].startswith("replay (llm): 2/2 (100 %)")
     assert "it/s" not in res.stderr and "%|" not in res.stderr
+
+
+def test_predict_progress_knows_the_total_before_the_first_chunk():
+    """`predict` off a terminal printed `0/?` lines until the first 64-sample chunk came back, then restarted
+    its clock: the total must be known, and the clock started, once the samples are listed."""
+    from samllm.predictors.ordering import predict_in_order
+
+    calls = []
+
+    class Slow:
+        name = "slow"
+
+        def predict(self, rows):
+            calls.append(("predict", len(rows)))
+            return [None] * len(rows)
+
+    out = predict_in_order(Slow(), [{}] * 5, 2, lambda n, total: calls.append((n, total)))
+    assert len(out) == 5
+    assert calls == [(0, 5), ("predict", 2), (2, 5), ("predict", 2), (2, 5), ("predict", 1), (1, 5)]
+    buf = io.StringIO()
+    with counting_bar("predict (x)", unit="prediction", file=buf) as progress:
+        progress(0, 5)
+    assert buf.getvalue().splitlines()[-1].startswith("predict (x): 0/5 (0 %)")
