@@ -18,8 +18,8 @@ import click
     "--recording",
     type=click.Path(path_type=Path),
     default=None,
-    help="Aim the 3D camera at this recording's road (a converted recording, replay MCAP, or a raw one such as sample/01); "
-    "without it the camera looks at the map origin.",
+    help="Aim the 3D camera at this recording's road (a converted recording, replay MCAP, or a raw one such "
+    "as sample/01); without it the camera looks at the map origin.",
 )
 def layout_cmd(out: Path | None, recording: Path | None) -> None:
     """Print a Foxglove layout (JSON) for converted and replayed MCAPs: a 3D panel on /scene and
