@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from samllm.cli.types import between
+from samllm.cli.types import INPUT, between
 from samllm.engine.options import engine_options
 
 if TYPE_CHECKING:
@@ -15,7 +15,7 @@ if TYPE_CHECKING:
 
 
 @click.command("convert")
-@click.argument("sources", metavar="INPUT...", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.argument("sources", metavar="INPUT...", nargs=-1, required=True, type=INPUT)
 @click.argument("outdir", type=click.Path(path_type=Path, file_okay=False))
 @click.option(
     "--to",

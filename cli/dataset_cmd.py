@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from samllm.cli.types import SEED, between, count
+from samllm.cli.types import INPUT, SEED, between, count
 from samllm.engine.options import engine_options
 
 if TYPE_CHECKING:
@@ -38,7 +38,7 @@ def _offsets(text: str, horizon: float) -> tuple[float, ...]:
 
 
 @click.command("dataset")
-@click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
+@click.argument("input_path", metavar="INPUT", type=INPUT)
 @click.argument("outdir", type=click.Path(path_type=Path, file_okay=False))
 @click.option(
     "--seed", type=SEED, default=0, show_default=True, help="Seed of keep-lane sampling and the split."

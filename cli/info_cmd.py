@@ -7,9 +7,11 @@ from pathlib import Path
 
 import click
 
+from samllm.cli.types import INPUT
+
 
 @click.command("info")
-@click.argument("path", type=click.Path(path_type=Path))
+@click.argument("path", type=INPUT)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.option(
     "--check",

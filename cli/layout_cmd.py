@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from samllm.cli.types import INPUT
+
 
 @click.command("layout")
 @click.option(
@@ -16,7 +18,7 @@ import click
 )
 @click.option(
     "--recording",
-    type=click.Path(path_type=Path),
+    type=INPUT,
     default=None,
     help="Aim the 3D camera at this recording's road (a converted recording, replay MCAP, or a raw one such "
     "as sample/01); without it the camera looks at the map origin.",

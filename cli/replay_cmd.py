@@ -7,13 +7,13 @@ from pathlib import Path
 import click
 
 from samllm.cli.llm_options import llm_kwargs, llm_options
-from samllm.cli.types import between, count
+from samllm.cli.types import INPUT, between, count
 from samllm.engine.options import engine_options
 from samllm.predictors import names as predictor_names
 
 
 @click.command("replay")
-@click.argument("logs", metavar="LOG...", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.argument("logs", metavar="LOG...", nargs=-1, required=True, type=INPUT)
 @click.argument("out", type=click.Path(path_type=Path))
 @click.option(
     "--predictor",

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import click
 
-from samllm.cli.types import between
+from samllm.cli.types import INPUT, between
 
 
 @click.command("stats")
-@click.argument("path", type=click.Path(path_type=Path))
+@click.argument("path", type=INPUT)
 @click.option(
     "--recordings", default=None, help="highD dataset folders: recordings to include, e.g. 1-10,12."
 )

@@ -144,3 +144,23 @@ def test_info_check_on_the_sample_and_a_planted_error(tmp_path):
     res = samllm("info", prefix, "--check")
     assert res.returncode == 1
     assert "numLaneChanges disagrees with laneId changes" in res.stdout and "id 1: 2 vs 0" in res.stdout
+
+
+def test_sample_names_the_embedded_sample_outside_a_checkout(tmp_path, monkeypatch):
+    """The README's `samllm convert sample out/` must work from any folder (a wheel has no sample/ in the
+    working directory); a real `sample` folder there still wins."""
+    from samllm.cli.types import INPUT
+    from samllm.embedded_sample import sample_dir
+
+    monkeypatch.chdir(tmp_path)
+    assert INPUT.convert("sample", None, None) == sample_dir()
+    assert INPUT.convert("sample/02", None, None) == sample_dir() / "02"
+    (tmp_path / "sample").mkdir()
+    assert INPUT.convert("sample/02", None, None) == Path("sample/02")
+    (tmp_path / "sample").rmdir()
+    from samllm.cli.main import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["convert", "sample/01", str(tmp_path / "out")])
+    assert exc.value.code == 0
+    assert (tmp_path / "out" / "01.mcap").is_file()  # the embedded recording 01, converted
