@@ -99,12 +99,13 @@ def demo(outdir: Path, limit: int, predictors: tuple[str, ...], source: Path | N
 
 
 def _require_llm_extra() -> None:
-    from importlib.util import find_spec
+    from samllm.extras import install_hint, missing
 
-    if find_spec("torch") is None or find_spec("transformers") is None:  # importing torch takes seconds
+    gone = missing("llm")  # found without importing them (importing torch takes seconds)
+    if gone:
         raise click.UsageError(
-            "the llm predictor needs the llm extra: pip install 'samllm[llm]' "
-            "(or run only the baselines: --predictor cv --predictor ca)"
+            f"the llm predictor needs samllm's 'llm' extra ({', '.join(gone)} not installed): "
+            f"{install_hint('llm')} (or run only the baselines: --predictor cv --predictor ca)"
         ) from None
 
 

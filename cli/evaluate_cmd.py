@@ -160,7 +160,9 @@ def _write_report(
 
         written = write_plots(sets, results, outdir)
         if not written:
-            click.echo("plots skipped: matplotlib is not installed (pip install 'samllm[plot]')", err=True)
+            from samllm.extras import install_hint
+
+            click.echo(f"plots skipped: matplotlib is not installed ({install_hint('plot')})", err=True)
     click.echo(f"report written to {outdir}", err=True)
 
 

@@ -249,7 +249,7 @@ def simulate(
     Writes XX_tracks.csv, XX_tracksMeta.csv, XX_recordingMeta.csv (and XX_simulation.json with the
     settings). The same options and seed give the same files, byte for byte; the defaults are the
     reference settings (3 lanes of 3.75 m, 130 km/h, no tracking noise). Needs the `sim` extra
-    (pip install 'samllm[sim]'); a 15-minute recording takes about 2-3 CPU-minutes.
+    (pip install -e '.[sim]' in a checkout); a 15-minute recording takes about 2-3 CPU-minutes.
     """
     from samllm.simulate import simulate as run_simulation
 

@@ -74,6 +74,15 @@ class Recording:
         tables = {"tracks": self.tracks, "agents": self.agents, "lanes": self.lanes}
         if table not in tables:
             raise ValueError(f"table must be one of {', '.join(tables)}, not {table!r}")
+        from importlib.util import find_spec
+
+        if find_spec("pandas") is None:
+            from samllm.errors import SamllmError
+
+            raise SamllmError(
+                "Recording.to_pandas needs pandas, which samllm does not depend on: pip install pandas "
+                "(or use to_arrow, which needs nothing more)"
+            )
         return tables[table].to_pandas()
 
     def to_arrow(self, table: str = "tracks") -> pa.Table:

@@ -16,6 +16,7 @@ from typing import Any
 
 from samllm.engine.base import Engine, Outcome, Setup, Task, call_task, error_text, raise_single
 from samllm.errors import SamllmError
+from samllm.extras import install_hint
 
 log = logging.getLogger("samllm.engine")
 
@@ -23,7 +24,7 @@ log = logging.getLogger("samllm.engine")
 #: recording's own failure, reported by name).
 TASK_RETRIES = 3
 SETUP_FAILED = "could not start the worker: "
-INSTALL_HINT = "pip install -e '.[ray]' (or pip install 'samllm[ray]')"
+INSTALL_HINT = install_hint("ray")
 
 
 def import_ray():

@@ -113,6 +113,9 @@ def verify_adapter(folder: Path, meta: dict) -> None:
                 f"{actual[:23]}... (changed or damaged weights)"
             )
     _check_peft_config(folder, cfg)
+    from samllm.extras import require
+
+    require("llm", "loading an adapter")
     try:
         from safetensors import safe_open
 

@@ -146,6 +146,9 @@ class LLMPredictor(Predictor):
         drafts: bool = True,
         drop_finished: bool = True,
     ):
+        from samllm.extras import require
+
+        require("llm", "the llm predictor")
         from samllm.finetune.config import default_max_new_tokens
 
         quantize, dtype, device = _quantize_options(quantize, dtype, device)

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from samllm.errors import SamllmError
+from samllm.extras import install_hint
 from samllm.simulate.config import SimConfig
 
 TOP_MARKING = 8.5  # m: image y of the upper carriageway's outer marking (highD has 8.51 in recording 01)
@@ -172,7 +173,7 @@ def _sumo_binary(name: str) -> str:
         import sumo  # the eclipse-sumo wheel (extra "sim")
     except ImportError:
         raise SamllmError(
-            "SUMO is not installed: pip install 'samllm[sim]' (eclipse-sumo, libsumo, sumolib)"
+            "SUMO is not installed (eclipse-sumo, libsumo, sumolib): " + install_hint("sim")
         ) from None
     path = Path(sumo.SUMO_HOME) / "bin" / name
     if not path.is_file():

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from samllm.errors import SamllmError
+from samllm.extras import install_hint
 from samllm.simulate.config import SimConfig
 from samllm.simulate.network import EDGE_WEST
 
@@ -51,7 +52,7 @@ def _import_libsumo():
             import libsumo
     except ImportError:
         raise SamllmError(
-            "SUMO is not installed: pip install 'samllm[sim]' (eclipse-sumo, libsumo, sumolib)"
+            "SUMO is not installed (eclipse-sumo, libsumo, sumolib): " + install_hint("sim")
         ) from None
     return libsumo
 
