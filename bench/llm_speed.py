@@ -137,9 +137,9 @@ def speed_table(
         "plain": ours(p.loaded.model, PLAIN),
         "prefix cache": ours(p.loaded.model, dataclasses.replace(PLAIN, prefix_cache=True)),
         "fast-forward": ours(p.loaded.model, dataclasses.replace(PLAIN, fast_forward=True)),
-        "sort by length": ours(p.loaded.model, dataclasses.replace(PLAIN, sort=True)),
+        "sort by length": ours(p.loaded.model, dataclasses.replace(PLAIN, sort_by_length=True)),
         "buffer cache": ours(p.loaded.model, dataclasses.replace(PLAIN, buffer_cache=True)),
-        "packed weights": ours(p.loaded.model, dataclasses.replace(PLAIN, packed=True)),
+        "packed weights": ours(p.loaded.model, dataclasses.replace(PLAIN, pack_weights=True)),
         "packed gqa": ours(p.loaded.model, dataclasses.replace(PLAIN, packed_gqa=True)),
         "drafts": ours(p.loaded.model, dataclasses.replace(PLAIN, drafts=True), name="drafts"),
         "drop finished": ours(

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from samllm.models.drafts import NgramDrafts
+from samllm.models.speedups import PLAIN, Speedups  # noqa: F401  (PLAIN: re-exported, the reference decoder)
 
 
 @dataclasses.dataclass
@@ -56,53 +57,6 @@ class Generation:
     probe_logits: np.ndarray
     latency_s: float
     prompt_tokens: int
-
-
-@dataclasses.dataclass(frozen=True)
-class Speedups:
-    """Which exact optimisations `generate` uses; `PLAIN` (all off) is the reference decoder.
-
-    Attributes:
-        prefix_cache: start every batch from the cached key/values of the prompts' shared prefix (the part
-            of the rendered prompt up to the user message), prefilling only the rest.
-        fast_forward: append the tokens the constraint forces without a choice and process a run of them in
-            one forward pass (needs a constraint that forces, e.g. samllm.models.grammar.AnswerGrammar).
-        sort: batch the prompts sorted by token length (less padding); without it, batches in input order.
-        buffer_cache: keep each batch's key/values in one buffer allocated for the whole answer and hand the
-            attention views of it (`BufferLayer`), instead of concatenating the cache at every step (17 % of a
-            decoding step's CPU time on SmolLM2-135M). The attention sees the same values and shapes.
-        packed: on the CPU in bfloat16, reorder the Linear weights for oneDNN once instead of at every call
-            (samllm.models.packing: bit-identical outputs, checked per layer shape).
-        packed_gqa: attention over several new tokens without copying the KV cache to every query head
-            (samllm.models.attention; the same attention up to float rounding).
-        drafts: speculative decoding with n-gram drafts from the answers already written
-            (samllm.models.drafts): a row's likely next tokens go through the model with its chosen one and
-            the longest prefix the model agrees with is kept, so one pass often writes several tokens.
-        drop_finished: with the buffer cache, take finished rows out of the batch's cache and mask once they
-            are a quarter of it, instead of running them as padding in every later pass (28 % of a batch's
-            row slots on SAM prompts at batch 8).
-    """
-
-    prefix_cache: bool = True
-    fast_forward: bool = True
-    sort: bool = True
-    buffer_cache: bool = True
-    packed: bool = True
-    packed_gqa: bool = True
-    drafts: bool = True
-    drop_finished: bool = True
-
-
-PLAIN = Speedups(
-    prefix_cache=False,
-    fast_forward=False,
-    sort=False,
-    buffer_cache=False,
-    packed=False,
-    packed_gqa=False,
-    drafts=False,
-    drop_finished=False,
-)
 
 
 def render_prompt(tokenizer, messages: Sequence[dict]) -> str:
@@ -366,11 +320,11 @@ def generate(
     from samllm.models.attention import set_packed_gqa
     from samllm.models.packing import set_packed
 
-    set_packed(model, speed.packed)
+    set_packed(model, speed.pack_weights)
     set_packed_gqa(model, speed.packed_gqa)
     if speed.drafts and drafts is None:
         drafts = NgramDrafts()
-    for rows in _batches(encoded, prefixes, batch_size, speed.sort):
+    for rows in _batches(encoded, prefixes, batch_size, speed.sort_by_length):
         shared = {prefixes[i] for i in rows}
         prefix = shared.pop() if len(shared) == 1 else None  # a batch in input order may mix prefixes
         with _Timed() as timed:

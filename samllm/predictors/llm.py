@@ -109,9 +109,9 @@ class LLMPredictor(Predictor):
             (samllm.models.grammar).
         prompt_style: wording of the scene (default: the adapter's, samllm for adapters that record none);
             one other than the adapter's is refused.
-        prefix_cache, fast_forward, sort, buffer_cache, packed, packed_gqa, drafts, drop_finished: the
-            exact decoding optimisations of samllm.models.generate.Speedups (greedy answers are the same
-            with and without them); `sort` also orders a whole replay's queries by prompt length
+        speedups, **speed: the exact decoding optimisations (samllm.models.generate.Speedups: a whole
+            Speedups, and/or its fields by name, e.g. prefix_cache=False; greedy answers are the same with
+            and without them); `sort_by_length` also orders a whole replay's queries by prompt length
             (`batch_order`), and the drafts table lives as long as the predictor (later queries draft from
             earlier answers).
         quantize: None, or "int8": torch dynamic int8 quantisation of the Linear layers but the output head,
@@ -136,15 +136,9 @@ class LLMPredictor(Predictor):
         seed: int = 0,
         constrain: bool = True,
         prompt_style: str | None = None,
-        prefix_cache: bool = True,
-        fast_forward: bool = True,
-        sort: bool = True,
         quantize: str | None = None,
-        buffer_cache: bool = True,
-        packed: bool = True,
-        packed_gqa: bool = True,
-        drafts: bool = True,
-        drop_finished: bool = True,
+        speedups=None,
+        **speed: bool,
     ):
         from samllm.extras import require
 
@@ -169,19 +163,17 @@ class LLMPredictor(Predictor):
         self.seed = seed
         self.merge = merge
         self._setup_decoding(format, constrain)
-        from samllm.models.generate import Speedups
+        import dataclasses
 
-        speedups = Speedups(
-            prefix_cache=prefix_cache,
-            fast_forward=fast_forward,
-            sort=sort,
-            buffer_cache=buffer_cache,
-            packed=packed,
-            packed_gqa=packed_gqa,
-            drafts=drafts,
-            drop_finished=drop_finished,
-        )
-        self._setup_speedups(speedups, quantize)
+        from samllm.models.speedups import Speedups
+
+        unknown = sorted(set(speed) - set(Speedups.names()))
+        if unknown:
+            raise TypeError(
+                f"LLMPredictor got unknown option(s) {', '.join(unknown)}; the speed options are "
+                + ", ".join(Speedups.names())
+            )
+        self._setup_speedups(dataclasses.replace(speedups or Speedups(), **speed), quantize)
 
     def _load(self, adapter, model, format, dtype, device, merge) -> tuple[str | Path, str]:
         """Load the adapter (default: the shipped one for `format`) or, for "none", the bare base model into
@@ -273,14 +265,7 @@ class LLMPredictor(Predictor):
                 "decoding": "greedy, sampled retries (T=0.7, top-p 0.95)",
                 "point_count_constraint": self.constraint is not None,
                 "answer_grammar": self.constraint is not None,
-                "prefix_cache": self.speedups.prefix_cache,
-                "fast_forward": self.speedups.fast_forward,
-                "sort_by_length": self.speedups.sort,
-                "buffer_cache": self.speedups.buffer_cache,
-                "packed_weights": self.speedups.packed,
-                "packed_gqa": self.speedups.packed_gqa,
-                "drafts": self.speedups.drafts,
-                "drop_finished": self.speedups.drop_finished,
+                **self.speedups.describe(),
                 "quantize": self.quantize,
             },
         }
@@ -288,7 +273,7 @@ class LLMPredictor(Predictor):
     def batch_order(self, samples: list[dict]) -> list[int] | None:
         """Indices of `samples` sorted by prompt length in tokens (stable), so callers that split a long run
         into predictor calls (replay, run_predict) batch prompts of similar length; None without `sort`."""
-        if not self.speedups.sort:
+        if not self.speedups.sort_by_length:
             return None
         from samllm.models.generate import render_prompt
         from samllm.prompts import build_prompt_messages

@@ -47,7 +47,7 @@ def test_replay_passes_the_llm_options_to_the_predictor(tmp_path, monkeypatch):
     assert got["name"] == "llm" and got["format"] == "sam" and got["retries"] == 0
     assert got["constrain"] is False and got["model"] == "tiny-random-llama" and got["threads"] == 1
     assert got["batch_size"] == 4 and got["batch_size_call"] == 4
-    assert got["prefix_cache"] is True and got["packed"] is True
+    assert got["prefix_cache"] is True and got["pack_weights"] is True
 
 
 def test_replay_with_a_baseline_gets_no_llm_options(tmp_path, monkeypatch):

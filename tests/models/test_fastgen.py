@@ -24,7 +24,7 @@ from samllm.prompts.render import FORMATS, SAM_FORMATS  # noqa: E402
 VARIANTS = {
     "prefix": dataclasses.replace(PLAIN, prefix_cache=True),
     "fast_forward": dataclasses.replace(PLAIN, fast_forward=True),
-    "sort": dataclasses.replace(PLAIN, sort=True),
+    "sort": dataclasses.replace(PLAIN, sort_by_length=True),
     "buffer_cache": dataclasses.replace(PLAIN, buffer_cache=True),
     "drafts": dataclasses.replace(PLAIN, drafts=True),
     "drop_finished": dataclasses.replace(PLAIN, buffer_cache=True, drop_finished=True),
@@ -244,7 +244,7 @@ def test_predictor_sorts_a_run_and_restores_its_order(tiny):
         **common,
         prefix_cache=False,
         fast_forward=False,
-        sort=False,
+        sort_by_length=False,
     )
     order = fast.batch_order(rows)
     assert sorted(order) == list(range(6)) and order != list(range(6))
@@ -310,7 +310,7 @@ def test_predict_in_order_calls_in_batch_order_and_restores_the_input_order():
     p = Reversed()
     seen = []
     assert predict_in_order(p, rows, 3, lambda n, total: seen.append((n, total))) == list(range(7))
-    assert p.calls == [[6, 5, 4], [3, 2, 1], [0]] and seen == [(3, 7), (3, 7), (1, 7)]
+    assert p.calls == [[6, 5, 4], [3, 2, 1], [0]] and seen == [(0, 7), (3, 7), (3, 7), (1, 7)]
     p.batch_order = lambda rows: None  # no preference: input order
     p.calls = []
     assert predict_in_order(p, rows, 4) == list(range(7)) and p.calls == [[0, 1, 2, 3], [4, 5, 6]]
@@ -359,8 +359,8 @@ def test_cli_speed_options_reach_the_predictor(command, monkeypatch, tmp_path):
             ],
         )
         assert r.exit_code == 0, r.output
-        assert got["prefix_cache"] is False and got["fast_forward"] is True and got["sort"] is True
-        assert got["buffer_cache"] is True and got["packed"] is False
+        assert got["prefix_cache"] is False and got["fast_forward"] is True and got["sort_by_length"] is True
+        assert got["buffer_cache"] is True and got["pack_weights"] is False
         assert got["quantize"] == "int8"
 
 
@@ -399,7 +399,7 @@ def test_packed_bfloat16_linears_give_the_same_logits_and_answers(tiny_bf16):
     prompts = [build_prompt_messages(r, "sam") for r in mixed_rows(5)]
     con = AnswerGrammar(tiny_bf16.tokenizer, "sam")
     ref = _run(tiny_bf16, prompts, PLAIN, con)
-    _same(_run(tiny_bf16, prompts, dataclasses.replace(PLAIN, packed=True), con), ref)
+    _same(_run(tiny_bf16, prompts, dataclasses.replace(PLAIN, pack_weights=True), con), ref)
     _same(_run(tiny_bf16, prompts, dataclasses.replace(PLAIN, buffer_cache=True), con), ref)
 
 
@@ -423,7 +423,7 @@ def test_a_cpu_without_onednn_bf16_packs_nothing_and_answers_the_same(tiny_bf16,
     prompts = [build_prompt_messages(r, "sam") for r in mixed_rows(3)]
     con = AnswerGrammar(tiny_bf16.tokenizer, "sam")
     ref = _run(tiny_bf16, prompts, PLAIN, con)
-    _same(_run(tiny_bf16, prompts, dataclasses.replace(PLAIN, packed=True), con), ref)
+    _same(_run(tiny_bf16, prompts, dataclasses.replace(PLAIN, pack_weights=True), con), ref)
 
 
 def test_float32_and_training_are_never_packed(tiny):
