@@ -68,6 +68,9 @@ def import_lcllm_cmd(
     as a null ay and counted. A malformed scene stops the import with FILE:LINE and what is wrong.
     """
     from samllm.dataset import import_lcllm, write_dataset
+    from samllm.store.paths import refuse_overlap
+
+    refuse_overlap(outdir, [file])
 
     table, stats, errors = import_lcllm(file, recording_id, split, sam_model, prompt_style, seed, skip_bad)
     for e in errors:
@@ -117,6 +120,9 @@ def export_lcllm_cmd(samples: Path, out: Path, split: str) -> None:
     from samllm.prompts.lcllm import record_text
     from samllm.store.atomic import atomic_file
 
+    from samllm.store.paths import refuse_overlap
+
+    refuse_overlap(out, [samples_path(samples)])
     table = pq.read_table(samples_path(samples))
     if split != "all":
         if "split" not in table.column_names:

@@ -277,12 +277,17 @@ def write_dataset(table: pa.Table, stats: dict[str, Any], outdir: Path) -> dict[
     The JSONL messages use the prompt style recorded in stats["prompt_style"] (default samllm); a row with
     no answer in a format (imported scenes) is left out of that format's files."""
     from samllm.store.atomic import atomic_dir
-    from samllm.store.paths import refuse_foreign
+    from samllm.store.paths import refuse_foreign, refuse_foreign_tree
 
     prompt_style = stats.get("prompt_style", "samllm")
     grid = TimeGrid.from_dict(stats.get("time_grid"), "stats time_grid")
     outdir = Path(outdir)
     refuse_foreign(outdir, DATASET_FILES)
+    # and inside jsonl/: a user's file there would go with the old dataset
+    ours = {"samples.parquet", "stats.json", "jsonl"}
+    ours |= {f"jsonl/{fmt}" for fmt in format_names()}
+    ours |= {f"jsonl/{fmt}/{split}.jsonl" for fmt in format_names() for split in SPLITS}
+    refuse_foreign_tree(outdir, ours)
     rows = table.to_pylist()
     with atomic_dir(outdir) as tmp:
         pq.write_table(table, tmp / "samples.parquet", compression="zstd")

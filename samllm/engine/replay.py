@@ -36,6 +36,7 @@ def plan_replays(logs: list[Path], out: Path) -> ReplayPlan:
     text = str(out)
     as_dir = out.is_dir() or text.endswith(("/", os.sep)) or len(expanded) > 1 or expanded != logs
     if not as_dir:
+        refuse_overlap(Path(out), input_paths(logs[0]))
         return ReplayPlan([(logs[0], Path(out))], single=True)
     if out.suffix == ".mcap" and not out.is_dir():
         raise SamllmError(

@@ -105,6 +105,9 @@ def run_predict(
     Samples go to the predictor `chunk` at a time; `on_progress(n_done, total)` is called after each chunk
     with the samples it predicted (the convention of `samllm.replay.replay`'s progress).
     """
+    from samllm.store.paths import refuse_overlap
+
+    refuse_overlap(Path(out), [samples_path(dataset)])
     rows = load_samples(dataset, split, limit)
     if predictor == "mlp" and "model_path" not in opts:
         opts["train_samples"] = load_samples(dataset, train_split)

@@ -117,3 +117,72 @@ def test_outdir_mcap_being_a_folder_is_refused_before_anything_is_written(
     assert run("convert", str(src), str(out)) == 2
     assert "is a folder" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == ["01.mcap"]
+
+
+def test_replay_and_predict_never_replace_their_input(synthetic_recording, tmp_path, capsys):
+    """`replay x.mcap x.mcap` (or a hard link of it) and `predict ds -o ds/samples.parquet` used to exit 0 and
+    replace the input; `export lcllm ds ds/samples.parquet` replaced the dataset's table with JSON."""
+    import os
+
+    mcap = save_mcap(synthetic_recording, tmp_path / "x.mcap")
+    os.link(mcap, tmp_path / "hard.mcap")
+    assert run("dataset", str(mcap), str(tmp_path / "ds")) == 0
+    before = tree_hash(tmp_path)
+    assert run("replay", str(mcap), str(mcap), "--predictor", "cv", "--limit", "2") == 2
+    assert run("replay", str(mcap), str(tmp_path / "hard.mcap"), "--predictor", "cv", "--limit", "2") == 2
+    samples = tmp_path / "ds" / "samples.parquet"
+    assert run("predict", str(tmp_path / "ds"), "-p", "cv", "-o", str(samples)) == 2
+    assert run("export", "lcllm", str(tmp_path / "ds"), str(samples)) == 2
+    err = capsys.readouterr().err
+    assert err.count("would overwrite or lie inside the input") == 4 and "Traceback" not in err
+    assert tree_hash(tmp_path) == before
+
+
+def test_a_device_or_fifo_is_never_an_output(synthetic_recording, tmp_path, capsys):
+    """`replay x.mcap /dev/null` as root replaced the device node with a 12 MB file; a FIFO the same."""
+    import os
+    import stat
+
+    mcap = save_mcap(synthetic_recording, tmp_path / "x.mcap")
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    assert run("replay", str(mcap), str(fifo), "--predictor", "cv", "--limit", "2") == 2
+    assert run("replay", str(mcap), os.devnull, "--predictor", "cv", "--limit", "2") == 2
+    assert run("layout", "--out", os.devnull) == 2
+    err = capsys.readouterr().err
+    assert "is a FIFO; samllm writes only regular files" in err and "is a character device" in err
+    assert stat.S_ISFIFO(fifo.stat().st_mode) and stat.S_ISCHR(os.stat(os.devnull).st_mode)
+
+
+def test_convert_never_replaces_files_it_did_not_write(synthetic_recording, tmp_path, capsys):
+    """A user's OUTDIR/01/tracks.parquet or OUTDIR/01.mcap (same names as samllm's, other contents) was
+    replaced without a word; `convert IN /` wrote /01/."""
+    src = save_mcap(synthetic_recording, tmp_path / "in" / "01.mcap")
+    (tmp_path / "a" / "01").mkdir(parents=True)
+    (tmp_path / "a" / "01" / "tracks.parquet").write_text("mine")
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "01.mcap").write_text("mine too")
+    before = tree_hash(tmp_path)
+    assert run("convert", str(src), str(tmp_path / "a")) == 2
+    assert run("convert", str(src), str(tmp_path / "b"), "--to", "mcap") == 2
+    assert run("convert", str(src), "/", "--to", "mcap") == 2
+    err = capsys.readouterr().err
+    assert "a/01 exists and is not a recording samllm wrote" in err
+    assert "b/01.mcap exists and is not an MCAP samllm wrote" in err and "is the filesystem root" in err
+    assert tree_hash(tmp_path) == before and not Path("/01.mcap").exists()
+    assert (
+        run("convert", str(src), str(tmp_path / "c")) == 0
+        and run("convert", str(src), str(tmp_path / "c")) == 0
+    )
+
+
+def test_dataset_never_deletes_a_user_file_inside_jsonl(synthetic_recording, tmp_path, capsys):
+    src = save_mcap(synthetic_recording, tmp_path / "01.mcap")
+    assert run("dataset", str(src), str(tmp_path / "ds")) == 0
+    note = tmp_path / "ds" / "jsonl" / "sam" / "notes.txt"
+    note.write_text("mine")
+    assert run("dataset", str(src), str(tmp_path / "ds")) == 2
+    assert "holds files samllm did not write (jsonl/sam/notes.txt)" in capsys.readouterr().err
+    assert note.read_text() == "mine"
+    note.unlink()
+    assert run("dataset", str(src), str(tmp_path / "ds")) == 0  # its own files are replaced as before
