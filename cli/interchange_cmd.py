@@ -119,7 +119,6 @@ def export_lcllm_cmd(samples: Path, out: Path, split: str) -> None:
     from samllm.predictors.run import samples_path
     from samllm.prompts.lcllm import record_text
     from samllm.store.atomic import atomic_file
-
     from samllm.store.paths import refuse_overlap
 
     refuse_overlap(out, [samples_path(samples)])
