@@ -147,19 +147,24 @@ def _locate(
     path: Path, header: list[str], column_types: Mapping[str, pa.DataType], message: str
 ) -> SourceError:
     """Turn a pyarrow CSV error into a SourceError with the line and column."""
+    if "invalid UTF8" in message:
+        return _locate_non_utf8(path, header)
     m = _COL_RE.search(message)
     if m:
         col = header[int(m.group(1))]
         target = column_types.get(col)
-        as_text = pcsv.read_csv(
-            path,
-            convert_options=pcsv.ConvertOptions(
-                column_types={col: pa.string()},
-                include_columns=[col],
-                null_values=[],
-                strings_can_be_null=False,
-            ),
-        ).column(col)
+        try:
+            as_text = pcsv.read_csv(
+                path,
+                convert_options=pcsv.ConvertOptions(
+                    column_types={col: pa.string()},
+                    include_columns=[col],
+                    null_values=[],
+                    strings_can_be_null=False,
+                ),
+            ).column(col)
+        except pa.ArrowInvalid:  # the bad cell is not even UTF-8 text
+            return _locate_non_utf8(path, header)
         pattern = _INT_RE if target is not None and pa.types.is_integer(target) else _FLOAT_RE
         ok = pc.match_substring_regex(as_text, pattern).to_numpy(zero_copy_only=False)
         bad = np.flatnonzero(~ok)
@@ -182,3 +187,21 @@ def _locate(
                         line=lineno,
                     )
     return SourceError(f"cannot parse CSV: {message}", path)
+
+
+def _locate_non_utf8(path: Path, header: list[str]) -> SourceError:
+    """The first cell that is not UTF-8 text (read line by line: only on this error path)."""
+    with open_binary(path) as fh:
+        for lineno, raw in enumerate(fh, start=1):
+            try:
+                raw.decode("utf-8")
+            except UnicodeDecodeError:
+                for k, cell in enumerate(raw.rstrip(b"\r\n").split(b",")):
+                    try:
+                        cell.decode("utf-8")
+                    except UnicodeDecodeError:
+                        col = header[k] if k < len(header) else f"#{k + 1}"
+                        shown = cell[:40].decode("utf-8", "replace")
+                        return SourceError(f"{shown!r} is not UTF-8 text", path, line=lineno, column=col)
+                return SourceError("line is not UTF-8 text", path, line=lineno)
+    return SourceError("not UTF-8 text", path)

@@ -16,6 +16,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from samllm import schema
 from samllm.converters import highd_layout as layout
 from samllm.converters.build import Agents, Column, States, build_recording, straight_road
 from samllm.converters.csv_table import open_binary, read_typed_csv
@@ -121,6 +122,9 @@ def read_recording(files: HighDFiles) -> Recording:
     _check_finite(raw, files.tracks)
     frame = raw.column("frame").to_numpy()
     ids = raw.column("id").to_numpy()
+    _check_ids_and_frames(ids, frame, files.tracks, "frame")
+    tm_id, tm_first = tmeta.column("id").to_numpy(), tmeta.column("initialFrame").to_numpy()
+    _check_ids_and_frames(tm_id, tm_first, files.tracks_meta, "initialFrame")
     order_id = np.lexsort((frame, ids))
     _check_contiguous(ids, frame, order_id, files.tracks)
     agents_info = _check_tracks_meta(tmeta, raw, ids, frame, order_id, files)
@@ -251,17 +255,23 @@ def _read_recording_meta(path: Path) -> dict:
     for name, kind in layout.RECORDING_META_NUMERIC.items():
         if name not in values:
             continue
+        text = values[name][:40]
         try:
-            v = kind(float(values[name])) if kind is int else float(values[name])
+            v = float(values[name])
         except ValueError:
-            raise SourceError(f"{values[name]!r} is not a number", path, line=2, column=name) from None
+            raise SourceError(f"{text!r} is not a number", path, line=2, column=name) from None
         if not np.isfinite(v):
-            raise SourceError(f"{values[name]!r} is not a finite number", path, line=2, column=name)
+            raise SourceError(f"{text!r} is not a finite number", path, line=2, column=name)
+        if kind is int:
+            if v != np.floor(v) or abs(v) >= 2**53:
+                raise SourceError(
+                    f"{text!r} is not an integer of a plausible size", path, line=2, column=name
+                )
+            v = int(v)
         out[name] = v
-    if not 0 < out["frameRate"] <= 1000:
-        raise SourceError(
-            f"frame rate must be in (0, 1000] Hz, got {out['frameRate']}", path, line=2, column="frameRate"
-        )
+    problem = schema.frame_rate_problem(out["frameRate"])
+    if problem:
+        raise SourceError(problem, path, line=2, column="frameRate")
     for name in layout.RECORDING_META_TEXT:
         if values.get(name):
             out[name] = values[name]
@@ -346,6 +356,25 @@ BOUNDS = {
     "xAcceleration": 100.0,
     "yAcceleration": 100.0,
 }
+
+
+#: highD vehicle ids count from 1 (0 means "no vehicle" in the neighbour columns); frames count from 1.
+MAX_ID = 2**31 - 1
+MAX_FRAME = 2**31 - 1
+
+
+def _check_ids_and_frames(ids: np.ndarray, frame: np.ndarray, path: Path, frame_column: str) -> None:
+    """Vehicle ids in [1, MAX_ID] (id 0 would turn every neighbour reference to it into "none") and frames in
+    [1, MAX_FRAME] (negative frames would give negative MCAP times)."""
+    for values, name, col, hi in (
+        (ids, "vehicle id", "id", MAX_ID),
+        (frame, "frame", frame_column, MAX_FRAME),
+    ):
+        bad = (values < 1) | (values > hi)
+        if bad.any():
+            row = int(np.argmax(bad))
+            why = " (0 means 'no vehicle' in highD's neighbour columns)" if name == "vehicle id" else ""
+            raise SourceError(f"{name} {values[row]} is outside 1..{hi}{why}", path, line=row + 2, column=col)
 
 
 def _check_finite(raw: pa.Table, path: Path) -> None:

@@ -141,10 +141,9 @@ class Recording:
         schema.check_recording_id(self.meta.get("recording_id"), where)
         meta = schema.conform_record("recordings", self.meta, where)
         ctx0 = f"{where}: " if where else ""
-        if not 0 < float(meta["frame_rate"]) <= 1000:
-            raise SchemaError(
-                f"{ctx0}recordings.frame_rate must be in (0, 1000] Hz, got {meta['frame_rate']}"
-            )
+        problem = schema.frame_rate_problem(meta["frame_rate"])
+        if problem:
+            raise SchemaError(f"{ctx0}recordings.frame_rate: {problem}")
         tracks = schema.conform("tracks", self.tracks, where)
         agents = schema.conform("agents", self.agents, where)
         lanes = schema.conform("lanes", self.lanes, where)
@@ -158,6 +157,15 @@ class Recording:
                 raise SchemaError(
                     f"{ctx}tracks: rows must be sorted by frame then agent_id, unique; row {bad} breaks it "
                     f"(frame {frame[bad]}, agent {agent[bad]})"
+                )
+        if len(frame):
+            # times on the recording clock: MCAP stamps are unsigned ns, so none may be negative or overflow
+            t = tracks.column("t").to_numpy()
+            if not (np.isfinite(t).all() and t.min() >= 0 and t.max() < schema.MAX_TIME_S):
+                k = int(np.argmax(~np.isfinite(t) | (t < 0) | (t >= schema.MAX_TIME_S)))
+                raise SchemaError(
+                    f"{ctx}tracks: time t must be finite and in [0, {schema.MAX_TIME_S:.3g}) s; row {k} "
+                    f"(frame {frame[k]}) has {t[k]:g} s (negative frames, or a frame rate far too small?)"
                 )
         ids = agents.column("agent_id").to_numpy()
         if len(ids) > 1 and not (np.diff(ids) > 0).all():

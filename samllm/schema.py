@@ -53,6 +53,26 @@ def version() -> int:
     return int(load()["version"])
 
 
+#: Frame rates a recording may have (Hz): highD's is 25, ROS resampling 10-100; a tiny rate (1e-300) makes
+#: every time overflow the MCAP clock, a huge one is no recording.
+FRAME_RATE_MIN_HZ = 0.1
+FRAME_RATE_MAX_HZ = 1000.0
+#: Recording times (s, t = frame / frame_rate from the first frame) must fit MCAP's unsigned 64-bit ns clock,
+#: with room: at most about 292 years.
+MAX_TIME_S = 2**63 / 1e9
+
+
+def frame_rate_problem(value: object) -> str | None:
+    """Why `value` is not a usable frame rate (Hz), or None."""
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        return f"frame rate must be a number, got {str(value)[:40]!r}"
+    if not FRAME_RATE_MIN_HZ <= v <= FRAME_RATE_MAX_HZ:
+        return f"frame rate must be in [{FRAME_RATE_MIN_HZ:g}, {FRAME_RATE_MAX_HZ:g}] Hz, got {v:g}"
+    return None
+
+
 def check_recording_id(value: object, where: str = "") -> str:
     """`value` if it is a safe recording id (schema `recording_id_pattern`, no '..'), else SchemaError.
 

@@ -63,12 +63,98 @@ def test_implausible_highd_values(tmp_path, capsys, col, value, what):
     assert what in err and "07_tracks.csv:2" in err
 
 
-def test_frame_rate_zero_in_a_converted_recording(synthetic_recording, tmp_path, capsys):
+@pytest.mark.parametrize("rate", [0, 1e-6, 1e-300, 1e6])
+def test_frame_rate_out_of_range_in_a_converted_recording(synthetic_recording, tmp_path, capsys, rate):
+    """0, and rates inside (0, 1000] but tiny (1e-300 made every MCAP time overflow: struct.error)."""
     conv = save_parquet(synthetic_recording, tmp_path / "01")
     meta = json.loads((conv / "recording.json").read_text())
-    (conv / "recording.json").write_text(json.dumps(dict(meta, frame_rate=0)))
+    (conv / "recording.json").write_text(json.dumps(dict(meta, frame_rate=rate)))
     assert run("info", str(conv)) == 2
-    assert "frame_rate must be in (0, 1000]" in capsys.readouterr().err
+    assert run("convert", str(conv), str(tmp_path / "out")) == 2
+    err = capsys.readouterr().err
+    assert "frame_rate: frame rate must be in [0.1, 1000] Hz" in err and "Traceback" not in err
+
+
+def _highd_copy(tmp_path):
+    import gzip
+    import shutil
+
+    from samllm.embedded_sample import sample_dir
+
+    d = tmp_path / "raw"
+    d.mkdir()
+    for p in sample_dir().glob("01_*"):
+        if p.name.endswith(".csv.gz"):
+            with gzip.open(p, "rb") as src, open(d / p.name.removesuffix(".gz"), "wb") as dst:
+                shutil.copyfileobj(src, dst)
+    return d
+
+
+def _edit_meta(d, old: str, new: str) -> None:
+    p = d / "01_recordingMeta.csv"
+    lines = p.read_text().split("\n")
+    assert old in lines[1]
+    lines[1] = lines[1].replace(old, new, 1)
+    p.write_text("\n".join(lines))
+
+
+@pytest.mark.parametrize(
+    "old,new,what",
+    [
+        ("1,25.0,0,", "inf,25.0,0,", "column 'id': 'inf' is not a finite number"),
+        ("1,25.0,0,", "1,25.0,1e400,", "column 'locationId': '1e400' is not a finite number"),
+        (",606,", ",1e400,", "column 'numVehicles': '1e400' is not a finite number"),
+        (",606,", ",60.5,", "column 'numVehicles': '60.5' is not an integer"),
+        ("1,25.0,", "1,1e-300,", "column 'frameRate': frame rate must be in [0.1, 1000] Hz"),
+    ],
+)
+def test_recording_meta_numbers_that_overflowed(tmp_path, capsys, old, new, what):
+    d = _highd_copy(tmp_path)
+    _edit_meta(d, old, new)
+    assert run("info", str(d / "01"), "--check") == 2
+    err = capsys.readouterr().err
+    assert "01_recordingMeta.csv:2, " + what in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "field,value,what",
+    [
+        (2, b"1\xff2", "01_tracks.csv:8, column 'x': '1\ufffd2' is not UTF-8 text"),
+        (0, b"5\xff", "01_tracks.csv:8, column 'frame': '5\ufffd' is not UTF-8 text"),
+        (1, b"0", "01_tracks.csv:8, column 'id': vehicle id 0 is outside 1..2147483647"),
+    ],
+)
+def test_tracks_cells_that_gave_tracebacks_or_silent_errors(tmp_path, capsys, field, value, what):
+    d = _highd_copy(tmp_path)
+    p = d / "01_tracks.csv"
+    lines = p.read_bytes().split(b"\n")
+    cells = lines[7].split(b",")
+    cells[field] = value
+    lines[7] = b",".join(cells)
+    p.write_bytes(b"\n".join(lines))
+    assert run("info", str(d / "01"), "--check") == 2
+    err = capsys.readouterr().err
+    assert what in err and "Traceback" not in err
+
+
+def test_every_frame_negative_is_refused_not_a_struct_error(tmp_path, capsys):
+    import csv
+
+    d = _highd_copy(tmp_path)
+    for name, cols in (("01_tracks.csv", ["frame"]), ("01_tracksMeta.csv", ["initialFrame", "finalFrame"])):
+        rows = list(csv.reader(open(d / name)))
+        for c in cols:
+            k = rows[0].index(c)
+            for r in rows[1:]:
+                if r:
+                    r[k] = str(int(r[k]) - 5000)
+        with open(d / name, "w", newline="") as fh:
+            csv.writer(fh).writerows(rows)
+    assert run("info", str(d / "01"), "--check") == 2
+    assert run("convert", str(d / "01"), str(tmp_path / "out")) == 2
+    err = capsys.readouterr().err
+    assert "01_tracks.csv:2, column 'frame': frame -4999 is outside 1..2147483647" in err
+    assert "Traceback" not in err and not (tmp_path / "out" / "01.mcap").exists()
 
 
 @pytest.mark.slow  # > 5 s (the durations list of a full run)
