@@ -167,12 +167,16 @@ class Recording:
                     f"{ctx}tracks: time t must be finite and in [0, {schema.MAX_TIME_S:.3g}) s; row {k} "
                     f"(frame {frame[k]}) has {t[k]:g} s (negative frames, or a frame rate far too small?)"
                 )
+        if tracks.num_rows == 0:
+            raise SchemaError(f"{ctx}tracks: no rows (a recording without a single vehicle state)")
+        _check_markings(lanes, ctx)
         ids = agents.column("agent_id").to_numpy()
         if len(ids) > 1 and not (np.diff(ids) > 0).all():
             raise SchemaError(f"{ctx}agents: agent_id must be sorted and unique")
         unknown = np.setdiff1d(np.unique(agent), ids)
         if len(unknown):
             raise SchemaError(f"{ctx}tracks: agent_id {unknown[0]} has no row in agents")
+        _check_lane_refs(tracks, agents, lanes, ctx)
         return Recording(meta, tracks, agents, lanes, dict(self.extra_metadata))
 
     def equals(self, other: Recording) -> bool:
@@ -182,4 +186,51 @@ class Recording:
             and self.tracks.equals(other.tracks)
             and self.agents.equals(other.agents)
             and self.lanes.equals(other.lanes)
+        )
+
+
+#: At most this many points per lane marking: a 2M-point polyline would be re-sent in every /scene frame.
+MAX_MARKING_POINTS = 10_000
+
+
+def _check_markings(lanes: pa.Table, ctx: str) -> None:
+    """Every marking polyline has as many x as y values, all finite, at least 2 and at most
+    MAX_MARKING_POINTS points."""
+
+    for side in ("left", "right"):
+        xs, ys = lanes.column(f"{side}_marking_x"), lanes.column(f"{side}_marking_y")
+        nx = pc.list_value_length(xs).fill_null(0).to_numpy(zero_copy_only=False)
+        ny = pc.list_value_length(ys).fill_null(0).to_numpy(zero_copy_only=False)
+        bad = (nx != ny) | (nx < 2) | (nx > MAX_MARKING_POINTS)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise SchemaError(
+                f"{ctx}lanes: row {k}: {side} marking has {nx[k]} x and {ny[k]} y values (need the same "
+                f"number, 2 to {MAX_MARKING_POINTS})"
+            )
+        for col in (xs, ys):
+            flat = pc.list_flatten(col).to_numpy(zero_copy_only=False)
+            if len(flat) and not np.isfinite(flat.astype(float)).all():
+                raise SchemaError(f"{ctx}lanes: {side} marking holds a value that is not a finite number")
+
+
+def _check_lane_refs(tracks: pa.Table, agents: pa.Table, lanes: pa.Table, ctx: str) -> None:
+    """Every lane a track row is on (lane_id > 0, on its agent's carriageway) is a row of lanes."""
+    lane = tracks.column("lane_id").fill_null(0).to_numpy(zero_copy_only=False).astype(np.int64)
+    on = lane > 0
+    if not on.any():
+        return
+    ids = agents.column("agent_id").to_numpy()
+    cw_of = agents.column("driving_direction").fill_null(0).to_numpy(zero_copy_only=False).astype(np.int64)
+    row_cw = cw_of[np.searchsorted(ids, tracks.column("agent_id").to_numpy())]
+    have = lanes.column("carriageway").to_numpy(zero_copy_only=False).astype(np.int64) * 65536 + lanes.column(
+        "lane_id"
+    ).to_numpy(zero_copy_only=False).astype(np.int64)
+    want = row_cw[on] * 65536 + lane[on]
+    missing = ~np.isin(want, have)
+    if missing.any():
+        k = int(np.flatnonzero(on)[int(np.argmax(missing))])
+        raise SchemaError(
+            f"{ctx}tracks: row {k} is on lane {lane[k]} of carriageway {row_cw[k]}, which the lanes table "
+            f"does not have ({lanes.num_rows} lane(s))"
         )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -91,7 +92,9 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
             reader = open_reader(fh)
             meta_records, columns = _read_metadata(reader, copy_to, path)
             ch = _read_channels(reader, copy_to)
-    except SourceError:
+    except SourceError as exc:
+        if exc.path is None:
+            raise SourceError(exc.reason, path) from None
         raise
     except Exception as exc:  # the mcap library raises several unrelated types for damaged files
         raise SourceError(f"cannot read MCAP file ({type(exc).__name__}: {exc})", path) from None
@@ -179,15 +182,43 @@ def _read_channels(reader, copy_to: Callable | None) -> _Channels:
             copy_to(msg_schema, channel, message)
         if channel.topic == TRACKS.topic:
             head, body, n = _split_track_frame(message.data)
+            frame, t = _frame_head(head, len(ch.frames))
             ch.bodies.append(body)
-            ch.frames.append(head["frame"])
-            ch.ts.append(head["t"])
+            ch.frames.append(frame)
+            ch.ts.append(t)
             ch.counts.append(n)
         elif channel.topic == AGENTS.topic:
-            ch.agents_rows = json.loads(message.data)["agents"]
+            ch.agents_rows = _rows(message.data, "agents")
         elif channel.topic == LANES.topic:
-            ch.lanes_rows = json.loads(message.data)["lanes"]
+            ch.lanes_rows = _rows(message.data, "lanes")
     return ch
+
+
+def _frame_head(head: object, k: int) -> tuple[int, float]:
+    """(frame, t) of the k-th /tracks message, checked: an integer frame in [0, 2^31) and a finite t (s).
+
+    Raises:
+        SourceError: naming the message and the field.
+    """
+    if not isinstance(head, dict):
+        raise SourceError(f"/tracks message {k}: not a JSON object")
+    frame, t = head.get("frame"), head.get("t")
+    if isinstance(frame, bool) or not isinstance(frame, int) or not 0 <= frame < 2**31:
+        raise SourceError(
+            f"/tracks message {k}: 'frame' must be an integer in [0, 2^31), got {str(frame)[:40]!r}"
+        )
+    if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t):
+        raise SourceError(f"/tracks message {k}: 't' must be a finite number of seconds, got {str(t)[:40]!r}")
+    return frame, float(t)
+
+
+def _rows(data: bytes, key: str) -> list:
+    """The row list of an /agents or /lanes message: a JSON object whose `key` is a list of objects."""
+    msg = json.loads(data)
+    rows = msg.get(key) if isinstance(msg, dict) else None
+    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+        raise SourceError(f"/{key} message: expected {{{key!r}: [objects]}}")
+    return rows
 
 
 def _schema_version(text: str, path: Path) -> int:

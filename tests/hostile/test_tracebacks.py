@@ -225,3 +225,89 @@ def test_nan_positions_in_a_converted_recording_are_flagged(synthetic_recording,
     pq.write_table(t.set_column(t.schema.get_field_index("x"), "x", pa.array(x)), conv / "tracks.parquet")
     assert run("info", str(conv), "--check") == 1
     assert "tracks.x: 3 non-finite value(s)" in capsys.readouterr().out
+
+
+def _rewrite_mcap(good, out, change):
+    """`good` rewritten message by message; `change(topic, obj)` returns the new JSON object, or None to
+    drop the message."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(good, "rb") as src, open(out, "wb") as dst:
+        reader = make_reader(src)
+        w = Writer(dst)
+        w.start()
+        schemas: dict = {}
+        channels: dict = {}
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, dict(m.metadata))
+        for sch, ch, msg in reader.iter_messages(log_time_order=False):
+            if sch.id not in schemas:
+                schemas[sch.id] = w.register_schema(sch.name, sch.encoding, sch.data)
+            if ch.id not in channels:
+                channels[ch.id] = w.register_channel(ch.topic, ch.message_encoding, schemas[sch.id])
+            new = change(ch.topic, json.loads(msg.data))
+            if new is not None:
+                w.add_message(channels[ch.id], msg.log_time, json.dumps(new).encode(), msg.publish_time)
+        w.finish()
+    return out
+
+
+def _tracks_frame(value):
+    def change(topic, obj):
+        if topic == "/tracks":
+            obj["frame"] = value
+        return obj
+
+    return change
+
+
+def _lanes(fn):
+    def change(topic, obj):
+        if topic == "/lanes":
+            obj["lanes"] = fn(obj["lanes"])
+        return obj
+
+    return change
+
+
+def _ragged(lanes):
+    lanes[0]["left_marking_x"] = lanes[0]["left_marking_x"][:1]
+    return lanes
+
+
+@pytest.mark.parametrize(
+    "change,what",
+    [
+        (_tracks_frame(None), "/tracks message 0: 'frame' must be an integer in [0, 2^31), got 'None'"),
+        (_tracks_frame("a"), "/tracks message 0: 'frame' must be an integer"),
+        (_tracks_frame(3000000000), "got '3000000000'"),
+        (_lanes(lambda lanes: []), "lanes"),
+        (_lanes(_ragged), "lanes: row 0: left marking has 1 x and"),
+        (lambda topic, obj: None if topic == "/tracks" else obj, "tracks: no rows"),
+    ],
+)
+def test_crafted_mcap_channels_are_a_message(synthetic_recording, tmp_path, capsys, change, what):
+    """Frames null / "a" / 3e9 (TypeError, OverflowError), empty or ragged /lanes (KeyError, ValueError), no
+    /tracks messages (IndexError): each is refused with the file named, by every reader."""
+    good = save_mcap(synthetic_recording, tmp_path / "ok.mcap")
+    bad = _rewrite_mcap(good, tmp_path / "bad.mcap", change)
+    for args in (
+        ("info", str(bad), "--check"),
+        ("convert", str(bad), str(tmp_path / "o")),
+        ("replay", str(bad), str(tmp_path / "r.mcap"), "--predictor", "cv"),
+    ):
+        assert run(*args) == 2, args
+        err = capsys.readouterr().err
+        assert what in err and str(bad) in err and "Traceback" not in err, err
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
+def test_a_zero_row_converted_recording_is_a_message(synthetic_recording, tmp_path, capsys):
+    import pyarrow.parquet as pq
+
+    conv = save_parquet(synthetic_recording, tmp_path / "01")
+    t = pq.read_table(conv / "tracks.parquet")
+    pq.write_table(t.slice(0, 0), conv / "tracks.parquet")
+    assert run("info", str(conv)) == 2
+    assert "tracks: no rows" in capsys.readouterr().err
