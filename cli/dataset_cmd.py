@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
+from samllm import sam
 from samllm.cli.types import INPUT, SEED, between, count
 from samllm.engine.options import engine_options
 
@@ -75,7 +76,13 @@ def _offsets(text: str, horizon: float) -> tuple[float, ...]:
     "range start:stop:step (0:4:0.25, stop excluded) or horizon[:step] = every step s (0.2) whose crossing "
     "lies within the horizon (0 = at the crossing, the paper's protocol; real scenes are taken earlier).",
 )
-@click.option("--sam-model", default=None, help="SAM variant to fit (default: samllm.sam.DEFAULT_MODEL).")
+@click.option(
+    "--sam-model",
+    type=click.Choice(list(sam.MODELS)),
+    default=sam.DEFAULT_MODEL,
+    show_default=True,
+    help="SAM variant fitted to the lane changes (samllm.sam).",
+)
 @click.option(
     "--prompt-style",
     type=click.Choice(["samllm", "lcllm"]),
@@ -115,10 +122,9 @@ def dataset(
 ) -> None:
     """Build prediction samples from INPUT (highD, ROS bag, converted recordings) into OUTDIR.
 
-    Writes OUTDIR/samples.parquet (one row per sample), OUTDIR/jsonl/<sam|lc4|lc20>/<split>.jsonl (chat
+    Writes OUTDIR/samples.parquet (one row per sample), OUTDIR/jsonl/<sam|sam_cv|lc4|lc20>/<split>.jsonl (chat
     messages for training) and OUTDIR/stats.json (counts, drop reasons, output sizes, fit report).
     """
-    from samllm import sam
     from samllm.dataset import write_dataset
     from samllm.engine.options import report_failures
     from samllm.samples.config import SampleConfig

@@ -20,9 +20,8 @@ def _run(args: list[str]) -> None:
     """One `samllm ...` step, in this process (the same parsing, messages and errors as on the shell)."""
     from samllm.cli.main import cli
 
-    # The nested run configures logging again: hand it the outer -v/-q.
-    root = click.get_current_context().find_root().params
-    level = int(root.get("verbose") or 0) - int(root.get("quiet") or 0)
+    # The nested run configures logging again: hand it the outer -v/-q (before or after `demo`).
+    level = int(click.get_current_context().find_root().meta.get("samllm.verbosity", 0))
     flags = ["-v"] * level if level > 0 else ["-q"] * -level
     click.echo(click.style("$ samllm " + " ".join(args), bold=True), err=True)
     cli.main(args=[*flags, *args], prog_name="samllm", standalone_mode=False)
@@ -50,6 +49,7 @@ Examples:
 )
 @click.option(
     "--predictor",
+    "-p",
     "predictors",
     type=click.Choice(PREDICTORS),
     multiple=True,

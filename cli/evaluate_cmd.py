@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from samllm.engine.options import engine_options
+from samllm.evaluate.gates import GATES
 
 if TYPE_CHECKING:
     from samllm.evaluate import EvalSet
@@ -33,8 +34,9 @@ if TYPE_CHECKING:
     "--fail-under",
     "fail_under",
     default=None,
-    help="Quality gates, e.g. acc=0.97,lat4=0.40 (exit code 1 if any predictor misses one). Gates: acc, "
-    "acc_keep, acc_left, acc_right (at least), lat4, lat4_keep (m, at most), parse (at least).",
+    help="Quality gates, e.g. acc=0.97,lat4=0.40 (exit code 1 if any predictor misses one). Gates: "
+    + "; ".join(f"{name}: {text}" for name, (text, _, _) in GATES.items())
+    + ".",
 )
 @click.option(
     "--by",
@@ -45,7 +47,7 @@ if TYPE_CHECKING:
     "lane = lane position, road = number of lanes, offset = time to the crossing (s), class = vehicle class. "
     "Repeat for several tables.",
 )
-@click.option("--no-plots", is_flag=True, help="Skip the PNG plots.")
+@click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG plots (with --out).")
 @click.option(
     "--json",
     "as_json",
@@ -59,7 +61,7 @@ def evaluate_cmd(
     outdir: Path | None,
     fail_under: str | None,
     by: tuple[str, ...],
-    no_plots: bool,
+    plots: bool,
     as_json: bool = False,
     engine_name: str = "local",
     address: str | None = None,
@@ -91,7 +93,7 @@ def evaluate_cmd(
         md += "\n" + _breakdowns(sets, results, against, by)
     click.echo(json.dumps(results, indent=2) if as_json else md)
     if outdir is not None:
-        _write_report(outdir, md, results, sets, plots=not no_plots)
+        _write_report(outdir, md, results, sets, plots=plots)
     _check_gates(results, gates)
 
 

@@ -7,7 +7,7 @@ from collections.abc import Callable
 
 import click
 
-from samllm.cli.speed_options import speed_kwargs, speed_options
+from samllm.cli.speed_options import SPEED_KEYS, speed_kwargs, speed_options
 from samllm.cli.types import BATCH, SEED, THREADS, count
 from samllm.prompts.formats import format_names
 
@@ -111,3 +111,36 @@ def llm_kwargs(values: dict) -> dict:
     out = {arg: values.pop(key) for key, arg in LLM_KEYS.items() if key in values}
     out.update(speed_kwargs(values))
     return out
+
+
+#: Options that only the LLM predictor reads (batch size, threads and seed also serve the baselines).
+LLM_ONLY = (
+    "adapter",
+    "model",
+    "fmt",
+    "dtype",
+    "device",
+    "max_new_tokens",
+    "retries",
+    "constrain",
+    "prompt_style",
+)
+
+
+def refuse_llm_only(predictor: str) -> None:
+    """Refuse (usage error, exit 2) LLM options given on the command line with another predictor, instead of
+    ignoring them (`-p cv --adapter /nonexistent` used to exit 0)."""
+    if predictor == "llm":
+        return
+    from click.core import ParameterSource
+
+    ctx = click.get_current_context()
+    given = [
+        p.opts[0]
+        for p in ctx.command.params
+        if p.name in (*LLM_ONLY, *SPEED_KEYS)
+        and ctx.get_parameter_source(p.name) is ParameterSource.COMMANDLINE
+    ]
+    if given:
+        what = "LLM options" if len(given) > 1 else "an LLM option"
+        raise click.UsageError(f"{', '.join(given)}: {what}, not read by --predictor {predictor}")

@@ -41,7 +41,42 @@ class LazyGroup(click.Group):
         module, attr = target.split(":")
         from samllm.cli.examples import add_epilog
 
-        return add_epilog(name, getattr(importlib.import_module(module), attr))
+        return _with_verbosity(add_epilog(name, getattr(importlib.import_module(module), attr)))
+
+
+def _verbosity_callback(ctx: click.Context, param: click.Parameter, value: int) -> None:
+    """-v/-q after the subcommand count with those before it (`samllm replay ... -q` = `samllm -q replay`)."""
+    if not value:
+        return
+    from samllm import log
+
+    meta = ctx.find_root().meta
+    sign = 1 if param.name == "sub_verbose" else -1
+    meta["samllm.verbosity"] = meta.get("samllm.verbosity", 0) + sign * value
+    log.configure(meta["samllm.verbosity"])
+
+
+def _with_verbosity(cmd: click.Command) -> click.Command:
+    """Give `cmd` (and a group's subcommands) the group's -v/--verbose and -q/--quiet, once."""
+    if isinstance(cmd, click.Group):
+        for sub in cmd.commands.values():
+            _with_verbosity(sub)
+        return cmd
+    if any(p.name == "sub_verbose" for p in cmd.params):
+        return cmd
+    taken = {o for p in cmd.params for o in p.opts}
+    for name, opts, text in (
+        ("sub_verbose", ["-v", "--verbose"], "More messages (as before the command)."),
+        ("sub_quiet", ["-q", "--quiet"], "Fewer messages (as before the command)."),
+    ):
+        free = [o for o in opts if o not in taken]
+        if free:
+            cmd.params.append(
+                click.Option(
+                    [name, *free], count=True, expose_value=False, callback=_verbosity_callback, help=text
+                )
+            )
+    return cmd
 
 
 @click.group(
@@ -70,6 +105,7 @@ def cli(verbose: int = 0, quiet: int = 0) -> None:
     """
     from samllm import log
 
+    click.get_current_context().meta["samllm.verbosity"] = verbose - quiet
     log.configure(verbose - quiet)
 
 

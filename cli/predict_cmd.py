@@ -6,7 +6,7 @@ import json
 
 import click
 
-from samllm.cli.llm_options import llm_kwargs, llm_options
+from samllm.cli.llm_options import llm_kwargs, llm_options, refuse_llm_only
 from samllm.cli.types import count
 from samllm.predictors import names as predictor_names
 
@@ -25,7 +25,18 @@ from samllm.predictors import names as predictor_names
     "--split", default="test", show_default=True, help="Samples of this split ('all' for every row)."
 )
 @click.option("--out", "-o", type=click.Path(), required=True, help="Predictions Parquet to write.")
-@click.option("--limit", type=count(1), default=None, help="Only the first N samples of the split.")
+@click.option(
+    "--limit",
+    type=count(1),
+    default=None,
+    help="Predict only N samples of the split, evenly spaced (as replay's and demo's --limit).",
+)
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="Print the summary as JSON on stdout (counts, accuracy, timings) instead of text.",
+)
 @click.option(
     "--mlp-model",
     type=click.Path(exists=True),
@@ -34,11 +45,12 @@ from samllm.predictors import names as predictor_names
 )
 @click.option("--save-mlp", type=click.Path(), default=None, help="mlp: save the fitted model here.")
 @llm_options
-def predict(dataset, predictor, split, out, limit, mlp_model, save_mlp, **values):
+def predict(dataset, predictor, split, out, limit, as_json, mlp_model, save_mlp, **values):
     """Predict intention and 4 s trajectory for every sample of a `samllm dataset` folder."""
     from samllm.cli.progress import counting_bar
     from samllm.predictors.run import run_predict
 
+    refuse_llm_only(predictor)
     llm = llm_kwargs(values)
     opts: dict = {}
     if predictor == "llm":
@@ -51,4 +63,12 @@ def predict(dataset, predictor, split, out, limit, mlp_model, save_mlp, **values
         summary = run_predict(
             dataset, predictor, out, split=split, limit=limit, save_mlp=save_mlp, on_progress=progress, **opts
         )
-    click.echo(json.dumps(summary, indent=2))
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+        return
+    acc = summary.get("intention_acc")
+    click.echo(
+        f"{summary.get('samples', 0)} predictions ({predictor}) -> {out}"
+        + (f", intention accuracy {acc:.1%}" if isinstance(acc, float) else "")
+        + (f", {summary['wall_s']:.1f} s" if "wall_s" in summary else "")
+    )

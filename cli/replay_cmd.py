@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from samllm.cli.llm_options import llm_kwargs, llm_options
+from samllm.cli.llm_options import llm_kwargs, llm_options, refuse_llm_only
 from samllm.cli.types import INPUT, between, count
 from samllm.engine.options import engine_options
 from samllm.predictors import names as predictor_names
@@ -17,6 +17,7 @@ from samllm.predictors import names as predictor_names
 @click.argument("out", type=click.Path(path_type=Path))
 @click.option(
     "--predictor",
+    "-p",
     "predictor_name",
     type=click.Choice(list(predictor_names())),
     default="llm",
@@ -84,6 +85,7 @@ def replay_cmd(
     from samllm.engine.options import make_engine, report_failures
     from samllm.engine.replay import plan_replays, run_replays
 
+    refuse_llm_only(predictor_name)
     llm = llm_kwargs(values)
     batch_size = llm["batch_size"]
     opts = _predictor_options(predictor_name, llm, mlp_model)

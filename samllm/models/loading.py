@@ -6,7 +6,7 @@ import dataclasses
 import hashlib
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from samllm.errors import SamllmError
 from samllm.models.config import DEFAULT_MODEL, TINY_MODEL, ModelConfig, resolve_device, resolve_dtype
@@ -110,7 +110,8 @@ def load_base(cfg: ModelConfig | None = None) -> LoadedModel:
     if tokenizer.pad_token is None:
         tokenizer.pad_token = tokenizer.eos_token
     model = AutoModelForCausalLM.from_pretrained(str(folder), dtype=dtype, trust_remote_code=False)
-    model.to(device)  # type: ignore[arg-type]  # transformers' stub wraps .to oddly; a device string is valid
+    # transformers' stubs type .to differently from release to release; a device string is valid
+    cast(Any, model).to(device)
     model.eval()
     if model.generation_config.pad_token_id is None:
         model.generation_config.pad_token_id = tokenizer.pad_token_id

@@ -7,6 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from samllm.errors import SamllmError, SourceError
@@ -49,7 +50,8 @@ def dataset_grid(dataset: str | Path) -> TimeGrid:
 
 
 def load_samples(dataset: str | Path, split: str | None = "test", limit: int | None = None) -> list[dict]:
-    """Rows of the samples table (dicts), optionally of one split, first `limit` of them.
+    """Rows of the samples table (dicts), optionally of one split; with `limit`, at most that many, evenly
+    spaced over the split (`samllm.predictors.ordering.evenly_spaced`, as replay's `--limit`).
 
     Raises:
         SourceError: no table, or no row in that split.
@@ -63,7 +65,9 @@ def load_samples(dataset: str | Path, split: str | None = "test", limit: int | N
 
         table = table.filter(pc.equal(table["split"], split))
     if limit is not None:
-        table = table.slice(0, limit)
+        from samllm.predictors.ordering import evenly_spaced
+
+        table = table.take(pa.array(evenly_spaced(table.num_rows, limit)))
     if table.num_rows == 0:
         raise SourceError(f"no samples in split {split!r}", path, column="split")
     return table.to_pylist()

@@ -15,6 +15,7 @@ import pyarrow as pa
 from samllm import __version__, foxglove, schema
 from samllm.errors import SamllmError, SourceError
 from samllm.predictors.base import Prediction, Predictor
+from samllm.predictors.ordering import evenly_spaced
 from samllm.recording import Recording
 from samllm.replay import channels as ch
 from samllm.replay.aligned import Aligned, align
@@ -265,9 +266,8 @@ def _queries(
     """(inputs, truth, stats) of the replay, sorted by time then agent, at most `limit` of them."""
     inputs, truth, stats = event_queries(rec, cfg) if mode == "events" else stream_queries(rec, every, cfg)
     order = np.lexsort((inputs.column("agent_id").to_numpy(), inputs.column("t_ins").to_numpy()))
-    if limit is not None and limit < len(order):
-        # Evenly spaced over time (events keep their class mix; a stream keeps its time coverage).
-        order = order[np.unique(np.linspace(0, len(order) - 1, max(limit, 1)).round().astype(np.int64))]
+    # evenly spaced over time (events keep their class mix; a stream keeps its time coverage)
+    order = order[evenly_spaced(len(order), limit)]
     return inputs.take(pa.array(order)), truth.take(pa.array(order)), stats
 
 

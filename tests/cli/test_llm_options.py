@@ -65,3 +65,22 @@ def test_replay_with_a_baseline_gets_no_llm_options(tmp_path, monkeypatch):
     r = CliRunner().invoke(cli, ["replay", str(log), str(tmp_path / "o.mcap"), "--predictor", "cv"])
     assert r.exit_code == 0, r.output
     assert got["opts"] == {}
+    # an LLM option with a baseline is a usage error (it used to be ignored: exit 0)
+    got.clear()
+    for extra in (["--adapter", "/nonexistent"], ["--no-prefix-cache"], ["--format", "sam"]):
+        r = CliRunner().invoke(cli, ["replay", str(log), str(tmp_path / "o.mcap"), "-p", "cv", *extra])
+        assert r.exit_code == 2 and "not read by --predictor cv" in r.output, r.output
+    assert got == {}
+
+
+def test_verbosity_options_after_the_subcommand(monkeypatch):
+    """-q/-v work after the subcommand as before it (they were refused there), and add up."""
+    from samllm import log
+
+    seen: list[int] = []
+    monkeypatch.setattr(log, "configure", lambda v=0, stream=None: seen.append(v))
+    r = CliRunner().invoke(cli, ["-v", "schema", "-q", "-q"])
+    assert r.exit_code == 0, r.output
+    assert seen == [1, -1]
+    seen.clear()
+    assert CliRunner().invoke(cli, ["schema", "--verbose"]).exit_code == 0 and seen == [0, 1]

@@ -3,6 +3,8 @@ parse/probability/fallback logic, the predictions table and `samllm predict`."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -199,6 +201,32 @@ def test_predict_cli_writes_predictions(tmp_path):
             ]
         )
     assert exc.value.code == 2
+
+
+def test_predict_limit_json_and_llm_options_with_a_baseline(tmp_path):
+    """--limit N picks N samples evenly spaced over the split (replay's and demo's rule), not the first N;
+    the summary is text unless --json; an LLM option with a baseline is a usage error, not ignored."""
+    from click.testing import CliRunner
+
+    from samllm.cli.main import cli as main
+
+    rows = sample_rows(9)
+    for r in rows:
+        r["split"] = "test"
+    pq.write_table(pa.Table.from_pylist(rows), tmp_path / "samples.parquet")
+    out = tmp_path / "p.parquet"
+    r = CliRunner().invoke(main, ["predict", str(tmp_path), "-p", "cv", "-o", str(out), "--limit", "3"])
+    assert r.exit_code == 0, r.output
+    assert r.stdout.startswith("3 predictions (cv) -> ") and "accuracy 100.0%" in r.stdout
+    back, _ = read_predictions(out)
+    assert [q.sample_id for q in back] == [rows[i]["sample_id"] for i in (0, 4, 8)]
+    r = CliRunner().invoke(main, ["predict", str(tmp_path), "-p", "cv", "-o", str(out), "--json"])
+    assert r.exit_code == 0 and json.loads(r.stdout)["samples"] == 9
+    for extra in (["--adapter", str(tmp_path / "nonexistent")], ["--dtype", "float32", "--no-drafts"]):
+        r = CliRunner().invoke(main, ["predict", str(tmp_path), "-p", "cv", "-o", str(out), *extra])
+        assert r.exit_code == 2 and "not read by --predictor cv" in r.output and extra[0] in r.output
+    r = CliRunner().invoke(main, ["predict", str(tmp_path), "-p", "cv", "-o", str(out), "--batch-size", "4"])
+    assert r.exit_code == 0, r.output  # batch size serves every predictor
 
 
 @pytest.mark.slow
