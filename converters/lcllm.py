@@ -23,6 +23,7 @@ counterfactual search aims at, not the truth: it is not read (the truth is the a
 from __future__ import annotations
 
 import json
+import math
 import re
 from collections import Counter
 from collections.abc import Generator, Iterator
@@ -93,10 +94,26 @@ class ImportedScenes:
     lines: list[int]  # the file line where each scene starts
 
 
+#: At most this many lanes per carriageway and points per history (a '70000-lane highway' is an error).
+MAX_LANES = 16
+MAX_HISTORY_POINTS = 1000
+
+
+def _num(text: str, what: str) -> float:
+    """A finite number written in the text (400 digits or 1e400 overflow to inf: refused, not stored)."""
+    v = float(text)
+    if not math.isfinite(v):
+        raise SceneError(f"{what}: {text[:40]!r} is not a finite number")
+    return v
+
+
 def _points(text: str, what: str) -> np.ndarray:
     if not _POINTS.match(text.strip()):
         raise SceneError(f"{what}: expected [(x,y), ...], got {text[:80]!r}")
-    return np.array([(float(a), float(b)) for a, b in _POINT.findall(text)], dtype=np.float64)
+    pts = np.array([(float(a), float(b)) for a, b in _POINT.findall(text)], dtype=np.float64)
+    if pts.size and not np.isfinite(pts).all():
+        raise SceneError(f"{what}: a coordinate is not a finite number")
+    return pts
 
 
 _LLAMA3_TURN = re.compile(r"<\|start_header_id\|>(system|user|assistant)<\|end_header_id\|>")
@@ -179,28 +196,40 @@ def _fill(row: dict[str, Any], key: str, m: re.Match, k: int) -> None:
     if key == "road":
         n = _NUMBER_WORDS.get(g[0].lower()) or (int(g[0]) if g[0].isdigit() else None)
         pos = _POSITIONS.get(g[1].lower())
-        if n is None or n < 1 or pos is None:
-            raise SceneError(f"scene line {k}: unknown lane count {g[0]!r} or lane position {g[1]!r}")
+        if n is None or not 1 <= n <= MAX_LANES or pos is None:
+            raise SceneError(
+                f"scene line {k}: unknown lane count {g[0][:20]!r} (1 to {MAX_LANES}) or lane position "
+                f"{g[1]!r}"
+            )
         if n == 1:
             pos = "only"
         row["num_lanes"], row["lane_position"] = n, pos
         row["lane_id"] = {"rightmost": 1, "leftmost": n, "only": 1}.get(pos, 2 if n == 3 else None)
     elif key == "velocity":
-        row["vx"], row["vy"] = float(g[0]) / words.KMH, float(g[1]) / words.KMH
+        what = f"scene line {k}: velocity"
+        row["vx"], row["vy"] = _num(g[0], what) / words.KMH, _num(g[1], what) / words.KMH
     elif key == "accel":
-        ax, ay = float(g[0]), float(g[1])
+        ax, ay = _num(g[0], f"scene line {k}: acceleration"), _num(g[1], f"scene line {k}: acceleration")
         row["ax"] = ax / words.KMH
         row["ay"] = None if (ay == -ax and ax != 0) else ay / words.KMH
     elif key == "type":
         row["class"] = g[0].lower()
-        row["width"], row["length"] = float(g[1]), float(g[2])
+        row["width"], row["length"] = (
+            _num(g[1], f"scene line {k}: width"),
+            _num(g[2], f"scene line {k}: length"),
+        )
         if not (row["width"] > 0 and row["length"] > 0):
             raise SceneError(f"scene line {k}: width and length must be positive")
     elif key == "history":
-        seconds, step = float(g[0]), float(g[1])
+        seconds, step = _num(g[0], f"scene line {k}: history"), _num(g[1], f"scene line {k}: history step")
         pts = _points(g[2], f"scene line {k}: historical positions")
-        n = int(round(seconds / step)) + 1 if step > 0 else 0
-        if step <= 0 or len(pts) != n:
+        if not (step > 0 and 0 <= seconds / step < MAX_HISTORY_POINTS):
+            raise SceneError(
+                f"scene line {k}: {seconds:g} s of history, one point every {step:g} s: need a positive step "
+                f"and fewer than {MAX_HISTORY_POINTS} points"
+            )
+        n = int(round(seconds / step)) + 1
+        if len(pts) != n:
             raise SceneError(
                 f"scene line {k}: {len(pts)} historical positions, expected {n} "
                 f"({seconds:g} s, one every {step:g} s)"
@@ -215,9 +244,9 @@ def _fill(row: dict[str, Any], key: str, m: re.Match, k: int) -> None:
             )
         if row.get(slot_column(slot, "vx")) is not None:
             raise SceneError(f"scene line {k}: slot {g[0]!r} given twice")
-        dist = float(g[3])
+        dist = _num(g[3], f"scene line {k}: distance")
         row[slot_column(slot, "class")] = g[1].lower()
-        row[slot_column(slot, "vx")] = float(g[2]) / words.KMH
+        row[slot_column(slot, "vx")] = _num(g[2], f"scene line {k}: speed") / words.KMH
         row[slot_column(slot, "dist")] = dist
         sign = words.SLOT_SIGN[slot]
         row[slot_column(slot, "dx")] = sign * dist if sign else None

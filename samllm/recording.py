@@ -169,6 +169,8 @@ class Recording:
                 )
         if tracks.num_rows == 0:
             raise SchemaError(f"{ctx}tracks: no rows (a recording without a single vehicle state)")
+        _check_finite(tracks, "tracks", ctx)
+        _check_finite(agents, "agents", ctx)
         _check_markings(lanes, ctx)
         ids = agents.column("agent_id").to_numpy()
         if len(ids) > 1 and not (np.diff(ids) > 0).all():
@@ -187,6 +189,22 @@ class Recording:
             and self.agents.equals(other.agents)
             and self.lanes.equals(other.lanes)
         )
+
+
+def _check_finite(table: pa.Table, name: str, ctx: str) -> None:
+    """No NaN or infinity in a floating-point column (a missing value is null): NaN would be written into
+    outputs that promise finite numbers (bare `NaN` in MCAP JSON, which JSON cannot hold)."""
+    for f in table.schema:
+        if not pa.types.is_floating(f.type):
+            continue
+        col = table.column(f.name)
+        finite = pc.is_finite(col)  # null where the value is null
+        if pc.any(pc.invert(finite)).as_py():
+            k = int(np.argmax(~finite.fill_null(True).to_numpy(zero_copy_only=False)))
+            raise SchemaError(
+                f"{ctx}{name}: row {k}: {f.name} is {col[k].as_py()} (values must be finite numbers; a "
+                "missing value is null)"
+            )
 
 
 #: At most this many points per lane marking: a 2M-point polyline would be re-sent in every /scene frame.

@@ -77,6 +77,7 @@ def inspect_recording(rec: Recording) -> CheckResult:
     """Errors and warnings of `rec` (see CheckResult)."""
     c = _Rows.of(rec)
     _check_values(c)
+    _check_on_lanes(c, rec)
     _check_meta(c, rec)
     _check_agents(c)
     _geometry(c, rec)
@@ -122,6 +123,23 @@ class _Rows:
             agent=tr.column("agent_id").to_numpy().astype(np.int64),
             ids=ag.column("agent_id").to_numpy().astype(np.int64),
             lane=tr.column("lane_id").fill_null(0).to_numpy().astype(np.int64),
+        )
+
+
+#: More than this share of vehicle states on no lane is an error: the lane markings miss the traffic.
+MAX_OFF_LANE = 0.5
+
+
+def _check_on_lanes(c: _Rows, rec: Recording) -> None:
+    """Most vehicle states lie on a lane of the recording's road: markings swapped between carriageways or
+    shifted off the road put every row on no lane (no samples), which `info --check` called "ok"."""
+    if rec.lanes.num_rows == 0 or not len(c.lane):
+        return
+    off = float(np.mean(c.lane == 0))
+    if off > MAX_OFF_LANE:
+        c.problems.append(
+            f"tracks.lane_id: {off:.0%} of the vehicle states lie on no lane of the road (lane markings "
+            "swapped between carriageways, shifted off the road, or in other units?)"
         )
 
 

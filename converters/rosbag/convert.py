@@ -861,18 +861,22 @@ def _carriageways(
 
 
 def _sizes(v: dict, cls: np.ndarray, path: Path, names: str, odometry: bool) -> tuple[np.ndarray, np.ndarray]:
-    """(length, width) per row (m): the message's, else a default by class (warned for object lists)."""
+    """(length, width) per row (m): the message's where it is a positive finite size, else a default by class
+    (warned for object lists: a box of length -3 or width 0 is no size, and was kept as one)."""
     length, width = v["length"].copy(), v["width"].copy()
-    missing = ~np.isfinite(length) | ~np.isfinite(width)
+    ok_l, ok_w = np.isfinite(length) & (length > 0), np.isfinite(width) & (width > 0)
+    missing = ~ok_l | ~ok_w
     if missing.any():
         dl = np.array([DEFAULT_SIZE[c][0] for c in M.CLASSES])[cls]
         dw = np.array([DEFAULT_SIZE[c][1] for c in M.CLASSES])[cls]
-        length = np.where(np.isfinite(length), length, dl)
-        width = np.where(np.isfinite(width), width, dw)
+        length = np.where(ok_l, length, dl)
+        width = np.where(ok_w, width, dw)
         if not odometry:
+            given = missing & (np.isfinite(v["length"]) | np.isfinite(v["width"]))
             _warn(
-                f"{path}: topic {names}: {int(missing.sum())} states give no box size; class defaults "
-                "were used"
+                f"{path}: topic {names}: {int(missing.sum())} states give no box size"
+                + (f" ({int(given.sum())} a zero or negative one)" if given.any() else "")
+                + "; class defaults were used"
             )
     return length, width
 

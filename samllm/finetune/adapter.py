@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -65,10 +66,9 @@ def read_meta(folder: Path) -> dict:
     meta_path = folder / META_NAME
     if not meta_path.is_file():
         raise SamllmError(f"{folder}: not a samllm adapter folder ({META_NAME} missing)")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise SamllmError(f"{meta_path}:{exc.lineno}: invalid JSON ({exc.msg})") from exc
+    from samllm import jsontext
+
+    meta = jsontext.read(meta_path)
     if not isinstance(meta, dict):
         raise SamllmError(f"{meta_path}: expected a JSON object")
     for key in ("base_model", "base_model_hash", "format", "config"):
@@ -103,15 +103,29 @@ def verify_adapter(folder: Path, meta: dict) -> None:
         )
     if meta["format"] not in format_names():
         raise SamllmError(f"{meta_path}: format {meta['format']!r} is not one of {', '.join(format_names())}")
-    cfg = meta["config"] if isinstance(meta["config"], dict) else {}
+    if not isinstance(meta["config"], dict):
+        raise SamllmError(f"{meta_path}: field 'config' must be a dict, got {type(meta['config']).__name__}")
+    cfg = meta["config"]
     recorded = meta.get("adapter_sha256")
-    if recorded is not None:
-        actual = adapter_sha256(folder)
-        if recorded != actual:
-            raise SamllmError(
-                f"{meta_path}: adapter_sha256 is {str(recorded)[:23]}... but {WEIGHTS_NAME} hashes to "
-                f"{actual[:23]}... (changed or damaged weights)"
-            )
+    # integrity fields that are missing are refused, not skipped: a card without the hash would load zeroed
+    # weights, one without the targets a changed target_modules (the bare base model, silently)
+    if not isinstance(recorded, str) or not recorded.startswith("sha256:"):
+        raise SamllmError(
+            f"{meta_path}: adapter_sha256 is {'missing' if recorded is None else repr(recorded)[:40]} (the "
+            f"sha256 of {WEIGHTS_NAME}, 'sha256:<hex>', that samllm finetune records)"
+        )
+    targets = cfg.get("targets")
+    if not isinstance(targets, list) or not targets or not all(isinstance(t, str) for t in targets):
+        raise SamllmError(
+            f"{meta_path}: config.targets is {'missing' if targets is None else repr(targets)[:60]} (the "
+            "LoRA target modules, a list of names, that samllm finetune records)"
+        )
+    actual = adapter_sha256(folder)
+    if recorded != actual:
+        raise SamllmError(
+            f"{meta_path}: adapter_sha256 is {str(recorded)[:23]}... but {WEIGHTS_NAME} hashes to "
+            f"{actual[:23]}... (changed or damaged weights)"
+        )
     _check_peft_config(folder, cfg)
     from samllm.extras import require
 
@@ -130,15 +144,20 @@ def verify_adapter(folder: Path, meta: dict) -> None:
 def _check_peft_config(folder: Path, cfg: dict) -> None:
     """peft's adapter_config.json against the card's config: rank, alpha and target modules."""
     peft_path = folder / "adapter_config.json"
-    try:
-        peft_cfg = json.loads(peft_path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SamllmError(f"{folder}: adapter_config.json missing") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise SamllmError(f"{peft_path}: invalid JSON ({exc})") from None
+    if not peft_path.is_file():
+        raise SamllmError(f"{folder}: adapter_config.json missing")
+    from samllm import jsontext
+
+    peft_cfg = jsontext.read(peft_path)
     if not isinstance(peft_cfg, dict):
         raise SamllmError(f"{peft_path}: expected a JSON object")
     for peft_key, card_key in (("r", "rank"), ("lora_alpha", "alpha")):
+        for where, d, key in ((peft_path, peft_cfg, peft_key), (folder / META_NAME, cfg, card_key)):
+            v = d.get(key)
+            if v is not None and (
+                isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v)
+            ):
+                raise SamllmError(f"{where}: {key} is {str(v)[:40]!r}, not a number")
         if (
             card_key in cfg
             and peft_cfg.get(peft_key) is not None
@@ -149,9 +168,7 @@ def _check_peft_config(folder: Path, cfg: dict) -> None:
                 f"{cfg[card_key]!r}"
             )
     targets = peft_cfg.get("target_modules")
-    if "targets" in cfg and (
-        not isinstance(targets, list) or sorted(map(str, targets)) != sorted(cfg["targets"])
-    ):
+    if not isinstance(targets, list) or sorted(map(str, targets)) != sorted(cfg["targets"]):
         raise SamllmError(
             f"{peft_path}: target_modules is {targets!r} but the card's targets are {cfg['targets']!r}"
         )

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from samllm import schema
+from samllm import jsontext, schema
 from samllm.errors import SourceError, SourceNotFound
 from samllm.recording import Recording
 from samllm.store.channel_schemas import FRAME_LEVEL
@@ -23,12 +23,43 @@ def open_reader(fh, validate_crcs: bool = True):
     """An MCAP reader that checks chunk CRCs (the Python reader returns corrupted data silently otherwise) and
     decompresses chunks within the limit of `samllm.store.mcap_limits`. `validate_crcs=False` only for a
     second pass over a file whose CRCs were checked and that has not changed since (replay's copy)."""
-    from mcap.reader import make_reader
+    from mcap.reader import SeekingReader, make_reader
 
     from samllm.store import mcap_limits
 
     mcap_limits.install()
-    return make_reader(fh, validate_crcs=validate_crcs)
+    reader = make_reader(fh, validate_crcs=validate_crcs)
+    if type(reader) is SeekingReader and validate_crcs:
+        summary = reader.get_summary()
+        if summary is None or not summary.chunk_indexes:
+            return _linear_reader_class()(fh, validate_crcs=True)
+    return reader
+
+
+def _linear_reader_class():
+    """_LinearReader, defined on first use (mcap is imported lazily)."""
+    from mcap.reader import NonSeekingReader, SeekingReader
+
+    class LinearReader(SeekingReader):
+        """A file without a summary (or without chunk indexes) read front to back with CRCs checked: the
+        library's own fallback for such files reads without them, so a changed digit went unnoticed."""
+
+        def _linear(self):
+            self._stream.seek(0)
+            return NonSeekingReader(self._stream, validate_crcs=True)
+
+        def iter_messages(self, topics=None, **kw):
+            if isinstance(topics, str):
+                topics = [topics]
+            yield from self._linear().iter_messages(topics, **kw)
+
+        def iter_metadata(self):
+            yield from self._linear().iter_metadata()
+
+        def iter_attachments(self):
+            yield from self._linear().iter_attachments()
+
+    return LinearReader
 
 
 _AGENTS_KEY = b'"agents":['
@@ -42,10 +73,12 @@ def _split_track_frame(data: bytes) -> tuple[dict, bytes, int]:
     """
     i = data.find(_AGENTS_KEY)
     if i < 0 or not data.endswith(b"]}"):
-        msg = json.loads(data)  # not in our writer's layout: decode it the slow, general way
+        msg = jsontext.loads(data, what="/tracks message")  # not our writer's layout: the slow, general way
+        if not isinstance(msg, dict) or not isinstance(msg.get("agents"), list):
+            raise SourceError("/tracks message: expected an object with an 'agents' list")
         body = b"\n".join(json.dumps(a, separators=(",", ":")).encode() for a in msg["agents"])
         return msg, body, len(msg["agents"])
-    head = json.loads(data[:i] + b'"agents":[]}')
+    head = jsontext.loads(data[:i] + b'"agents":[]}', what="/tracks message")
     body = data[i + len(_AGENTS_KEY) : -2]
     if not body:
         return head, b"", 0
@@ -132,6 +165,9 @@ def _read_metadata(reader, copy_to: Callable | None, path: Path) -> tuple[dict[s
     read; the file must be a samllm recording of a readable schema version."""
     meta_records = {}
     for m in reader.iter_metadata():
+        if m.name in (RECORDING_METADATA, SCHEMA_METADATA) and m.name in meta_records:
+            # which one holds? (the last one silently won)
+            raise SourceError(f"two {m.name!r} metadata records: a samllm recording has one", path)
         meta_records[m.name] = dict(m.metadata)
         if copy_to is not None:
             copy_to(None, None, m)
@@ -214,7 +250,7 @@ def _frame_head(head: object, k: int) -> tuple[int, float]:
 
 def _rows(data: bytes, key: str) -> list:
     """The row list of an /agents or /lanes message: a JSON object whose `key` is a list of objects."""
-    msg = json.loads(data)
+    msg = jsontext.loads(data, what=f"/{key} message")
     rows = msg.get(key) if isinstance(msg, dict) else None
     if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
         raise SourceError(f"/{key} message: expected {{{key!r}: [objects]}}")
@@ -238,10 +274,9 @@ def _decode_metadata(record: dict[str, str], name: str, path: Path) -> dict:
     """The JSON-encoded values of a samllm metadata record; a value that is not JSON names its field."""
     out = {}
     for key, value in record.items():
-        try:
-            out[key] = json.loads(value)
-        except (json.JSONDecodeError, TypeError):
-            raise SourceError(f"metadata {name!r} field {key!r} is not JSON: {value[:80]!r}", path) from None
+        if not isinstance(value, str):
+            raise SourceError(f"metadata {name!r} field {key!r} is not text", path)
+        out[key] = jsontext.loads(value, path, what=f"metadata {name!r} field {key!r}")
     return out
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from samllm import schema
+from samllm import jsontext, schema
 from samllm.errors import SamllmError, SourceError, SourceNotFound
 from samllm.recording import Recording
 from samllm.store.atomic import atomic_dir
@@ -58,10 +58,9 @@ def read_parquet(folder: Path) -> Recording:
     meta_path = folder / META_FILE
     if not meta_path.is_file():
         raise SourceError(f"not a converted recording folder (no {META_FILE})", folder)
-    try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise SourceError(f"invalid JSON: {exc.msg}", meta_path, line=exc.lineno) from None
+    meta = jsontext.read(meta_path)
+    if not isinstance(meta, dict):
+        raise SourceError("expected a JSON object", meta_path)
     version = meta.get("schema_version")
     if version not in schema.readable_versions():
         raise SourceError(
@@ -81,7 +80,9 @@ def read_parquet(folder: Path) -> Recording:
             raise SourceError(f"cannot read Parquet file: {exc}", p) from None
     extra = {}
     if (folder / EXTRA_FILE).is_file():
-        extra = json.loads((folder / EXTRA_FILE).read_text(encoding="utf-8"))
+        extra = jsontext.read(folder / EXTRA_FILE)
+        if not isinstance(extra, dict):
+            raise SourceError("expected a JSON object", folder / EXTRA_FILE)
     try:
         return Recording(meta, tables["tracks"], tables["agents"], tables["lanes"], extra).validated(
             str(folder)

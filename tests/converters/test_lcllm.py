@@ -114,6 +114,16 @@ def _broken(k: int, old: str, new: str) -> list[str]:
         ("(139.10,-3.05)]", "]", "answer trajectory: expected [(x,y), ...]"),
         ("Right side: a car", "Right middle: a car", "scene line 9: unknown slot 'Right middle'"),
         ("  - Type: Truck, with width of 2.50 m and length of 16.20 m\n", "", "lacks its type line"),
+        # numbers that overflowed into inf / nan (stored as they came before, exit 0)
+        ("vx=126.00", "vx=1" + "0" * 400, "scene line 3: velocity: '1000"),
+        ("One point every 0.4s", "One point every 1" + "0" * 400 + "s", "scene line 6: history step: '1000"),
+        ("(-14.01,-0.02)", "(-14.01,-1" + "0" * 400 + ")", "positions: a coordinate is not a finite number"),
+        ("a four-lane highway", "a 70000-lane highway", "unknown lane count '70000' (1 to 16)"),
+        (
+            "last 2 seconds (One point every 0.4s)",
+            "last 2000 seconds (One point every 0.4s)",
+            "fewer than 1000",
+        ),
     ],
 )
 def test_a_malformed_scene_names_file_line_and_field(tmp_path, capsys, old, new, what):

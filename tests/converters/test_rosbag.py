@@ -496,3 +496,22 @@ def test_road_direction_inferred_and_from_lanes_file(tmp_path, rec):
     j = _joined(rec, exact, "derived")
     assert np.abs(j.x - j.x_b).max() < 1e-9 and np.abs(j.vy - j.vy_b).max() < 1e-9
     assert (j.lane_id.fillna(0) == j.lane_id_b.fillna(0)).all()
+
+
+def test_a_zero_or_negative_box_is_no_size():
+    """A box of length -3 or width 0 was kept as the vehicle's size (highD refuses such rows); now the class
+    default is used, and the warning counts them."""
+    import warnings
+
+    import numpy as np
+
+    from converters.rosbag.convert import RosbagWarning, _sizes
+
+    v = {"length": np.array([4.0, -3.0, 5.0, np.nan]), "width": np.array([1.9, 1.8, 0.0, np.nan])}
+    cls = np.array([1, 2, 1, 1])  # car, truck, car, car
+    with warnings.catch_warnings(record=True) as got:
+        warnings.simplefilter("always")
+        length, width = _sizes(v, cls, Path("x.bag"), "/objects", odometry=False)
+    assert length.tolist() == [4.0, 12.0, 5.0, 4.5] and width.tolist() == [1.9, 1.8, 1.8, 1.8]
+    (w,) = [x for x in got if issubclass(x.category, RosbagWarning)]
+    assert "3 states give no box size (2 a zero or negative one)" in str(w.message)

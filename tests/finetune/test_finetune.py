@@ -168,12 +168,10 @@ def test_adapter_integrity_is_checked_before_loading(trained, tmp_path):
     cases = [
         (dict(weights=scaled), "adapter_sha256 is .* hashes to"),
         (dict(weights=lambda p: p.write_bytes(p.read_bytes()[:100])), "adapter_sha256"),
-        (
-            dict(
-                weights=lambda p: p.write_bytes(p.read_bytes()[:100]), card=lambda m: m.pop("adapter_sha256")
-            ),
-            "not a readable safetensors file",
-        ),
+        (dict(card=lambda m: m.pop("adapter_sha256")), "adapter_sha256 is missing"),
+        (dict(card=lambda m: m["config"].pop("targets")), "config.targets is missing"),
+        (dict(peft=lambda m: m.update(r="sixty-four")), "r is 'sixty-four', not a number"),
+        (dict(peft=lambda m: m.update(lora_alpha=[128])), "lora_alpha is '.128.', not a number"),
         (dict(peft=lambda m: m.update(target_modules=["gate_proj"])), "target_modules is"),
         (dict(peft=lambda m: m.update(r=4)), "r is 4 but the card's rank is"),
         (dict(card=lambda m: m.update(format="lc99")), "format 'lc99' is not one of"),
@@ -184,9 +182,17 @@ def test_adapter_integrity_is_checked_before_loading(trained, tmp_path):
         bad = _tampered(out, tmp_path / f"bad{k}", **kw)
         with pytest.raises(SamllmError, match=match):
             load_adapter(bad)
-    (tmp_path / "bad3" / "adapter_config.json").write_text("{not json")
-    with pytest.raises(SamllmError, match="adapter_config.json: invalid JSON"):
-        read_meta(tmp_path / "bad3")
+    js = _tampered(out, tmp_path / "json")
+    (js / "adapter_config.json").write_text("{not json")
+    with pytest.raises(SamllmError, match="adapter_config.json:1: invalid JSON"):
+        read_meta(js)
+    for content, match in (
+        (b"[" * 100_000 + b"]" * 100_000, "samllm_adapter.json: JSON nested too deeply"),
+        (b'{"format": "\xff"}', "samllm_adapter.json: not UTF-8 text"),
+    ):
+        (js / "samllm_adapter.json").write_bytes(content)
+        with pytest.raises(SamllmError, match=match):
+            read_meta(js)
 
 
 def test_adapter_reload_gives_the_trained_logits(trained, dataset):

@@ -213,7 +213,7 @@ def test_a_full_disk_is_a_message(synthetic_prefix, tmp_path, capsys, monkeypatc
     assert not (tmp_path / "out" / "01").exists()
 
 
-def test_nan_positions_in_a_converted_recording_are_flagged(synthetic_recording, tmp_path, capsys):
+def test_nan_positions_in_a_converted_recording_are_refused(synthetic_recording, tmp_path, capsys):
     import numpy as np
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -223,8 +223,12 @@ def test_nan_positions_in_a_converted_recording_are_flagged(synthetic_recording,
     x = t.column("x").to_numpy().copy()
     x[5:8] = np.nan
     pq.write_table(t.set_column(t.schema.get_field_index("x"), "x", pa.array(x)), conv / "tracks.parquet")
-    assert run("info", str(conv), "--check") == 1
-    assert "tracks.x: 3 non-finite value(s)" in capsys.readouterr().out
+    # refused by the reader (convert wrote 628 MCAP messages with a bare NaN, which JSON cannot hold)
+    for args in (("info", str(conv), "--check"), ("convert", str(conv), str(tmp_path / "o"))):
+        assert run(*args) == 2, args
+        err = capsys.readouterr().err
+        assert "tracks: row 5: x is nan" in err and str(conv) in err, err
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
 
 
 def _rewrite_mcap(good, out, change):
@@ -311,3 +315,121 @@ def test_a_zero_row_converted_recording_is_a_message(synthetic_recording, tmp_pa
     pq.write_table(t.slice(0, 0), conv / "tracks.parquet")
     assert run("info", str(conv)) == 2
     assert "tracks: no rows" in capsys.readouterr().err
+
+
+def _nan_x(topic, obj):
+    if topic == "/tracks" and obj.get("agents"):
+        obj["agents"][0]["x"] = float("nan")  # json.dumps writes the bare token NaN
+    return obj
+
+
+def test_nan_tokens_in_mcap_tracks_are_refused(synthetic_recording, tmp_path, capsys):
+    good = save_mcap(synthetic_recording, tmp_path / "ok.mcap")
+    bad = _rewrite_mcap(good, tmp_path / "bad.mcap", _nan_x)
+    for args in (("info", str(bad), "--check"), ("convert", str(bad), str(tmp_path / "o"))):
+        assert run(*args) == 2, args
+        err = capsys.readouterr().err
+        assert ("x is nan" in err or "NaN is not a JSON number" in err) and str(bad) in err, err
+        assert "Traceback" not in err
+
+
+def test_an_mcap_without_summary_is_read_with_crc_checks(synthetic_recording, tmp_path, capsys):
+    """A file without a summary section (so without chunk indexes) used to be read by mcap's fallback reader
+    with no CRC check: a changed digit converted and replayed with exit 0."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, IndexType, Writer
+
+    good = save_mcap(synthetic_recording, tmp_path / "ok.mcap")
+    plain = tmp_path / "plain.mcap"
+    with open(good, "rb") as src, open(plain, "wb") as dst:
+        reader = make_reader(src)
+        w = Writer(
+            dst, compression=CompressionType.NONE, index_types=IndexType.NONE, use_summary_offsets=False
+        )
+        w.start()
+        w_schemas: dict = {}
+        w_channels: dict = {}
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, dict(m.metadata))
+        for sch, ch, msg in reader.iter_messages(log_time_order=False):
+            if sch.id not in w_schemas:
+                w_schemas[sch.id] = w.register_schema(sch.name, sch.encoding, sch.data)
+            if ch.id not in w_channels:
+                w_channels[ch.id] = w.register_channel(ch.topic, ch.message_encoding, w_schemas[sch.id])
+            w.add_message(w_channels[ch.id], msg.log_time, msg.data, msg.publish_time)
+        w.finish()
+    assert run("info", str(plain)) == 0, capsys.readouterr()  # intact: read front to back
+    capsys.readouterr()
+    data = bytearray(plain.read_bytes())
+    i = data.index(b'"x":') + 4
+    j = i + next(k for k, c in enumerate(data[i:]) if chr(c).isdigit())
+    data[j] = ord("9") if data[j] != ord("9") else ord("1")  # one digit of one position, same length
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    for args in (("info", str(bad)), ("convert", str(bad), str(tmp_path / "o"))):
+        assert run(*args) == 2, args
+        err = capsys.readouterr().err
+        assert "crc" in err.lower() and str(bad) in err and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize(
+    "content,what",
+    [
+        (b"[" * 100_000 + b"]" * 100_000, "JSON nested too deeply"),
+        (b'{"schema_version": "\xff"}', "not UTF-8 text (byte 0xff"),
+        (b'{"schema_version": NaN}', "NaN is not a JSON number"),
+    ],
+)
+def test_hostile_recording_json(synthetic_recording, tmp_path, capsys, content, what):
+    conv = save_parquet(synthetic_recording, tmp_path / "01")
+    (conv / "recording.json").write_bytes(content)
+    assert run("info", str(conv)) == 2
+    err = capsys.readouterr().err
+    assert what in err and "recording.json" in err and "Traceback" not in err, err
+
+
+def test_two_recording_records_are_refused(synthetic_recording, tmp_path, capsys):
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    good = save_mcap(synthetic_recording, tmp_path / "ok.mcap")
+    bad = tmp_path / "two.mcap"
+    with open(good, "rb") as src, open(bad, "wb") as dst:
+        reader = make_reader(src)
+        w = Writer(dst)
+        w.start()
+        ids: dict = {}
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, dict(m.metadata))
+            if m.name == "samllm.recording":
+                w.add_metadata(m.name, {**m.metadata, "location_id": "99"})
+        for sch, ch, msg in reader.iter_messages(log_time_order=False):
+            if ch.id not in ids:
+                ids[ch.id] = w.register_channel(
+                    ch.topic, ch.message_encoding, w.register_schema(sch.name, sch.encoding, sch.data)
+                )
+            w.add_message(ids[ch.id], msg.log_time, msg.data, msg.publish_time)
+        w.finish()
+    assert run("info", str(bad)) == 2
+    err = capsys.readouterr().err
+    assert "two 'samllm.recording' metadata records" in err and str(bad) in err
+
+
+@pytest.mark.parametrize(
+    "old,new",
+    [
+        ("8.50;12.25;16.00;19.75,22.75;26.50;30.25;34.00", "22.75;26.50;30.25;34.00,8.50;12.25;16.00;19.75"),
+        (
+            "8.50;12.25;16.00;19.75,22.75;26.50;30.25;34.00",
+            "108.50;112.25;116.00;119.75,122.75;126.5;130.2;134.0",
+        ),
+    ],
+    ids=["swapped", "off the road"],
+)
+def test_lane_markings_that_miss_the_traffic_are_an_error(tmp_path, capsys, old, new):
+    """Markings swapped between the carriageways or shifted off the road: every row on no lane, 0 samples,
+    and `info --check` said ok."""
+    d = _highd_copy(tmp_path)
+    _edit_meta(d, old, new)
+    assert run("info", str(d / "01"), "--check") == 1
+    assert "of the vehicle states lie on no lane of the road" in capsys.readouterr().out
