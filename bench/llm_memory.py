@@ -26,9 +26,10 @@ def _child(dataset: Path, samples: int, variant: str, threads: int) -> None:
     sys.path.insert(0, str(ROOT))
     import numpy as np
     import torch
+    from hf_reference import generate_hf
 
     from samllm.models.constraints import PointCount
-    from samllm.models.generate import generate, generate_hf
+    from samllm.models.generate import generate
     from samllm.predictors.llm import LLMPredictor
     from samllm.predictors.run import load_samples
     from samllm.prompts import build_prompt_messages

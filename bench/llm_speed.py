@@ -84,10 +84,11 @@ def speed_table(
     """Measure every variant on `rows`; returns the figures (printed by `print_speed`). `predictor_kw` go to
     every LLMPredictor (e.g. model/format for a smoke run on the tiny test model)."""
     import torch
+    from hf_reference import generate_hf
 
     from samllm.models.constraints import PointCount
     from samllm.models.drafts import NgramDrafts
-    from samllm.models.generate import PLAIN, PrefixCache, Speedups, generate, generate_hf
+    from samllm.models.generate import PLAIN, PrefixCache, Speedups, generate
     from samllm.predictors.llm import LLMPredictor
     from samllm.prompts import build_prompt_messages
 

@@ -11,12 +11,14 @@ import pytest
 
 BENCH = Path(__file__).resolve().parent.parent / "bench"
 SCRIPTS = sorted(p.name for p in BENCH.glob("*.py"))
+#: Modules of the benchmarks, not scripts: the speed table of llm.py, the reference decoder.
+MODULES = ("llm_speed.py", "hf_reference.py")
 
 
 def test_every_benchmark_is_listed_in_the_results():
     results = (BENCH / "RESULTS.md").read_text()
     assert len(SCRIPTS) >= 10
-    missing = [s for s in SCRIPTS if s not in ("llm_speed.py",) and s.removesuffix(".py") not in results]
+    missing = [s for s in SCRIPTS if s not in MODULES and s.removesuffix(".py") not in results]
     assert not missing, f"benchmarks with no section in bench/RESULTS.md: {missing}"
 
 
@@ -26,7 +28,7 @@ def test_benchmark_parses_its_options(script):
         [sys.executable, str(BENCH / script), "--help"], capture_output=True, text=True, timeout=120
     )
     assert r.returncode == 0, r.stderr[-2000:]
-    if script != "llm_speed.py":  # a module of llm.py, not a script
+    if script not in MODULES:
         assert "usage" in r.stdout.lower()
 
 

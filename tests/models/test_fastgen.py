@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import zlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ pytest.importorskip("transformers")
 from llm_fixtures import sample_row  # noqa: E402
 
 from samllm.models import TINY_MODEL, ModelConfig, load_base  # noqa: E402
-from samllm.models.generate import PLAIN, PrefixCache, Speedups, generate, generate_hf  # noqa: E402
+from samllm.models.generate import PLAIN, PrefixCache, Speedups, generate  # noqa: E402
 from samllm.models.grammar import AnswerGrammar  # noqa: E402
 from samllm.prompts import answer_text, build_prompt_messages  # noqa: E402
 from samllm.prompts.render import FORMATS, SAM_FORMATS  # noqa: E402
@@ -133,11 +134,14 @@ def test_sampled_retries_do_not_depend_on_the_optimisations(tiny, fmt):
     assert [g.token_ids for g in other] != [g.token_ids for g in plain]
 
 
-def test_plain_decoder_matches_transformers_generate(tiny):
+def test_plain_decoder_matches_transformers_generate(tiny, monkeypatch):
     """The plain loop is the decoder samllm used before (transformers' generate with the same constraint)."""
     prompts = [build_prompt_messages(r, "sam") for r in mixed_rows(5)]
     con = AnswerGrammar(tiny.tokenizer, "sam")
     ours = _run(tiny, prompts, PLAIN, con)
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[2] / "bench"))
+    from hf_reference import generate_hf  # the reference decoder is not part of samllm
+
     ref = generate_hf(
         tiny.model,
         tiny.tokenizer,
@@ -437,13 +441,13 @@ def test_float32_and_training_are_never_packed(tiny):
 def test_buffer_cache_that_must_grow_still_gives_the_plain_answers(tiny, monkeypatch):
     """A planned capacity that is too small (chunks padded to the widest row) grows the buffer, same
     answers."""
-    import samllm.models.generate as g
+    import samllm.models.batch as g
 
     prompts = [build_prompt_messages(r, "sam_cv") for r in mixed_rows(4)]
     con = Scripted(tiny.tokenizer)
     ref = _run(tiny, prompts, PLAIN, con)
-    real = g._new_cache
-    monkeypatch.setattr(g, "_new_cache", lambda model, cap, kv, n: real(model, 1 if cap else None, kv, n))
+    real = g.new_cache
+    monkeypatch.setattr(g, "new_cache", lambda model, cap, kv, n: real(model, 1 if cap else None, kv, n))
     _same(_run(tiny, prompts, Speedups(), con), ref)
 
 
@@ -487,7 +491,7 @@ def test_a_packed_model_still_trains_and_follows_weight_changes(tiny_bf16):
 def test_finished_rows_leave_the_batch_and_the_answers_stay_plain(tiny, monkeypatch):
     """Rows that end early (sampled answers of different lengths) are dropped from the cache and mask; the
     others go on to the plain decoder's answers, probe logits included."""
-    from samllm.models import generate as gen
+    from samllm.models import batch as gen
 
     prompts = [build_prompt_messages(r, "sam_cv") for r in mixed_rows(7)]
     con = Scripted(tiny.tokenizer)
