@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 BIN := $(VENV)/bin
 DEMO_OUT ?= demo-out
 
-.PHONY: demo test test-fast test-portable lint venv js clean ci-eval
+.PHONY: demo test test-fast test-portable fuzz lint venv js clean ci-eval
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -37,6 +37,12 @@ test: venv js
 # tested on AVX-512 machines too (CI runs it after `make test`).
 test-portable: venv
 	SAMLLM_CPU_BF16=emulated ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 $(BIN)/pytest -q tests/models
+
+# Property-based fuzzing of every reader (tests/fuzz/), FUZZ_SECONDS per target (CI: 60). `make test` runs the
+# same targets with a few examples each.
+FUZZ_SECONDS ?= 60
+fuzz: venv
+	SAMLLM_FUZZ_SECONDS=$(FUZZ_SECONDS) $(BIN)/pytest -q -s tests/fuzz
 
 # The quick loop while developing: the tests not marked slow (CI runs everything with `make test`).
 test-fast: venv js

@@ -162,6 +162,7 @@ def speed_table(
         "rounds": rounds,
         "dtype": p.loaded.dtype,
         "threads": torch.get_num_threads(),
+        "cpu": _cpu_kind(),
         "load_before": _loadavg(),
         "runs": {},
     }
@@ -260,6 +261,24 @@ def _loadavg() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
 
+def _cpu_kind() -> str:
+    """The CPU's kind as the tables name it: model, vector flags, torch's kernel level, bf16 (native,
+    emulated or none; samllm.models.capability), so figures are quoted per CPU kind."""
+    import platform
+
+    from samllm.models.capability import describe
+
+    d = describe()
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            model = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), model)
+    except OSError:
+        pass
+    flags = " ".join(d["flags"]) or "no AVX2"  # type: ignore[arg-type]
+    return f"{model}; {flags}; torch {d['torch_capability']}; bf16 {d['bf16']}"
+
+
 def print_speed(res: dict) -> None:
     """The throughput table: s/sample (median over rounds), samples/min, ratio to plain, same answers."""
     import statistics
@@ -275,6 +294,8 @@ def print_speed(res: dict) -> None:
         f"round(s), dtype {res['dtype']}, {res['threads']} threads, load {res['load_before']} -> "
         f"{res['load_after']}"
     )
+    if res.get("cpu"):
+        print(f"CPU: {res['cpu']}")
     print(
         f"{'variant':<30} {'s/sample':>9} {'CPU s':>7} {'smp/min':>8} {'x plain':>8} {'x main':>7} "
         f"{'tokens':>7} {'same text':>10}"

@@ -31,9 +31,15 @@ def _run(args: list[str]) -> None:
     "demo",
     epilog="""\b
 Examples:
-  samllm demo                        # demo-out/, 100 samples per recording (about 2 minutes on 2 cores)
+  samllm demo                        # demo-out/, 100 samples per recording and predictor
   samllm demo /tmp/d --limit 2       # a quick look: 2 samples per recording and predictor
   samllm demo --predictor cv --predictor ca --limit 0   # only the baselines, every sample
+
+\b
+Time on 2 CPU cores (the LLM's 200 samples dominate; bench/RESULTS.md):
+  native bf16 (AVX-512 BF16 / AMX): about 2 minutes (0.45 s per LLM sample, bfloat16)
+  AVX2 only (e.g. AMD EPYC):        about 8 minutes (2.2 s per LLM sample, float32)
+  `samllm demo --limit 20` predicts a fifth of that.
 """,
 )
 @click.argument(

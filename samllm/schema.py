@@ -214,13 +214,29 @@ def conform(table: str, data: pa.Table, where: str = "") -> pa.Table:
 
 
 def conform_record(table: str, record: dict[str, Any], where: str = "") -> dict[str, Any]:
-    """Validate one row given as a dict (recording.json) against `table`; returns it in schema order."""
-    data = pa.Table.from_pylist([record]) if record else pa.table({})
-    for f in fields(table):
-        if f["name"] in data.column_names and data.column(f["name"]).null_count == len(data):
-            data = data.set_column(
-                data.column_names.index(f["name"]), f["name"], pa.nulls(len(data), arrow_type(f["type"]))
-            )
+    """Validate one row given as a dict (recording.json) against `table`; returns it in schema order.
+
+    Each value is converted to its field's type on its own, so a value that does not fit (10**30 frames, a
+    list for a rate) is a SchemaError naming the field, not an OverflowError from Arrow."""
+    ctx = f"{where}: " if where else ""
+    if not isinstance(record, dict):
+        raise SchemaError(f"{ctx}{table}: expected an object of fields, got {type(record).__name__}")
+    known = {f["name"]: f for f in fields(table)}
+    cols = {}
+    for key, value in record.items():
+        f = known.get(key)
+        try:
+            cols[str(key)] = pa.array([value], type=arrow_type(f["type"]) if f else None)
+        except (
+            pa.ArrowInvalid,
+            pa.ArrowTypeError,
+            pa.ArrowNotImplementedError,
+            OverflowError,
+            TypeError,
+        ) as exc:
+            what = f"a {f['type']}" if f else "a value Arrow can hold"
+            raise SchemaError(f"{ctx}{table}.{key}: {str(value)[:40]!r} is not {what} ({exc})") from None
+    data = pa.table(cols) if cols else pa.table({})
     return conform(table, data, where).to_pylist()[0]
 
 
