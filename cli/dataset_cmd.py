@@ -139,9 +139,10 @@ def dataset(
         sam_model=sam_model or sam.DEFAULT_MODEL,
         lc_offsets=_offsets(lc_offsets, horizon),
     )
+    tok = _load_tokenizer(tokenizer) if tokenizer is not None else None  # refused before the work, not after
     engine_args = (engine_name, address, workers, cpus_per_worker)
     table, stats, outcomes = _sample_recordings(input_path, cfg, split_by, prompt_style, engine_args)
-    _add_reports(table, stats, input_path, fit_report, tokenizer)
+    _add_reports(table, stats, input_path, fit_report, tok)
     write_dataset(table, stats, outdir)
     _print_summary(stats, outdir, fit_report)
     report_failures(outcomes)
@@ -175,7 +176,7 @@ def _sample_recordings(
 
 
 def _add_reports(
-    table: pa.Table, stats: dict[str, Any], input_path: Path, fit_report: bool, tokenizer: Path | None
+    table: pa.Table, stats: dict[str, Any], input_path: Path, fit_report: bool, tokenizer: Any
 ) -> None:
     """The optional parts of stats.json: simulator settings, the SAM fit report, token counts."""
     from samllm.dataset import fit_report as make_fit_report
@@ -191,7 +192,7 @@ def _add_reports(
     if tokenizer is not None:
         labels = table.column("intention").to_pylist()
         answers = {f: table.column(f"answer_{f}").to_pylist() for f in format_names()}
-        stats["output_size"] = size_report(answers, labels, _load_tokenizer(tokenizer))
+        stats["output_size"] = size_report(answers, labels, tokenizer)
 
 
 def _print_summary(stats: dict[str, Any], outdir: Path, fit_report: bool) -> None:
@@ -220,10 +221,21 @@ def _print_summary(stats: dict[str, Any], outdir: Path, fit_report: bool) -> Non
 
 
 def _load_tokenizer(path: Path):
-    if path.is_file():
-        from tokenizers import Tokenizer
+    """A tokenizer from tokenizer.json or a Hugging Face tokenizer folder; anything else is a SourceError."""
+    from samllm.errors import SourceError
+    from samllm.extras import require
 
-        return Tokenizer.from_file(str(path))
-    from transformers import AutoTokenizer
+    require("llm", "--tokenizer")
+    try:
+        if path.is_file():
+            from tokenizers import Tokenizer
 
-    return AutoTokenizer.from_pretrained(str(path), trust_remote_code=False)
+            return Tokenizer.from_file(str(path))
+        from transformers import AutoTokenizer
+
+        return AutoTokenizer.from_pretrained(str(path), trust_remote_code=False, local_files_only=True)
+    except Exception as exc:  # tokenizers and transformers raise many types for a file that is not one
+        reason = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+        raise SourceError(
+            f"--tokenizer: not a tokenizer.json or a tokenizer folder ({reason})", path
+        ) from None

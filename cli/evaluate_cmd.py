@@ -101,17 +101,12 @@ def _breakdowns(
     sets: list[EvalSet], results: list[dict[str, Any]], against: Path, by: tuple[str, ...]
 ) -> str:
     """The --by tables (Markdown), also stored in each result under "by"."""
-    import pyarrow.parquet as pq
 
-    from samllm.errors import SourceError
     from samllm.evaluate import breakdown as bd
-    from samllm.predictors.run import samples_path
+    from samllm.predictors.run import read_samples
 
     cols = sorted({"sample_id", *(c for b in by for c in bd.COLUMNS[b])})
-    try:
-        samples = pq.read_table(samples_path(against), columns=cols)
-    except (OSError, KeyError, ValueError) as exc:
-        raise SourceError(f"cannot read the columns {', '.join(cols)} ({str(exc)[:200]})", against) from None
+    samples = read_samples(against, columns=cols)
     parts = []
     for b in by:
         per = {s.name: bd.breakdown(s, bd.aligned_labels(s, samples, b)) for s in sets}

@@ -113,16 +113,15 @@ def export_lcllm_cmd(samples: Path, out: Path, split: str) -> None:
     {"text": ...} records in Llama-2 chat format (LC-LLM's system text, scene wording, thought and 4-point
     answer)."""
     import pyarrow.compute as pc
-    import pyarrow.parquet as pq
 
     from samllm.errors import SourceError
-    from samllm.predictors.run import samples_path
+    from samllm.predictors.run import read_samples, samples_path
     from samllm.prompts.lcllm import record_text
     from samllm.store.atomic import atomic_file
     from samllm.store.paths import refuse_overlap
 
     refuse_overlap(out, [samples_path(samples)])
-    table = pq.read_table(samples_path(samples))
+    table = read_samples(samples)
     if split != "all":
         if "split" not in table.column_names:
             raise SourceError("has no split column", samples)

@@ -6,6 +6,7 @@ spend time finding the exact line, so the error path is slow but precise and the
 
 from __future__ import annotations
 
+import csv
 import gzip
 import os
 import re
@@ -109,7 +110,8 @@ def _header(path: Path) -> list[str]:
         text = first.decode("utf-8-sig").strip("\r\n")
     except UnicodeDecodeError:
         raise SourceError("header line is not UTF-8 text", path, line=1) from None
-    raw = text.split(",")
+    # the header as a CSV line: names may be quoted ("frame","id",...), as pyarrow reads them
+    raw = next(csv.reader([text]), [""])
     names = [h.strip() for h in raw]
     if not text or not any(names):
         raise SourceError("header line is empty", path, line=1)

@@ -28,6 +28,19 @@ def samples_path(dataset: str | Path) -> Path:
     return p
 
 
+def read_samples(dataset: str | Path, columns: list[str] | None = None) -> pa.Table:
+    """The samples table of a `samllm dataset` folder (or its samples.parquet), optionally only `columns`.
+
+    Raises:
+        SourceError: no such table, not a Parquet file (a CSV named samples.parquet), or a column missing.
+    """
+    p = samples_path(dataset)
+    try:
+        return pq.read_table(p, columns=columns)
+    except (OSError, pa.ArrowException, KeyError, ValueError) as exc:
+        raise SourceError(f"not a samples table written by `samllm dataset` ({str(exc)[:200]})", p) from None
+
+
 def dataset_grid(dataset: str | Path) -> TimeGrid:
     """The time grid a dataset's samples were cut on (its stats.json; the default when it has none).
 
@@ -57,7 +70,7 @@ def load_samples(dataset: str | Path, split: str | None = "test", limit: int | N
         SourceError: no table, or no row in that split.
     """
     path = samples_path(dataset)
-    table = pq.read_table(path)
+    table = read_samples(path)
     if split not in (None, "all"):
         if "split" not in table.column_names:
             raise SourceError("samples table has no 'split' column", path, column="split")

@@ -10,6 +10,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from samllm import schema
+from samllm.errors import SourceError
 from samllm.predictors.base import Prediction
 from samllm.vocab import SAM_PARAMS
 
@@ -68,7 +69,12 @@ def write_predictions(
 
 def read_predictions(path: str | Path) -> tuple[list[Prediction], dict]:
     """(predictions, the predictor's describe() dict) from a predictions Parquet file."""
-    table = pq.read_table(path)
+    try:
+        table = pq.read_table(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise SourceError(
+            f"not a predictions table written by `samllm predict` ({str(exc)[:200]})", path
+        ) from None
     desc = json.loads((table.schema.metadata or {}).get(META_KEY, b"{}"))
     out = []
     for r in table.to_pylist():

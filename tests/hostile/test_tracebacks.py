@@ -433,3 +433,41 @@ def test_lane_markings_that_miss_the_traffic_are_an_error(tmp_path, capsys, old,
     _edit_meta(d, old, new)
     assert run("info", str(d / "01"), "--check") == 1
     assert "of the vehicle states lie on no lane of the road" in capsys.readouterr().out
+
+
+def test_tables_that_are_not_parquet_and_a_junk_tokenizer(synthetic_prefix, tmp_path, capsys):
+    """`export lcllm` of a CSV, `predict` on a samples.parquet that is text, `dataset --tokenizer` at a folder
+    or a junk file: ArrowInvalid / transformers' OSError tracebacks before; now exit 2 naming the file, and
+    the dataset is not written."""
+    csv = tmp_path / "x.csv"
+    csv.write_text("a,b\n1,2\n")
+    assert run("export", "lcllm", str(csv), str(tmp_path / "out.json")) == 2
+    assert f"{csv}: not a samples table" in capsys.readouterr().err
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    (ds / "samples.parquet").write_text("junk")
+    assert run("predict", str(ds), "-p", "cv", "-o", str(tmp_path / "p.parquet")) == 2
+    assert "samples.parquet: not a samples table" in capsys.readouterr().err
+    junk = tmp_path / "tok.json"
+    junk.write_text("junk")
+    for tok in (tmp_path, junk):
+        assert run("dataset", str(synthetic_prefix), str(tmp_path / "d"), "--tokenizer", str(tok)) == 2
+        err = capsys.readouterr().err
+        assert f"{tok}: --tokenizer: not a tokenizer.json or a tokenizer folder" in err
+        assert "Traceback" not in err
+        assert not (tmp_path / "d").exists()
+
+
+def test_a_highd_csv_with_quoted_header_names_is_read(tmp_path, capsys):
+    """`"frame","id",...` is a valid CSV header (pyarrow reads it); it was refused as missing every column."""
+    import re
+
+    d = _highd_copy(tmp_path)
+    assert run("info", str(d / "01"), "--json") == 0
+    plain = json.loads(capsys.readouterr().out)
+    p = d / "01_tracks.csv"
+    lines = p.read_text().split("\n")
+    lines[0] = re.sub(r"([A-Za-z_]+)", r'"\1"', lines[0])
+    p.write_text("\n".join(lines))
+    assert run("info", str(d / "01"), "--json") == 0
+    assert json.loads(capsys.readouterr().out) == plain
