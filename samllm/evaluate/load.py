@@ -117,6 +117,49 @@ def _replay_set(path: Path, rows: list, rep: dict) -> EvalSet:
     )
 
 
+def _is_list_of_numbers(t: pa.DataType) -> bool:
+    return (pa.types.is_list(t) or pa.types.is_large_list(t)) and (
+        pa.types.is_floating(t.value_type) or pa.types.is_integer(t.value_type)
+    )
+
+
+def _is_number(t: pa.DataType) -> bool:
+    return pa.types.is_floating(t) or pa.types.is_integer(t)
+
+
+#: What each column evaluate reads must hold (a crafted table: sample_id an object, intention 2**70).
+_COLUMN_KINDS = {
+    "sample_id": (pa.types.is_string, "text"),
+    "intention": (pa.types.is_integer, "an integer"),
+    "gt_t": (_is_list_of_numbers, "a list of numbers"),
+    "gt_x": (_is_list_of_numbers, "a list of numbers"),
+    "gt_y": (_is_list_of_numbers, "a list of numbers"),
+    "traj_t": (_is_list_of_numbers, "a list of numbers"),
+    "traj_x": (_is_list_of_numbers, "a list of numbers"),
+    "traj_y": (_is_list_of_numbers, "a list of numbers"),
+    "latency_s": (_is_number, "a number"),
+    "tokens": (_is_number, "a number"),
+    "parse_ok": (pa.types.is_boolean, "true/false"),
+}
+
+
+def _check_kinds(t: pa.Table, path: Path) -> None:
+    """Every column evaluate reads has the kind it needs, intentions are 0, 1, 2 (or null), sample ids are
+    unique: a SourceError naming the column otherwise."""
+    for col in t.column_names:
+        if col in _COLUMN_KINDS:
+            ok, what = _COLUMN_KINDS[col]
+            if not ok(t.schema.field(col).type):
+                raise SourceError(f"column {col!r} holds {t.schema.field(col).type}, not {what}", path)
+    if "intention" in t.column_names:
+        v = t.column("intention").drop_null().to_numpy()
+        bad = v[(v < 0) | (v > 2)] if len(v) else v
+        if len(bad):
+            raise SourceError(f"column 'intention' holds {bad[0]} (0 keep, 1 left, 2 right)", path)
+    if "sample_id" in t.column_names and t.column("sample_id").null_count:
+        raise SourceError("column 'sample_id' has a null", path)
+
+
 def load_samples(against: Path) -> pa.Table:
     """The samples table of a dataset folder (samples.parquet) or file."""
     against = Path(against)
@@ -124,11 +167,13 @@ def load_samples(against: Path) -> pa.Table:
     if not path.is_file():
         raise SourceError("no samples.parquet (give the dataset folder written by `samllm dataset`)", against)
     try:
-        return pq.read_table(path, columns=["sample_id", "intention", "gt_t", "gt_x", "gt_y"])
-    except (OSError, pa.ArrowInvalid, KeyError) as exc:
+        t = pq.read_table(path, columns=["sample_id", "intention", "gt_t", "gt_x", "gt_y"])
+    except (OSError, pa.ArrowException, KeyError) as exc:
         raise SourceError(
             f"not a samples table written by `samllm dataset` ({str(exc)[:200]})", path
         ) from None
+    _check_kinds(t, path)
+    return t
 
 
 def from_predictions(path: Path, samples: pa.Table, grid: TimeGrid | None = None) -> EvalSet:
@@ -140,11 +185,12 @@ def from_predictions(path: Path, samples: pa.Table, grid: TimeGrid | None = None
     path = Path(path)
     try:
         t = pq.read_table(path)
-    except (OSError, pa.ArrowInvalid) as exc:
+    except (OSError, pa.ArrowException) as exc:
         raise SourceError(f"cannot read predictions: {exc}", path) from None
     for col in ("sample_id", "intention", "traj_t", "traj_x", "traj_y", "latency_s", "tokens", "parse_ok"):
         if col not in t.column_names:
             raise SourceError(f"not a predictions table: missing column {col!r}", path)
+    _check_kinds(t, path)
     ids = t.column("sample_id").to_pylist()
     pos = {s: i for i, s in enumerate(samples.column("sample_id").to_pylist())}
     missing = [s for s in ids if s not in pos]

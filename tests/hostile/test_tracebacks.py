@@ -471,3 +471,40 @@ def test_a_highd_csv_with_quoted_header_names_is_read(tmp_path, capsys):
     p.write_text("\n".join(lines))
     assert run("info", str(d / "01"), "--json") == 0
     assert json.loads(capsys.readouterr().out) == plain
+
+
+def test_evaluate_on_crafted_rows(tmp_path, capsys):
+    """A samples table whose sample_id is an object or whose intention is 2**70 (TypeError/OverflowError
+    inside evaluate before): exit 2 naming the file and the column."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from samllm.predictors.base import Prediction
+    from samllm.predictors.table import write_predictions
+
+    preds = [
+        Prediction(
+            sample_id="a",
+            intention=0,
+            probs=None,
+            representation="points",
+            sam_params=None,
+            points=None,
+            traj_t=np.array([0.0, 4.0]),
+            traj_xy=np.array([[0.0, 0.0], [100.0, 0.0]]),
+        )
+    ]
+    write_predictions(tmp_path / "p.parquet", preds, "cv", {"predictor": "cv"})
+    gt = {"gt_t": [[1.0, 2.0]], "gt_x": [[1.0, 2.0]], "gt_y": [[0.0, 0.0]]}
+    for table, what in (
+        ({"sample_id": [{"x": 1}], "intention": [0], **gt}, "column 'sample_id' holds struct"),
+        ({"sample_id": ["a"], "intention": pa.array([2.0**70]), **gt}, "column 'intention' holds double"),
+        ({"sample_id": ["a"], "intention": [7], **gt}, "column 'intention' holds 7"),
+    ):
+        ds = tmp_path / "ds"
+        ds.mkdir(exist_ok=True)
+        pq.write_table(pa.table(table), ds / "samples.parquet")
+        assert run("evaluate", str(tmp_path / "p.parquet"), "--against", str(ds)) == 2
+        err = capsys.readouterr().err
+        assert what in err and "samples.parquet" in err and "Traceback" not in err, err
