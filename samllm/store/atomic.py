@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import signal
@@ -105,9 +106,21 @@ def atomic_file(path: Path) -> Iterator[Path]:
     try:
         yield tmp_path
         os.replace(tmp_path, path)
-    except BaseException:
+    except BaseException as exc:
         tmp_path.unlink(missing_ok=True)
+        _name_the_output(exc, path)
         raise
+
+
+#: Write errors that a full or limited disk gives; raised by write() they carry no file name.
+_WRITE_ERRNOS = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT}
+
+
+def _name_the_output(exc: BaseException, path: Path) -> None:
+    """A disk-full (or file-too-big, quota) error raised while writing `path` names it: write() errors carry
+    no file name, so the message said only 'no space left on device' (or blamed the input)."""
+    if isinstance(exc, OSError) and exc.errno in _WRITE_ERRNOS and exc.filename is None:
+        exc.filename = str(path)
 
 
 @contextmanager
@@ -138,6 +151,7 @@ def atomic_dir(path: Path) -> Iterator[Path]:
                 shutil.rmtree(old, ignore_errors=True)
             else:
                 os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
+        _name_the_output(exc, path)
         raise

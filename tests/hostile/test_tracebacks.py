@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 
 import pytest
@@ -508,3 +509,30 @@ def test_evaluate_on_crafted_rows(tmp_path, capsys):
         assert run("evaluate", str(tmp_path / "p.parquet"), "--against", str(ds)) == 2
         err = capsys.readouterr().err
         assert what in err and "samples.parquet" in err and "Traceback" not in err, err
+
+
+def test_a_full_disk_names_the_output(tmp_path, capsys, monkeypatch):
+    """write() raises ENOSPC/EFBIG without a file name: the message said only 'no space left on device'."""
+    import errno
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from llm_fixtures import sample_rows
+
+    import samllm.predictors.table as table
+
+    rows = sample_rows(3)
+    for r in rows:
+        r["split"] = "test"
+    pq.write_table(pa.Table.from_pylist(rows), tmp_path / "samples.parquet")
+    for code, words in ((errno.ENOSPC, "no space left on device"), (errno.EFBIG, "file too large")):
+
+        def full(*args, code=code, **kwargs):
+            raise OSError(code, os.strerror(code))
+
+        monkeypatch.setattr(table.pq, "write_table", full)
+        out = tmp_path / "p.parquet"
+        assert run("predict", str(tmp_path), "-p", "cv", "-o", str(out)) == 2
+        err = capsys.readouterr().err
+        assert f"{words}: {out}" in err and "Traceback" not in err, err
+        assert not out.exists() and not list(tmp_path.glob(".p.parquet*"))
