@@ -176,14 +176,30 @@ def vehicle_entities(tracks: pa.Table, agent_class: dict[int, str], ns: np.ndarr
     )
 
 
+#: At most this many marking points in the drawn scene, all markings together: the scene is re-sent with every
+#: frame, so a 2M-point polyline made 35 GB of JSON. Longer markings are drawn through evenly spaced points
+#: (the tables keep every point).
+MAX_SCENE_MARKING_POINTS = 20_000
+
+
+def _drawn(xs: list, ys: list, cap: int) -> tuple[list, list]:
+    """At most `cap` (>= 2) points of a polyline, evenly spaced, first and last kept."""
+    if len(xs) <= cap:
+        return xs, ys
+    idx = np.unique(np.linspace(0, len(xs) - 1, cap).round().astype(np.int64))
+    return [xs[i] for i in idx], [ys[i] for i in idx]
+
+
 def lane_entity_template(lanes: pa.Table) -> str:
     """The lane markings as one SceneEntity JSON text with a `{{ts}}` placeholder for its timestamp.
 
-    Solid lines for the outer markings of each carriageway, thinner lines for markings between lanes.
+    Solid lines for the outer markings of each carriageway, thinner lines for markings between lanes; at
+    most MAX_SCENE_MARKING_POINTS points in all.
     """
     lines = []
     seen: set[tuple] = set()
     rows = lanes.to_pylist()
+    cap = max(2, MAX_SCENE_MARKING_POINTS // max(1, 2 * len(rows)))
     outer: dict[int, set[int]] = {}
     for r in rows:
         c = r["carriageway"]
@@ -197,6 +213,7 @@ def lane_entity_template(lanes: pa.Table) -> str:
                 continue
             seen.add(key)
             is_outer = (side == "right" and r["lane_id"] == 1) or (side == "left" and r["lane_id"] == n_lanes)
+            xs, ys = _drawn(xs, ys, cap)
             pts = ",".join(f'{{"x":{x:.3f},"y":{y:.3f},"z":0.02}}' for x, y in zip(xs, ys, strict=True))
             lines.append(
                 line_texts(pts, '{"r":0.95,"g":0.95,"b":0.95,"a":1}', 0.25 if is_outer else 0.12).as_py()

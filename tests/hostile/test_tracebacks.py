@@ -536,3 +536,27 @@ def test_a_full_disk_names_the_output(tmp_path, capsys, monkeypatch):
         err = capsys.readouterr().err
         assert f"{words}: {out}" in err and "Traceback" not in err, err
         assert not out.exists() and not list(tmp_path.glob(".p.parquet*"))
+
+
+def test_long_lane_markings_are_drawn_through_bounded_points(synthetic_recording):
+    """The scene is re-sent every frame: a 2M-point marking made ~35 GB of /scene JSON. Markings are drawn
+    through at most MAX_SCENE_MARKING_POINTS points in all, ends kept; the lanes table keeps every point."""
+    import numpy as np
+    import pyarrow as pa
+
+    from samllm import foxglove
+
+    lanes = synthetic_recording.lanes
+    n = 10_000  # the most a marking may hold (Recording.validated)
+    xs = np.linspace(0.0, 400.0, n).tolist()
+    for side in ("left", "right"):
+        for axis, values in (("x", xs), ("y", [1.5 if side == "left" else -2.0] * n)):
+            col = f"{side}_marking_{axis}"
+            lanes = lanes.set_column(
+                lanes.schema.get_field_index(col),
+                col,
+                pa.array([values] * lanes.num_rows, lanes.schema.field(col).type),
+            )
+    text = foxglove.lane_entity_template(lanes)
+    assert text.count('"x":') <= foxglove.MAX_SCENE_MARKING_POINTS
+    assert '"x":0.000' in text and '"x":400.000' in text
