@@ -108,6 +108,9 @@ def _num(text: str, what: str) -> float:
 
 
 def _points(text: str, what: str) -> np.ndarray:
+    # counted before the regex: a 22 MB list of points peaked at 2.5 GB before the count was checked
+    if text.count("(") > MAX_HISTORY_POINTS:
+        raise SceneError(f"{what}: more than {MAX_HISTORY_POINTS} points")
     if not _POINTS.match(text.strip()):
         raise SceneError(f"{what}: expected [(x,y), ...], got {text[:80]!r}")
     pts = np.array([(float(a), float(b)) for a, b in _POINT.findall(text)], dtype=np.float64)

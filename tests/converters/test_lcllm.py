@@ -119,6 +119,7 @@ def _broken(k: int, old: str, new: str) -> list[str]:
         ("One point every 0.4s", "One point every 1" + "0" * 400 + "s", "scene line 6: history step: '1000"),
         ("(-14.01,-0.02)", "(-14.01,-1" + "0" * 400 + ")", "positions: a coordinate is not a finite number"),
         ("a four-lane highway", "a 70000-lane highway", "unknown lane count '70000' (1 to 16)"),
+        ("(-14.01,-0.02), (0.0,0.0)", ", ".join(["(0.0,0.0)"] * 1001), "positions: more than 1000 points"),
         (
             "last 2 seconds (One point every 0.4s)",
             "last 2000 seconds (One point every 0.4s)",
