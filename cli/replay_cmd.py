@@ -52,6 +52,12 @@ from samllm.predictors import names as predictor_names
     help="Predict only N samples, evenly spaced in time (the same ones for every predictor).",
 )
 @click.option(
+    "--predictions-only",
+    is_flag=True,
+    help="Write only samllm's channels (/samllm/*, on the input's clock) and metadata, not a copy of the "
+    "input: a small file to open beside the input in Foxglove (evaluate reads it the same).",
+)
+@click.option(
     "--json",
     "as_json",
     is_flag=True,
@@ -67,6 +73,7 @@ def replay_cmd(
     mode: str,
     every: float,
     limit: int | None,
+    predictions_only: bool = False,
     as_json: bool = False,
     engine_name: str = "local",
     address: str | None = None,
@@ -86,6 +93,7 @@ def replay_cmd(
     from samllm.engine.replay import plan_replays, run_replays
 
     refuse_llm_only(predictor_name)
+    only = predictions_only
     llm = llm_kwargs(values)
     batch_size = llm["batch_size"]
     opts = _predictor_options(predictor_name, llm, mlp_model)
@@ -93,13 +101,24 @@ def replay_cmd(
     gpus = 1.0 if predictor_name == "llm" and llm["device"].startswith("cuda") else 0.0  # one GPU per actor
     with make_engine(engine_name, address, workers, cpus_per_worker, gpus) as engine:
         if not plan.single:
-            outcomes = run_replays(engine, plan, predictor_name, opts, mode, every, batch_size, limit)
+            outcomes = run_replays(
+                engine, plan, predictor_name, opts, mode, every, batch_size, limit, predictions_only=only
+            )
             _report_many(outcomes, plan, as_json)
             report_failures(outcomes)
             return
         with counting_bar(f"replay ({predictor_name})", unit="prediction") as progress:
             outcomes = run_replays(
-                engine, plan, predictor_name, opts, mode, every, batch_size, limit, progress
+                engine,
+                plan,
+                predictor_name,
+                opts,
+                mode,
+                every,
+                batch_size,
+                limit,
+                progress,
+                predictions_only=only,
             )
     _report_one(plan.jobs[0][0], out, predictor_name, outcomes[0].value, as_json)
 

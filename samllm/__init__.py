@@ -25,6 +25,17 @@ __all__ = [
     "SchemaError",
     "SourceError",
     "__version__",
+    "load_predictions",
     "load_recording",
     "open_recordings",
 ]
+
+
+def __getattr__(name: str):
+    # load_predictions reads results (the top of the data flow): imported on first use, so `import samllm`
+    # does not load the predictors
+    if name == "load_predictions":
+        from samllm.results import load_predictions
+
+        return load_predictions
+    raise AttributeError(f"module 'samllm' has no attribute {name!r}")

@@ -113,3 +113,49 @@ def test_missing_source_is_a_file_not_found_error(tmp_path):
 
     with pytest.raises(FileNotFoundError, match="file not found"):
         read_mcap(missing)
+
+
+def test_load_predictions_reads_replays_and_prediction_tables(synthetic_prefix, tmp_path):
+    """samllm.load_predictions: a replay MCAP (full or --predictions-only) and a predictions Parquet give the
+    same columns and, for the same samples, the same predictions (the replay's map-frame paths turned back
+    into the target frame)."""
+    import json
+
+    from samllm import load_predictions
+    from samllm.cli.main import main
+
+    def run(*args):
+        with pytest.raises(SystemExit) as exc:
+            main([str(a) for a in args])
+        assert exc.value.code == 0
+
+    run("convert", synthetic_prefix, tmp_path / "conv")
+    run("dataset", tmp_path / "conv", tmp_path / "ds")
+    run("predict", tmp_path / "ds", "-p", "cv", "--split", "all", "-o", tmp_path / "cv.parquet")
+    run("replay", tmp_path / "conv" / "01.mcap", tmp_path / "r.mcap", "-p", "cv", "--predictions-only")
+    table = load_predictions(tmp_path / "cv.parquet")
+    replayed = load_predictions(tmp_path / "r.mcap")
+    assert table.column_names == replayed.column_names[: table.num_columns]
+    assert replayed.column_names[table.num_columns :] == [
+        "recording_id", "agent_id", "t0", "true_intention", "origin_x", "origin_y", "yaw"
+    ]  # fmt: skip
+    assert json.loads(replayed.schema.metadata[b"samllm.predictor"])["predictor"] == "cv"
+    a = {r["sample_id"]: r for r in table.to_pylist()}
+    b = {r["sample_id"]: r for r in replayed.to_pylist()}
+    common = sorted(set(a) & set(b))
+    assert len(common) > 20
+    for s in common:
+        assert a[s]["intention"] == b[s]["intention"]
+        assert np.allclose(
+            np.interp(b[s]["traj_t"], a[s]["traj_t"], a[s]["traj_x"]), b[s]["traj_x"], atol=2e-3
+        )
+        assert np.allclose(
+            np.interp(b[s]["traj_t"], a[s]["traj_t"], a[s]["traj_y"]), b[s]["traj_y"], atol=2e-3
+        )
+    with pytest.raises(SourceNotFound):
+        load_predictions(tmp_path / "missing.mcap")
+    (tmp_path / "x.parquet").write_text("junk")
+    with pytest.raises(SourceError, match="not a predictions table"):
+        load_predictions(tmp_path / "x.parquet")
+    with pytest.raises(SourceError, match="not a samllm replay file|cannot read replay"):
+        load_predictions(tmp_path / "conv" / "01.mcap")

@@ -134,13 +134,22 @@ def replay_one(
     every: float,
     batch_size: int,
     limit: int | None,
+    predictions_only: bool = False,
     progress: Callable[[int, int], None] | None = None,
 ) -> ReplayResult:
     """One recording through `predictor` into the MCAP `out` (samllm.replay.replay: written atomically)."""
     from samllm.replay import replay
 
     return replay(
-        log, out, predictor, mode=mode, every=every, batch_size=batch_size, limit=limit, progress=progress
+        log,
+        out,
+        predictor,
+        mode=mode,
+        every=every,
+        batch_size=batch_size,
+        limit=limit,
+        progress=progress,
+        predictions_only=predictions_only,
     )
 
 

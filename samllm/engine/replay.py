@@ -69,17 +69,20 @@ def run_replays(
     limit: int | None,
     progress=None,
     on_result=None,
+    predictions_only: bool = False,
 ) -> list[Outcome]:
     """Replay every job of `plan` on `engine`; Outcome.value is each recording's samllm.replay.ReplayResult.
 
     Args:
         progress: per-prediction callback for a single recording on the local engine (it cannot travel).
+        predictions_only: write only samllm's channels (samllm.replay.replay), not a copy of each input.
     """
     if plan.jobs and not plan.single:
         Path(plan.jobs[0][1]).parent.mkdir(parents=True, exist_ok=True)
     extra = (progress,) if progress is not None and engine.name == "local" and len(plan.jobs) == 1 else ()
     tasks = [
-        Task(replay_name(log), (log, dest, mode, every, batch_size, limit, *extra)) for log, dest in plan.jobs
+        Task(replay_name(log), (log, dest, mode, every, batch_size, limit, predictions_only, *extra))
+        for log, dest in plan.jobs
     ]
     return engine.map(
         replay_one,

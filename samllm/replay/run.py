@@ -194,6 +194,7 @@ def replay(
     cfg: SampleConfig | None = None,
     limit: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    predictions_only: bool = False,
 ) -> ReplayResult:
     """Replay `log` through `predictor` into the MCAP file `out` (written atomically).
 
@@ -208,6 +209,8 @@ def replay(
         limit: predict at most this many samples, evenly spaced over the time-sorted queries (a quick look,
             CI); the same limit picks the same samples for every predictor.
         progress: called as progress(done_since_last_call, total) after each batch.
+        predictions_only: write only samllm's channels and metadata records, not a copy of the input's
+            channels: a small file to open beside the input in Foxglove (both on the input's clock).
     """
     t_start = time.perf_counter()
     if mode not in ("events", "stream"):
@@ -237,7 +240,8 @@ def replay(
             merge = _TimeMerge(writer)
             _write_predictions(merge, rec, inputs, truth, preds, aligned, desc, mode, every, cfg, stats)
             merge.start_input()
-            _copy_input(log, rec, merge, seen)
+            if not predictions_only:
+                _copy_input(log, rec, merge, seen)
             merge.flush()
     arrays = _result_arrays(aligned, preds, inputs.column("sample_id").to_pylist())
     stamps = len(np.unique(inputs.column("t_ins").to_numpy()))

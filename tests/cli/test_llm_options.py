@@ -33,7 +33,7 @@ def test_replay_passes_the_llm_options_to_the_predictor(tmp_path, monkeypatch):
 
     got: dict = {}
 
-    def fake_run_replays(engine, plan, name, opts, mode, every, batch_size, limit, progress=None):
+    def fake_run_replays(engine, plan, name, opts, mode, every, batch_size, limit, progress=None, **kw):
         got.update(opts, name=name, batch_size_call=batch_size)
         raise SystemExit(0)
 

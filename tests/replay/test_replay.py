@@ -316,3 +316,29 @@ def test_an_input_changed_between_the_two_passes_is_refused(synthetic_recording,
     with pytest.raises(SourceError, match="changed while it was being replayed"):
         replay(src, tmp_path / "out.mcap", get_predictor("cv"), limit=5)
     assert not (tmp_path / "out.mcap").exists()
+
+
+def test_predictions_only_writes_samllm_channels_beside_the_input(replayed, tmp_path):
+    """`--predictions-only`: only /samllm/* channels and the metadata, on the input's clock; far smaller than
+    the full replay, and evaluated to the same figures."""
+    from samllm.evaluate import evaluate
+    from samllm.evaluate.load import from_replay
+    from samllm.predictors import get_predictor
+
+    src, full, _, _ = replayed
+    out = tmp_path / "only.mcap"
+    replay(src, full.parent / "cv_full.mcap", get_predictor("cv"), mode="stream", every=0.8, batch_size=7)
+    replay(src, out, get_predictor("cv"), mode="stream", every=0.8, batch_size=7, predictions_only=True)
+    meta, msgs = read_all(out)
+    assert set(msgs) and all(t.startswith("/samllm/") for t in msgs), sorted(msgs)
+    assert "samllm.replay" in meta
+    _, full_msgs = read_all(full.parent / "cv_full.mcap")
+    for topic in msgs:
+        assert [m.log_time for _, m in msgs[topic]] == [m.log_time for _, m in full_msgs[topic]]
+    assert out.stat().st_size < 0.5 * (full.parent / "cv_full.mcap").stat().st_size
+    a, b = evaluate(from_replay(out)), evaluate(from_replay(full.parent / "cv_full.mcap"))
+    assert a["overall_accuracy"] == b["overall_accuracy"] and a["lc_lat_rmse_last"] == b["lc_lat_rmse_last"]
+    res = run_cli("replay", src, tmp_path / "cli.mcap", "-p", "cv", "--predictions-only", "--limit", "5")
+    assert res.returncode == 0, res.stderr
+    _, cli_msgs = read_all(tmp_path / "cli.mcap")
+    assert all(t.startswith("/samllm/") for t in cli_msgs)
