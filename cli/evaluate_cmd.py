@@ -78,7 +78,7 @@ def evaluate_cmd(
         raise click.UsageError("--by needs --against DATASET (the samples whose scenes are grouped)")
     sets = _load_sets(predictions, against, (engine_name, address, workers, cpus_per_worker))
     results = [evaluate(s) for s in sets]
-    md = markdown_report(results)
+    md = markdown_report(results, inputs=[str(p) for p in predictions])
     from samllm.evaluate.report import same_samples
 
     if not same_samples(results):

@@ -75,6 +75,17 @@ def _rmse(err: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(err**2))) if len(err) else None
 
 
+def wilson(k: int, n: int, z: float = 1.96) -> list[float] | None:
+    """The 95 % Wilson score interval [low, high] of k successes in n trials (None for n = 0): it stays
+    inside [0, 1] and is honest at 7/7 or 0/88, where the normal approximation is not."""
+    if n <= 0:
+        return None
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return [float(max(0.0, centre - half)), float(min(1.0, centre + half))]
+
+
 def evaluate(es: EvalSet) -> dict[str, Any]:
     """Table 1 and Table 2 figures, confusion matrix, speed and output size of one EvalSet (JSON-ready)."""
     ti, pi = np.asarray(es.true_intention), np.asarray(es.pred_intention)
@@ -84,6 +95,7 @@ def evaluate(es: EvalSet) -> dict[str, Any]:
         "predictor": es.name,
         "samples": int(len(ti)),
         "overall_accuracy": float(np.mean(pi == ti)) if len(ti) else None,
+        "overall_accuracy_ci95": wilson(int(np.sum(pi == ti)), len(ti)),
         "parse_failures": int((~np.asarray(es.parse_ok, dtype=bool)).sum()),
         "without_trajectory": int((~has_traj).sum()),
         "classes": {},
@@ -95,6 +107,7 @@ def evaluate(es: EvalSet) -> dict[str, Any]:
         out["classes"][cname] = {
             "n": int(sel.sum()),
             "accuracy": float(np.mean(pi[sel] == c)) if sel.any() else None,
+            "accuracy_ci95": wilson(int(np.sum(pi[sel] == c)), int(sel.sum())),
             "lat_rmse": _rmse(e[:, :, 1]),
             "lon_rmse": _rmse(e[:, :, 0]),
             "lat_rmse_at": [_rmse(e[:, k, 1]) for k in range(len(es.times))],
@@ -113,7 +126,9 @@ def evaluate(es: EvalSet) -> dict[str, Any]:
     lat = np.asarray(es.latency_s, dtype=float)
     out["time_per_sample_ms"] = float(np.mean(lat) * 1000) if len(lat) else None
     tok = np.asarray(es.tokens, dtype=float)
-    out["tokens_per_sample"] = float(np.mean(tok)) if len(tok) else None
+    # None (n/a in the tables) for a predictor that generates no tokens (the baselines), not 0.0
+    out["tokens_per_sample"] = float(np.mean(tok)) if len(tok) and tok.any() else None
+    out["meta"] = dict(es.meta or {})
     if es.output_chars is not None:
         out["answer_chars_per_sample"] = (
             float(np.nanmean(es.output_chars)) if np.isfinite(es.output_chars).any() else None

@@ -49,6 +49,30 @@ def test_metrics_match_hand_computation():
     assert r["confusion"]["counts"] == [[1, 1, 0, 0], [0, 1, 0, 0], [0, 0, 0, 1]]
     assert r["time_per_sample_ms"] == pytest.approx(250.0)
     assert r["lc_lat_rmse_last"] == 0.0 and r["keep_lat_rmse_last"] == pytest.approx(np.sqrt(0.125))
+    # 95 % Wilson intervals: keep 1/2, overall 2/4
+    assert r["classes"]["keep"]["accuracy_ci95"] == pytest.approx([0.0945, 0.9055], abs=1e-4)
+    assert r["overall_accuracy_ci95"] == pytest.approx([0.1500, 0.8500], abs=1e-4)
+
+
+def test_wilson_intervals_and_the_report_cells():
+    """Known Wilson intervals (7/7 and 0/88 are where a normal approximation fails); a baseline's tokens are
+    n/a and its microseconds '<0.1', not 0.0; the report says where its figures come from."""
+    from samllm.evaluate.metrics import wilson
+    from samllm.evaluate.report import markdown_report
+
+    assert wilson(7, 7) == pytest.approx([0.6457, 1.0], abs=1e-4)
+    assert wilson(0, 88) == pytest.approx([0.0, 0.0418], abs=1e-4)
+    assert wilson(169, 266) == pytest.approx([0.5759, 0.6909], abs=1e-4) and wilson(0, 0) is None
+    es = make_set()
+    es.tokens, es.latency_s = np.zeros(4), np.full(4, 2e-6)
+    es.meta = {"adapter_sha256": "sha256:" + "ab" * 32, "format": "sam", "mode": "events"}
+    r = evaluate(es)
+    assert r["tokens_per_sample"] is None
+    md = markdown_report([r], inputs=["a.mcap"])
+    row = next(line for line in md.splitlines() if line.startswith(f"| {r['predictor']} | 50.00"))
+    assert row.endswith("| <0.1 | n/a |")
+    assert "- inputs: `a.mcap`" in md and "adapter sha256:abababababab..." in md and "format sam" in md
+    assert f"| {r['predictor']} | 50.0 [9.5, 90.5] (2) |" in md
 
 
 def test_gates():
