@@ -15,7 +15,7 @@ from collections import Counter
 from collections.abc import Mapping
 from collections.abc import Set as AbstractSet
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 import pyarrow as pa
@@ -60,7 +60,7 @@ def read_typed_csv(
         raise SourceNotFound("file not found", path)
     if path.stat().st_size == 0:
         raise SourceError("file is empty", path)
-    check_decompressed_size(path)
+    garbage = check_decompressed_size(path)
     header = _header(path)
     missing = [c for c in column_types if c not in header and c not in optional]
     if missing:
@@ -68,9 +68,17 @@ def read_typed_csv(
             f"missing column(s) {', '.join(missing)} (header has: {', '.join(header)})", path, line=1
         )
     present = [c for c in column_types if c in header]
+    source: Any = path
+    if garbage:
+        # gzip's own rule: the data is read, the bytes after it are ignored with a warning (pyarrow would
+        # refuse the file); the data is inflated here once, within the limit checked above
+        import warnings
+
+        warnings.warn(f"{path}: trailing bytes after the gzip data were ignored (as gzip does)", stacklevel=2)
+        source = pa.BufferReader(_inflate(path))
     try:
         table = pcsv.read_csv(
-            path,
+            source,
             read_options=pcsv.ReadOptions(use_threads=True, block_size=8 << 20),
             convert_options=pcsv.ConvertOptions(
                 column_types={c: column_types[c] for c in present},
@@ -85,6 +93,18 @@ def read_typed_csv(
     if table.num_rows == 0:
         raise SourceError("file has a header but no data rows", path)
     return table
+
+
+def _inflate(path: Path) -> bytes:
+    """The data of every gzip member of `path`, the bytes after the last one left out."""
+    out, data = [], Path(path).read_bytes()
+    while data[:2] == b"\x1f\x8b":
+        d = zlib.decompressobj(wbits=31)
+        out.append(d.decompress(data))
+        if not d.eof:
+            break
+        data = d.unused_data
+    return b"".join(out)
 
 
 def open_binary(path: Path) -> IO[bytes]:
@@ -111,7 +131,10 @@ def _header(path: Path) -> list[str]:
     except UnicodeDecodeError:
         raise SourceError("header line is not UTF-8 text", path, line=1) from None
     # the header as a CSV line: names may be quoted ("frame","id",...), as pyarrow reads them
-    raw = next(csv.reader([text]), [""])
+    try:
+        raw = next(csv.reader([text]), [""])
+    except csv.Error as exc:
+        raise SourceError(f"header line is not a CSV line ({exc})", path, line=1) from None
     names = [h.strip() for h in raw]
     if not text or not any(names):
         raise SourceError("header line is empty", path, line=1)
@@ -124,25 +147,48 @@ def _header(path: Path) -> list[str]:
     return names
 
 
-def check_decompressed_size(path: Path, limit: int | None = None) -> None:
+def check_decompressed_size(path: Path, limit: int | None = None) -> bool:
     """Refuse a `.gz` file that inflates past `limit` bytes (default: $SAMLLM_MAX_DECOMPRESSED_BYTES or
-    MAX_DECOMPRESSED_BYTES), reading it once in 1 MiB blocks, before anything holds it in memory."""
+    MAX_DECOMPRESSED_BYTES), reading it once in 1 MiB blocks, before anything holds it in memory.
+
+    Returns True when bytes that are not gzip data follow the last complete member (trailing garbage,
+    which gzip itself ignores with a warning; Python's gzip and pyarrow refuse the whole file).
+    """
     if not str(path).endswith(".gz"):
-        return
+        return False
     limit = limit or int(os.environ.get("SAMLLM_MAX_DECOMPRESSED_BYTES", MAX_DECOMPRESSED_BYTES))
-    total = 0
+    total, members, started = 0, 0, False
+    d = zlib.decompressobj(wbits=31)
     try:
-        with gzip.open(path, "rb") as fh:
+        with open(path, "rb") as fh:
             while block := fh.read(1 << 20):
-                total += len(block)
-                if total > limit:
-                    raise SourceError(
-                        f"decompresses to more than {limit} bytes (a gzip bomb?); raise the limit with "
-                        "SAMLLM_MAX_DECOMPRESSED_BYTES if the file is genuine",
-                        path,
-                    )
-    except (OSError, EOFError, gzip.BadGzipFile, zlib.error) as exc:
+                buf = block
+                while buf:
+                    try:
+                        out = d.decompress(buf, 1 << 20)  # bounded output per call
+                    except zlib.error as exc:
+                        if members and not started:
+                            return True  # complete members, then bytes that are not gzip
+                        raise SourceError(f"damaged gzip file: {exc}", path) from None
+                    started = True
+                    total += len(out)
+                    if total > limit:
+                        raise SourceError(
+                            f"decompresses to more than {limit} bytes (a gzip bomb?); raise the limit with "
+                            "SAMLLM_MAX_DECOMPRESSED_BYTES if the file is genuine",
+                            path,
+                        )
+                    if d.eof:
+                        members += 1
+                        buf = d.unused_data
+                        d, started = zlib.decompressobj(wbits=31), False
+                    else:
+                        buf = d.unconsumed_tail
+    except OSError as exc:
         raise SourceError(f"damaged gzip file: {exc}", path) from None
+    if started or members == 0:
+        raise SourceError("damaged gzip file: the compressed data ends early (truncated?)", path)
+    return False
 
 
 def _locate(

@@ -72,17 +72,26 @@ def _split_track_frame(data: bytes) -> tuple[dict, bytes, int]:
     header is decoded with json. Decoding the agents all at once in Arrow is ~10x faster than json.loads.
     """
     i = data.find(_AGENTS_KEY)
-    if i < 0 or not data.endswith(b"]}"):
-        msg = jsontext.loads(data, what="/tracks message")  # not our writer's layout: the slow, general way
-        if not isinstance(msg, dict) or not isinstance(msg.get("agents"), list):
-            raise SourceError("/tracks message: expected an object with an 'agents' list")
-        body = b"\n".join(json.dumps(a, separators=(",", ":")).encode() for a in msg["agents"])
-        return msg, body, len(msg["agents"])
-    head = jsontext.loads(data[:i] + b'"agents":[]}', what="/tracks message")
-    body = data[i + len(_AGENTS_KEY) : -2]
-    if not body:
-        return head, b"", 0
-    return head, body.replace(b"},{", b"}\n{"), body.count(b"},{") + 1
+    body = data[i + len(_AGENTS_KEY) : -2] if i >= 0 and data.endswith(b"]}") else None
+    n = body.count(b"},{") + 1 if body else 0
+    # our writer's layout: flat objects only, so exactly n '{' and n '}', the body starting and ending with
+    # them; anything else (a null agent, nested values) goes the slow way, which checks each agent (pyarrow's
+    # JSON reader crashes the process on a line that is a bare null)
+    if body is not None and (
+        not body or (body[:1] == b"{" and body[-1:] == b"}" and body.count(b"{") == n == body.count(b"}"))
+    ):
+        head = jsontext.loads(data[:i] + b'"agents":[]}', what="/tracks message")
+        return head, body.replace(b"},{", b"}\n{"), n
+    msg = jsontext.loads(data, what="/tracks message")  # not our writer's layout: the slow, general way
+    if not isinstance(msg, dict) or not isinstance(msg.get("agents"), list):
+        raise SourceError("/tracks message: expected an object with an 'agents' list")
+    for a in msg["agents"]:
+        if not isinstance(a, dict) or not all(
+            v is None or (isinstance(v, int | float) and not isinstance(v, bool)) for v in a.values()
+        ):
+            raise SourceError(f"/tracks message: an agent state is not an object of numbers: {str(a)[:80]}")
+    body = b"\n".join(json.dumps(a, separators=(",", ":")).encode() for a in msg["agents"])
+    return msg, body, len(msg["agents"])
 
 
 def _agent_rows(bodies: list[bytes], agent_schema: pa.Schema, path: Path) -> pa.Table:

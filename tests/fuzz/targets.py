@@ -192,10 +192,10 @@ def edit_tracks(edit):
     def change(topic, k, obj):
         if topic != "/tracks" or k != msg_k:
             return obj
-        if agent_k is None or not obj.get("agents"):
+        agents = obj.get("agents")
+        if agent_k is None or not isinstance(agents, list) or not agents:
             obj[key] = value
-        else:
-            agents = obj["agents"]
+        elif isinstance(agents[agent_k % len(agents)], dict):
             agents[agent_k % len(agents)][key] = value
         return obj
 

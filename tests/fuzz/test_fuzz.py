@@ -120,6 +120,7 @@ def test_fuzz_highd_csv(seeds, tmp_path):
     @example([("tracks", ("cell", 1, 1, "0"))])  # vehicle id 0
     @example([("tracks", ("cell", 1, 1, "9223372036854775807"))])  # id int64 max: OverflowError
     @example([("tracksMeta", ("cell", 1, 0, "-1"))])
+    @example([("tracks", ("cell", 0, 0, "0\r"))])  # found by this fuzzer: csv.Error on a CR in the header
     def fuzz(edits):
         d = _fresh(tmp_path, "raw")
         for n, b in seeds["files"].items():
@@ -164,6 +165,9 @@ def test_fuzz_mcap_json_payloads(seeds, tmp_path):
     @example([(0, None, "frame", 3_000_000_000)])  # OverflowError
     @example([(0, 0, "x", float("nan"))])  # bare NaN, written into every output
     @example([(0, None, "agents", [])])
+    @example(
+        [(0, None, "agents", [None])]
+    )  # found by this fuzzer: a bare null agent crashed pyarrow (SIGSEGV)
     def fuzz(edits):
         p = tmp_path / "good.mcap"
         shutil.copyfile(seeds["mcap"], p)
@@ -302,3 +306,16 @@ def test_fuzz_adapter_cards(seeds):
         holds(T.read_adapter, folder)
 
     run_budgeted(fuzz)
+
+
+CORPUS = Path(__file__).parent / "corpus"
+
+
+@pytest.mark.parametrize("case", sorted(p.name for p in CORPUS.glob("*.mcap")), ids=str)
+def test_stored_corpus(case):
+    """Inputs this harness found (kept as files): each is refused with a SamllmError, in-process (a crash
+    here ends the test run)."""
+    path = CORPUS / case
+    read = {".mcap": T.read_mcap_file}[path.suffix]
+    with pytest.raises(SamllmError):
+        read(path)

@@ -560,3 +560,33 @@ def test_long_lane_markings_are_drawn_through_bounded_points(synthetic_recording
     text = foxglove.lane_entity_template(lanes)
     assert text.count('"x":') <= foxglove.MAX_SCENE_MARKING_POINTS
     assert '"x":0.000' in text and '"x":400.000' in text
+
+
+def test_a_gzip_with_trailing_garbage_is_read_as_gzip_reads_it(tmp_path, capsys):
+    """gzip ignores bytes after the last member (with a warning); Python's gzip and pyarrow refused the
+    file ('Not a gzipped file'). A truncated member is still an error."""
+    import gzip
+    import shutil as sh
+
+    from samllm.embedded_sample import sample_dir
+
+    d = tmp_path / "g"
+    d.mkdir()
+    for p in sample_dir().glob("01_*.csv.gz"):
+        sh.copy(p, d / p.name)
+    assert run("info", str(d / "01"), "--json") == 0
+    plain = json.loads(capsys.readouterr().out)
+    tracks = d / "01_tracks.csv.gz"
+    good = tracks.read_bytes()
+    tracks.write_bytes(good + b"garbage\x00\x01")
+    assert run("info", str(d / "01"), "--json") == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out) == plain and "trailing bytes after the gzip data were ignored" in out.err
+    # two members (what `cat a.gz b.gz` makes) are one stream, as for gzip
+    head, tail = gzip.decompress(good).split(b"\n", 1)[0] + b"\n", gzip.decompress(good).split(b"\n", 1)[1]
+    tracks.write_bytes(gzip.compress(head) + gzip.compress(tail))
+    assert run("info", str(d / "01"), "--json") == 0
+    assert json.loads(capsys.readouterr().out) == plain
+    tracks.write_bytes(good[: len(good) // 2])
+    assert run("info", str(d / "01")) == 2
+    assert "damaged gzip file" in capsys.readouterr().err
