@@ -1,0 +1,51 @@
+"""The documentation's commands run: every `sh` block of docs/tutorial.md, in order, in a fresh folder
+(`samllm` as this interpreter's `python -m samllm`), and docs/cli.md is the CLI's own help."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def sh_blocks(path: Path) -> list[str]:
+    return re.findall(r"```sh\n(.*?)```", path.read_text(encoding="utf-8"), flags=re.S)
+
+
+@pytest.mark.slow
+def test_the_tutorial_runs_as_written(tmp_path):
+    pytest.importorskip("transformers")
+    env = dict(os.environ, SAMLLM_PROGRESS_INTERVAL="60")
+    bindir = tmp_path / "bin"
+    bindir.mkdir()
+    wrapper = bindir / "samllm"
+    wrapper.write_text(f'#!/bin/sh\nexec "{sys.executable}" -m samllm "$@"\n')
+    wrapper.chmod(0o755)
+    env["PATH"] = f"{bindir}{os.pathsep}{Path(sys.executable).parent}{os.pathsep}{env['PATH']}"
+    work = tmp_path / "work"
+    work.mkdir()
+    blocks = sh_blocks(ROOT / "docs" / "tutorial.md")
+    assert len(blocks) >= 6
+    for block in blocks:
+        for line in block.splitlines():
+            if not line.strip() or line.lstrip().startswith("#"):
+                continue
+            r = subprocess.run(
+                line, shell=True, cwd=work, env=env, capture_output=True, text=True, timeout=600
+            )
+            assert r.returncode == 0, f"{line}\n{r.stderr[-3000:]}"
+    assert (work / "eval" / "report.md").is_file() and (work / "samllm.json").is_file()
+
+
+def test_the_cli_reference_is_the_cli_s_own_help():
+    from samllm.cli.reference import markdown
+
+    assert (ROOT / "docs" / "cli.md").read_text(encoding="utf-8") == markdown(), (
+        "docs/cli.md is stale: regenerate it with `python -m samllm.cli.reference > docs/cli.md`"
+    )
