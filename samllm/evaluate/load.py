@@ -167,7 +167,9 @@ def load_samples(against: Path) -> pa.Table:
     if not path.is_file():
         raise SourceError("no samples.parquet (give the dataset folder written by `samllm dataset`)", against)
     try:
-        t = pq.read_table(path, columns=["sample_id", "intention", "gt_t", "gt_x", "gt_y"])
+        names = pq.read_schema(path).names
+        sam = [f"sam_{k}" for k in SAM_PARAMS if f"sam_{k}" in names]
+        t = pq.read_table(path, columns=["sample_id", "intention", "gt_t", "gt_x", "gt_y", *sam])
     except (OSError, pa.ArrowException, KeyError) as exc:
         raise SourceError(
             f"not a samples table written by `samllm dataset` ({str(exc)[:200]})", path
@@ -235,6 +237,13 @@ def from_predictions(path: Path, samples: pa.Table, grid: TimeGrid | None = None
         output_numbers=nums,
         sample_ids=ids,
         times=tuple(float(v) for v in eval_t),
+        true_sam=(
+            np.stack(
+                [truth.column(f"sam_{k}").to_numpy(zero_copy_only=False).astype(float) for k in SAM_PARAMS], 1
+            )
+            if all(f"sam_{k}" in truth.column_names for k in SAM_PARAMS)
+            else None
+        ),
     )
 
 

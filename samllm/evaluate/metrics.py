@@ -44,6 +44,8 @@ class EvalSet:
         output_chars: (n,) characters of the final answer text (NaN for non-text predictors).
         output_numbers: (n,) numbers in the final answer.
         meta: describe() of the predictor.
+        true_sam: (n, 4) the SAM fit of each sample's true path (W, D, v0, dvx; NaN for keep samples), where
+            the dataset is known (prediction Parquets with --against).
     """
 
     name: str
@@ -60,6 +62,7 @@ class EvalSet:
     output_numbers: np.ndarray | None = None
     sample_ids: list[str] | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+    true_sam: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.true_intention)
@@ -201,6 +204,7 @@ def pool(sets: list[EvalSet]) -> list[EvalSet]:
                 output_numbers=cat("output_numbers"),
                 sample_ids=ids,
                 meta=group[0].meta,
+                true_sam=cat("true_sam"),
             )
         )
     return out

@@ -140,6 +140,16 @@ def test_plots_are_written(tmp_path):
     paths = write_plots([s], [evaluate(s)], tmp_path)
     assert {p.name for p in paths} == {"sam_params.png", "error_vs_horizon.png", "trajectories.png"}
     assert all(p.stat().st_size > 5000 and p.read_bytes()[:4] == b"\x89PNG" for p in paths)
+    # with the dataset's true fits the SAM plot sets each parameter against its truth (four panels, wider)
+    clusters = (tmp_path / "sam_params.png").stat().st_size
+    s.true_sam = np.array([[np.nan] * 4, [3.5, 4.8, 0.5, 0.0], [-3.5, 4.0, -0.4, 0.1], [np.nan] * 4])
+    (tmp_path / "fits").mkdir()
+    write_plots([s], [evaluate(s)], tmp_path / "fits")
+    from PIL import Image
+
+    w_fits = Image.open(tmp_path / "fits" / "sam_params.png").size[0]
+    w_clusters = Image.open(tmp_path / "sam_params.png").size[0] if clusters else 0
+    assert w_fits > 1.4 * w_clusters
 
 
 def test_pool_merges_files_of_the_same_predictor():
