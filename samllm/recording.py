@@ -61,6 +61,37 @@ class Recording:
         )
 
     @property
+    def agent_ids(self) -> list[int]:
+        """The agents' ids, in ascending order (the agents table's order)."""
+        return self.agents.column("agent_id").to_pylist()
+
+    def __iter__(self):
+        """The recording one agent at a time (`Recording.agent` of each id, in id order)."""
+        for agent_id in self.agent_ids:
+            yield self.agent(agent_id)
+
+    def scene_at(self, t: float) -> pa.Table:
+        """Every agent's state in the frame nearest `t` (seconds, the recording's `t`): the tracks rows of
+        that frame (a zero-copy slice).
+
+        Raises:
+            ValueError: `t` is not a finite number, or lies more than one frame outside the recording.
+        """
+        if not np.isfinite(t):
+            raise ValueError(f"scene time must be finite seconds, got {t!r}")
+        times = self.tracks.column("t").to_numpy()
+        if not len(times) or t < times[0] - 1 / self.frame_rate or t > times[-1] + 1 / self.frame_rate:
+            span = f"{times[0]:.2f}-{times[-1]:.2f} s" if len(times) else "no states"
+            raise ValueError(f"recording {self.recording_id}: t = {t} s is outside its states ({span})")
+        k = int(np.searchsorted(times, t))
+        if k == len(times) or (k > 0 and t - times[k - 1] <= times[k] - t):
+            k -= 1
+        frame = self.tracks.column("frame").to_numpy()
+        a = int(np.searchsorted(frame, frame[k], side="left"))
+        b = int(np.searchsorted(frame, frame[k], side="right"))
+        return self.tracks.slice(a, b - a)
+
+    @property
     def num_frames(self) -> int:
         """Number of distinct frames holding at least one state."""
         return len(pc.unique(self.tracks.column("frame"))) if self.tracks.num_rows else 0

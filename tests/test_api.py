@@ -159,3 +159,38 @@ def test_load_predictions_reads_replays_and_prediction_tables(synthetic_prefix, 
         load_predictions(tmp_path / "x.parquet")
     with pytest.raises(SourceError, match="not a samllm replay file|cannot read replay"):
         load_predictions(tmp_path / "conv" / "01.mcap")
+
+
+def test_agent_ids_iteration_scene_and_a_short_prediction_repr(rec, sample_rows):
+    ids = rec.agent_ids
+    assert ids == sorted(ids) and len(ids) == rec.agents.num_rows
+    first = next(iter(rec))
+    assert first.agent_ids == [ids[0]] and len(first) == int(
+        np.sum(rec.tracks.column("agent_id").to_numpy() == ids[0])
+    )
+    t = rec.tracks.column("t").to_numpy()
+    mid = float(t[len(t) // 2])
+    scene = rec.scene_at(mid + 0.4 / rec.frame_rate)  # nearest frame: the one at `mid`
+    assert set(scene.column("t").to_pylist()) == {mid}
+    assert scene.num_rows == int(np.sum(t == mid))
+    with pytest.raises(ValueError, match="outside its states"):
+        rec.scene_at(float(t[-1]) + 10)
+    pred = get_predictor("cv").predict(sample_rows.to_pylist())[0]
+    text = repr(pred)
+    assert text.startswith("Prediction(") and "tokens" in text and "\n" not in text and len(text) < 200
+
+
+def test_loading_a_replay_as_a_recording_says_what_it_left_out(synthetic_recording, tmp_path, caplog):
+    import logging
+
+    from samllm import load_recording
+    from samllm.replay import replay
+    from samllm.store import save_mcap
+
+    src = save_mcap(synthetic_recording, tmp_path / "in.mcap")
+    replay(src, tmp_path / "r.mcap", get_predictor("cv"), limit=3)
+    with caplog.at_level(logging.INFO, logger="samllm"):
+        rec = load_recording(tmp_path / "r.mcap")
+    assert rec.tracks.num_rows == synthetic_recording.tracks.num_rows
+    note = " ".join(r.getMessage() for r in caplog.records)
+    assert "not part of it: /samllm/metrics, /samllm/prediction" in note and "load_predictions" in note

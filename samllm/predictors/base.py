@@ -62,6 +62,25 @@ class Prediction:
     parse_reason: str | None = None
     attempts: int = 1
 
+    def __repr__(self) -> str:
+        """One line: id, intention, representation, parameters or end point, tokens, parse status (the
+        dataclass's repr printed the whole 101-point trajectory)."""
+        from samllm.vocab import LABELS
+
+        label = LABELS.get(self.intention, "?") if self.intention is not None else "none"
+        if self.sam_params:
+            shape = ", ".join(f"{k}={v:.3g}" for k, v in self.sam_params.items())
+        elif len(self.traj_xy):
+            end = np.asarray(self.traj_xy)[-1]
+            shape = f"end ({end[0]:.1f}, {end[1]:.2f}) m at {float(np.asarray(self.traj_t)[-1]):g} s"
+        else:
+            shape = "no trajectory"
+        status = "" if self.parse_ok else f", unparsed: {self.parse_reason}"
+        return (
+            f"Prediction({self.sample_id!r}, {self.intention} {label}, {self.representation}: {shape}, "
+            f"{self.tokens} tokens{status})"
+        )
+
 
 class Predictor(abc.ABC):
     """Base class: `name`, `describe()` and `predict(samples)`; samples are rows of the samples table.

@@ -134,6 +134,8 @@ def read_mcap(path: Path, copy_to: Callable | None = None) -> Recording:
             reader = open_reader(fh)
             meta_records, columns = _read_metadata(reader, copy_to, path)
             ch = _read_channels(reader, copy_to)
+            if copy_to is None:
+                _say_what_is_dropped(reader, path)
     except SourceError as exc:
         if exc.path is None:
             raise SourceError(exc.reason, path) from None
@@ -216,6 +218,29 @@ class _Channels:
             order = np.argsort(self.frames, kind="stable")
             self.bodies, self.frames = [self.bodies[i] for i in order], [self.frames[i] for i in order]
             self.counts, self.ts = [self.counts[i] for i in order], [self.ts[i] for i in order]
+
+
+def _say_what_is_dropped(reader, path: Path) -> None:
+    """A note naming the channels a Recording does not hold (a replay's /samllm/*, /scene, a bag's others),
+    so `load_recording(replay.mcap)` says what it left out."""
+    import logging
+
+    summary = reader.get_summary()
+    if summary is None:
+        return
+    from samllm.store.channels import SCENE
+
+    kept = {TRACKS.topic, AGENTS.topic, LANES.topic, SCENE.topic}  # /scene is drawn from the tables
+    dropped = sorted({c.topic for c in summary.channels.values()} - kept)
+    if dropped:
+        hint = (
+            " (a replay's predictions: samllm.load_predictions reads them)"
+            if any(t.startswith("/samllm/") for t in dropped)
+            else ""
+        )
+        logging.getLogger("samllm").info(
+            "%s: read as a recording; not part of it: %s%s", path, ", ".join(dropped), hint
+        )
 
 
 def _read_channels(reader, copy_to: Callable | None) -> _Channels:
