@@ -66,7 +66,11 @@ def _offsets(text: str, horizon: float) -> tuple[float, ...]:
     help="t_h between last observation and prediction (s).",
 )
 @click.option(
-    "--horizon", type=between(0, 60, min_open=True), default=4.0, show_default=True, help="T_p (s)."
+    "--horizon",
+    type=between(0.4, 60),
+    default=4.0,
+    show_default=True,
+    help="T_p (s): the prediction horizon (at least 0.4 s, four answer points 0.1 s apart).",
 )
 @click.option(
     "--lc-offsets",

@@ -24,6 +24,7 @@ BAD = [
     ("dataset", "--history", "nan"),
     ("dataset", "--num-keep", "-5"),
     ("dataset", "--horizon", "0"),
+    ("dataset", "--horizon", "1e-9"),  # ValueError in fit_sam_columns before
     ("dataset", "--gap", "-1"),
     ("dataset", "--lc-offsets", "0,nan"),
     ("replay", "--every", "1e-6"),
