@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from samllm.cli.types import count
+from samllm.cli.types import THREADS, count
 
 #: What the demo writes into OUTDIR; a rerun replaces exactly these, and refuses a folder holding others.
 OWN = ("converted", "dataset", "replay", "eval", "demo.json")
@@ -68,7 +68,25 @@ Time on 2 CPU cores (the LLM's 200 samples dominate; bench/RESULTS.md):
     help="highD folder to run on instead of the embedded sample (any `samllm convert` input).",
 )
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG plots of evaluate.")
-def demo(outdir: Path, limit: int, predictors: tuple[str, ...], source: Path | None, plots: bool) -> None:
+@click.option("--adapter", default=None, help="llm: adapter folder (default: the shipped one).")
+@click.option(
+    "--device", default="auto", show_default=True, help="llm: torch device (auto | cpu | cuda | cuda:N)."
+)
+@click.option(
+    "--dtype", default="auto", show_default=True, help="llm: torch dtype (auto | float32 | bfloat16)."
+)
+@click.option("--threads", type=THREADS, default=None, help="llm: torch CPU threads.")
+def demo(
+    outdir: Path,
+    limit: int,
+    predictors: tuple[str, ...],
+    source: Path | None,
+    plots: bool,
+    adapter: str | None = None,
+    device: str = "auto",
+    dtype: str = "auto",
+    threads: int | None = None,
+) -> None:
     """Run the main job on the embedded sample (two simulated 6-minute highD-format recordings):
     convert (Parquet + MCAP, checked) -> dataset -> replay of every recording through the shipped LLM
     adapter and the constant-velocity / constant-acceleration baselines -> evaluate (the paper's tables).
@@ -86,7 +104,15 @@ def demo(outdir: Path, limit: int, predictors: tuple[str, ...], source: Path | N
     _clear(outdir)
     started = time.perf_counter()
     steps: list[dict] = []
-    replays = _pipeline(src, outdir, chosen, limit, plots, steps)
+    llm_args = [
+        *(["--adapter", adapter] if adapter else []),
+        *(["--device", device] if device != "auto" else []),
+        *(["--dtype", dtype] if dtype != "auto" else []),
+        *(["--threads", str(threads)] if threads else []),
+    ]
+    if llm_args and "llm" not in chosen:
+        raise click.UsageError(f"{llm_args[0]}: an LLM option, but the llm predictor is not chosen")
+    replays = _pipeline(src, outdir, chosen, limit, plots, steps, llm_args)
     summary = {
         "source": str(src),
         "limit": limit or None,
@@ -143,7 +169,13 @@ def _step(steps: list[dict], title: str, args: list[str]) -> None:
 
 
 def _pipeline(
-    src: Path, outdir: Path, chosen: tuple[str, ...], limit: int, plots: bool, steps: list[dict]
+    src: Path,
+    outdir: Path,
+    chosen: tuple[str, ...],
+    limit: int,
+    plots: bool,
+    steps: list[dict],
+    llm_args: list[str] | None = None,
 ) -> dict[str, list[str]]:
     """convert -> check -> dataset -> replay (each recording, each predictor) -> evaluate; returns the
     replay files of each predictor."""
@@ -161,7 +193,8 @@ def _pipeline(
     for m in mcaps:
         for p in chosen:
             out = outdir / "replay" / f"{m.stem}_{p}.mcap"
-            _step(steps, "replay", ["replay", str(m), str(out), "--predictor", p, *lim])
+            extra = (llm_args or []) if p == "llm" else []
+            _step(steps, "replay", ["replay", str(m), str(out), "--predictor", p, *lim, *extra])
             replays[p].append(str(out))
     click.echo("== 4. evaluate (the paper's tables)", err=True)
     files = [f for p in chosen for f in replays[p]]

@@ -27,9 +27,9 @@ from samllm.predictors import names as predictor_names
 @click.option("--out", "-o", type=click.Path(), required=True, help="Predictions Parquet to write.")
 @click.option(
     "--limit",
-    type=count(1),
+    type=count(0),
     default=None,
-    help="Predict only N samples of the split, evenly spaced (as replay's and demo's --limit).",
+    help="Predict only N samples of the split, evenly spaced (as replay's and demo's --limit); 0: all.",
 )
 @click.option(
     "--json",
@@ -51,6 +51,7 @@ def predict(dataset, predictor, split, out, limit, as_json, mlp_model, save_mlp,
     from samllm.predictors.run import run_predict
 
     refuse_llm_only(predictor)
+    limit = limit or None  # 0 means all, as in replay and demo
     llm = llm_kwargs(values)
     opts: dict = {}
     if predictor == "llm":

@@ -47,9 +47,9 @@ from samllm.predictors import names as predictor_names
 )
 @click.option(
     "--limit",
-    type=count(1),
+    type=count(0),
     default=None,
-    help="Predict only N samples, evenly spaced in time (the same ones for every predictor).",
+    help="Predict only N samples, evenly spaced in time (the same ones for every predictor); 0: all.",
 )
 @click.option(
     "--predictions-only",
@@ -93,6 +93,7 @@ def replay_cmd(
     from samllm.engine.replay import plan_replays, run_replays
 
     refuse_llm_only(predictor_name)
+    limit = limit or None  # 0 means all, as in predict and demo
     only = predictions_only
     llm = llm_kwargs(values)
     batch_size = llm["batch_size"]

@@ -18,9 +18,8 @@ def sh_blocks(path: Path) -> list[str]:
     return re.findall(r"```sh\n(.*?)```", path.read_text(encoding="utf-8"), flags=re.S)
 
 
-@pytest.mark.slow
-def test_the_tutorial_runs_as_written(tmp_path):
-    pytest.importorskip("transformers")
+def _run_blocks(blocks: list[str], tmp_path: Path) -> Path:
+    """Run every command line of `blocks` in order in a fresh folder; returns the folder."""
     env = dict(os.environ, SAMLLM_PROGRESS_INTERVAL="60")
     bindir = tmp_path / "bin"
     bindir.mkdir()
@@ -30,8 +29,6 @@ def test_the_tutorial_runs_as_written(tmp_path):
     env["PATH"] = f"{bindir}{os.pathsep}{Path(sys.executable).parent}{os.pathsep}{env['PATH']}"
     work = tmp_path / "work"
     work.mkdir()
-    blocks = sh_blocks(ROOT / "docs" / "tutorial.md")
-    assert len(blocks) >= 6
     for block in blocks:
         for line in block.splitlines():
             if not line.strip() or line.lstrip().startswith("#"):
@@ -40,7 +37,26 @@ def test_the_tutorial_runs_as_written(tmp_path):
                 line, shell=True, cwd=work, env=env, capture_output=True, text=True, timeout=600
             )
             assert r.returncode == 0, f"{line}\n{r.stderr[-3000:]}"
+    return work
+
+
+@pytest.mark.slow
+def test_the_tutorial_runs_as_written(tmp_path):
+    pytest.importorskip("transformers")
+    blocks = sh_blocks(ROOT / "docs" / "tutorial.md")
+    assert len(blocks) >= 6
+    work = _run_blocks(blocks, tmp_path)
     assert (work / "eval" / "report.md").is_file() and (work / "samllm.json").is_file()
+
+
+@pytest.mark.slow
+def test_the_readme_quickstart_runs_as_written(tmp_path):
+    """The README's quickstart block (its first block, the two `make` commands, is what CI itself runs)."""
+    pytest.importorskip("transformers")
+    blocks = sh_blocks(ROOT / "README.md")
+    assert blocks[0].lstrip().startswith("make demo") and "samllm convert sample out/" in blocks[1]
+    work = _run_blocks(blocks[1:2], tmp_path)
+    assert (work / "eval" / "report.md").is_file() and (work / "replay" / "01_llm.mcap").is_file()
 
 
 def test_the_cli_reference_is_the_cli_s_own_help():

@@ -81,6 +81,38 @@ def test_demo_with_the_baselines(tmp_path):
     assert (out / "replay" / "01_ca.mcap").is_file()
 
 
+def test_demo_forwards_llm_options_and_refuses_them_without_the_llm(tmp_path, monkeypatch):
+    """--adapter/--device/--dtype/--threads go to the LLM's replays only; without the llm predictor they
+    are a usage error (exit 2), not ignored."""
+    from click.testing import CliRunner
+
+    import samllm.cli.demo_cmd as demo_cmd
+    from samllm.cli.main import cli
+
+    calls: list[list[str]] = []
+
+    def fake_run(args):
+        calls.append(args)
+        if args[0] == "convert":  # what the real step writes, so the replays are planned
+            Path(args[2]).mkdir(parents=True)
+            (Path(args[2]) / "01.mcap").write_bytes(b"")
+
+    monkeypatch.setattr(demo_cmd, "_run", fake_run)
+    monkeypatch.setattr(demo_cmd, "_require_llm_extra", lambda: None)
+    args = ["demo", str(tmp_path / "d"), "--limit", "1", "--no-plots", "-p", "llm", "-p", "cv"]
+    r = CliRunner().invoke(cli, [*args, "--dtype", "float32", "--threads", "2", "--adapter", "adapters/x"])
+    assert r.exit_code == 0, r.output
+    replays = [c for c in calls if c[0] == "replay"]
+    llm = [c for c in replays if c[c.index("--predictor") + 1] == "llm"]
+    cv = [c for c in replays if c[c.index("--predictor") + 1] == "cv"]
+    assert llm and all(
+        c[-6:] == ["--adapter", "adapters/x", "--dtype", "float32", "--threads", "2"] for c in llm
+    )
+    assert cv and all("--dtype" not in c for c in cv)
+    r = CliRunner().invoke(cli, ["demo", str(tmp_path / "e"), "-p", "cv", "--dtype", "float32"])
+    assert r.exit_code == 2 and "an LLM option" in r.output
+
+
 @pytest.mark.slow
 def test_demo_from_an_installed_wheel(tmp_path):
     """Build the wheel, install it (no deps) into a fresh venv that borrows this venv's dependencies, run

@@ -222,6 +222,10 @@ def test_predict_limit_json_and_llm_options_with_a_baseline(tmp_path):
     assert [q.sample_id for q in back] == [rows[i]["sample_id"] for i in (0, 4, 8)]
     r = CliRunner().invoke(main, ["predict", str(tmp_path), "-p", "cv", "-o", str(out), "--json"])
     assert r.exit_code == 0 and json.loads(r.stdout)["samples"] == 9
+    r = CliRunner().invoke(
+        main, ["predict", str(tmp_path), "-p", "cv", "-o", str(out), "--json", "--limit", "0"]
+    )
+    assert r.exit_code == 0 and json.loads(r.stdout)["samples"] == 9  # 0: all, as in replay and demo
     for extra in (["--adapter", str(tmp_path / "nonexistent")], ["--dtype", "float32", "--no-drafts"]):
         r = CliRunner().invoke(main, ["predict", str(tmp_path), "-p", "cv", "-o", str(out), *extra])
         assert r.exit_code == 2 and "not read by --predictor cv" in r.output and extra[0] in r.output
