@@ -160,6 +160,18 @@ def _check_kinds(t: pa.Table, path: Path) -> None:
         raise SourceError("column 'sample_id' has a null", path)
 
 
+def _history(truth: pa.Table) -> np.ndarray | None:
+    """Each row's (k, 2) history positions (target frame, m) as an object array, when the table has them."""
+    if not {"hist_x", "hist_y"} <= set(truth.column_names):
+        return None
+    out = np.empty(truth.num_rows, dtype=object)
+    for i, (x, y) in enumerate(
+        zip(truth.column("hist_x").to_pylist(), truth.column("hist_y").to_pylist(), strict=True)
+    ):
+        out[i] = np.column_stack([x or [], y or []]).astype(float) if x and y and len(x) == len(y) else None
+    return out
+
+
 def load_samples(against: Path) -> pa.Table:
     """The samples table of a dataset folder (samples.parquet) or file."""
     against = Path(against)
@@ -169,7 +181,8 @@ def load_samples(against: Path) -> pa.Table:
     try:
         names = pq.read_schema(path).names
         sam = [f"sam_{k}" for k in SAM_PARAMS if f"sam_{k}" in names]
-        t = pq.read_table(path, columns=["sample_id", "intention", "gt_t", "gt_x", "gt_y", *sam])
+        hist = [c for c in ("hist_x", "hist_y") if c in names]
+        t = pq.read_table(path, columns=["sample_id", "intention", "gt_t", "gt_x", "gt_y", *sam, *hist])
     except (OSError, pa.ArrowException, KeyError) as exc:
         raise SourceError(
             f"not a samples table written by `samllm dataset` ({str(exc)[:200]})", path
@@ -237,6 +250,7 @@ def from_predictions(path: Path, samples: pa.Table, grid: TimeGrid | None = None
         output_numbers=nums,
         sample_ids=ids,
         times=tuple(float(v) for v in eval_t),
+        hist_xy=_history(truth),
         true_sam=(
             np.stack(
                 [truth.column(f"sam_{k}").to_numpy(zero_copy_only=False).astype(float) for k in SAM_PARAMS], 1

@@ -46,6 +46,8 @@ class EvalSet:
         meta: describe() of the predictor.
         true_sam: (n, 4) the SAM fit of each sample's true path (W, D, v0, dvx; NaN for keep samples), where
             the dataset is known (prediction Parquets with --against).
+        hist_xy: (n,) object array of each sample's (k, 2) history positions in the target frame (m), where
+            the dataset is known.
     """
 
     name: str
@@ -63,6 +65,7 @@ class EvalSet:
     sample_ids: list[str] | None = None
     meta: dict[str, Any] = field(default_factory=dict)
     true_sam: np.ndarray | None = None
+    hist_xy: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.true_intention)
@@ -205,6 +208,7 @@ def pool(sets: list[EvalSet]) -> list[EvalSet]:
                 sample_ids=ids,
                 meta=group[0].meta,
                 true_sam=cat("true_sam"),
+                hist_xy=cat("hist_xy"),
             )
         )
     return out

@@ -137,8 +137,9 @@ def _pooled_rmse(per_class: list[list[float | None]], counts: list[int]) -> list
 
 def _plot_trajectories(plt, sets: list[EvalSet], path: Path, n_examples: int) -> Path | None:
     """Example samples of the first set, one row per true class (up to n_examples // 3 + 1 each, sharing
-    the row's y scale): the truth in green, every predictor's path in its own colour, in the target frame
-    (x along the road, y to the left). None when the first set is empty."""
+    the row's y scale): the history in grey (where the dataset is known), the truth in green, every
+    predictor's path in its own colour, in the target frame (x along the road, y to the left). None when
+    the first set is empty."""
     s = sets[0]
     per = max(1, int(np.ceil(n_examples / 3)))
     rows_idx = [(c, np.flatnonzero(s.true_intention == k)[:per]) for k, c in enumerate(CLASSES)]
@@ -152,6 +153,9 @@ def _plot_trajectories(plt, sets: list[EvalSet], path: Path, n_examples: int) ->
         for ax_k in range(1, cols):
             axes[r, ax_k].sharey(axes[r, 0])
         for ax, i in zip(axes[r], idx, strict=False):
+            h = s.hist_xy[i] if s.hist_xy is not None else None
+            if h is not None and len(h):
+                ax.plot(h[:, 0], h[:, 1], ".-", color="#7f7f7f", label="history")
             ax.plot(s.true_xy[i, :, 0], s.true_xy[i, :, 1], "o-", color="#2ca02c", label="truth", lw=2)
             ax.plot([0.0], [0.0], "k*", ms=9, label="now")
             for k, other in enumerate(sets):
