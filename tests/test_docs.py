@@ -60,8 +60,11 @@ def test_the_readme_quickstart_runs_as_written(tmp_path):
 
 
 def test_the_cli_reference_is_the_cli_s_own_help():
-    from samllm.cli.reference import markdown
-
-    assert (ROOT / "docs" / "cli.md").read_text(encoding="utf-8") == markdown(), (
+    # in a fresh interpreter: other tests register answer formats and the like, which the help would show
+    r = subprocess.run(
+        [sys.executable, "-m", "samllm.cli.reference"], capture_output=True, text=True, timeout=120, cwd=ROOT
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (ROOT / "docs" / "cli.md").read_text(encoding="utf-8") == r.stdout, (
         "docs/cli.md is stale: regenerate it with `python -m samllm.cli.reference > docs/cli.md`"
     )
