@@ -5,7 +5,7 @@
 set -euo pipefail
 out=${1:-ci-eval-out}
 n=${2:-30}
-gates=${3:-${SAMLLM_CI_GATES:-acc=0.9,parse=0.95,lat4=0.6,lon4_keep=1.2}}
+gates=${3:-${SAMLLM_CI_GATES:-acc=0.9,parse=0.95,lat4=0.75,lon4_keep=1.2}}
 bin=${SAMLLM:-samllm}
 rm -rf "$out"
 $bin convert sample "$out/converted" --to mcap
