@@ -35,17 +35,9 @@ def load_predictions(path: str | Path) -> pa.Table:
         raise SourceNotFound("file not found", path)
     if path.suffix == ".mcap":
         return _from_replay(path)
-    import pyarrow.parquet as pq
+    from samllm.predictors.table import read_predictions_table
 
-    try:
-        table = pq.read_table(path)
-    except (OSError, pa.ArrowException) as exc:
-        raise SourceError(
-            f"not a predictions table written by `samllm predict` ({str(exc)[:200]})", path
-        ) from None
-    if "sample_id" not in table.column_names or "intention" not in table.column_names:
-        raise SourceError("not a predictions table (no sample_id / intention columns)", path)
-    return table
+    return read_predictions_table(path)
 
 
 def _target_frame(traj: dict | None, frame: dict) -> tuple[list | None, list | None, list | None]:
@@ -59,36 +51,19 @@ def _target_frame(traj: dict | None, frame: dict) -> tuple[list | None, list | N
 
 
 def _from_replay(path: Path) -> pa.Table:
-    from samllm import jsontext, schema
+    from samllm import schema
+    from samllm.evaluate.load import replay_predictions
     from samllm.store.channels import PREDICTION, REPLAY_METADATA
-    from samllm.store.mcap_limits import budget
-    from samllm.store.mcap_reader import open_reader
 
+    meta, items = replay_predictions(path)
     rows: list[dict] = []
-    meta: dict = {}
-    try:
-        with budget(path), open(path, "rb") as fh:
-            reader = open_reader(fh)
-            meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-            for _s, _c, msg in reader.iter_messages(topics=[PREDICTION.topic]):
-                body = jsontext.loads(msg.data, path, what=f"{PREDICTION.topic} message")
-                for p in body.get("predictions", []) if isinstance(body, dict) else []:
-                    frame = p.get("target_frame") or {}
-                    t, x, y = _target_frame(p.get("trajectory"), frame)
-                    row = {k: v for k, v in p.items() if not isinstance(v, dict)}
-                    row.update(
-                        traj_t=t,
-                        traj_x=x,
-                        traj_y=y,
-                        **{k: frame.get(k) for k in ("origin_x", "origin_y", "yaw")},
-                    )
-                    rows.append(row)
-    except SourceError:
-        raise
-    except Exception as exc:  # the mcap library raises its own types for damaged files
-        raise SourceError(f"cannot read replay MCAP ({type(exc).__name__}: {exc})", path) from None
-    if REPLAY_METADATA not in meta:
-        raise SourceError(f"not a samllm replay file (no {REPLAY_METADATA!r} metadata record)", path)
+    for p in items:
+        tf = p.get("target_frame")
+        frame: dict = tf if isinstance(tf, dict) else {}
+        t, x, y = _target_frame(p.get("trajectory"), frame)
+        row = {k: v for k, v in p.items() if not isinstance(v, dict)}
+        row.update(traj_t=t, traj_x=x, traj_y=y, **{k: frame.get(k) for k in ("origin_x", "origin_y", "yaw")})
+        rows.append(row)
     names = [f["name"] for f in schema.fields("predictions")]
     columns = [*names, *REPLAY_COLUMNS]
     arrow = schema.arrow_schema("predictions", names)

@@ -3,7 +3,6 @@ dataset's ground truth (`--against DATASET`)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -31,12 +30,14 @@ def _sizes(texts: list[str | None]) -> tuple[np.ndarray, np.ndarray]:
     return chars, nums
 
 
-def from_replay(path: Path) -> EvalSet:
-    """The evaluated predictions of a replay MCAP (those whose future the recording holds).
+def replay_predictions(path: Path) -> tuple[dict[str, dict], list[dict]]:
+    """(metadata records by name, every prediction item of /samllm/prediction in file order) of a replay
+    MCAP, read once; from_replay and samllm.results.load_predictions share it.
 
     Raises:
-        SourceError: not a replay file (no /samllm/prediction channel), or a damaged file.
+        SourceError: no such file, a damaged one, or not a samllm replay (no samllm.replay record).
     """
+    from samllm import jsontext
     from samllm.store.mcap_limits import budget
     from samllm.store.mcap_reader import open_reader
 
@@ -50,13 +51,29 @@ def from_replay(path: Path) -> EvalSet:
             reader = open_reader(fh)
             meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
             for _s, _c, msg in reader.iter_messages(topics=[PREDICTION.topic]):
-                rows.extend(p for p in json.loads(msg.data)["predictions"] if p.get("eval"))
+                body = jsontext.loads(msg.data, path, what=f"{PREDICTION.topic} message")
+                items = body.get("predictions") if isinstance(body, dict) else None
+                if not isinstance(items, list) or not all(isinstance(p, dict) for p in items):
+                    raise SourceError(f"{PREDICTION.topic} message: expected predictions as objects", path)
+                rows.extend(items)
     except SourceError:
         raise
-    except Exception as exc:
+    except Exception as exc:  # the mcap library raises its own types for damaged files
         raise SourceError(f"cannot read replay MCAP ({type(exc).__name__}: {exc})", path) from None
     if REPLAY_METADATA not in meta:
         raise SourceError(f"not a samllm replay file (no {REPLAY_METADATA!r} metadata record)", path)
+    return meta, rows
+
+
+def from_replay(path: Path) -> EvalSet:
+    """The evaluated predictions of a replay MCAP (those whose future the recording holds).
+
+    Raises:
+        SourceError: not a replay file (no /samllm/prediction channel), or a damaged file.
+    """
+    path = Path(path)
+    meta, every = replay_predictions(path)
+    rows = [p for p in every if p.get("eval")]
     rep = decode_metadata(meta[REPLAY_METADATA])  # every value JSON (plain text in older files)
     try:
         return _replay_set(path, rows, rep)

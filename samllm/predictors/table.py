@@ -67,14 +67,26 @@ def write_predictions(
     return path
 
 
-def read_predictions(path: str | Path) -> tuple[list[Prediction], dict]:
-    """(predictions, the predictor's describe() dict) from a predictions Parquet file."""
+def read_predictions_table(path: str | Path) -> pa.Table:
+    """The predictions Parquet at `path` as it is (the predictor's description in its schema metadata).
+
+    Raises:
+        SourceError: not a Parquet file, or not a predictions table.
+    """
     try:
         table = pq.read_table(path)
     except (OSError, pa.ArrowException) as exc:
         raise SourceError(
             f"not a predictions table written by `samllm predict` ({str(exc)[:200]})", path
         ) from None
+    if "sample_id" not in table.column_names or "intention" not in table.column_names:
+        raise SourceError("not a predictions table (no sample_id / intention columns)", path)
+    return table
+
+
+def read_predictions(path: str | Path) -> tuple[list[Prediction], dict]:
+    """(predictions, the predictor's describe() dict) from a predictions Parquet file."""
+    table = read_predictions_table(path)
     desc = json.loads((table.schema.metadata or {}).get(META_KEY, b"{}"))
     out = []
     for r in table.to_pylist():
