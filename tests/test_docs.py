@@ -33,6 +33,8 @@ def _run_blocks(blocks: list[str], tmp_path: Path) -> Path:
         for line in block.splitlines():
             if not line.strip() or line.lstrip().startswith("#"):
                 continue
+            # a shell for the docs' own redirections (`> samllm.json`); the lines come only from this
+            # repository's README.md and docs/tutorial.md, never from an input a user downloads
             r = subprocess.run(
                 line, shell=True, cwd=work, env=env, capture_output=True, text=True, timeout=600
             )
