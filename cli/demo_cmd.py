@@ -18,13 +18,14 @@ PREDICTORS = ("llm", "cv", "ca")
 
 def _run(args: list[str]) -> None:
     """One `samllm ...` step, in this process (the same parsing, messages and errors as on the shell)."""
-    from samllm.cli.main import cli
-
+    # The `samllm` group that dispatched to demo, taken from the context rather than imported (cli.main
+    # imports the commands: importing it back would be a loop).
+    root = click.get_current_context().find_root()
     # The nested run configures logging again: hand it the outer -v/-q (before or after `demo`).
-    level = int(click.get_current_context().find_root().meta.get("samllm.verbosity", 0))
+    level = int(root.meta.get("samllm.verbosity", 0))
     flags = ["-v"] * level if level > 0 else ["-q"] * -level
     click.echo(click.style("$ samllm " + " ".join(args), bold=True), err=True)
-    cli.main(args=[*flags, *args], prog_name="samllm", standalone_mode=False)
+    root.command.main(args=[*flags, *args], prog_name="samllm", standalone_mode=False)
 
 
 @click.command(

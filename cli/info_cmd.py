@@ -33,7 +33,7 @@ def info(path: Path, as_json: bool, check: bool) -> None:
     out = []
     raw = None
     if check and detect(path) == "highD":
-        from samllm.validate import inspect_highd
+        from samllm.converters.highd_check import inspect_highd
 
         # Raw highD: also compare tracksMeta's numLaneChanges with the laneId changes (the converter
         # recomputes the count, so only the raw check sees a wrong one).

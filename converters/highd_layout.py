@@ -1,7 +1,7 @@
 """The highD file layout, spelled once: file names, column lists (in file order), types and units.
 
 Shared by the reader (`samllm.converters.highd`), the simulator's writer (`samllm.simulate.highd_files`),
-the synthetic generator (`samllm.synthetic`), the checker (`samllm.validate.inspect_highd`) and source
+the synthetic generator (`samllm.synthetic`), the checker (`samllm.converters.highd_check`) and source
 recognition (`samllm.converters.detect`). Conventions (see ../shared/reference/highd.md): image frame, y
 down; `x, y` the upper-left corner of the box; `width` the length along x and `height` the width across (m);
 velocities (m/s) and accelerations (m/s^2) signed in the image frame; frames start at 1.

@@ -17,8 +17,8 @@ if (_root / "pyproject.toml").is_file() and (_root / "converters" / "__init__.py
 from samllm.errors import SamllmError, SchemaError, SourceError  # noqa: E402
 from samllm.recording import Recording  # noqa: E402
 from samllm.sources import load_recording, open_recordings  # noqa: E402
+from samllm.version import __version__  # noqa: E402
 
-__version__ = "0.1.0"
 __all__ = [
     "Recording",
     "SamllmError",

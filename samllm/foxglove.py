@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from samllm.store.json_rows import json_values, template
+from samllm.json_rows import json_values, template
 
 FRAME_ID = "map"
 CLASS_COLOURS = {  # r, g, b, a

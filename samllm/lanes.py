@@ -115,3 +115,41 @@ def count_lane_changes(agent_id: np.ndarray, frame: np.ndarray, lane_id: np.ndar
     result = dict.fromkeys(np.unique(agent_id).tolist(), 0)
     result.update(zip(ids.tolist(), counts.tolist(), strict=True))
     return result
+
+
+class LaneGeometry:
+    """Lane markings per (carriageway, lane) and road direction per carriageway, from a `lanes` table (read
+    by the samples' track index and the recording checks)."""
+
+    def __init__(self, lanes: pa.Table):
+        self.rows = {(int(r["carriageway"]), int(r["lane_id"])): r for r in lanes.to_pylist()}
+        self.num_lanes: dict[int, int] = {}
+        self.direction: dict[int, int] = {}
+        for (cw, _), r in self.rows.items():
+            self.num_lanes[cw] = self.num_lanes.get(cw, 0) + 1
+            self.direction[cw] = int(r["travel_direction"])
+
+    def marking_y(self, carriageway: int, lane: int, side: str, x: np.ndarray) -> np.ndarray:
+        """y (m) of the `side` ('left'/'right') marking of a lane at map x."""
+        r = self.rows[(carriageway, lane)]
+        return np.interp(x, r[f"{side}_marking_x"], r[f"{side}_marking_y"])
+
+    def yaw(self, carriageway: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Road direction (rad, map frame) at map x on each carriageway: the lane-1 right marking's
+        tangent."""
+        out = np.zeros(len(x))
+        for cw in np.unique(carriageway):
+            sel = carriageway == cw
+            r = self.rows.get((int(cw), 1))
+            if r is None:
+                continue
+            d = self.direction[int(cw)]
+            mx, my = np.asarray(r["right_marking_x"]), np.asarray(r["right_marking_y"])
+            order = np.argsort(mx)
+            mx, my = mx[order], my[order]
+            seg = np.clip(np.searchsorted(mx, x[sel]) - 1, 0, max(len(mx) - 2, 0))
+            dx = mx[seg + 1] - mx[seg] if len(mx) > 1 else np.ones(sel.sum())
+            dy = my[seg + 1] - my[seg] if len(mx) > 1 else np.zeros(sel.sum())
+            out[sel] = np.arctan2(d * dy, d * dx)
+        # (-pi, pi] like tracks.heading (atan2 of a -0.0 gives -pi for straight roads towards -x).
+        return np.where(out <= -np.pi, out + 2 * np.pi, out)

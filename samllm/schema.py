@@ -7,6 +7,7 @@ This is the one place that knows the schema; readers call `conform`/`validate`, 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from functools import cache
 from importlib import resources
 from typing import Any
@@ -17,6 +18,9 @@ import pyarrow.compute as pc
 from samllm.errors import SchemaError
 
 SCHEMA_NAME = "samllm-unified"
+
+#: Per table, the callables that add fields registered at run time (add_fields).
+_PROVIDERS: dict[str, list[Callable[[set[str]], list[dict[str, Any]]]]] = {}
 
 _ARROW_TYPES: dict[str, pa.DataType] = {
     "string": pa.string(),
@@ -103,29 +107,20 @@ def fields(table: str, include_optional: bool = True) -> list[dict[str, Any]]:
     except KeyError:
         raise SchemaError(f"unknown table {table!r}; tables are {', '.join(load()['tables'])}") from None
     out = [f for f in spec["fields"] if include_optional or not f.get("optional")]
-    if table == "samples" and include_optional:
-        out += _registered_answer_fields({f["name"] for f in spec["fields"]})
+    if include_optional:
+        defined = {f["name"] for f in spec["fields"]}
+        for provider in _PROVIDERS.get(table, ()):
+            out += provider(defined)
     return out
 
 
-def _registered_answer_fields(defined: set[str]) -> list[dict[str, Any]]:
-    """`answer_<name>` fields of answer formats registered beyond the built-in ones (which the schema file
-    spells out): optional nullable strings, like theirs."""
-    from samllm.prompts.formats import format_names, get_format
-
-    return [
-        {
-            "name": f"answer_{n}",
-            "type": "string",
-            "unit": None,
-            "nullable": True,
-            "optional": True,
-            "future": True,
-            "description": f"Assistant message, answer format {n}: {get_format(n).description}",
-        }
-        for n in format_names()
-        if f"answer_{n}" not in defined
-    ]
+def add_fields(table: str, provider: Callable[[set[str]], list[dict[str, Any]]]) -> None:
+    """Let `provider` add optional fields to `table` beyond the schema file's: it is called with the names the
+    file defines and returns field descriptions in the file's form. The answer-format registry
+    (samllm.prompts.formats) adds the `answer_<name>` columns of formats registered beyond the built-in
+    ones; the schema is told instead of asking it, so it imports nothing above itself."""
+    if provider not in _PROVIDERS.setdefault(table, []):
+        _PROVIDERS[table].append(provider)
 
 
 def field_names(table: str, include_optional: bool = True) -> list[str]:

@@ -1,4 +1,4 @@
-"""Consistency validator for unified recordings and raw highD files.
+"""Consistency validator for unified recordings (what every source's recordings must satisfy).
 
 `check_recording(rec)` returns human-readable problems (an empty list means consistent):
 - meta counts: num_agents, num_frames and duration agree with the tables;
@@ -12,8 +12,8 @@
 Real tracking data also shows lane-assignment artefacts, reported as warnings (`inspect_recording`), not
 errors: a vehicle riding a marking beside a vehicle in the next lane overlaps it along the road "on one
 lane", the source may give it a negative headway, and a source neighbour may sit on the "wrong" lane.
-`check_highd(path)` adds what only the raw files hold (tracksMeta numLaneChanges against laneId) to the
-checks above, and reports a file the converter rejects as one problem.
+`samllm.converters.highd_check.check_highd(path)` adds what only the raw highD files hold (tracksMeta
+numLaneChanges against laneId) to the checks above, and reports a file the converter rejects as one problem.
 
 "Along the road" is s = x * travel_direction of the carriageway (m), so ahead means larger s.
 """
@@ -21,13 +21,11 @@ checks above, and reports a file the converter rejects as one problem.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from samllm.errors import SamllmError
-from samllm.lanes import count_lane_changes
+from samllm.lanes import LaneGeometry, count_lane_changes
 from samllm.recording import Recording
 
 NEIGHBOURS = {  # column -> (lane offset towards the driver's left, side)
@@ -448,9 +446,7 @@ def _intersections(frame, agent, cw, s, lat, half, half_w) -> list[str]:
 def _straddles_marking(rec: Recording, cw, lane, x, y, half_w) -> np.ndarray:
     """Per row: the box crosses one of its lane's two markings (its centre is less than half its width
     away)."""
-    from samllm.samples.tracks import _LaneGeometry
-
-    geo = _LaneGeometry(rec.lanes)
+    geo = LaneGeometry(rec.lanes)
     out = np.zeros(len(lane), dtype=bool)
     keys = np.unique(np.stack([cw, lane], axis=1), axis=0) if len(lane) else np.zeros((0, 2), np.int64)
     for c, ln in keys:
@@ -461,53 +457,3 @@ def _straddles_marking(rec: Recording, cw, lane, x, y, half_w) -> np.ndarray:
             my = geo.marking_y(int(c), int(ln), side, x[sel])
             out[sel] |= np.abs(y[sel] - my) < half_w[sel]
     return out
-
-
-def check_highd(path: Path) -> list[str]:
-    """Errors of raw highD recording(s) at `path` (see inspect_highd)."""
-    return inspect_highd(path).errors
-
-
-def inspect_highd(path: Path) -> CheckResult:
-    """Errors and warnings of raw highD recording(s) at `path` (folder, prefix or file): the converter's own
-    checks (a rejected file is one error), tracksMeta numLaneChanges against laneId changes, then
-    `inspect_recording` on the converted recording. Messages start with the recording id."""
-    import pyarrow as pa
-
-    from samllm.converters.csv_table import read_typed_csv
-    from samllm.converters.highd import find_recordings, read_recording
-
-    problems: list[str] = []
-    warnings: list[str] = []
-    for files in find_recordings(Path(path)):
-        rid = files.recording_id
-        try:
-            rec = read_recording(files)
-        except SamllmError as exc:
-            problems.append(f"{rid}: {exc}")
-            continue
-        tmeta = read_typed_csv(
-            files.tracks_meta, {"id": pa.int64(), "numLaneChanges": pa.int64()}, optional=set()
-        )
-        raw = read_typed_csv(
-            files.tracks, {"frame": pa.int64(), "id": pa.int64(), "laneId": pa.int64()}, optional=set()
-        )
-        changes = count_lane_changes(
-            raw.column("id").to_numpy(), raw.column("frame").to_numpy(), raw.column("laneId").to_numpy()
-        )
-        bad = [
-            (int(i), int(n), changes.get(int(i), 0))
-            for i, n in zip(
-                tmeta.column("id").to_numpy(), tmeta.column("numLaneChanges").to_numpy(), strict=True
-            )
-            if changes.get(int(i), 0) != n
-        ]
-        if bad:
-            problems.append(
-                f"{rid}: {files.tracks_meta.name}: numLaneChanges disagrees with laneId changes for "
-                f"{len(bad)} vehicle(s): " + ", ".join(f"id {i}: {n} vs {c}" for i, n, c in bad[:3])
-            )
-        res = inspect_recording(rec)
-        problems += [f"{rid}: {p}" for p in res.errors]
-        warnings += [f"{rid}: {p}" for p in res.warnings]
-    return CheckResult(problems, warnings)

@@ -12,9 +12,10 @@ import pyarrow as pa
 import pytest
 
 from samllm.converters.highd import find_recordings, read_recording
+from samllm.converters.highd_check import check_highd
 from samllm.recording import Recording
 from samllm.synthetic import write_synthetic_highd
-from samllm.validate import check_highd, check_recording, inspect_recording
+from samllm.validate import check_recording, inspect_recording
 
 SAMPLE = Path(__file__).resolve().parent.parent / "sample"
 

@@ -41,7 +41,7 @@ def accuracy_intervals(results: list[dict[str, Any]]) -> str:
 def provenance(results: list[dict[str, Any]], inputs: list[str] | None = None) -> str:
     """What the figures come from: samllm's version, the inputs, and per predictor its model, adapter
     (sha256), answer format and replay mode, as the files record them."""
-    from samllm import __version__
+    from samllm.version import __version__
 
     lines = [f"- samllm {__version__}"]
     if inputs:

@@ -9,7 +9,9 @@ prompt is generated from the same fields, and datasets gain an `answer_<name>` c
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
+from samllm import schema
 from samllm.errors import SamllmError
 
 #: Answer-point columns of the sample row per point count (the truth a point answer is written from).
@@ -100,3 +102,24 @@ for _f in (
 
 #: The built-in formats (format_names() also lists registered ones).
 BUILTIN = format_names()
+
+
+def _answer_fields(defined: set[str]) -> list[dict[str, Any]]:
+    """`answer_<name>` fields of the samples table for formats registered beyond the built-in ones (which the
+    schema file spells out): optional nullable strings, like theirs."""
+    return [
+        {
+            "name": f"answer_{n}",
+            "type": "string",
+            "unit": None,
+            "nullable": True,
+            "optional": True,
+            "future": True,
+            "description": f"Assistant message, answer format {n}: {get_format(n).description}",
+        }
+        for n in format_names()
+        if f"answer_{n}" not in defined
+    ]
+
+
+schema.add_fields("samples", _answer_fields)

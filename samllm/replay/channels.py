@@ -18,10 +18,10 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from samllm import foxglove
+from samllm.json_rows import json_values, template
 from samllm.replay.aligned import Aligned
 from samllm.store.channel_schemas import message_fields
 from samllm.store.channels import PREDICTION
-from samllm.store.json_rows import json_values, template
 from samllm.vocab import INTENTION_NAMES, SAM_PARAMS
 
 INTENTION_LABELS = INTENTION_NAMES

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from samllm import __version__, foxglove, schema
+from samllm import foxglove, schema
 from samllm.errors import SamllmError, SourceError
 from samllm.predictors.base import Prediction, Predictor
 from samllm.predictors.ordering import evenly_spaced
@@ -27,6 +27,7 @@ from samllm.store.mcap_face import open_writer
 from samllm.store.mcap_writer import time_origin_ns, write_recording_channels
 from samllm.store.metadata import encode as encode_metadata
 from samllm.trajectory import stack_at, to_map, truth_at
+from samllm.version import __version__
 
 PATH_STEP_S = 0.2  # map-frame trajectories in the output every 0.2 s
 

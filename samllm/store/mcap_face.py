@@ -90,7 +90,7 @@ def open_writer(fh: BinaryIO | Path) -> Iterator[Any]:
     """
     from mcap.writer import CompressionType, IndexType, Writer
 
-    from samllm import __version__
+    from samllm.version import __version__
 
     if isinstance(fh, Path):
         with open(fh, "wb") as opened:

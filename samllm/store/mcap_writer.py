@@ -18,11 +18,11 @@ import pyarrow as pa
 
 from samllm import foxglove, schema
 from samllm.errors import SamllmError
+from samllm.json_rows import json_objects, json_values
 from samllm.recording import Recording
 from samllm.store import channels
 from samllm.store.atomic import atomic_file
 from samllm.store.channel_schemas import FRAME_LEVEL
-from samllm.store.json_rows import json_objects, json_values
 from samllm.store.mcap_face import open_writer
 from samllm.store.metadata import encode as encode_metadata
 

@@ -137,9 +137,10 @@ def apply_csv_edit(data: bytes, edit) -> bytes:
 
 def read_highd(folder: Path) -> None:
     """What `samllm info --check` and `samllm dataset` do with a raw highD recording."""
+    from samllm.converters.highd_check import inspect_highd
     from samllm.samples.build import build_recording_samples
     from samllm.sources import open_recordings
-    from samllm.validate import inspect_highd, inspect_recording
+    from samllm.validate import inspect_recording
 
     inspect_highd(folder)
     for rec in open_recordings(folder):

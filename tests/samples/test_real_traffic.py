@@ -200,7 +200,7 @@ def write_marking_rider(outdir: Path, rid: str = "08", intersect: bool = False) 
 
 
 def test_a_vehicle_riding_a_marking_is_a_warning_not_an_error(tmp_path, capsys):
-    from samllm.validate import inspect_highd
+    from samllm.converters.highd_check import inspect_highd
 
     prefix = write_marking_rider(tmp_path / "raw")
     res = inspect_highd(prefix)
@@ -212,7 +212,7 @@ def test_a_vehicle_riding_a_marking_is_a_warning_not_an_error(tmp_path, capsys):
 
 
 def test_boxes_intersecting_in_2d_are_an_error(tmp_path, capsys):
-    from samllm.validate import inspect_highd
+    from samllm.converters.highd_check import inspect_highd
 
     prefix = write_marking_rider(tmp_path / "raw", intersect=True)
     res = inspect_highd(prefix)

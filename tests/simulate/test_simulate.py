@@ -12,6 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 from samllm.converters.highd import find_recordings, read_recording
+from samllm.converters.highd_check import check_highd
 from samllm.errors import SamllmError
 from samllm.lanes import assign_lane_ids, lanes_table, straight_lanes
 from samllm.simulate.config import SimConfig
@@ -22,7 +23,6 @@ from samllm.simulate.network import geometry
 from samllm.simulate.sumo_run import RawStates
 from samllm.simulate.to_highd import build
 from samllm.stats import lane_change_stats
-from samllm.validate import check_highd
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample"
 
@@ -476,8 +476,8 @@ def test_varied_cli_refuses_options_it_draws_itself():
 @pytest.mark.slow
 def test_four_lane_noisy_simulation_converts(tmp_path):
     pytest.importorskip("libsumo")
+    from samllm.converters.highd_check import inspect_highd
     from samllm.simulate import simulate
-    from samllm.validate import inspect_highd
 
     cfg = SimConfig(
         minutes=0.5,
