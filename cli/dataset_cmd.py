@@ -164,7 +164,7 @@ def _sample_recordings(
     from samllm.errors import SourceError
 
     try:
-        tasks = [Task(t.name, (*t.args, cfg)) for t in source_tasks(input_path, folders=True)]
+        tasks = [Task(t.name, (*t.args, cfg)) for t in source_tasks(input_path)]
     except SourceError as exc:
         raise SourceError(
             f"{exc.reason}; samllm dataset also reads a folder of converted recordings", exc.path

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -17,60 +17,38 @@ if TYPE_CHECKING:
     from samllm.predictors.base import Predictor
     from samllm.replay.run import ReplayResult
     from samllm.samples.config import SampleConfig
+    from samllm.source_api import SourceTask
 
 # --- sources: one task per recording ------------------------------------------------------------------
 
 
 def source_tasks(
-    path: Path, recordings: set[int] | None = None, folders: bool = False, **options: Any
+    path: Path | Sequence[Path], recordings: set[int] | None = None, **options: Any
 ) -> list[Task]:
-    """One task per recording at `path`, in a fixed order: each highD recording of a dataset folder, each
-    converted recording of a folder of them (`folders`: Parquet subfolders or .mcap files, as `samllm
-    convert` writes them), else the input as one task (a bag may hold several recordings).
-
-    Each task's args are (kind, source, options) for `load_source`.
+    """One engine task per unit of work the input's source plans (samllm.sources.plan: a recording where
+    the source can tell them apart, else the input), in a fixed order. Each task's args are
+    (SourceTask,), for `load_source` in whichever process runs it.
 
     Raises:
         SourceError: nothing readable at `path`.
     """
-    from samllm.sources import detect
-    from samllm.store.parquet import looks_like_parquet_recording
+    from samllm.sources import plan
 
-    path = Path(path)
-    if folders and path.is_dir() and not looks_like_parquet_recording(path):
-        subs = sorted(p for p in path.iterdir() if looks_like_parquet_recording(p))
-        if not subs:
-            subs = sorted(p for p in path.iterdir() if p.suffix == ".mcap" and p.is_file())
-        if subs:
-            return [Task(p.name, ("converted", p, {})) for p in subs]
-    kind = detect(path)
-    if kind == "highD":
-        from samllm.converters.highd import find_recordings
-
-        return [Task(f.recording_id, ("highD", f, {})) for f in find_recordings(path, recordings)]
-    return [Task(path.name, (kind, path, options))]
+    return [Task(t.name, (t,)) for t in plan(path, recordings, **options)]
 
 
-def load_source(kind: str, source: Any, options: dict[str, Any]) -> list[Recording]:
-    """The recording(s) of one task made by `source_tasks`."""
-    if kind == "highD":
-        from samllm.converters.highd import read_recording
+def load_source(task: SourceTask) -> list[Recording]:
+    """The recording(s) of one task made by `source_tasks`, read by the source that planned it."""
+    from samllm.sources import load_task
 
-        return [read_recording(source)]
-    if kind == "converted":
-        from samllm.store import load_recording
-
-        return [load_recording(source)]
-    from samllm.sources import open_recordings as iter_recordings
-
-    return list(iter_recordings(source, None, **options))
+    return list(load_task(task))
 
 
 # --- convert --------------------------------------------------------------------------------------------
 
 
 def convert_one(
-    kind: str, source: Any, options: dict[str, Any], outdir: Path, to: str, scene: bool, inputs: list[Path]
+    task: SourceTask, outdir: Path, to: str, scene: bool, inputs: list[Path]
 ) -> list[dict[str, Any]]:
     """Convert one source into OUTDIR/<id>/ and/or OUTDIR/<id>.mcap (each written atomically).
 
@@ -81,7 +59,7 @@ def convert_one(
     from samllm.store.paths import child, refuse_overlap
 
     done = []
-    for rec in load_source(kind, source, options):
+    for rec in load_source(task):
         folder, mcap = child(outdir, rec.recording_id), child(outdir, f"{rec.recording_id}.mcap")
         for p in (folder, mcap):
             refuse_overlap(p, inputs)
@@ -105,15 +83,13 @@ def convert_one(
 # --- dataset --------------------------------------------------------------------------------------------
 
 
-def sample_one(
-    kind: str, source: Any, options: dict[str, Any], cfg: SampleConfig
-) -> list[tuple[pa.Table, dict[str, Any]]]:
+def sample_one(task: SourceTask, cfg: SampleConfig) -> list[tuple[pa.Table, dict[str, Any]]]:
     """The samples of one source (samllm.samples.build.build_recording_samples): [(table, stats)] per
     recording. Keep-lane sampling is seeded by (seed, recording id), so it does not depend on which worker
     or in which order a recording is sampled."""
     from samllm.samples.build import build_recording_samples
 
-    return [build_recording_samples(rec, cfg) for rec in load_source(kind, source, options)]
+    return [build_recording_samples(rec, cfg) for rec in load_source(task)]
 
 
 # --- replay ---------------------------------------------------------------------------------------------
@@ -154,19 +130,12 @@ def replay_one(
 
 
 def replay_inputs(logs: list[Path]) -> list[Path]:
-    """The recordings a replay of `logs` covers: a folder that is no recording itself stands for its
-    converted recordings (.mcap files, else Parquet recording folders), in name order."""
-    from samllm.store.parquet import looks_like_parquet_recording
+    """The recordings a replay of `logs` covers: an input that stands for several recordings of their own
+    (a folder of converted recordings, by the one folder rule of samllm.converters.converted_source) is
+    replaced by them, in name order; any other input is replayed as it is."""
+    from samllm.sources import recording_paths
 
-    out: list[Path] = []
-    for log in map(Path, logs):
-        if log.is_dir() and not looks_like_parquet_recording(log):
-            mcaps = sorted(p for p in log.iterdir() if p.suffix == ".mcap" and p.is_file())
-            subs = mcaps or sorted(p for p in log.iterdir() if looks_like_parquet_recording(p))
-            out.extend(subs or [log])  # a highD folder or a bag folder: replay reports what it is
-        else:
-            out.append(log)
-    return out
+    return [p for log in map(Path, logs) for p in recording_paths(log)]
 
 
 def replay_name(log: Path) -> str:
