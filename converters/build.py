@@ -93,6 +93,7 @@ def build_recording(
     where: str = "",
     tracks_where: str | None = None,
     agents_where: str | None = None,
+    lane_id: np.ndarray | None = None,
 ) -> Recording:
     """The validated Recording of `states` (rows in any order) and `agents` on `lanes`.
 
@@ -103,11 +104,14 @@ def build_recording(
         extra_metadata: source-specific key -> JSON text pairs carried into the outputs.
         where: names the source in schema errors; `tracks_where` / `agents_where` conform those tables
             first with their own file names (highD: the tracks and tracksMeta files).
+        lane_id: the lane of each row (0 = none) where the source decides it (NGSIM's Lane_ID mapped to
+            the lanes table's numbering); None computes it from the box centres and the markings.
 
     Raises:
         SchemaError: a table or the recordings row does not fit the unified schema.
     """
-    lane_id = assign_lane_ids(states.x, states.y, states.carriageway, lanes)
+    if lane_id is None:
+        lane_id = assign_lane_ids(states.x, states.y, states.carriageway, lanes)
     tracks = _tracks_table(recording_id, states, lane_id, frame_rate, first_frame, columns or {})
     if tracks_where is not None:
         tracks = schema.conform("tracks", tracks, tracks_where)

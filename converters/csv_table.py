@@ -114,6 +114,16 @@ def open_binary(path: Path) -> IO[bytes]:
     return open(path, "rb")
 
 
+def read_header(path: Path) -> list[str]:
+    """The column names of a CSV file's header line (checked: bounded, UTF-8, no NUL, no spaces around
+    names, no duplicates).
+
+    Raises:
+        SourceError: naming the file and line 1.
+    """
+    return _header(path)
+
+
 def _header(path: Path) -> list[str]:
     try:
         with open_binary(path) as fh:
