@@ -25,19 +25,15 @@ def info(path: Path, as_json: bool, check: bool) -> None:
     """Summarise a raw (highD, ROS bag) or converted (Parquet folder, .mcap) recording: agents by class,
     frames, duration, lanes, lane changes, and for MCAP files the channels and their message counts."""
     from samllm.info import format_summary, mcap_channels, summarize
-    from samllm.sources import detect
+    from samllm.sources import check_input
     from samllm.sources import open_recordings as iter_recordings
 
     channels = mcap_channels(path) if path.is_file() and path.suffix == ".mcap" else None
     problems_total = 0
     out = []
-    raw = None
-    if check and detect(path) == "highD":
-        from samllm.converters.highd_check import inspect_highd
-
-        # Raw highD: also compare tracksMeta's numLaneChanges with the laneId changes (the converter
-        # recomputes the count, so only the raw check sees a wrong one).
-        raw = inspect_highd(path)
+    # A source's own check of its raw files sees what the converted recording cannot (highD: tracksMeta's
+    # lane-change counts, which the converter recomputes); other inputs are checked recording by recording.
+    raw = check_input(path) if check else None
     for rec in iter_recordings(path):
         s = summarize(rec)
         if channels is not None:

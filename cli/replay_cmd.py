@@ -180,6 +180,7 @@ def _report_one(log: Path, out: Path, predictor_name: str, result, as_json: bool
 
 def _report_many(outcomes, plan, as_json: bool) -> None:
     """Per-recording lines (or one JSON document) and the evaluation of all recordings pooled."""
+    from samllm.engine.jobs import replay_label
     from samllm.engine.replay import pooled_evaluation
 
     r = pooled_evaluation(outcomes)
@@ -188,7 +189,7 @@ def _report_many(outcomes, plan, as_json: bool) -> None:
 
         rows = [
             {
-                "log": str(log),
+                "log": replay_label(log),
                 "out": str(dest),
                 "predictions": o.value.predictions,
                 "stamps": o.value.stamps,
@@ -197,7 +198,7 @@ def _report_many(outcomes, plan, as_json: bool) -> None:
                 "queries": o.value.stats,
             }
             if o.ok
-            else {"log": str(log), "out": None, "error": o.error}
+            else {"log": replay_label(log), "out": None, "error": o.error}
             for (log, dest), o in zip(plan.jobs, outcomes, strict=True)
         ]
         click.echo(json.dumps({"recordings": rows, "evaluation": r}, indent=2, default=str))

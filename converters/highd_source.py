@@ -61,31 +61,10 @@ class HighDSource(SourceBase):
         for files in highd.find_recordings(path, recordings):
             yield highd.read_recording(files)
 
-    def check(self, task: SourceTask) -> list[str]:
-        """What only the raw files show (`samllm info --check`, samllm.validate.inspect_highd): tracksMeta's
-        numLaneChanges against the laneId changes of the tracks (the converter recomputes the count, so the
-        converted recording cannot tell)."""
-        import pyarrow as pa
+    def check(self, path: Path) -> Any:
+        """The raw files' own check (samllm.converters.highd_check.inspect_highd): also tracksMeta's
+        numLaneChanges against the laneId changes, which the converter recomputes and so only the raw
+        files show; a recording the converter rejects is one error, the others are still checked."""
+        from samllm.converters.highd_check import inspect_highd
 
-        from samllm.converters.csv_table import read_typed_csv
-        from samllm.lanes import count_lane_changes
-
-        files = task.input
-        tmeta = read_typed_csv(
-            files.tracks_meta, {"id": pa.int64(), "numLaneChanges": pa.int64()}, optional=set()
-        )
-        raw = read_typed_csv(
-            files.tracks, {"frame": pa.int64(), "id": pa.int64(), "laneId": pa.int64()}, optional=set()
-        )
-        changes = count_lane_changes(
-            raw.column("id").to_numpy(), raw.column("frame").to_numpy(), raw.column("laneId").to_numpy()
-        )
-        ids, stated = tmeta.column("id").to_numpy(), tmeta.column("numLaneChanges").to_numpy()
-        bad = [(int(i), int(n), changes.get(int(i), 0)) for i, n in zip(ids, stated, strict=True)]
-        bad = [b for b in bad if b[1] != b[2]]
-        if not bad:
-            return []
-        return [
-            f"{files.tracks_meta.name}: numLaneChanges disagrees with laneId changes for {len(bad)} "
-            "vehicle(s): " + ", ".join(f"id {i}: {n} vs {c}" for i, n, c in bad[:3])
-        ]
+        return inspect_highd(path)

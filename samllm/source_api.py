@@ -148,9 +148,11 @@ class Source(Protocol):
         """The recordings of one task `plan` made (in a worker: no state from `plan` is at hand)."""
         ...
 
-    def check(self, task: SourceTask) -> list[str]:
-        """Problems only the raw input shows, beyond what samllm.validate finds in the converted recording
-        (`samllm info --check`; highD: tracksMeta's lane-change counts). Empty when there are none."""
+    def check(self, path: Path) -> Any:
+        """The raw input's own check for `samllm info --check`, or None to let samllm.validate check each
+        recording read from it: an object with `errors` and `warnings` (lists of text, each starting with
+        "<recording_id>: "), which sees what only the raw files show (highD: tracksMeta's lane-change
+        counts) and goes on past a recording that cannot be read."""
         ...
 
 
@@ -184,8 +186,8 @@ class SourceBase:
         wanted = None if task.recordings is None else set(task.recordings)
         return self.read(task.input, wanted, **task.options)
 
-    def check(self, task: SourceTask) -> list[str]:
-        return []
+    def check(self, path: Path) -> Any:
+        return None
 
 
 #: The members a source may leave out, with their defaults (SourceBase's).

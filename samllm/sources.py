@@ -279,9 +279,10 @@ def load_task(task: SourceTask) -> Iterator[Recording]:
     return get_source(task.source).load(task)
 
 
-def check_task(task: SourceTask) -> list[str]:
-    """Problems only the raw input of `task` shows (the source's `check`; empty for most)."""
-    return list(get_source(task.source).check(task))
+def check_input(path: Path) -> Any:
+    """The raw input's own check by its source (errors and warnings per recording), or None where the source
+    has none (samllm.validate then checks each recording read from it)."""
+    return source_for(Path(path)).check(Path(path))
 
 
 def recording_paths(path: Path) -> list[Path]:

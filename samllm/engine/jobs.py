@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 from samllm.engine.base import Task
 from samllm.recording import Recording
+from samllm.source_api import SourceTask
 
 if TYPE_CHECKING:
     import pyarrow as pa
@@ -17,7 +18,6 @@ if TYPE_CHECKING:
     from samllm.predictors.base import Predictor
     from samllm.replay.run import ReplayResult
     from samllm.samples.config import SampleConfig
-    from samllm.source_api import SourceTask
 
 # --- sources: one task per recording ------------------------------------------------------------------
 
@@ -104,7 +104,7 @@ def make_predictor(name: str, opts: dict[str, Any]) -> Predictor:
 
 def replay_one(
     predictor: Predictor,
-    log: Path,
+    log: Path | SourceTask,
     out: Path,
     mode: str,
     every: float,
@@ -129,19 +129,43 @@ def replay_one(
     )
 
 
-def replay_inputs(logs: list[Path]) -> list[Path]:
-    """The recordings a replay of `logs` covers: an input that stands for several recordings of their own
-    (a folder of converted recordings, by the one folder rule of samllm.converters.converted_source) is
-    replaced by them, in name order; any other input is replayed as it is."""
-    from samllm.sources import recording_paths
+def replay_inputs(logs: list[Path]) -> list[tuple[Path, Path | SourceTask]]:
+    """What a replay of `logs` covers, as (the LOG given, what to replay): a folder whose source plans
+    several recordings (a folder of converted recordings, by the one folder rule of
+    samllm.converters.converted_source; a highD dataset folder; a plug-in's folder) stands for each of
+    them, in its source's order, as do the recordings of a folder that holds just one; any other input (a
+    file, a prefix, a bag folder) is replayed as it is.
 
-    return [p for log in map(Path, logs) for p in recording_paths(log)]
+    Raises:
+        SourceError: an input no source reads.
+    """
+    from samllm.sources import plan
+
+    out: list[tuple[Path, Path | SourceTask]] = []
+    for log in map(Path, logs):
+        if not log.is_dir():  # a file or a prefix is one input, read (and checked) when it is replayed
+            out.append((log, log))
+            continue
+        tasks = plan(log)
+        one = len(tasks) == 1 and not (isinstance(tasks[0].input, Path) and tasks[0].input != log)
+        out.extend([(log, log)] if one or not tasks else [(log, t) for t in tasks])
+    return out
 
 
-def replay_name(log: Path) -> str:
-    """The output name of a replayed input: its recording name (01.mcap -> 01, a Parquet folder's name)."""
+def replay_name(log: Path | SourceTask) -> str:
+    """The output name of a replayed input: its recording name (01.mcap -> 01, a Parquet folder's name, a
+    task's name)."""
+    if isinstance(log, SourceTask):
+        return log.name
     log = Path(log)
     return log.name.removesuffix(".mcap") if log.is_file() else log.name
+
+
+def replay_label(log: Path | SourceTask) -> str:
+    """How a replayed input is named in summaries: its path, or a task's own path or name."""
+    if isinstance(log, SourceTask):
+        return str(log.input) if isinstance(log.input, Path) else log.name
+    return str(log)
 
 
 # --- evaluate -------------------------------------------------------------------------------------------

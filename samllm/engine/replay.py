@@ -9,21 +9,24 @@ from pathlib import Path
 from typing import Any
 
 from samllm.engine.base import Engine, Outcome, Setup, Task
-from samllm.engine.jobs import make_predictor, replay_inputs, replay_name, replay_one
+from samllm.engine.jobs import make_predictor, replay_inputs, replay_label, replay_name, replay_one
 from samllm.errors import SamllmError
+from samllm.source_api import SourceTask
 
 
 @dataclass(frozen=True)
 class ReplayPlan:
-    """Which input goes to which output; `single` when OUT names one output file (the classic form)."""
+    """Which input goes to which output; `single` when OUT names one output file (the classic form). Each
+    job's input is a path, or one recording's SourceTask where a LOG stands for several (samllm.sources)."""
 
-    jobs: list[tuple[Path, Path]]
+    jobs: list[tuple[Path | SourceTask, Path]]
     single: bool
 
 
 def plan_replays(logs: list[Path], out: Path) -> ReplayPlan:
-    """Outputs for `samllm replay LOG... OUT`: one LOG and an OUT that is not a folder (no trailing '/')
-    -> OUT itself; several inputs, a folder of recordings, or an OUT folder -> OUT/<id>.mcap each.
+    """Outputs for `samllm replay LOG... OUT`: one LOG of one recording and an OUT that is not a folder (no
+    trailing '/') -> OUT itself; several inputs, a LOG of several recordings (a folder of converted
+    recordings, a dataset folder) or an OUT folder -> OUT/<id>.mcap each.
 
     Raises:
         SamllmError: an output would land outside OUT or on an input, two inputs share a name, or several
@@ -34,7 +37,12 @@ def plan_replays(logs: list[Path], out: Path) -> ReplayPlan:
     logs = [Path(p) for p in logs]
     expanded = replay_inputs(logs)
     text = str(out)
-    as_dir = out.is_dir() or text.endswith(("/", os.sep)) or len(expanded) > 1 or expanded != logs
+    as_dir = (
+        out.is_dir()
+        or text.endswith(("/", os.sep))
+        or len(expanded) > 1
+        or any(item is not log for log, item in expanded)
+    )
     if not as_dir:
         refuse_overlap(Path(out), input_paths(logs[0]))
         return ReplayPlan([(logs[0], Path(out))], single=True)
@@ -42,19 +50,19 @@ def plan_replays(logs: list[Path], out: Path) -> ReplayPlan:
         raise SamllmError(
             f"{len(expanded)} recordings to replay: OUT must be a folder (one <id>.mcap each), not {out}"
         )
-    jobs: list[tuple[Path, Path]] = []
-    seen: dict[str, Path] = {}
-    for log in expanded:
-        name = replay_name(log)
+    jobs: list[tuple[Path | SourceTask, Path]] = []
+    seen: dict[str, str] = {}
+    for log, item in expanded:
+        name = replay_name(item)
         if name in seen:
             raise SamllmError(
-                f"{log} and {seen[name]} would both be written as {name}.mcap; replay them into "
-                "different folders"
+                f"{replay_label(item)} and {seen[name]} would both be written as {name}.mcap; replay them "
+                "into different folders"
             )
-        seen[name] = log
+        seen[name] = replay_label(item)
         dest = child(out, f"{name}.mcap")
         refuse_overlap(dest, input_paths(log))
-        jobs.append((log, dest))
+        jobs.append((item, dest))
     return ReplayPlan(jobs, single=False)
 
 

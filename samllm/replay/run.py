@@ -21,6 +21,7 @@ from samllm.replay import channels as ch
 from samllm.replay.aligned import Aligned, align
 from samllm.replay.queries import event_queries, stream_queries
 from samllm.samples.config import SampleConfig
+from samllm.source_api import SourceTask
 from samllm.store import channels
 from samllm.store.atomic import atomic_file
 from samllm.store.mcap_face import open_writer
@@ -135,16 +136,31 @@ class _TimeMerge:
 
 
 def _is_converted_mcap(log: Path) -> bool:
-    from samllm.sources import detect
+    """A samllm MCAP (its channels are copied as they are), not a Parquet folder or a raw input."""
+    from samllm.converters.detect import is_samllm_mcap
 
-    return detect(log) == "converted" and log.is_file()
+    return log.is_file() and is_samllm_mcap(log)
 
 
-def _load(log: Path) -> Recording:
-    """The recording to replay (a samllm MCAP, a Parquet folder or a raw recording converted on the fly)."""
-    from samllm.sources import load_recording
+def _input_path(log: Path | SourceTask) -> Path | None:
+    """The file or folder the replayed recording is read from (a task's own path; None for a task that
+    reads a description of several files, as a highD recording's)."""
+    if isinstance(log, SourceTask):
+        return log.input if isinstance(log.input, Path) else None
+    return Path(log)
 
-    return load_recording(Path(log))
+
+def _load(log: Path | SourceTask) -> Recording:
+    """The recording to replay (a samllm MCAP, a Parquet folder or a raw recording converted on the fly; or
+    the one recording of a source's task, samllm.sources.plan)."""
+    from samllm.sources import load_recording, load_task
+
+    if not isinstance(log, SourceTask):
+        return load_recording(Path(log))
+    recs = list(load_task(log))
+    if len(recs) != 1:
+        raise SourceError(f"holds {len(recs)} recordings; replay reads one at a time", _input_path(log))
+    return recs[0]
 
 
 def _file_state(path: Path) -> tuple[int, int, int] | None:
@@ -156,12 +172,11 @@ def _file_state(path: Path) -> tuple[int, int, int] | None:
     return (st.st_ino, st.st_size, st.st_mtime_ns) if path.is_file() else None
 
 
-def _copy_input(log: Path, rec: Recording, writer, seen: tuple[int, int, int] | None = None) -> None:
+def _copy_input(log: Path | None, rec: Recording, writer, seen: tuple[int, int, int] | None = None) -> None:
     """The input's channels into `writer`: copied unchanged, in log-time order, from a samllm MCAP (a
     second, raw pass: no decoding; its CRCs were checked by the first pass, so they are not checked again
     unless the file changed in between, which is refused), or written from the tables."""
-    log = Path(log)
-    if not _is_converted_mcap(log):
+    if log is None or not _is_converted_mcap(log):
         write_recording_channels(writer, rec)
         return
     from samllm.store.mcap_limits import budget
@@ -186,7 +201,7 @@ def _copy_input(log: Path, rec: Recording, writer, seen: tuple[int, int, int] | 
 
 
 def replay(
-    log: Path,
+    log: Path | SourceTask,
     out: Path,
     predictor: Predictor,
     mode: str = "events",
@@ -200,7 +215,8 @@ def replay(
     """Replay `log` through `predictor` into the MCAP file `out` (written atomically).
 
     Args:
-        log: a samllm MCAP or Parquet folder, or a raw highD recording (converted on the fly).
+        log: a samllm MCAP or Parquet folder, or a raw recording of any source (converted on the fly), or
+            one SourceTask of samllm.sources.plan (one recording of a folder or dataset).
         out: output `.mcap`: every input channel unchanged plus /samllm/prediction, /samllm/prediction/scene,
             /samllm/reasoning, /samllm/metrics and a `samllm.replay` metadata record.
         predictor: see samllm.predictors.get_predictor.
@@ -221,7 +237,8 @@ def replay(
     cfg = _default_config(predictor) if cfg is None else cfg
     predictor.use_grid(cfg.grid)
     with atomic_file(Path(out)) as tmp:
-        seen = _file_state(Path(log))
+        path = _input_path(log)
+        seen = None if path is None else _file_state(path)
         rec = _load(log)
         inputs, truth, stats = _queries(rec, mode, every, cfg, limit)
         rows = inputs.to_pylist()
@@ -242,7 +259,7 @@ def replay(
             _write_predictions(merge, rec, inputs, truth, preds, aligned, desc, mode, every, cfg, stats)
             merge.start_input()
             if not predictions_only:
-                _copy_input(log, rec, merge, seen)
+                _copy_input(path, rec, merge, seen)
             merge.flush()
     arrays = _result_arrays(aligned, preds, inputs.column("sample_id").to_pylist())
     stamps = len(np.unique(inputs.column("t_ins").to_numpy()))
