@@ -70,18 +70,18 @@ class Options:
 
     @classmethod
     def of(cls, opts: dict[str, Any]) -> Options:
-        """The NGSIM options among a command's source options (others are for other sources).
+        """The options from the source's keywords (`ngsim_location`, `ngsim_aux_lanes`, `ngsim_smooth`).
 
         Raises:
             SourceError: an unknown location or a smoothing outside 0..MAX_SMOOTH_S s.
         """
-        loc = opts.get("location")
+        loc = opts.get("ngsim_location")
         if loc is not None and layout.location_named(str(loc)) is None:
             raise SourceError(f"unknown NGSIM location {loc!r} (one of {', '.join(layout.LOCATIONS)})")
-        smooth = float(opts.get("smooth_s") or 0.0)
+        smooth = float(opts.get("ngsim_smooth") or 0.0)
         if not (np.isfinite(smooth) and 0.0 <= smooth <= MAX_SMOOTH_S):
-            raise SourceError(f"smooth_s must be 0 to {MAX_SMOOTH_S:g} s, got {smooth!r}")
-        return cls(None if loc is None else str(loc), bool(opts.get("aux_lanes", False)), smooth)
+            raise SourceError(f"--ngsim-smooth must be 0 to {MAX_SMOOTH_S:g} s, got {smooth!r}")
+        return cls(None if loc is None else str(loc), bool(opts.get("ngsim_aux_lanes", False)), smooth)
 
 
 # ---- finding the files ---------------------------------------------------------------------------------
@@ -538,43 +538,3 @@ def _marking(c: dict[str, np.ndarray], a: int, b: int, med: dict[int, float], re
     rep.lane_changes += len(sw)
     rep.lane_changes_off_marking += int(((lx[sw - 1] - mark) * (lx[sw] - mark) > 0).sum())
     return mark
-
-
-# ---- the Source ----------------------------------------------------------------------------------------
-
-
-class NGSIMSource:
-    """NGSIM trajectory files: a `.txt` or `.csv` file, or a folder of them (one recording per location
-    and period, numbered from 1 in that order for `recordings`). Options: location, aux_lanes, smooth_s
-    (see `Options`)."""
-
-    name = SOURCE
-
-    def __init__(self) -> None:
-        self._cache: tuple[Path, Parsed] | None = None
-
-    def looks_like(self, path: Path) -> bool:
-        return looks_like_ngsim(path)
-
-    def _parsed(self, path: Path) -> Parsed:
-        # count() parses a file to find its periods; the last one is kept for read()
-        if self._cache is not None and self._cache[0] == path:
-            return self._cache[1]
-        parsed = parse_file(path)
-        self._cache = (path, parsed)
-        return parsed
-
-    def count(self, path: Path, recordings: set[int] | None = None, **opts: Any) -> int:
-        o = Options.of(opts)
-        n = sum(len(groups(self._parsed(p), o)) for p in find_files(path))
-        return n if recordings is None else len([k for k in range(1, n + 1) if k in recordings])
-
-    def read(self, path: Path, recordings: set[int] | None = None, **opts: Any) -> Iterator[Recording]:
-        o, k = Options.of(opts), 0
-        for p in find_files(path):
-            parsed = self._parsed(p)
-            for g in groups(parsed, o):
-                k += 1
-                if recordings is None or k in recordings:
-                    yield build_group(parsed, g, o)
-            self._cache = None

@@ -24,8 +24,12 @@ from samllm.converters import ngsim_layout as layout
 from samllm.converters.csv_table import check_decompressed_size, open_binary, read_header
 from samllm.errors import SourceError, SourceNotFound
 
-#: Bytes of text parsed at once (txt) and pyarrow's block size (CSV).
+#: Bytes of text parsed at once (txt) and pyarrow's block size (CSV: its streaming reader holds many
+#: blocks ahead, ~170 MB at 4 MiB, ~40 MB at 1 MiB, the CPU the same within noise).
 BLOCK_BYTES = 16 << 20
+CSV_BLOCK_BYTES = 1 << 20
+#: The shortest possible row: 18 one-character numbers and 17 separators.
+MIN_ROW_BYTES = 2 * 18 - 1
 #: A real NGSIM line is ~150 bytes; a "line" longer than this is not one.
 MAX_LINE_BYTES = 64 * 1024
 TXT, CSV, CSV_NO_HEADER = "txt", "csv", "csv-no-header"
@@ -75,8 +79,9 @@ def _numbers(cells: list[str]) -> bool:
     return True
 
 
-def parse_file(path: Path, block_bytes: int = BLOCK_BYTES) -> Parsed:
-    """Stream one NGSIM file (either kind, optionally .gz) into compact columns.
+def parse_file(path: Path, block_bytes: int | None = None) -> Parsed:
+    """Stream one NGSIM file (either kind, optionally .gz) into compact columns, `block_bytes` at a time
+    (default BLOCK_BYTES for .txt, CSV_BLOCK_BYTES for CSV).
 
     Raises:
         SourceNotFound: no such file.
@@ -97,7 +102,10 @@ def parse_file(path: Path, block_bytes: int = BLOCK_BYTES) -> Parsed:
             path,
             line=1,
         )
-    chunks = _txt_chunks(path, block_bytes) if kind == TXT else _csv_chunks(path, kind, block_bytes)
+    if kind == TXT:
+        chunks = _txt_chunks(path, block_bytes or BLOCK_BYTES)
+    else:
+        chunks = _csv_chunks(path, kind, block_bytes or CSV_BLOCK_BYTES)
     return _gather(path, kind, chunks)
 
 
@@ -109,24 +117,43 @@ class _Chunk:
 
 
 def _gather(path: Path, kind: str, chunks: Iterator[_Chunk]) -> Parsed:
-    """Concatenate the chunks column by column (freeing each column's chunks as it goes: the peak is the
-    kept columns plus one column), Location names given one code across the file."""
-    parts: list[_Chunk] = []
+    """The chunks written into one array per column as they come (no list of chunks, no concatenation:
+    the peak is the kept columns once), Location names given one code across the file."""
+    cap = _capacity(path)
+    cols = {name: np.empty(cap, dtype) for name, dtype in layout.KEPT.items()}
+    loc: np.ndarray | None = None
     names: list[str] = []
-    codes: list[np.ndarray] = []
+    n = 0
     for ch in chunks:
+        m = len(ch.cols["Vehicle_ID"])
+        if n + m > cap:  # only a .gz file can hold more rows than its size allows: grow
+            cap = max(2 * cap, n + m)
+            cols = {k: _grown(v, n, cap) for k, v in cols.items()}
+            loc = None if loc is None else _grown(loc, n, cap)
+        for name, v in ch.cols.items():
+            cols[name][n : n + m] = v
         if ch.loc_names is not None and ch.loc_code is not None:
-            remap = np.array([_code(names, n) for n in ch.loc_names] or [0], dtype=np.int16)
-            codes.append(remap[ch.loc_code])
-        parts.append(ch)
-    rows = sum(len(p.cols["Vehicle_ID"]) for p in parts)
-    if rows == 0:
+            loc = np.empty(cap, np.int16) if loc is None else loc
+            remap = np.array([_code(names, x) for x in ch.loc_names] or [0], dtype=np.int16)
+            loc[n : n + m] = remap[ch.loc_code]
+        n += m
+    if n == 0:
         raise SourceError("file has no data rows", path)
-    cols = {}
-    for name in layout.KEPT:
-        cols[name] = np.concatenate([p.cols.pop(name) for p in parts])
-    loc = np.concatenate(codes) if codes else None
-    return Parsed(path, kind, rows, cols, names, loc)
+    return Parsed(path, kind, n, {k: v[:n] for k, v in cols.items()}, names, None if loc is None else loc[:n])
+
+
+def _capacity(path: Path) -> int:
+    """Rows a file can hold at most: a row is 18 numbers and 17 separators, at least 35 bytes, so the
+    arrays are allocated once (np.empty: pages untouched beyond the rows written cost no memory); a .gz
+    file starts at 10 rows per compressed row's bytes and grows."""
+    size = Path(path).stat().st_size
+    return size * 10 // MIN_ROW_BYTES + 1 if str(path).endswith(".gz") else size // MIN_ROW_BYTES + 1
+
+
+def _grown(v: np.ndarray, n: int, cap: int) -> np.ndarray:
+    out = np.empty(cap, v.dtype)
+    out[:n] = v[:n]
+    return out
 
 
 def _code(names: list[str], name: str) -> int:
@@ -201,8 +228,9 @@ def _txt_block(path: Path, block: bytes, line0: int) -> dict[str, np.ndarray]:
         vals = np.fromstring(block, dtype=np.float64, sep=" ")  # C parser; any whitespace separates
     except ValueError:  # a cell that is not a number
         vals = np.zeros(0)
+    lines: np.ndarray | int = line0
     if vals.size == _N * n_lines:
-        arr, lines = vals.reshape(n_lines, _N), line0
+        arr = vals.reshape(n_lines, _N)
     else:
         arr, lines = _txt_slow(path, block, line0)
     return _keep(path, {name: arr[:, k] for k, name in enumerate(layout.NAMES)}, lines)

@@ -9,8 +9,9 @@ import warnings
 import numpy as np
 import pytest
 
-from samllm.converters.ngsim import NGSIMSource, NGSIMWarning
+from samllm.converters.ngsim import NGSIMWarning
 from samllm.converters.ngsim_parse import parse_file
+from samllm.converters.ngsim_source import NGSIMSource
 from samllm.errors import SourceError
 from samllm.samples.events import LEFT, detect_lane_changes
 from samllm.samples.tracks import TrackIndex
@@ -95,7 +96,7 @@ def test_lane_change_crossing_time_at_the_estimated_marking(tmp_path):
 
 
 def test_auxiliary_lane_only_when_asked(tmp_path):
-    (rec,) = read(txt_file(tmp_path), aux_lanes=True)
+    (rec,) = read(txt_file(tmp_path), ngsim_aux_lanes=True)
     assert rec.lanes.num_rows == 4
     lanes = {r["lane_id"]: r for r in rec.lanes.to_pylist()}
     assert lanes[1]["left_marking_y"][0] == pytest.approx(-36 * FT)  # right of the mainline: lane 1
@@ -106,7 +107,9 @@ def test_auxiliary_lane_only_when_asked(tmp_path):
 def test_both_file_kinds_give_the_same_recording(tmp_path):
     (a,) = read(txt_file(tmp_path))
     (b,) = read(write_csv(tmp_path / "export.csv", base_rows(), location="us-101"))
-    (c,) = read(write_csv(tmp_path / "plain.csv", base_rows()), location="us-101")  # 18 columns, a header
+    (c,) = read(
+        write_csv(tmp_path / "plain.csv", base_rows()), ngsim_location="us-101"
+    )  # 18 columns, a header
     for other in (b, c):
         assert a.tracks.equals(other.tracks) and a.agents.equals(other.agents) and a.lanes.equals(other.lanes)
         assert {k: v for k, v in a.meta.items() if k != "source_path"} == {
@@ -166,16 +169,16 @@ def test_smoothing_is_off_by_default_and_reduces_jitter(tmp_path):
             r["Local_X"] = 18.0 + (0.5 if r["Frame_ID"] % 2 else -0.5)  # 1 ft of frame-to-frame jitter
     path = txt_file(tmp_path, rows)
     (raw,) = read(path)
-    (smooth,) = read(path, smooth_s=0.3)
+    (smooth,) = read(path, ngsim_smooth=0.3)
     y_raw = np.array([r["y"] for r in rows_of(raw, 1)])
     y_smooth = np.array([r["y"] for r in rows_of(smooth, 1)])
     assert y_raw[:2] == pytest.approx([-17.5 * FT, -18.5 * FT])  # as in the file
     assert np.abs(np.diff(y_smooth)).max() < 0.2 * np.abs(np.diff(y_raw)).min()  # 1 ft steps gone
     assert np.mean(y_smooth) == pytest.approx(-18 * FT, abs=0.02)
-    with pytest.raises(SourceError, match="smooth_s must be 0 to 5"):
-        read(path, smooth_s=-1)
+    with pytest.raises(SourceError, match="--ngsim-smooth must be 0 to 5"):
+        read(path, ngsim_smooth=-1)
     with pytest.raises(SourceError, match="unknown NGSIM location 'mars'"):
-        read(path, location="mars")
+        read(path, ngsim_location="mars")
 
 
 # ---- errors name file, line and column ----------------------------------------------------------------
@@ -274,4 +277,11 @@ def test_not_ngsim_files(tmp_path):
     assert not src.looks_like(tmp_path / "notes.txt") and not src.looks_like(tmp_path)
     assert src.looks_like(txt_file(tmp_path)) and src.looks_like(tmp_path)  # a folder holding one
     one = [row(1, 10, 6.0, 10.0, lane=1)]
-    assert len(read(write_txt(tmp_path / "one" / "x.txt", one), location="i-80")) == 1
+    assert len(read(write_txt(tmp_path / "one" / "x.txt", one), ngsim_location="i-80")) == 1
+
+
+def test_source_declares_the_layouts_locations():
+    from samllm.converters import ngsim_layout, ngsim_source
+
+    assert ngsim_source.LOCATIONS == tuple(ngsim_layout.LOCATIONS)
+    assert {o.key for o in NGSIMSource.options} == {"ngsim_location", "ngsim_aux_lanes", "ngsim_smooth"}
