@@ -14,7 +14,7 @@ the two lanes' medians; the outer edges half a lane beyond the outer medians. `l
 Lane_ID in the lanes table's numbering (1 = rightmost), so lane changes are NGSIM's own, and each one's
 crossing time (samples) is where the centre crosses the estimated marking between the two frames.
 Auxiliary and ramp lanes (`ngsim_layout.LOCATIONS`) are not lanes (lane_id null: no lane-change or keep
-samples there) unless `aux_lanes=True` adds them as one lane right of the mainline.
+samples there) unless `aux_lanes=True` adds them right of the mainline, one lane each in Lane_ID order.
 
 Known defects are repaired and reported (an `NGSIMWarning` and the `ngsim.report` metadata record), never
 silently: duplicated rows (the first kept), Vehicle_IDs reused across the periods of a combined file (one
@@ -61,7 +61,7 @@ class NGSIMWarning(UserWarning):
 @dataclass(frozen=True)
 class Options:
     """Reader options: `location` (a name of ngsim_layout.LOCATIONS) for files without a Location column
-    whose path does not name one; `aux_lanes`: auxiliary and ramp lanes as one extra lane; `smooth_s`:
+    whose path does not name one; `aux_lanes`: auxiliary and ramp lanes as lanes too; `smooth_s`:
     Gaussian smoothing of the positions (sigma, s; 0 = off)."""
 
     location: str | None = None
@@ -501,17 +501,16 @@ def _lane_plan(
     else:
         half = layout.DEFAULT_LANE_WIDTH_FT / 2
         marks = [med[main[0]] - half, med[main[0]] + half]
-    outer = [v for v in present if v in other]
-    band = bool(aux and outer) and max(med[v] for v in outer) > marks[-1]
-    if band:
-        width = (marks[-1] - marks[0]) / len(main)
-        marks.append(max(max(med[v] for v in outer) + width / 2, marks[-1] + width / 2))
+    # asked for, the auxiliary and ramp lanes are lanes right of the mainline in Lane_ID order, a mainline
+    # lane wide each (the ramps lie beside the auxiliary lane at other Local_Y: no straight marking
+    # separates them, but merges 7 -> 6 -> 5 are then single lane changes; an exit 6 -> 8 is two lanes)
+    outer = sorted(v for v in present if v in other) if aux else []
+    width = (marks[-1] - marks[0]) / len(main) if len(main) > 1 else layout.DEFAULT_LANE_WIDTH_FT
+    marks += [marks[-1] + width * (i + 1) for i in range(len(outer))]
     n = len(marks) - 1
     lookup = np.zeros(int(src.max()) + 1 if len(src) else 1, dtype=np.int16)
-    for i, v in enumerate(main):
+    for i, v in enumerate(main + outer):
         lookup[v] = n - i
-    if band:
-        lookup[outer] = 1
     described = [
         {
             "src_lane_id": v,

@@ -30,8 +30,8 @@ OPTIONS = (
     SourceOption(
         "ngsim_aux_lanes",
         "--ngsim-aux-lanes",
-        "NGSIM: auxiliary and ramp lanes as one lane right of the mainline (default: no lane, so they "
-        "give no samples).",
+        "NGSIM: auxiliary and ramp lanes as lanes right of the mainline, one each (default: no lane, "
+        "so they give no samples).",
         type="flag",
     ),
     SourceOption(

@@ -43,7 +43,7 @@ def base_rows(t0_ms: int = T0_MS) -> list[dict]:
     """Six vehicles over frames 10..29.
 
     1: car in lane 2 (Local_X 18), Local_Y 100 + 5k ft (50 ft/s), 15 x 6 ft; its leader is 2 at 80 ft, 1.6 s.
-    2: truck in lane 1 (Local_X 6), Local_Y 200 + 4k ft, 40 x 8.5 ft, accelerating 2 ft/s^2.
+    2: truck ahead of 1 in lane 2, Local_Y 200 + 4k ft, 40 x 8.5 ft, accelerating 2 ft/s^2.
     3: car changing from lane 3 to lane 2: Local_X 30 - 0.7k, so it crosses the marking at 24 ft at
        k = 6 / 0.7 = 8.571 (between frames 18 and 19); NGSIM's Lane_ID switches 3 -> 2 at k = 9 (23.7 ft).
     4: motorcycle on the auxiliary lane 6 (Local_X 42).
@@ -54,9 +54,7 @@ def base_rows(t0_ms: int = T0_MS) -> list[dict]:
     for k in range(N_FRAMES):
         f = FIRST_FRAME + k
         out.append(row(1, f, 18.0, 100.0 + 5 * k, prec=2, sh=80.0, th=1.6))
-        out.append(
-            row(2, f, 6.0, 200.0 + 4 * k, length=40.0, width=8.5, cls=3, vel=40.0, acc=2.0, lane=1, foll=1)
-        )
+        out.append(row(2, f, 18.0, 200.0 + 4 * k, length=40.0, width=8.5, cls=3, vel=40.0, acc=2.0, foll=1))
         x3 = round(30.0 - 0.7 * k, 3)
         out.append(row(3, f, x3, 50.0 + 5 * k, lane=3 if k <= 8 else 2))
         out.append(row(4, f, 42.0, 150.0 + 6 * k, length=7.0, width=3.0, cls=1, vel=60.0, lane=6))

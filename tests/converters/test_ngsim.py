@@ -15,6 +15,7 @@ from samllm.converters.ngsim_source import NGSIMSource
 from samllm.errors import SourceError
 from samllm.samples.events import LEFT, detect_lane_changes
 from samllm.samples.tracks import TrackIndex
+from samllm.validate import check_recording
 from tests.ngsim_fixture import FIRST_FRAME, T0_MS, base_rows, row, write_csv, write_txt
 
 FT = 0.3048
@@ -95,13 +96,21 @@ def test_lane_change_crossing_time_at_the_estimated_marking(tmp_path):
     assert agents == {1: 0, 2: 0, 3: 1, 4: 0, 5: 0, 6: 0}
 
 
-def test_auxiliary_lane_only_when_asked(tmp_path):
-    (rec,) = read(txt_file(tmp_path), ngsim_aux_lanes=True)
-    assert rec.lanes.num_rows == 4
+def test_auxiliary_and_ramp_lanes_only_when_asked(tmp_path):
+    on_ramp = [row(7, 10 + k, 54.0, 10.0 + 5 * k, lane=7) for k in range(20)]
+    path = txt_file(tmp_path, base_rows() + on_ramp)
+    (plain,) = read(path)
+    assert plain.lanes.num_rows == 3 and {r["lane_id"] for r in rows_of(plain, 7)} == {None}
+    (rec,) = read(path, ngsim_aux_lanes=True)
     lanes = {r["lane_id"]: r for r in rec.lanes.to_pylist()}
-    assert lanes[1]["left_marking_y"][0] == pytest.approx(-36 * FT)  # right of the mainline: lane 1
-    assert lanes[1]["right_marking_y"][0] == pytest.approx(-48 * FT)  # its median 42 ft + half a lane
-    assert {r["lane_id"] for r in rows_of(rec, 4)} == {1} and {r["lane_id"] for r in rows_of(rec, 6)} == {2}
+    # right of the mainline, a lane (12 ft) wide each, in Lane_ID order: 7 is lane 1, 6 lane 2
+    assert sorted(lanes) == [1, 2, 3, 4, 5]
+    assert (lanes[2]["left_marking_y"][0], lanes[2]["right_marking_y"][0]) == pytest.approx(
+        (-36 * FT, -48 * FT)
+    )
+    assert lanes[1]["right_marking_y"][0] == pytest.approx(-60 * FT)
+    assert [{r["lane_id"] for r in rows_of(rec, v)} for v in (7, 4, 6)] == [{1}, {2}, {3}]
+    assert check_recording(rec) == [] and check_recording(plain) == []  # what info --check finds
 
 
 def test_both_file_kinds_give_the_same_recording(tmp_path):
