@@ -13,10 +13,14 @@ the panel's defaults.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
+from samllm.errors import SamllmError, SourceError
 from samllm.foxglove import FRAME_ID
 from samllm.store import channels
+from samllm.timegrid import DEFAULT as DEFAULT_GRID
+from samllm.timegrid import TimeGrid
 
 # The topics are declared once, in samllm.store.channels.
 SCENE_TOPIC = channels.SCENE.topic
@@ -25,14 +29,25 @@ PREDICTION_SCENE_TOPIC = channels.PREDICTION_SCENE.topic
 REASONING_TOPIC = channels.REASONING.topic
 METRICS_TOPIC = channels.METRICS.topic
 
-#: The /samllm/metrics fields plotted (metres; see schemas/samllm_metrics.json), with their legend labels.
-PLOTTED_METRICS: tuple[tuple[str, str, str], ...] = (
-    ("running_lat_rmse_1s", "lateral RMSE at 1 s (m)", "#4e98e2"),
-    ("running_lat_rmse_2s", "lateral RMSE at 2 s (m)", "#f5774d"),
-    ("running_lat_rmse_3s", "lateral RMSE at 3 s (m)", "#f7df71"),
-    ("running_lat_rmse_4s", "lateral RMSE at 4 s (m)", "#5cd6a9"),
-    ("running_lon_rmse_4s", "longitudinal RMSE at 4 s (m)", "#dc4dff"),
-)
+_LAT_COLOURS = ("#4e98e2", "#f5774d", "#f7df71", "#5cd6a9")  # one per evaluation time (EVAL_POINTS)
+_LON_COLOUR = "#dc4dff"
+
+
+def plotted_metrics(grid: TimeGrid = DEFAULT_GRID) -> tuple[tuple[str, str, str], ...]:
+    """The /samllm/metrics fields plotted (metres; see schemas/samllm_metrics.json) for replays cut on
+    `grid`, with their legend labels and colours: the lateral RMSE at each evaluation time and the
+    longitudinal RMSE at the last, named as replay names them (samllm.timegrid.time_key)."""
+    times, keys = grid.eval_times(), grid.eval_keys()
+    out = [
+        (f"running_lat_rmse_{k}", f"lateral RMSE at {t:g} s (m)", _LAT_COLOURS[i % len(_LAT_COLOURS)])
+        for i, (t, k) in enumerate(zip(times, keys, strict=True))
+    ]
+    out.append((f"running_lon_rmse_{keys[-1]}", f"longitudinal RMSE at {times[-1]:g} s (m)", _LON_COLOUR))
+    return tuple(out)
+
+
+#: The fields plotted on the default grid (running_lat_rmse_1s .. _4s, running_lon_rmse_4s).
+PLOTTED_METRICS = plotted_metrics()
 
 
 def _three_d_panel(target: tuple[float, float] = (0.0, 0.0), distance: float = 250.0) -> dict[str, Any]:
@@ -67,8 +82,8 @@ def _three_d_panel(target: tuple[float, float] = (0.0, 0.0), distance: float = 2
     }
 
 
-def _plot_panel() -> dict[str, Any]:
-    """The Plot panel: the running errors of PLOTTED_METRICS (m) over time."""
+def _plot_panel(grid: TimeGrid) -> dict[str, Any]:
+    """The Plot panel: the running errors of `plotted_metrics(grid)` (m) over time."""
     return {
         "paths": [
             {
@@ -78,7 +93,7 @@ def _plot_panel() -> dict[str, Any]:
                 "label": label,
                 "color": colour,
             }
-            for field, label, colour in PLOTTED_METRICS
+            for field, label, colour in plotted_metrics(grid)
         ],
         "foxglovePanelTitle": "running errors (m)",  # Foxglove reads a panel's title from this key
         "showLegend": True,
@@ -106,9 +121,12 @@ def road_view(x: Any, y: Any) -> tuple[tuple[float, float], float]:
     return centre, span * 1.2  # tan(22.5 deg) ~ 0.41: 1.2 x span frames the whole road with a margin
 
 
-def foxglove_layout(target: tuple[float, float] = (0.0, 0.0), distance: float = 250.0) -> dict[str, Any]:
+def foxglove_layout(
+    target: tuple[float, float] = (0.0, 0.0), distance: float = 250.0, grid: TimeGrid = DEFAULT_GRID
+) -> dict[str, Any]:
     """The layout as a dict (Foxglove's layout file format: configById, layout tree, globals); the 3D camera
-    aims at `target` (map frame, m; `road_view` of a recording frames its road)."""
+    aims at `target` (map frame, m; `road_view` of a recording frames its road), the Plot panel shows the
+    errors at `grid`'s evaluation times (the replay's: its metrics keys name them)."""
     log = {"searchTerms": [], "minLogLevel": 1, "topicToRender": REASONING_TOPIC}
     raw = {
         "topicPath": PREDICTION_TOPIC,
@@ -120,7 +138,7 @@ def foxglove_layout(target: tuple[float, float] = (0.0, 0.0), distance: float = 
     return {
         "configById": {
             "3D!samllm": _three_d_panel(target, distance),
-            "Plot!samllm": _plot_panel(),
+            "Plot!samllm": _plot_panel(grid),
             "RosOut!samllm": log,
             "RawMessages!samllm": raw,
         },
@@ -146,6 +164,34 @@ def foxglove_layout(target: tuple[float, float] = (0.0, 0.0), distance: float = 
     }
 
 
+def replay_grid(path: Path) -> TimeGrid | None:
+    """The time grid of a replay MCAP (its `samllm.replay` record's sample_config), None for any other
+    input, so `samllm layout --recording REPLAY` plots the keys that replay wrote.
+
+    Raises:
+        SourceError: the record's sample_config is not JSON or not a valid grid (naming the file).
+    """
+    from samllm import jsontext
+    from samllm.store.mcap_reader import open_reader
+
+    path = Path(path)
+    if not (path.is_file() and path.suffix == ".mcap"):
+        return None
+    try:
+        with open(path, "rb") as fh:
+            meta = {m.name: dict(m.metadata) for m in open_reader(fh).iter_metadata()}
+    except Exception:  # not an MCAP samllm can read: the recording's own loading reports it
+        return None
+    rec = meta.get(channels.REPLAY_METADATA)
+    if rec is None or "sample_config" not in rec:
+        return None
+    cfg = jsontext.loads(rec["sample_config"], path, what=f"{channels.REPLAY_METADATA} sample_config")
+    try:
+        return TimeGrid.from_dict(cfg, f"{channels.REPLAY_METADATA} sample_config")
+    except SamllmError as exc:
+        raise SourceError(str(exc), path) from None
+
+
 def layout_topics(layout: dict[str, Any]) -> dict[str, set[str]]:
     """Topic -> the message fields a layout reads from it (empty set: the whole message), for checks."""
     out: dict[str, set[str]] = {}
@@ -165,6 +211,8 @@ def layout_topics(layout: dict[str, Any]) -> dict[str, set[str]]:
     return out
 
 
-def layout_text(target: tuple[float, float] = (0.0, 0.0), distance: float = 250.0) -> str:
+def layout_text(
+    target: tuple[float, float] = (0.0, 0.0), distance: float = 250.0, grid: TimeGrid = DEFAULT_GRID
+) -> str:
     """The layout as the JSON text Foxglove imports."""
-    return json.dumps(foxglove_layout(target, distance), indent=2) + "\n"
+    return json.dumps(foxglove_layout(target, distance, grid), indent=2) + "\n"

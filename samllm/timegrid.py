@@ -73,6 +73,11 @@ class TimeGrid:
         """Times at which predictions are evaluated: the 4-point answer times (1, 2, 3, 4 s by default)."""
         return self.answer_times(EVAL_POINTS)
 
+    def eval_keys(self) -> tuple[str, ...]:
+        """The evaluation times as they name metric keys (`running_lat_rmse_<key>`): "1s" .. "4s" by
+        default, "1p5s" .. "6s" with a 6 s horizon (see time_key)."""
+        return tuple(time_key(t) for t in self.eval_times())
+
     def gt_times(self, frame_rate: float) -> np.ndarray:
         """Times of the full-rate ground truth: gap + k / frame_rate, k = 1 .. horizon * frame_rate."""
         n = int(round(self.horizon_s * frame_rate))
@@ -107,6 +112,13 @@ class TimeGrid:
 
 
 DEFAULT = TimeGrid()
+
+
+def time_key(t: float) -> str:
+    """A time (s) as it names a key: "4s", "1p5s", "0p04s" (shortest form, to the microsecond). "p" stands
+    for the decimal point because a "." in a field name would split a Foxglove message path
+    (`/samllm/metrics.running_lat_rmse_1p5s`)."""
+    return f"{float(t):.6f}".rstrip("0").rstrip(".").replace(".", "p") + "s"
 
 
 def check_same(expected: TimeGrid, got: TimeGrid, what: str) -> None:

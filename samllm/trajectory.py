@@ -10,12 +10,6 @@ from __future__ import annotations
 import numpy as np
 import pyarrow as pa
 
-from samllm.timegrid import DEFAULT as DEFAULT_GRID
-
-#: The paper's evaluation times (s after the prediction start).
-#: The paper's evaluation times (s) on the default grid (samllm.timegrid).
-EVAL_TIMES = tuple(float(v) for v in DEFAULT_GRID.eval_times())
-
 
 def lerp_at(src_t: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.ndarray:
     """Linear interpolation of `values` (n, k, ...) sampled at the common times `src_t` (k,) at `times`;

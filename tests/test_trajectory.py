@@ -6,7 +6,8 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from samllm.predictors.base import Prediction, traj_times
+from samllm.predictors.base import Prediction
+from samllm.timegrid import DEFAULT as DEFAULT_GRID
 from samllm.trajectory import stack_at, to_map, truth_at
 
 
@@ -15,7 +16,7 @@ def pred(t, xy):
 
 
 def test_stack_at_shared_and_odd_grids():
-    t = traj_times()
+    t = DEFAULT_GRID.traj_times()
     a = pred(t, np.column_stack([30 * t, 0.5 * t**2]))
     odd_t = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
     b = pred(odd_t, np.column_stack([odd_t * 10, -odd_t]))

@@ -4,7 +4,8 @@ Definitions (documented in the README):
 - Accuracy of a class: share of the samples whose TRUE intention is that class that were predicted as it
   (an answer that did not parse counts as wrong). Overall accuracy: share of all samples predicted right.
 - Lateral / longitudinal error at time tau: predicted minus true y / x in the target frame (y across the
-  road, +left; x along it) at tau = 1, 2, 3, 4 s after the prediction start. RMSE per class over the
+  road, +left; x along it) at the grid's evaluation times tau (samllm.timegrid: 1, 2, 3, 4 s after the
+  prediction start on the default grid). RMSE per class over the
   samples of that TRUE class that have a trajectory; Table 1's Lat/Lon pool the four time points.
 - Time per sample: mean wall time per prediction (batch time / batch size for batched predictors).
 """
@@ -22,8 +23,6 @@ from samllm.timegrid import DEFAULT as DEFAULT_GRID
 from samllm.vocab import INTENTION_NAMES
 
 CLASSES = INTENTION_NAMES
-#: The paper's evaluation times (s) on the default grid (samllm.timegrid).
-EVAL_TIMES = tuple(float(v) for v in DEFAULT_GRID.eval_times())
 
 
 @dataclass
@@ -40,7 +39,7 @@ class EvalSet:
         tokens: (n,) generated tokens (0 for non-LLM predictors).
         parse_ok: (n,) whether the answer parsed.
         sam_params: (n, 4) W, D, v0, dvx where the prediction is SAM-parametric, else NaN.
-        times: evaluation times (s after the prediction start).
+        times: evaluation times (s after the prediction start; default: the default grid's, 1, 2, 3, 4 s).
         output_chars: (n,) characters of the final answer text (NaN for non-text predictors).
         output_numbers: (n,) numbers in the final answer.
         meta: describe() of the predictor.
@@ -59,7 +58,7 @@ class EvalSet:
     tokens: np.ndarray
     parse_ok: np.ndarray
     sam_params: np.ndarray | None = None
-    times: tuple[float, ...] = EVAL_TIMES
+    times: tuple[float, ...] = field(default_factory=lambda: tuple(DEFAULT_GRID.eval_times().tolist()))
     output_chars: np.ndarray | None = None
     output_numbers: np.ndarray | None = None
     sample_ids: list[str] | None = None

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from samllm.errors import SamllmError
-from samllm.predictors.base import HORIZON_S, STEP_S, Prediction, Predictor, traj_times
+from samllm.predictors.base import Prediction, Predictor
 
 _REGISTRY: dict[str, Callable[..., Predictor]] = {}
 #: Installed packages add predictors through this entry-point group (name = factory), loaded on first use.
@@ -102,14 +102,11 @@ register("mlp", _mlp)
 NAMES = ("llm", "cv", "ca", "mlp")
 
 __all__ = [
-    "HORIZON_S",
     "NAMES",
-    "STEP_S",
     "Prediction",
     "Predictor",
     "get_predictor",
     "names",
     "register",
-    "traj_times",
     "unregister",
 ]

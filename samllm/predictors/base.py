@@ -16,16 +16,7 @@ from samllm.timegrid import DEFAULT as DEFAULT_GRID
 from samllm.timegrid import TimeGrid, check_same
 from samllm.vocab import INTENTION_NAMES
 
-#: Horizon (s) and step (s) of `Prediction.traj_t`: 25 Hz over 4 s, which contains the answer times
-#: of every format (1 s and 0.2 s multiples).
-HORIZON_S = 4.0
-STEP_S = 0.04
 INTENTIONS = INTENTION_NAMES
-
-
-def traj_times(horizon: float = HORIZON_S, step: float = STEP_S) -> np.ndarray:
-    """0, 0.04, ..., 4.0 s (101 times), rounded so answer times compare exactly."""
-    return np.round(np.arange(0.0, horizon + step / 2, step), 6)
 
 
 @dataclasses.dataclass
@@ -39,7 +30,8 @@ class Prediction:
         representation: "points" (answer points, interpolated) or "sam" (SAM parameters, continuous).
         sam_params: {"W", "D", "v0", "dvx"} (m, s, m/s, m/s) when representation is "sam".
         points: (k, 2) answer points (x, y) in m at the format's answer times, when given.
-        traj_t: (n,) s after the prediction start (0 .. 4 s every 0.04 s).
+        traj_t: (n,) s after the prediction start: the predictor's grid's `traj_times()` (0 .. gap +
+            horizon every 0.04 s; 0 .. 4 s on the default grid).
         traj_xy: (n, 2) m, target frame.
         thought: the chain-of-thought text; raw_text: the full generated text (LLM only).
         tokens: generated tokens (0 for non-LLM predictors); latency_s: wall time per sample (s).

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from samllm.predictors.base import Prediction, Predictor, traj_times
+from samllm.predictors.base import Prediction, Predictor
 from samllm.predictors.features import current_state
 
 
@@ -36,7 +36,7 @@ class KinematicPredictor(Predictor):
         # Measured accelerations are noisy; clipping keeps a single spike from throwing the 4 s
         # extrapolation off by tens of metres.
         self.max_abs_accel = max_abs_accel
-        self.t = traj_times()
+        self.t = self.grid.traj_times()  # use_grid switches to the samples' grid
 
     def describe(self) -> dict:
         return {
@@ -64,8 +64,13 @@ class KinematicPredictor(Predictor):
         t = self.t[None, :]
         x = vx[:, None] * t + 0.5 * ax[:, None] * t**2
         y = vy[:, None] * t + 0.5 * ay[:, None] * t**2
+        # The answer points at the grid's evaluation times themselves (1.5 s lies between two 0.04 s steps
+        # of the trajectory; the nearest step would put 1.48 s positions under 1.5 s).
+        te = self.grid.eval_times()[None, :]
+        pts = np.stack(
+            [vx[:, None] * te + 0.5 * ax[:, None] * te**2, vy[:, None] * te + 0.5 * ay[:, None] * te**2], -1
+        )
         per = (time.perf_counter() - t0) / max(1, len(samples))
-        answer_idx = np.abs(self.t[:, None] - self.grid.eval_times()[None, :]).argmin(axis=0)
         out = []
         for i, row in enumerate(samples):
             xy = np.column_stack([x[i], y[i]])
@@ -76,7 +81,7 @@ class KinematicPredictor(Predictor):
                     probs=None,
                     representation="points",
                     sam_params=None,
-                    points=xy[answer_idx],
+                    points=pts[i],
                     traj_t=self.t.copy(),
                     traj_xy=xy,
                     latency_s=per,

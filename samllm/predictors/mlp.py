@@ -20,7 +20,7 @@ import numpy as np
 
 from samllm.errors import SamllmError
 from samllm.predictors import targets as T
-from samllm.predictors.base import Prediction, Predictor, traj_times
+from samllm.predictors.base import Prediction, Predictor
 from samllm.predictors.features import current_state, history_xy
 from samllm.vocab import SAM_PARAMS
 
@@ -119,7 +119,7 @@ class MLPPredictor(Predictor):
 
         # Trained on answer points at the default grid's times (samllm.predictors.targets).
         self.trained_grid = self.grid
-        self.t = traj_times()
+        self.t = self.grid.traj_times()
         self.cfg: dict[str, Any] = {
             "hidden": list(hidden),
             "epochs": epochs,
@@ -135,6 +135,12 @@ class MLPPredictor(Predictor):
             self.fit(train_samples)
         else:
             raise SamllmError("the mlp predictor needs train_samples (rows with ground truth) or model_path")
+
+    def _cv_points(self, vx: np.ndarray) -> np.ndarray:
+        """(n, 4, 2) constant-speed positions (vx * t, 0) at the 4-point answer times of the trained grid
+        (1, 2, 3, 4 s on the default grid): the points are learned as offsets from them."""
+        t = (self.trained_grid or self.grid).answer_times(4)
+        return np.stack([vx[:, None] * t[None, :], np.zeros((len(vx), len(t)))], axis=-1)
 
     # --- training -----------------------------------------------------------------------------------
     def fit(self, rows: list[dict]) -> dict:
@@ -155,7 +161,7 @@ class MLPPredictor(Predictor):
         xf = self._prep(x, fit=True)
         vx = np.array([current_state(r)[0] for r in rows])
         # Points are learned as offsets from constant speed along x, which removes the dominant term.
-        res = pts - np.stack([vx[:, None] * np.arange(1, 5), np.zeros((len(rows), 4))], axis=-1)
+        res = pts - self._cv_points(vx)
         self.pt_mean, self.pt_std = (
             res.reshape(len(rows), -1).mean(0),
             res.reshape(len(rows), -1).std(0) + 1e-3,
@@ -294,9 +300,7 @@ class MLPPredictor(Predictor):
         intent = probs.argmax(1)
         vx = np.array([current_state(r)[0] for r in samples])
         res = out[:, 3:11] * self.pt_std + self.pt_mean
-        pts = res.reshape(-1, 4, 2) + np.stack(
-            [vx[:, None] * np.arange(1, 5), np.zeros((len(samples), 4))], -1
-        )
+        pts = res.reshape(-1, 4, 2) + self._cv_points(vx)
         sp = out[:, 11:15] * self.sp_std + self.sp_mean
         sp[:, 1] = np.clip(sp[:, 1], 0.5, None)  # D must stay positive
         sx, sy = sam.evaluate(self.cfg["sam_model"], sp, self.t, vx)

@@ -22,6 +22,7 @@ from samllm.json_rows import json_values, template
 from samllm.replay.aligned import Aligned
 from samllm.store.channel_schemas import message_fields
 from samllm.store.channels import PREDICTION
+from samllm.timegrid import time_key
 from samllm.vocab import INTENTION_NAMES, SAM_PARAMS
 
 INTENTION_LABELS = INTENTION_NAMES
@@ -278,16 +279,25 @@ def running_metrics(
     lat_err: np.ndarray,
     lon_err: np.ndarray,
     parse_fail: np.ndarray,
+    eval_t: np.ndarray,
 ) -> list[dict[str, Any]]:
-    """Per stamp: counts, this stamp's mean absolute 4 s errors, and running accuracy/RMSE so far.
+    """Per stamp: counts, this stamp's mean absolute errors at the last evaluation time, and running
+    accuracy/RMSE so far. Keys name the evaluation times themselves (samllm.timegrid.time_key): on the
+    default grid `running_lat_rmse_1s` .. `_4s`, `running_lon_rmse_4s`, `mean_abs_lat_err_4s`; with a 6 s
+    horizon `running_lat_rmse_1p5s` .. `_6s` and `running_lon_rmse_6s`.
 
     Args:
         stamp_of: (n,) stamp index of each prediction (sorted ascending).
         evaluated: (n,) prediction has a known future; correct: (n,) intention right (evaluated only).
         lat_err, lon_err: (n, k) errors at the evaluation times (NaN where unknown).
         parse_fail: (n,) the answer did not parse.
+        eval_t: (k,) the evaluation times (s after the prediction start) of the error columns.
     """
+    keys = [time_key(t) for t in eval_t]
     k = lat_err.shape[1]
+    if len(keys) != k:
+        raise ValueError(f"running_metrics: {k} error columns but {len(keys)} evaluation times")
+    last = keys[-1]
     lat2 = np.where(evaluated[:, None], np.nan_to_num(lat_err) ** 2, 0.0)
     has = evaluated[:, None] & np.isfinite(lat_err)
     lon2 = np.where(evaluated[:, None], np.nan_to_num(lon_err) ** 2, 0.0)
@@ -315,14 +325,14 @@ def running_metrics(
         m = {
             "predictions": int(cnt[i]),
             "evaluated": int(ev[i]),
-            "mean_abs_lat_err_4s": float(abs_lat4[i] / s_has[i, -1]) if s_has[i, -1] else None,
-            "mean_abs_lon_err_4s": float(abs_lon4[i] / s_has[i, -1]) if s_has[i, -1] else None,
+            f"mean_abs_lat_err_{last}": float(abs_lat4[i] / s_has[i, -1]) if s_has[i, -1] else None,
+            f"mean_abs_lon_err_{last}": float(abs_lon4[i] / s_has[i, -1]) if s_has[i, -1] else None,
             "running_evaluated": int(c_ev[i]),
             "running_accuracy": float(c_cor[i] / c_ev[i]) if c_ev[i] else None,
-            "running_lon_rmse_4s": rmse(c_lon[i, -1], c_has[i, -1]),
+            f"running_lon_rmse_{last}": rmse(c_lon[i, -1], c_has[i, -1]),
             "running_parse_failures": int(c_pf[i]),
         }
-        for j in range(k):
-            m[f"running_lat_rmse_{j + 1}s"] = rmse(c_lat[i, j], c_has[i, j])
+        for j, key in enumerate(keys):
+            m[f"running_lat_rmse_{key}"] = rmse(c_lat[i, j], c_has[i, j])
         out.append(m)
     return out

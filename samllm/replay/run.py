@@ -350,7 +350,7 @@ def _write_predictions(writer, rec, inputs, truth, preds, al: Aligned, desc, mod
     ns = time_origin_ns(rec) + np.round(stamps * 1e9).astype(np.int64)  # on the source's clock, as the input
     parse_ok = np.array([p.parse_ok for p in preds], dtype=bool)
     metrics = ch.running_metrics(
-        stamp_of, len(stamps), al.evaluated, al.correct, al.lat_err, al.lon_err, ~parse_ok
+        stamp_of, len(stamps), al.evaluated, al.correct, al.lat_err, al.lon_err, ~parse_ok, al.eval_t
     )
     lifetime = int(round((every if mode == "stream" else cfg.horizon_s) * 1e9))
     ids = inputs.column("sample_id")

@@ -11,6 +11,7 @@ import numpy as np
 
 from samllm import sam
 from samllm.errors import SamllmError
+from samllm.timegrid import DEFAULT as DEFAULT_GRID
 from samllm.timegrid import TimeGrid
 
 #: At most this many lane-change offsets per event (each one is a sample per event: bounded work).
@@ -19,7 +20,7 @@ MAX_OFFSETS = 200
 HORIZON_STEP_S = 0.2
 
 
-def parse_offsets(text: str, horizon_s: float = 4.0) -> tuple[float, ...]:
+def parse_offsets(text: str, horizon_s: float = DEFAULT_GRID.horizon_s) -> tuple[float, ...]:
     """Lane-change offsets (s before the crossing) from their text form:
 
     - "0,0.5,1": those times;
@@ -87,10 +88,11 @@ class SampleConfig:
             3.8 s) covers. The SAM target of each sample is fitted from its own reference time.
     """
 
-    history_s: float = 2.0
-    history_step_s: float = 0.4
-    gap_s: float = 0.0
-    horizon_s: float = 4.0
+    # The time grid's fields (samllm.timegrid.TimeGrid: its defaults, its checks in __post_init__, `grid`).
+    history_s: float = DEFAULT_GRID.history_s
+    history_step_s: float = DEFAULT_GRID.history_step_s
+    gap_s: float = DEFAULT_GRID.gap_s
+    horizon_s: float = DEFAULT_GRID.horizon_s
     answer_points: int = 4
     answer_points_20: int = 20
     neighbour_range_m: float = 200.0

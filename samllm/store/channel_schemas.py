@@ -15,6 +15,8 @@ from typing import Any
 from samllm import schema
 
 DRAFT = "https://json-schema.org/draft/2020-12/schema"
+#: /samllm/metrics keys of an error at an evaluation time (samllm.timegrid.time_key names the time).
+METRIC_AT_TIME = r"^(running_lat_rmse|running_lon_rmse|mean_abs_lat_err|mean_abs_lon_err)_[0-9]+(p[0-9]+)?s$"
 # Per-frame fields of /tracks live at the message level; everything else of the tracks row is per agent.
 FRAME_LEVEL = ("recording_id", "frame", "t")
 #: Foxglove's JSON time (`sec`/`nsec`; protobuf's seconds/nanos would not be read).
@@ -140,8 +142,9 @@ def message_schema(name: str) -> dict[str, Any]:
             "type": "object",
             "properties": {"timestamp": {"$ref": "#/$defs/time"}, **body["properties"]},
             "required": ["timestamp", *body["required"]],
-            # One running_lat_rmse_<k>s per evaluation time: a longer horizon adds some.
-            "patternProperties": {"^running_lat_rmse_[0-9]+s$": {"type": ["number", "null"]}},
+            # Keys named by the evaluation times of the replay's grid (samllm.timegrid.time_key): another
+            # horizon or gap gives other names (running_lat_rmse_1p5s .. _6s), numbers like the listed ones.
+            "patternProperties": {METRIC_AT_TIME: {"type": ["number", "null"]}},
         }
     return {
         "$schema": DRAFT,

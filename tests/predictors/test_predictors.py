@@ -12,15 +12,18 @@ import pytest
 from llm_fixtures import sample_row, sample_rows
 
 from samllm.errors import SamllmError
-from samllm.predictors import get_predictor, traj_times
+from samllm.predictors import get_predictor
 from samllm.predictors.base import Prediction
 from samllm.predictors.table import read_predictions, write_predictions
+from samllm.timegrid import TimeGrid
 
 
-def test_traj_times_cover_4s_at_25hz_and_answer_times():
-    t = traj_times()
+def test_traj_times_cover_the_grid_at_25hz_and_answer_times():
+    t = TimeGrid().traj_times()
     assert len(t) == 101 and t[0] == 0.0 and t[-1] == 4.0
     assert set(np.round(np.arange(1, 21) * 0.2, 6)) <= set(t)
+    t6 = TimeGrid(gap_s=0.4, horizon_s=6.0).traj_times()  # to the end of the prediction: gap + horizon
+    assert len(t6) == 161 and t6[-1] == 6.4 and np.allclose(np.diff(t6), 0.04)
 
 
 def test_cv_and_ca_extrapolate_known_state():
@@ -89,7 +92,7 @@ def test_mlp_model_files_are_never_unpickled(tmp_path):
 
 
 def test_predictions_table_round_trip_and_schema(tmp_path):
-    t = traj_times()
+    t = TimeGrid().traj_times()
     preds = [
         Prediction(
             "a",

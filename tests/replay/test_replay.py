@@ -14,7 +14,7 @@ import pyarrow.compute as pc
 import pytest
 
 from samllm.predictors import get_predictor
-from samllm.predictors.base import Prediction, Predictor, traj_times
+from samllm.predictors.base import Prediction, Predictor
 from samllm.recording import Recording
 from samllm.replay import replay, stream_queries
 from samllm.schema import future_fields
@@ -57,7 +57,7 @@ class Spy(Predictor):
     def predict(self, samples):
         self.seen.extend(samples)
         out = []
-        t = traj_times()
+        t = self.grid.traj_times()
         for i, r in enumerate(samples):
             ok = i % 3 != 2
             xy = np.column_stack([r["vx"] * t, np.zeros_like(t)]) if ok else np.full((len(t), 2), np.nan)

@@ -13,7 +13,7 @@ import pyarrow as pa
 import pytest
 
 from samllm import schema
-from samllm.predictors.base import Prediction, Predictor, traj_times
+from samllm.predictors.base import Prediction, Predictor
 from samllm.predictors.table import predictions_table
 from samllm.replay import replay, strip_future
 from samllm.replay.aligned import align
@@ -30,7 +30,7 @@ class Mixed(Predictor):
     name = "mixed"
 
     def predict(self, samples):
-        t = traj_times()
+        t = self.grid.traj_times()
         out = []
         for i, r in enumerate(samples):
             xy = np.column_stack([r["vx"] * t, 0.1 * t])
