@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from samllm import sam
+from samllm.cli.source_options import SourceOptionsCommand
 from samllm.cli.types import INPUT, SEED, between, count
 from samllm.engine.options import engine_options
 
@@ -38,7 +39,7 @@ def _offsets(text: str, horizon: float) -> tuple[float, ...]:
         raise click.BadParameter(str(exc), param_hint="--lc-offsets") from None
 
 
-@click.command("dataset")
+@click.command("dataset", cls=SourceOptionsCommand)
 @click.argument("input_path", metavar="INPUT", type=INPUT)
 @click.argument("outdir", type=click.Path(path_type=Path, file_okay=False))
 @click.option(
@@ -123,8 +124,10 @@ def dataset(
     address: str | None = None,
     workers: int | None = None,
     cpus_per_worker: float | None = None,
+    **source_values: Any,
 ) -> None:
-    """Build prediction samples from INPUT (highD, ROS bag, converted recordings) into OUTDIR.
+    """Build prediction samples from INPUT (highD, ROS bag, converted recordings, any installed source) into
+    OUTDIR; the input's source options (as for samllm convert) choose what is read.
 
     Writes OUTDIR/samples.parquet (one row per sample), OUTDIR/jsonl/<sam|sam_cv|lc4|lc20>/<split>.jsonl (chat
     messages for training) and OUTDIR/stats.json (counts, drop reasons, output sizes, fit report).
@@ -145,32 +148,47 @@ def dataset(
     )
     tok = _load_tokenizer(tokenizer) if tokenizer is not None else None  # refused before the work, not after
     engine_args = (engine_name, address, workers, cpus_per_worker)
-    table, stats, outcomes = _sample_recordings(input_path, cfg, split_by, prompt_style, engine_args)
+    options = _source_options(input_path, source_values)
+    table, stats, outcomes = _sample_recordings(
+        input_path, options, cfg, (split_by, prompt_style), engine_args
+    )
     _add_reports(table, stats, input_path, fit_report, tok)
     write_dataset(table, stats, outdir)
     _print_summary(stats, outdir, fit_report)
     report_failures(outcomes)
 
 
+def _source_options(input_path: Path, values: dict[str, Any]) -> dict[str, Any]:
+    """The input's source options from the command line (samllm.sources.source_options)."""
+    from samllm.cli.source_options import given
+    from samllm.errors import SourceError
+    from samllm.sources import source_options
+
+    try:
+        return source_options(input_path, values, given(values))
+    except SourceError as exc:
+        if not exc.reason.startswith("not a recognised source"):
+            raise
+        raise SourceError(
+            f"{exc.reason}; samllm dataset also reads a folder of converted recordings", exc.path
+        ) from None
+
+
 def _sample_recordings(
-    input_path: Path, cfg: SampleConfig, split_by: str, prompt_style: str, engine_args: tuple
+    input_path: Path, options: dict[str, Any], cfg: SampleConfig, texts: tuple[str, str], engine_args: tuple
 ) -> tuple[pa.Table, dict[str, Any], list[Outcome]]:
-    """(table, stats, outcomes): the samples of every recording of INPUT, one engine task per recording;
-    the split and texts are made here, from the results in input order."""
+    """(table, stats, outcomes): the samples of every recording of INPUT (read with the source's
+    `options`), one engine task per recording; the split and texts (`texts`: split_by, prompt_style) are
+    made here, from the results in input order."""
     from samllm.dataset import combine_samples
     from samllm.engine import Task
     from samllm.engine.jobs import sample_one, source_tasks
     from samllm.engine.options import make_engine
-    from samllm.errors import SourceError
 
-    try:
-        tasks = [Task(t.name, (*t.args, cfg)) for t in source_tasks(input_path)]
-    except SourceError as exc:
-        raise SourceError(
-            f"{exc.reason}; samllm dataset also reads a folder of converted recordings", exc.path
-        ) from None
+    tasks = [Task(t.name, (*t.args, cfg)) for t in source_tasks(input_path, **options)]
     with make_engine(*engine_args) as engine:
         outcomes = engine.map(sample_one, tasks, desc="dataset", unit="recording")
+    split_by, prompt_style = texts
     table, stats = combine_samples(
         [s for o in outcomes if o.ok for s in o.value], cfg, split_by=split_by, prompt_style=prompt_style
     )

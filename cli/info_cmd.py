@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import click
 
+from samllm.cli.source_options import SourceOptionsCommand
 from samllm.cli.types import INPUT
 
 
-@click.command("info")
+@click.command("info", cls=SourceOptionsCommand)
 @click.argument("path", type=INPUT)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @click.option(
@@ -21,11 +23,13 @@ from samllm.cli.types import INPUT
         "(warnings: lane-assignment artefacts, exit 0)."
     ),
 )
-def info(path: Path, as_json: bool, check: bool) -> None:
+def info(path: Path, as_json: bool, check: bool, **source_values: Any) -> None:
     """Summarise a raw (highD, ROS bag) or converted (Parquet folder, .mcap) recording: agents by class,
-    frames, duration, lanes, lane changes, and for MCAP files the channels and their message counts."""
+    frames, duration, lanes, lane changes, and for MCAP files the channels and their message counts. The
+    input's source options (as for samllm convert) choose what is read."""
+    from samllm.cli.source_options import given
     from samllm.info import format_summary, mcap_channels, summarize
-    from samllm.sources import check_input
+    from samllm.sources import check_input, source_options
     from samllm.sources import open_recordings as iter_recordings
 
     channels = mcap_channels(path) if path.is_file() and path.suffix == ".mcap" else None
@@ -34,7 +38,7 @@ def info(path: Path, as_json: bool, check: bool) -> None:
     # A source's own check of its raw files sees what the converted recording cannot (highD: tracksMeta's
     # lane-change counts, which the converter recomputes); other inputs are checked recording by recording.
     raw = check_input(path) if check else None
-    for rec in iter_recordings(path):
+    for rec in iter_recordings(path, **source_options(path, source_values, given(source_values))):
         s = summarize(rec)
         if channels is not None:
             s["channels"] = channels

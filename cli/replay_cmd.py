@@ -86,8 +86,9 @@ def replay_cmd(
     (/samllm/reasoning) and running errors (/samllm/metrics). Open it in Foxglove.
 
     Several LOGs, a folder of recordings (converted recordings, a highD dataset, any source's folder), or
-    an OUT folder (existing, or written with a trailing /): one OUT/<id>.mcap per recording, the predictor loaded once per worker (--engine ray: per actor);
-    a recording that fails is named at the end (exit code 1) and the others are still written."""
+    an OUT folder (existing, or written with a trailing /): one OUT/<id>.mcap per recording, the predictor
+    loaded once per worker (--engine ray: per actor); a recording that fails is named at the end (exit
+    code 1) and the others are still written."""
     from samllm.cli.progress import counting_bar
     from samllm.engine.options import make_engine, report_failures
     from samllm.engine.replay import plan_replays, run_replays

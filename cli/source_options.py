@@ -11,8 +11,9 @@ import click
 
 from samllm.cli.types import between
 
-#: Source options go just before this parameter of a command (its engine options), in source order.
-ANCHOR = "engine_name"
+#: Source options go just before the first of these parameters a command has (its engine options, else
+#: the -v/-q and --help every command gets), in source order.
+ANCHORS = ("engine_name", "sub_verbose", "help")
 
 
 def _click_type(opt: Any) -> Any:
@@ -62,7 +63,8 @@ class SourceOptionsCommand(click.Command):
                     f"an input source declares {opt.flag} ({opt.key}), an option of the command"
                 )
             extra.append(to_click(opt))
-        at = next((i for i, p in enumerate(params) if p.name == ANCHOR), len(params))
+        names = [p.name for p in params]
+        at = next((names.index(a) for a in ANCHORS if a in names), len(params))
         return params[:at] + extra + params[at:]
 
 

@@ -28,7 +28,7 @@ class HighDSource(SourceBase):
         SourceOption(
             "recordings",
             "--recordings",
-            "highD dataset folders: recordings to convert, e.g. 1-10,12.",
+            "highD dataset folders: the recordings to read, e.g. 1-10,12.",
             parse=_recording_list,
         ),
     )

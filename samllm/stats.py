@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -301,9 +302,9 @@ def format_stats(s: dict) -> str:
     return "\n".join(lines)
 
 
-def iter_any(path, recordings: set[int] | None = None) -> Iterable[Recording]:
+def iter_any(path, recordings: set[int] | None = None, **opts: Any) -> Iterable[Recording]:
     """Recordings at `path`: whatever samllm.sources reads (raw sources, converted recordings, a folder of
-    converted recordings in name order)."""
+    converted recordings in name order), with the source's options `opts`."""
     from samllm.sources import open_recordings
 
-    yield from open_recordings(path, recordings)
+    yield from open_recordings(path, recordings, **opts)

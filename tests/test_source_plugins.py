@@ -9,6 +9,7 @@ import json
 import pickle
 from pathlib import Path
 
+import pyarrow.parquet as pq
 import pytest
 
 from samllm import sources
@@ -78,9 +79,11 @@ def test_convert_dataset_and_replay_read_the_plugin(toy_installed, toys, tmp_pat
     assert run("convert", "--help") == 0
     assert "--toy-prefix TEXT" in capsys.readouterr().out  # the plug-in's option is in convert's help
 
-    assert run("dataset", toys, tmp_path / "ds") == 0
+    assert run("dataset", toys, tmp_path / "ds", "--toy-prefix", "p_") == 0  # dataset takes them too
     stats = json.loads((tmp_path / "ds" / "stats.json").read_text())
     assert stats["recordings"] == 2 and stats["by_intention"]["left"] == 2  # one lane change per file
+    samples = pq.read_table(tmp_path / "ds" / "samples.parquet", columns=["recording_id"])
+    assert set(samples.column("recording_id").to_pylist()) == {"p_a", "p_b"}
     capsys.readouterr()
 
     assert run("replay", toys, tmp_path / "rep", "--predictor", "cv", "--json") == 0
@@ -94,7 +97,9 @@ def test_an_option_of_another_source_is_refused_by_name(toy_installed, toys, tmp
     assert run("convert", toys, tmp_path / "out", "--rate", "10") == 2
     err = capsys.readouterr().err
     assert "--rate is not an option of toy drives" in err and "it is for: rosbag" in err
-    assert not (tmp_path / "out").exists()
+    assert run("dataset", toys, tmp_path / "ds", "--recordings", "1") == 2
+    assert "--recordings is not an option of toy drives" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists() and not (tmp_path / "ds").exists()
     with pytest.raises(SourceError, match="several inputs are read as one recording only by sources"):
         sources.plan([toys, toys])
 
