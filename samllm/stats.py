@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from samllm.recording import Recording
+from samllm.timegrid import DEFAULT as DEFAULT_GRID
 
 DEFAULT_THRESHOLD = 0.05  # m/s
 PEAK_SEARCH = 1.0  # s either side of the crossing in which the peak lateral speed is looked for
@@ -97,7 +98,10 @@ def _lateral_tracks(rec: Recording) -> _LateralTracks:
 
 
 def lane_change_events(
-    rec: Recording, threshold: float = DEFAULT_THRESHOLD, history: float = 2.0, horizon: float = 4.0
+    rec: Recording,
+    threshold: float = DEFAULT_THRESHOLD,
+    history: float = DEFAULT_GRID.history_s,
+    horizon: float = DEFAULT_GRID.horizon_s,
 ) -> dict[str, np.ndarray]:
     """Every lane change of a recording, one entry per change (see the module docstring for definitions).
 
@@ -219,8 +223,8 @@ def _pooled(
 def lane_change_stats(
     recordings: Iterable[Recording],
     threshold: float = DEFAULT_THRESHOLD,
-    history: float = 2.0,
-    horizon: float = 4.0,
+    history: float = DEFAULT_GRID.history_s,
+    horizon: float = DEFAULT_GRID.horizon_s,
 ) -> dict:
     """Lane-change statistics pooled over `recordings` (definitions in the module docstring).
 
