@@ -269,6 +269,12 @@ class Report:
 
 def build_group(parsed: Parsed, g: Group, opts: Options) -> Recording:
     """The validated Recording of one group's rows."""
+    return build_recording(g.recording_id, **_assembled(parsed, g, opts))
+
+
+def _assembled(parsed: Parsed, g: Group, opts: Options) -> dict[str, Any]:
+    """build_recording's arguments for one group: the sorted, repaired columns are dropped on return, so
+    they are not held while the tables are built (about 70 bytes a row less at the peak)."""
     c, rep = _sorted(parsed.cols, g.rows), Report(rows=len(g.rows))
     c = _drop_duplicates(c, rep)
     c = _fill_gaps(c, rep)
@@ -278,34 +284,33 @@ def build_group(parsed: Parsed, g: Group, opts: Options) -> Recording:
     states = _states(c)
     x_lo = float(np.floor(np.min(states.x - states.length / 2)))
     x_hi = float(np.ceil(np.max(states.x + states.length / 2)))
-    lanes = straight_road(g.recording_id, [(1, +1, [0.0 - FT * m for m in plan.markings_ft])], (x_lo, x_hi))
     lane_id = plan.lookup[c["Lane_ID"]]
     rep.off_mainline_rows = int((lane_id == 0).sum())
     agents = _agents(c, rep)
     if rep.defects():
-        warnings.warn(f"{parsed.path} ({g.recording_id}): {rep.defects()}", NGSIMWarning, stacklevel=3)
-    first = int(c["Frame_ID"].min())
-    return build_recording(
-        g.recording_id,
-        states,
-        agents,
-        lanes,
-        source=SOURCE,
-        source_path=str(parsed.path),
-        frame_rate=layout.FRAME_RATE,
-        first_frame=first,
-        lanes_inferred=True,
-        meta=_meta(g, c),
-        columns=_columns(c),
-        extra_metadata={
+        warnings.warn(f"{parsed.path} ({g.recording_id}): {rep.defects()}", NGSIMWarning, stacklevel=4)
+    return {
+        "states": states,
+        "agents": agents,
+        "lanes": straight_road(
+            g.recording_id, [(1, +1, [0.0 - FT * m for m in plan.markings_ft])], (x_lo, x_hi)
+        ),
+        "source": SOURCE,
+        "source_path": str(parsed.path),
+        "frame_rate": layout.FRAME_RATE,
+        "first_frame": int(c["Frame_ID"].min()),
+        "lanes_inferred": True,
+        "meta": _meta(g, c),
+        "columns": _columns(c),
+        "extra_metadata": {
             "ngsim.location": json.dumps(g.location.name if g.location else None),
             "ngsim.lanes": json.dumps(plan.described),
             "ngsim.report": json.dumps(asdict(rep)),
             "ngsim.options": json.dumps(asdict(opts)),
         },
-        where=str(parsed.path),
-        lane_id=lane_id,
-    )
+        "where": str(parsed.path),
+        "lane_id": lane_id,
+    }
 
 
 def _sorted(cols: dict[str, np.ndarray], rows: np.ndarray) -> dict[str, np.ndarray]:
@@ -405,7 +410,7 @@ def _states(c: dict[str, np.ndarray]) -> States:
         heading=heading,
         length=length,
         width=c["v_Width"].astype(np.float64) * FT,
-        carriageway=np.ones(len(x), dtype=np.int64),
+        carriageway=np.ones(len(x), dtype=np.int8),
     )
 
 
@@ -442,7 +447,7 @@ def _columns(c: dict[str, np.ndarray]) -> dict[str, Column]:
     none = prec == layout.NO_VEHICLE
     thw = c["Time_Headway"].astype(np.float64)
     return {
-        "src_lane_id": (c["Lane_ID"], I16, None),
+        "src_lane_id": (c["Lane_ID"].copy(), I16, None),
         "dhw": (c["Space_Headway"].astype(np.float64) * FT, F64, none),
         "thw": (thw, F64, none | (thw >= layout.NO_TIME_HEADWAY)),
         "preceding_id": (prec, I64, none),

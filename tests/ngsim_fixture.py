@@ -90,3 +90,22 @@ def write_csv(path: Path, rows: list[dict], location: str | None = None) -> Path
         lines.append(",".join(cells))
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def traffic_rows(frames: int = 400, per_lane: int = 6, t0_ms: int = T0_MS) -> list[dict]:
+    """Forty seconds of traffic on lanes 1-3 (Local_X 6, 18, 30 ft), every vehicle at 50 ft/s, 100 ft apart
+    in its lane (lanes 1 and 3 offset by 50 ft from lane 2); every other lane-2 vehicle moves into lane 1 or
+    3 over 3 s from frame 200, into the middle of the gap between two vehicles there. Lane_ID follows
+    Local_X (0-12 ft lane 1, 12-24 ft lane 2, 24-36 ft lane 3)."""
+    out, vid = [], 0
+    for lane, x in ((1, 6.0), (2, 18.0), (3, 30.0)):
+        for j in range(per_lane):
+            vid += 1
+            y0 = j * 100.0 + (0.0 if lane == 2 else 50.0)
+            target = (6.0 if j % 4 == 0 else 30.0) if lane == 2 and j % 2 == 0 else x
+            for k in range(frames):
+                xk = round(x + (target - x) * min(max((k - 200) / 30.0, 0.0), 1.0), 3)
+                r = row(vid, FIRST_FRAME + k, xk, y0 + 5 * k, lane=int(xk // 12) + 1)
+                r["Global_Time"] += t0_ms - T0_MS
+                out.append(r)
+    return out

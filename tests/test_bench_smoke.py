@@ -61,3 +61,26 @@ def test_llm_speed_table_runs_on_the_tiny_model(tmp_path, monkeypatch):
         assert runs[name]["same_text"] == 3, name  # float32: the exact variants answer as the plain loop
     assert runs["batch 1 all"]["n"] == 1
     print_speed(res)
+
+
+@pytest.mark.parametrize("kind", ["csv", "txt"])
+def test_ngsim_read_runs_on_a_tiny_file(tmp_path, kind):
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(BENCH / "ngsim_read.py"),
+            "--rows",
+            "3000",
+            "--kind",
+            kind,
+            "--workdir",
+            tmp_path,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert f"file: {kind}, 3000 rows" in r.stdout
+    for step in ("pandas.read_csv (baseline)", "samllm parse (columns)", "samllm reader (Recordings)"):
+        assert step in r.stdout
