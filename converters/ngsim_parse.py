@@ -268,13 +268,14 @@ def _txt_slow(path: Path, block: bytes, line0: int) -> tuple[np.ndarray, np.ndar
 def _csv_chunks(path: Path, kind: str, block_bytes: int) -> Iterator[_Chunk]:
     """Record batches of pyarrow's streaming reader, typed; a failing batch is located line by line."""
     if kind == CSV:
-        header = read_header(path)
+        header = _canonical(path, read_header(path))
         missing = [c for c in layout.KEPT if c not in header]
         if missing:
             raise SourceError(
                 f"missing column(s) {', '.join(missing)} (header has: {', '.join(header)})", path, line=1
             )
-        read = pcsv.ReadOptions(block_size=block_bytes, use_threads=True)
+        # the names as spelled here (exports write v_length): the header line is skipped
+        read = pcsv.ReadOptions(block_size=block_bytes, use_threads=True, column_names=header, skip_rows=1)
         first_line = 2
     else:
         header = list(layout.NAMES) + list(layout.EXTRA_COLUMNS)
@@ -305,6 +306,23 @@ def _csv_chunks(path: Path, kind: str, block_bytes: int) -> Iterator[_Chunk]:
                 done += batch.num_rows
     except pa.ArrowInvalid as exc:
         raise _locate(path, header, first_line + done, str(exc)) from None
+
+
+def _canonical(path: Path, header: list[str]) -> list[str]:
+    """The header with the published columns spelled as `ngsim_layout` does, matched case-insensitively
+    (the CSV export writes `v_length`); other names are kept.
+
+    Raises:
+        SourceError: two names that are one column (`v_Length` and `v_length`).
+    """
+    known = {n.lower(): n for n in (*layout.NAMES, *layout.EXTRA_COLUMNS)}
+    out = [known.get(h.lower(), h) for h in header]
+    dup = sorted({n for n in out if out.count(n) > 1})
+    if dup:
+        raise SourceError(
+            f"column(s) {', '.join(dup)} appear twice (names compared ignoring case)", path, line=1
+        )
+    return out
 
 
 def _locations(batch: pa.RecordBatch, with_loc: bool) -> tuple[list[str] | None, np.ndarray | None]:

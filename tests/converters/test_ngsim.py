@@ -294,3 +294,32 @@ def test_source_declares_the_layouts_locations():
 
     assert ngsim_source.LOCATIONS == tuple(ngsim_layout.LOCATIONS)
     assert {o.key for o in NGSIMSource.options} == {"ngsim_location", "ngsim_aux_lanes", "ngsim_smooth"}
+
+
+def test_gzip_and_headerless_csv_read_the_same(tmp_path):
+    import gzip
+
+    (a,) = read(txt_file(tmp_path))
+    plain = write_csv(tmp_path / "us-101" / "x.csv", base_rows())
+    gz = tmp_path / "us-101" / "y.csv.gz"
+    gz.write_bytes(gzip.compress(plain.read_bytes()))
+    headerless = tmp_path / "us-101" / "z.csv"
+    headerless.write_text("\n".join(plain.read_text().splitlines()[1:]) + "\n")
+    txt_gz = tmp_path / "us-101" / "w.txt.gz"
+    txt_gz.write_bytes(gzip.compress(txt_file(tmp_path).read_bytes()))
+    for path in (gz, headerless, txt_gz):
+        (b,) = read(path)
+        assert a.tracks.equals(b.tracks) and a.agents.equals(b.agents), path
+    assert parse_file(headerless).kind == "csv-no-header" and parse_file(txt_gz).kind == "txt"
+
+
+def test_csv_header_names_matched_ignoring_case(tmp_path):
+    (a,) = read(txt_file(tmp_path))
+    path = write_csv(tmp_path / "export.csv", base_rows(), location="us-101")
+    lines = _lines(path)
+    _write_lines(path, [lines[0].replace("v_Length", "v_length").replace("Location", "location"), *lines[1:]])
+    (b,) = read(path)
+    assert a.tracks.equals(b.tracks)
+    _write_lines(path, [lines[0].replace("Total_Frames", "v_length"), *lines[1:]])
+    with pytest.raises(SourceError, match=r":1: column\(s\) v_Length appear twice"):
+        parse_file(path)
