@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
@@ -10,6 +11,9 @@ from samllm.cli.llm_options import llm_kwargs, llm_options, refuse_llm_only
 from samllm.cli.types import INPUT, between, count
 from samllm.engine.options import engine_options
 from samllm.predictors import names as predictor_names
+
+if TYPE_CHECKING:
+    from samllm.source_api import SourceTask
 
 
 @click.command("replay")
@@ -140,9 +144,10 @@ def _predictor_options(predictor_name: str, llm: dict, mlp_model: Path | None) -
     return opts
 
 
-def _report_one(log: Path, out: Path, predictor_name: str, result, as_json: bool) -> None:
+def _report_one(log: Path | SourceTask, out: Path, predictor_name: str, result, as_json: bool) -> None:
     """The summary of one recording's replay (text, or a JSON document) and its evaluation."""
     from samllm.cli.progress import rate_text
+    from samllm.engine.jobs import replay_label
     from samllm.evaluate import evaluate
 
     r = evaluate(result.evalset())
@@ -150,7 +155,7 @@ def _report_one(log: Path, out: Path, predictor_name: str, result, as_json: bool
         import json
 
         summary = {
-            "log": str(log),
+            "log": replay_label(log),
             "out": str(out),
             "predictor": predictor_name,
             "mode": result.mode,

@@ -116,6 +116,39 @@ def _load_entry_point(ep: Any) -> Source:
     return source
 
 
+def _check_loaded(eps: list[Any], found: list[Source]) -> None:
+    """Raises SourceError: no built-in source (stale install metadata), an `order` that is no number, or
+    two packages declaring one source name."""
+    if not any(ep.value.startswith(BUILTIN_MODULES) for ep in eps):
+        raise SourceError(
+            f"no built-in input source is registered: the installed samllm's metadata has no "
+            f"{ENTRY_POINT_GROUP} entry points (it was installed from an older pyproject.toml); "
+            "reinstall it: pip install -e . (or make venv)"
+        )
+    for s, ep in zip(found, eps, strict=True):
+        if isinstance(s.order, bool) or not isinstance(s.order, int | float):
+            raise SourceError(f"input source plug-in {ep.name!r} ({ep.value}): order must be a number")
+    _refuse_shadowed()
+
+
+def _refuse_shadowed() -> None:
+    """Raises SourceError when two installed packages declare a source of one name (importlib.metadata
+    would silently take the first on sys.path)."""
+    from importlib.metadata import distributions
+
+    owner: dict[str, str] = {}
+    for dist in distributions():
+        if f"[{ENTRY_POINT_GROUP}]" not in (dist.read_text("entry_points.txt") or ""):
+            continue  # most packages: their metadata is not parsed at all
+        name = dist.metadata["Name"] or "?"
+        for ep in dist.entry_points.select(group=ENTRY_POINT_GROUP):
+            if owner.setdefault(ep.name, name) != name:
+                raise SourceError(
+                    f"two installed packages declare the input source {ep.name!r} ({owner[ep.name]} and "
+                    f"{name}, entry points {ENTRY_POINT_GROUP}); uninstall one"
+                )
+
+
 def _ensure_loaded() -> None:
     """Read the entry points once, in `order`; see the module docstring.
 
@@ -131,21 +164,12 @@ def _ensure_loaded() -> None:
 
         eps = list(entry_points(group=ENTRY_POINT_GROUP))
         found = [_load_entry_point(ep) for ep in eps]
-        if not any(ep.value.startswith(BUILTIN_MODULES) for ep in eps):
-            raise SourceError(
-                f"no built-in input source is registered: the installed samllm's metadata has no "
-                f"{ENTRY_POINT_GROUP} entry points (it was installed from an older pyproject.toml); "
-                "reinstall it: pip install -e . (or make venv)"
-            )
+        _check_loaded(eps, found)
     except BaseException:
         _loaded = False  # the next call says it again instead of running without sources
         raise
-    names = [s.name for s in found]
-    for name in names:
-        if names.count(name) > 1:
-            raise SourceError(f"two input sources are named {name!r} (entry points {ENTRY_POINT_GROUP})")
-    ours = list(_SOURCES)  # registered before the entry points were read: they stay after them
-    _SOURCES[:] = sorted(found, key=lambda s: (s.order, s.name)) + ours
+    # A source a plug-in module registered while it was imported stays after the entry points' ones.
+    _SOURCES[:] = sorted(found, key=lambda s: (s.order, s.name)) + list(_SOURCES)
 
 
 def register_source(source: Source, before: str | None = None) -> None:

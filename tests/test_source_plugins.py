@@ -107,10 +107,11 @@ def test_an_option_of_another_source_is_refused_by_name(toy_installed, toys, tmp
 def test_a_broken_plugin_is_named_not_a_traceback(tmp_path, monkeypatch, fresh_registry, toys, capsys):
     site = install(tmp_path / "site", "broken-samllm", "broken = no_such_module_anywhere:Source")
     monkeypatch.syspath_prepend(str(site))
-    with pytest.raises(
-        SourceError, match=r"plug-in 'broken' \(no_such_module_anywhere:Source, from broken-samllm"
-    ):
-        sources.source_names()
+    for _ in range(2):  # and again on the next call: never a registry without it
+        with pytest.raises(
+            SourceError, match=r"plug-in 'broken' \(no_such_module_anywhere:Source, from broken-samllm"
+        ):
+            sources.source_names()
     assert run("convert", toys, tmp_path / "out") == 2
     err = capsys.readouterr().err
     assert "ModuleNotFoundError" in err and "fix or uninstall broken-samllm" in err and "Traceback" not in err
@@ -129,6 +130,15 @@ def test_entry_points_that_are_no_source(tmp_path, monkeypatch, fresh_registry, 
     monkeypatch.syspath_prepend(str(install(tmp_path / "site", "odd-samllm", line)))
     with pytest.raises(SourceError, match=message):
         sources.detect(tmp_path)
+
+
+def test_two_sources_of_one_name_are_refused(tmp_path, monkeypatch, fresh_registry):
+    install(tmp_path / "site", "toy-a", TOY_ENTRY_POINT)
+    monkeypatch.syspath_prepend(str(install(tmp_path / "site", "toy-b", TOY_ENTRY_POINT)))
+    with pytest.raises(
+        SourceError, match="two installed packages declare the input source 'toy' .toy-a and toy-b"
+    ):
+        sources.source_names()
 
 
 def test_without_the_builtin_entry_points_the_reinstall_is_asked_for(monkeypatch, fresh_registry):
