@@ -76,6 +76,9 @@ def test_convert_dataset_and_replay_read_the_plugin(toy_installed, toys, tmp_pat
     (rec,) = sources.open_recordings(tmp_path / "out" / "run_b.mcap")
     assert rec.recording_id == "run_b" and rec.tracks.num_rows == 3 * 121
     capsys.readouterr()
+    assert run("info", toys, "--check", "--toy-prefix", "i_") == 0 and run("stats", toys, "--json") == 0
+    out = capsys.readouterr().out
+    assert "i_a" in out and "i_b" in out and '"lane_changes"' in out
     assert run("convert", "--help") == 0
     assert "--toy-prefix TEXT" in capsys.readouterr().out  # the plug-in's option is in convert's help
 
