@@ -309,15 +309,6 @@ def check_input(path: Path) -> Any:
     return source_for(Path(path)).check(Path(path))
 
 
-def recording_paths(path: Path) -> list[Path]:
-    """The inputs `path` stands for, one per recording, where each is a path of its own (a folder of
-    converted recordings: its recordings, samllm.converters.converted_source); else `path` itself."""
-    tasks = plan(path)
-    if tasks and all(isinstance(t.input, Path) for t in tasks):
-        return [t.input for t in tasks]
-    return [Path(path)]
-
-
 def open_recordings(path: Path | Sequence[Path], recordings: set[int] | None = None, **opts: Any) -> Opened:
     """The recordings at `path` (any registered source), or several inputs read as one (split ROS bags).
 

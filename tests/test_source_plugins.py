@@ -209,3 +209,16 @@ def test_a_folder_with_no_recording_says_what_it_is_not(tmp_path):
         sources.detect(tmp_path / "empty")
     with pytest.raises(SourceNotFound):
         sources.plan(tmp_path / "nothing")
+
+
+def test_replay_of_a_dataset_folder_is_one_output_per_recording(tmp_path, capsys):
+    """replay plans through the source, so a highD dataset folder (no converted recordings in it) replays
+    recording by recording, as a folder of converted recordings does."""
+    from samllm.synthetic import write_synthetic_highd
+
+    for rid in (1, 2):
+        write_synthetic_highd(tmp_path / "raw", recording_id=rid, num_vehicles=6, num_frames=200, seed=rid)
+    assert run("replay", tmp_path / "raw", tmp_path / "rep", "--predictor", "cv", "--mode", "stream") == 0
+    assert sorted(p.name for p in (tmp_path / "rep").iterdir()) == ["01.mcap", "02.mcap"]
+    (rec,) = sources.open_recordings(tmp_path / "rep" / "02.mcap")
+    assert rec.recording_id == "02"
