@@ -114,6 +114,23 @@ _RANGE = click.Tuple([float, float])
     help="Trucks' maxSpeedLat range (m/s).",
 )
 @click.option(
+    "--car-accel-lat",
+    type=_RANGE,
+    default=(0.6, 1.2),
+    show_default=True,
+    metavar="MIN MAX",
+    help="Cars' SL2015 lcAccelLat range (m/s^2): how fast the lateral speed builds up. Low values (0.15-0.5, "
+    "as --varied draws) make lane changes start slowly, seconds after the decision's context appears.",
+)
+@click.option(
+    "--truck-accel-lat",
+    type=_RANGE,
+    default=(0.5, 1.0),
+    show_default=True,
+    metavar="MIN MAX",
+    help="Trucks' lcAccelLat range (m/s^2).",
+)
+@click.option(
     "--car-tau",
     type=_RANGE,
     default=(0.9, 1.5),
@@ -228,6 +245,8 @@ def simulate(
     truck_speed: tuple[float, float],
     car_max_speed_lat: tuple[float, float],
     truck_max_speed_lat: tuple[float, float],
+    car_accel_lat: tuple[float, float],
+    truck_accel_lat: tuple[float, float],
     car_tau: tuple[float, float],
     truck_tau: tuple[float, float],
     lc_cooperative: tuple[float, float] | None,
@@ -307,6 +326,8 @@ def _config(p: dict[str, Any]) -> SimConfig:
         speed_limit_signed=not p["unlimited"],
         car_max_speed_lat=p["car_max_speed_lat"],
         truck_max_speed_lat=p["truck_max_speed_lat"],
+        car_accel_lat=p["car_accel_lat"],
+        truck_accel_lat=p["truck_accel_lat"],
         car_tau=p["car_tau"],
         truck_tau=p["truck_tau"],
         car_speed_mean=p["car_speed_mean"],

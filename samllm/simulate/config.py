@@ -51,6 +51,9 @@ class SimConfig:
             speedLimit -1 into recordingMeta (highD's "no limit"), the edge speed then only scales them.
         car_max_speed_lat, truck_max_speed_lat: SL2015 `maxSpeedLat` (m/s), the lateral speed of a lane
             change (peak lateral speed; duration ~ lane width / it).
+        car_accel_lat, truck_accel_lat: SL2015 `lcAccelLat` (m/s^2), how fast the lateral speed may
+            change: small values make a lane change start slowly (the lateral speed takes seconds to
+            build up, as in real traffic, where the driver's decision precedes most of the motion).
         car_tau, truck_tau: IDM desired time headway (s); smaller = closer following.
         car_speed_mean, car_speed_sd, car_speed_clip: cars' desired speed factor on the limit, drawn per
             vehicle from N(mean, sd) clipped to the range.
@@ -83,6 +86,8 @@ class SimConfig:
     speed_limit_signed: bool = True
     car_max_speed_lat: tuple[float, float] = (0.7, 1.2)
     truck_max_speed_lat: tuple[float, float] = (0.7, 1.1)
+    car_accel_lat: tuple[float, float] = (0.6, 1.2)
+    truck_accel_lat: tuple[float, float] = (0.5, 1.0)
     car_tau: tuple[float, float] = (0.9, 1.5)
     truck_tau: tuple[float, float] = (1.3, 2.0)
     car_speed_mean: float = 0.9
@@ -129,6 +134,14 @@ class SimConfig:
             (
                 _range_ok(self.truck_max_speed_lat, 0.05, 5.0),
                 "truck_max_speed_lat must be a range (min <= max) within 0.05-5 m/s",
+            ),
+            (
+                _range_ok(self.car_accel_lat, 0.05, 5.0),
+                "car_accel_lat must be a range (min <= max) within 0.05-5 m/s^2",
+            ),
+            (
+                _range_ok(self.truck_accel_lat, 0.05, 5.0),
+                "truck_accel_lat must be a range (min <= max) within 0.05-5 m/s^2",
             ),
             (_range_ok(self.car_tau, 0.1, 5.0), "car_tau must be a range (min <= max) within 0.1-5 s"),
             (_range_ok(self.truck_tau, 0.1, 5.0), "truck_tau must be a range (min <= max) within 0.1-5 s"),

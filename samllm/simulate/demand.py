@@ -74,7 +74,7 @@ def vehicle_types(cfg: SimConfig, rng: np.random.Generator) -> list[VehicleType]
                 tau=round(rng.uniform(*cfg.car_tau), 2),
                 min_gap=round(rng.uniform(2.0, 3.0), 2),
                 max_speed_lat=round(rng.uniform(*cfg.car_max_speed_lat), 2),
-                accel_lat=round(rng.uniform(0.6, 1.2), 2),
+                accel_lat=round(rng.uniform(*cfg.car_accel_lat), 2),
                 min_gap_lat=round(rng.uniform(0.6, 0.9), 2),
                 **lc_traits(cfg.car_lc_speed_gain),
             )
@@ -92,7 +92,7 @@ def vehicle_types(cfg: SimConfig, rng: np.random.Generator) -> list[VehicleType]
                 tau=round(rng.uniform(*cfg.truck_tau), 2),
                 min_gap=round(rng.uniform(2.5, 3.5), 2),
                 max_speed_lat=round(rng.uniform(*cfg.truck_max_speed_lat), 2),
-                accel_lat=round(rng.uniform(0.5, 1.0), 2),
+                accel_lat=round(rng.uniform(*cfg.truck_accel_lat), 2),
                 min_gap_lat=round(rng.uniform(0.6, 0.9), 2),
                 **lc_traits(cfg.truck_lc_speed_gain),
             )

@@ -17,7 +17,7 @@ Per setting, the range drawn per recording, then (after "aim:") the real figure 
 - car desired speed: mean 22-25 (80), 26-30 (100), 29-34 (120), 31-36 (130), 33-39 (160), 33-41 (none) m/s; sd
   2.5-5 m/s; clipped at mean ± 2.5 sd and 50 m/s; aim: real vx median 25.4 m/s (22.2-33.5), right changers
   31.4; sim 22.5 (21.6-24.7)
-- truck desired speed: from 19.5-23 m/s to 2-5 m/s more (at most 26.5); aim: trucks drive 70-95 km/h; the
+- truck desired speed: from 18-22.5 m/s to 3-7 m/s more (at most 26.5); aim: trucks drive 70-95 km/h; the
   spread lets trucks overtake trucks (46 % of real LC-LLM targets are trucks)
 - truck_share: 0.10-0.45; aim: 46 % of real LC-LLM targets are trucks (sim default 0.2)
 - flow: 700-1600 veh/h per lane times lanes, within 1200-4500 veh/h per direction (SUMO inserts at most ~1300
@@ -28,6 +28,10 @@ Per setting, the range drawn per recording, then (after "aim:") the real figure 
 - car maxSpeedLat: from 0.30-0.55 m/s to 0.45-0.8 m/s more (at most 1.3); aim: real vy at the sample time
   median 0.54 m/s (p25 0.20, p95 1.14), sim 0.79 (0.35-1.01); peak 0.4-1.2 m/s, durations 4-9 s
 - truck maxSpeedLat: from 0.30-0.50 m/s to 0.25-0.5 m/s more (at most 1.0); aim: trucks change lanes slower
+- car lcAccelLat: from 0.15-0.35 m/s^2 to 0.15-0.5 more (at most 1.2); truck: from 0.10-0.25 to 0.10-0.35 more
+  (at most 1.0); aim: lane changes that start slowly, so the decision (a slower leader, a free gap) comes
+  seconds before most of the lateral motion (real right changes: median vy 0.14 m/s at the scene time); the
+  reference setting 0.6-1.2 reaches full lateral speed within about a second
 - car tau: from 0.5-0.85 s to 0.3-0.7 s more; aim: closer headways (real 37 m vs sim 73 m)
 - truck tau: from 0.8-1.3 s to 0.3-0.6 s more; aim: the same
 - lcCooperative: from 0.2-0.8 to 0.2-0.6 more (at most 1); aim: drivers differ in making room for others
@@ -35,7 +39,7 @@ Per setting, the range drawn per recording, then (after "aim:") the real figure 
 - lcAssertive: from 0.8-1.2 to 0.3-1.5 more; aim: cut-ins into smaller gaps (closer headways at lane changes)
 - car lcSpeedGain: from 0.3-0.7 to 0.2-0.8 more; aim: drivers differ in eagerness to overtake (reference: 0.5
   for all)
-- truck lcSpeedGain: from 1-2.5 to 0.5-2 more; aim: trucks overtaking trucks: 46 % of real LC-LLM targets are
+- truck lcSpeedGain: from 1.5-3 to 1-3 more; aim: trucks overtaking trucks: 46 % of real LC-LLM targets are
   trucks; 2-min trial runs still give only 6-8 % (0.5 for all, or this range)
 - position_noise: 0.05-0.20 m; aim: real keep-lane lateral jitter of the 2 s history ±0.15 m (p5-p95), sim
   ±0.05 m
@@ -74,6 +78,11 @@ BOTTLENECK_SPEED = (5.0, 10.0)
 BOTTLENECK_MIN_FLOW_PER_LANE = 1200.0  # veh/h: demand at SUMO's insertion capacity, so a queue can form
 FLOW_PER_LANE = (700.0, 1600.0)  # veh/h
 FLOW = (1200.0, 4500.0)  # veh/h per direction
+# m/s^2, SL2015 lcAccelLat: (min range, extra range) of `_span`. Low values make the lateral speed build up
+# over seconds, so a lane change's first seconds barely move sideways (real scenes: right changes' median vy
+# 0.14 m/s with a median offset of 2.8 m at +4 s), instead of reaching full lateral speed within ~1 s.
+CAR_ACCEL_LAT_LO, CAR_ACCEL_LAT_EXTRA = (0.15, 0.35), (0.15, 0.5)
+TRUCK_ACCEL_LAT_LO, TRUCK_ACCEL_LAT_EXTRA = (0.10, 0.25), (0.10, 0.35)
 
 
 def _span(
@@ -136,7 +145,7 @@ def _draw_road(rng: np.random.Generator, road_length: float, window: float) -> d
     car_mean = float(rng.uniform(*CAR_SPEED_MEAN[limit_kmh]))  # m/s
     car_sd = float(rng.uniform(2.5, 5.0))  # m/s
     clip = (max(0.3, (car_mean - 2.5 * car_sd) / limit), min(car_mean + 2.5 * car_sd, CAR_SPEED_MAX) / limit)
-    truck_speed = _span(rng, (19.5, 23.0), (2.0, 5.0), 26.5)
+    truck_speed = _span(rng, (18.0, 22.5), (3.0, 7.0), 26.5)
     truck_share = round(float(rng.uniform(0.10, 0.45)), 3)
     flow = float(np.clip(rng.uniform(*FLOW_PER_LANE) * lanes, *FLOW))
     bottleneck = 0.0
@@ -172,9 +181,12 @@ def _draw_drivers(rng: np.random.Generator) -> dict:
         "lc_cooperative": _span(rng, (0.2, 0.8), (0.2, 0.6), 1.0),
         "lc_assertive": _span(rng, (0.8, 1.2), (0.3, 1.5), 10.0),
         "car_lc_speed_gain": _span(rng, (0.3, 0.7), (0.2, 0.8), 20.0),
-        "truck_lc_speed_gain": _span(rng, (1.0, 2.5), (0.5, 2.0), 20.0),
+        "truck_lc_speed_gain": _span(rng, (1.5, 3.0), (1.0, 3.0), 20.0),
         "position_noise": round(float(rng.uniform(0.05, 0.20)), 3),
         "noise_corr_s": round(float(rng.uniform(0.3, 1.5)), 3),
+        # Drawn last, so every earlier setting of a seed stays what it was before these existed.
+        "car_accel_lat": _span(rng, CAR_ACCEL_LAT_LO, CAR_ACCEL_LAT_EXTRA, 1.2),
+        "truck_accel_lat": _span(rng, TRUCK_ACCEL_LAT_LO, TRUCK_ACCEL_LAT_EXTRA, 1.0),
     }
 
 

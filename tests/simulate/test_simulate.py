@@ -255,6 +255,8 @@ def test_geometry_of_four_lanes():
     ("kwargs", "message"),
     [
         ({"car_max_speed_lat": (1.2, 0.7)}, "car_max_speed_lat"),
+        ({"car_accel_lat": (1.0, 0.5)}, "car_accel_lat"),
+        ({"truck_accel_lat": (0.0, 0.5)}, "truck_accel_lat"),
         ({"truck_max_speed_lat": (0.0, 1.0)}, "truck_max_speed_lat"),
         ({"car_tau": (0.5,)}, "car_tau"),
         ({"truck_tau": (1.0, float("nan"))}, "truck_tau"),
@@ -382,6 +384,22 @@ def test_lane_change_traits_are_optional_and_leave_the_rest_of_the_demand_alone(
     assert re.sub(r'lcSpeedGain="[0-9.]+"', 'lcSpeedGain="0.5"', text) == plain
 
 
+def test_slow_lateral_onsets_set_lc_accel_lat_per_type_and_nothing_else(tmp_path):
+    from samllm.simulate import demand
+
+    plain = demand.write_routes(SimConfig(minutes=0.2, warmup=10.0, seed=3), tmp_path)[0].read_text()
+    slow = SimConfig(minutes=0.2, warmup=10.0, seed=3, car_accel_lat=(0.2, 0.3), truck_accel_lat=(0.1, 0.15))
+    types = demand.vehicle_types(slow, np.random.default_rng([3, 1]))
+    assert all(0.2 <= t.accel_lat <= 0.3 for t in types if not t.truck)
+    assert all(0.1 <= t.accel_lat <= 0.15 for t in types if t.truck)
+    text = demand.write_routes(slow, tmp_path)[0].read_text()
+    values = [float(v) for v in re.findall(r'lcAccelLat="([0-9.]+)"', text)]
+    assert len(values) == 40 and max(values) <= 0.3
+    # Only the lateral accelerations differ: the draws keep their order, the rest of the demand is the same.
+    assert re.sub(r'lcAccelLat="[0-9.]+"', "", text) == re.sub(r'lcAccelLat="[0-9.]+"', "", plain)
+    assert "car_accel_lat" in slow.as_dict() and "car_accel_lat" not in SimConfig().as_dict()
+
+
 def test_noise_has_the_requested_std_and_correlation():
     from samllm.simulate.noise import correlated_noise
 
@@ -443,12 +461,13 @@ def test_varied_config_is_deterministic_and_stays_in_its_ranges():
         assert _in(c.car_max_speed_lat, 0.3, 1.3) and _in(c.truck_max_speed_lat, 0.3, 1.0)
         assert _in(c.car_tau, 0.5, 1.55) and _in(c.truck_tau, 0.8, 1.9)
         assert (
-            _in(c.truck_speed, 19.5, 26.5)
+            _in(c.truck_speed, 18.0, 26.5)
             and _in(c.lc_cooperative, 0.2, 1.0)
             and _in(c.lc_assertive, 0.8, 2.7)
         )
-        assert _in(c.car_lc_speed_gain, 0.3, 1.5) and _in(c.truck_lc_speed_gain, 1.0, 4.5)
+        assert _in(c.car_lc_speed_gain, 0.3, 1.5) and _in(c.truck_lc_speed_gain, 1.5, 6.0)
         assert 0.05 <= c.position_noise <= 0.2 and 0.3 <= c.noise_corr_s <= 1.5
+        assert _in(c.car_accel_lat, 0.15, 1.2) and _in(c.truck_accel_lat, 0.1, 1.0)
         mean_speed = c.car_speed_mean * c.speed_limit
         assert 22.0 <= mean_speed <= 41.0 and c.car_speed_clip[1] * c.speed_limit <= 50.0 + 1e-6
         assert c.minutes == 2.0 and c.window == 1000.0 and describe(c)
