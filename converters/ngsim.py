@@ -362,8 +362,10 @@ def _fill_gaps(c: dict[str, np.ndarray], rep: Report) -> dict[str, np.ndarray]:
 def _runs(c: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """(same_prev, same_next): the row before / after is the same vehicle's previous / next frame."""
     vid, fr = c["Vehicle_ID"], c["Frame_ID"]
-    same = (vid[1:] == vid[:-1]) & (fr[1:] == fr[:-1] + 1)
-    return np.r_[False, same], np.r_[same, False]
+    prev, nxt = np.zeros(len(vid), dtype=bool), np.zeros(len(vid), dtype=bool)
+    np.logical_and(vid[1:] == vid[:-1], fr[1:] == fr[:-1] + 1, out=prev[1:])
+    nxt[:-1] = prev[1:]
+    return prev, nxt
 
 
 def _smooth(c: dict[str, np.ndarray], sigma_frames: float) -> None:
@@ -383,10 +385,14 @@ def _smooth(c: dict[str, np.ndarray], sigma_frames: float) -> None:
 def _gradient(v: np.ndarray, prev: np.ndarray, nxt: np.ndarray) -> np.ndarray:
     """d v / d t (per s) over each vehicle's consecutive frames: central differences, one-sided at the ends
     of a run, 0 for a run of one row."""
-    dt = 1.0 / layout.FRAME_RATE
-    d = np.diff(v) / dt
-    fwd, bwd = np.r_[d, 0.0], np.r_[0.0, d]
-    return np.where(prev & nxt, (fwd + bwd) / 2, np.where(nxt, fwd, np.where(prev, bwd, 0.0)))
+    d = np.diff(v) * layout.FRAME_RATE
+    out = np.zeros(len(v))
+    out[:-1] = np.where(nxt[:-1], d, 0.0)  # forward differences where there is a next frame
+    back = prev[1:]
+    both = back & nxt[1:]
+    out[1:][back & ~nxt[1:]] = d[back & ~nxt[1:]]  # backward at a run's last row
+    out[1:][both] = (out[1:][both] + d[both]) / 2  # central: the mean of the two
+    return out
 
 
 def _states(c: dict[str, np.ndarray]) -> States:
@@ -500,7 +506,8 @@ def _lane_plan(
                 path,
                 column="Lane_ID",
             )
-    inner = [_marking(c, a, b, med, rep) for a, b in zip(main, main[1:], strict=False)]
+    prev, _ = _runs(c)
+    inner = [_marking(c, prev, a, b, med, rep) for a, b in zip(main, main[1:], strict=False)]
     if inner:
         marks = [2 * med[main[0]] - inner[0], *inner, 2 * med[main[-1]] - inner[-1]]
     else:
@@ -528,12 +535,13 @@ def _lane_plan(
     return LanePlan(marks, lookup, described)
 
 
-def _marking(c: dict[str, np.ndarray], a: int, b: int, med: dict[int, float], rep: Report) -> float:
+def _marking(
+    c: dict[str, np.ndarray], prev: np.ndarray, a: int, b: int, med: dict[int, float], rep: Report
+) -> float:
     """Local_X (ft) of the marking between adjacent lanes a (left) and b: the median position where
     vehicles switch between them (MIN_SWITCHES or more), else midway between the lanes' medians. Counts the
     switches and those whose two frames lie on one side of the marking (their crossing time is clipped to
     the switch's frames)."""
-    prev, _ = _runs(c)
     src, lx = c["Lane_ID"], c["Local_X"]
     k = np.flatnonzero(prev[1:]) + 1  # rows k with the row before being the same vehicle's last frame
     sw = k[((src[k - 1] == a) & (src[k] == b)) | ((src[k - 1] == b) & (src[k] == a))]
