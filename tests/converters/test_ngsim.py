@@ -323,3 +323,22 @@ def test_csv_header_names_matched_ignoring_case(tmp_path):
     _write_lines(path, [lines[0].replace("Total_Frames", "v_length"), *lines[1:]])
     with pytest.raises(SourceError, match=r":1: column\(s\) v_Length appear twice"):
         parse_file(path)
+
+
+def test_marking_at_the_median_switch_position_with_enough_switches(tmp_path):
+    # 12 vehicles drift from lane 2 (18 ft) to lane 1 (6 ft), 0.4 ft a frame, NGSIM switching their Lane_ID
+    # below 13 ft (between 13.2 and 12.8): the marking is put at 13 ft, not midway between the medians (12)
+    rows = []
+    for v in range(1, 13):
+        for k in range(60):
+            x = round(max(18.0 - 0.4 * k, 6.0), 3)
+            rows.append(row(v, 10 + k, x, 30.0 * v + 5 * k, lane=1 if x < 13 else 2))
+    rows += [row(20 + j, 10 + k, 6.0 + 12 * j, 1000.0 + 5 * k, lane=1 + j) for j in (0, 1) for k in range(60)]
+    (rec,) = read(txt_file(tmp_path, rows))
+    lanes = {r["lane_id"]: r for r in rec.lanes.to_pylist()}
+    assert lanes[2]["right_marking_y"][0] == pytest.approx(-13 * FT)  # lane 2 is NGSIM's lane 1 (left)
+    report = json.loads(rec.extra_metadata["ngsim.report"])
+    assert report["lane_changes"] == 12 and report["lane_changes_off_marking"] == 0
+    events = detect_lane_changes(TrackIndex(rec))
+    assert len(events) == 12 and set(events.intention) == {LEFT}
+    assert events.t_ins == pytest.approx([1.25] * 12)  # 13.2 -> 12.8 ft at frames 22 -> 23: halfway
