@@ -171,17 +171,14 @@ def _keep(path: Path, table: dict[str, np.ndarray], lines: np.ndarray | int) -> 
 
     out = {}
     for name, dtype in layout.KEPT.items():
-        v = table[name]
+        v = np.ascontiguousarray(table[name])  # a .txt block's columns are strided views
         lo, hi = layout.BOUNDS[name]
-        fv = v.astype(np.float64, copy=False)
-        bad = ~np.isfinite(fv) | (fv < lo) | (fv > hi)
-        if name in layout.POSITIVE:
-            bad |= fv <= 0
+        ok = (v > 0 if name in layout.POSITIVE else v >= lo) & (v <= hi)  # NaN fails every comparison
         if layout.COLUMNS[name][1] and v.dtype.kind == "f":
-            bad |= fv != np.floor(fv)
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise SourceError(_why(name, fv[i], lo, hi), path, line=line_of(i), column=name)
+            ok &= v == np.floor(v)
+        if not ok.all():
+            i = int(np.argmin(ok))
+            raise SourceError(_why(name, float(v[i]), lo, hi), path, line=line_of(i), column=name)
         out[name] = v.astype(dtype)
     return out
 
