@@ -60,7 +60,7 @@ def run(*args) -> int:
 
 
 def test_the_plugin_is_found_in_its_order_and_plans_picklable_tasks(toy_installed, toys):
-    assert sources.source_names() == ("converted", "highD", "rosbag", "toy", "folder")
+    assert sources.source_names() == ("converted", "highD", "rosbag", "NGSIM", "toy", "folder")
     assert sources.detect(toys) == "toy" and len(sources.open_recordings(toys)) == 2
     tasks = sources.plan(toys, toy_prefix="run_")
     assert [t.name for t in tasks] == ["run_a", "run_b"] and {t.source for t in tasks} == {"toy"}
