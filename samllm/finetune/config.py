@@ -51,6 +51,7 @@ class FinetuneConfig:
     max_train_samples: int | None = None
     max_grad_norm: float = 1.0
     gradient_checkpointing: bool = False
+    frozen_layers: int = 0
     shared_prefix: bool = True
     lc_oversample: int = 1
     init_adapter: str | None = None
@@ -91,6 +92,10 @@ class FinetuneConfig:
             (0 <= self.dropout < 1, "dropout must be in [0, 1)"),
             (len(self.targets) > 0, "targets must name at least one module"),
             (self.lc_oversample >= 1, "lc_oversample must be >= 1"),
+            (
+                not isinstance(self.frozen_layers, bool) and self.frozen_layers >= 0,
+                "frozen_layers must be >= 0",
+            ),
         ]
         for ok, msg in checks:
             if not ok:

@@ -12,6 +12,7 @@ import dataclasses
 import json
 import os
 import platform
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -264,9 +265,33 @@ def _lora_model(base, cfg: FinetuneConfig, warm_start: bool) -> tuple:
         check_compatible(init_meta, Path(cfg.init_adapter), base, None)
         state_init = load_file(str(Path(cfg.init_adapter) / WEIGHTS_NAME))
         set_peft_model_state_dict(model, {k: v.float() for k, v in state_init.items()})
+    _freeze_lower_layers(model, cfg.frozen_layers)
     if cfg.gradient_checkpointing:
         model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
     return model, init_meta
+
+
+#: The decoder layer of a LoRA weight in peft's names (Llama, SmolLM2, Mistral: "...layers.12.self_attn...").
+_LAYER = re.compile(r"\.layers\.(\d+)\.")
+
+
+def _freeze_lower_layers(model, n: int) -> None:
+    """Keep the LoRA weights of decoder layers 0..n-1 as they start (the warm-start adapter's, or a fresh
+    adapter's zero update) so that the backward pass stops at layer n: with half the layers frozen a training
+    step costs 0.72x the CPU (bench/train_step.py). The frozen weights are saved with the rest."""
+    if n == 0:
+        return
+    layers = {int(m.group(1)) for name, _ in model.named_parameters() if (m := _LAYER.search(name))}
+    if not layers:
+        raise SamllmError("frozen_layers: the model's parameter names give no decoder layer numbers")
+    if n >= max(layers) + 1:
+        raise SamllmError(
+            f"frozen_layers={n} would freeze every LoRA weight: the model has {max(layers) + 1} decoder "
+            "layers"
+        )
+    for name, p in model.named_parameters():
+        if "lora_" in name and (m := _LAYER.search(name)) and int(m.group(1)) < n:
+            p.requires_grad = False
 
 
 #: Key order of samllm_adapter.json.

@@ -333,3 +333,29 @@ def test_warm_started_stages_keep_the_whole_lineage(dataset, trained, tmp_path):
     card = (tmp_path / "s3" / "README.md").read_text()
     assert "stage 3:" in card and f"total {tot['cpu_hours']:.2f} CPU-hours" in card
     assert training_total(meta1)["stages"] == 1
+
+
+def test_frozen_layers_keep_their_warm_start_weights_and_the_rest_train(dataset, trained, tmp_path):
+    """frozen_layers=1 on the two-layer tiny Llama: layer 0's LoRA weights come out exactly as the warm-start
+    adapter's, layer 1's move; the card records the setting; freezing every layer is refused."""
+    import re
+
+    from safetensors.numpy import load_file
+
+    out1, _ = trained
+    cfg = FinetuneConfig(**{**CFG, "init_adapter": str(out1), "frozen_layers": 1, "epochs": 1})
+    meta = finetune(dataset, tmp_path / "f", cfg, progress=False)
+    assert meta["config"]["frozen_layers"] == 1
+    before = load_file(str(out1 / "adapter_model.safetensors"))
+    after = load_file(str(tmp_path / "f" / "adapter_model.safetensors"))
+    assert before.keys() == after.keys()
+    layer = {k: int(re.search(r"\.layers\.(\d+)\.", k).group(1)) for k in before}
+    assert sorted(set(layer.values())) == [0, 1]
+    for k in before:
+        same = np.array_equal(before[k], after[k])
+        assert same == (layer[k] == 0), k
+    with pytest.raises(SamllmError, match="frozen_layers=2 would freeze every LoRA weight: the model has 2"):
+        finetune(dataset, tmp_path / "g", FinetuneConfig(**{**CFG, "frozen_layers": 2}), progress=False)
+    assert not (tmp_path / "g").exists() or not any((tmp_path / "g").iterdir())
+    with pytest.raises(SamllmError, match="frozen_layers must be >= 0"):
+        FinetuneConfig(frozen_layers=-1)
