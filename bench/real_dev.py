@@ -58,19 +58,25 @@ def main() -> None:
     if not (ds / "samples.parquet").is_file():
         samllm("import", "lcllm", str(args.scenes), str(ds), "--split", "test")
     limit = ["--limit", str(args.limit)] if args.limit else []
-    preds: list[Path] = []
+    baselines: list[Path] = []
     timing: dict[str, float] = {}
     for name in ("cv", "ca"):
-        preds.append(_predict(ds, out / f"{name}.parquet", ["-p", name, *limit], timing))
+        baselines.append(_predict(ds, out / f"{name}.parquet", ["-p", name, *limit], timing))
+    llms: list[tuple[str, Path]] = []
     if not args.no_llm:
         for adapter in args.adapter or [None]:
             tag = "llm" if adapter is None else "llm-" + Path(adapter).name
             extra = [] if adapter is None else ["--adapter", adapter]
-            preds.append(_predict(ds, out / f"{tag}.parquet", ["-p", "llm", *extra, *limit], timing))
+            llms.append((tag, _predict(ds, out / f"{tag}.parquet", ["-p", "llm", *extra, *limit], timing)))
     by = [a for b in BY for a in ("--by", b)]
-    samllm("evaluate", *map(str, preds), "--against", str(ds), *by, "--out", str(out), "--no-plots")
-    report = (out / "report.md").read_text(encoding="utf-8")
-    print(report)
+    # evaluate names a predictor by its kind, so each adapter is evaluated beside the baselines on its own
+    for tag, preds in llms or [("baselines", None)]:
+        dest = out if len(llms) <= 1 else out / tag
+        files = [*baselines, *([preds] if preds else [])]
+        samllm("evaluate", *map(str, files), "--against", str(ds), *by, "--out", str(dest), "--no-plots")
+        if len(llms) > 1:
+            print(f"\n# {tag}\n")
+        print((dest / "report.md").read_text(encoding="utf-8"))
     import pyarrow.parquet as pq
 
     from samllm.samples.profile import markdown, scene_profile
