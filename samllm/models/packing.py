@@ -90,11 +90,13 @@ def set_packed(model, on: bool) -> int:
     """
     import torch
 
-    if getattr(model, _FLAG, None) == on:
+    usable = on and _ops_available()
+    # the same request is answered from the last call's result, unless what the CPU may run changed since
+    # (SAMLLM_CPU_BF16): packing asked while bf16 was declared unusable packed nothing, and must not stick
+    if getattr(model, _FLAG, None) == on and getattr(model, "_samllm_pack_usable", usable) == usable:
         return int(getattr(model, "_samllm_n_packed", 0))
     n = 0
     checked: dict = {}
-    usable = on and _ops_available()
     for module in model.modules():
         if not isinstance(module, torch.nn.Linear):
             continue
@@ -105,4 +107,5 @@ def set_packed(model, on: bool) -> int:
             n += 1
     setattr(model, _FLAG, on)
     model._samllm_n_packed = n
+    model._samllm_pack_usable = usable
     return n
