@@ -342,7 +342,10 @@ def _locate(path: Path, header: list[str], from_line: int, message: str) -> Sour
                 text = raw.decode("utf-8")
             except UnicodeDecodeError:
                 return SourceError("line is not UTF-8 text", path, line=lineno)
-            cells = next(csv.reader(io.StringIO(text)), [])
+            try:
+                cells = next(csv.reader(io.StringIO(text)), [])
+            except csv.Error as exc:  # a carriage return inside the line, found by tests/fuzz
+                return SourceError(f"line is not CSV: {exc}", path, line=lineno)
             if not cells:
                 continue
             if len(cells) != len(header):

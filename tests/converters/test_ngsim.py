@@ -16,7 +16,7 @@ from samllm.errors import SourceError
 from samllm.samples.events import LEFT, detect_lane_changes
 from samllm.samples.tracks import TrackIndex
 from samllm.validate import check_recording
-from tests.ngsim_fixture import FIRST_FRAME, T0_MS, base_rows, row, write_csv, write_txt
+from tests.ngsim_fixture import FIRST_FRAME, T0_MS, base_rows, row, traffic_rows, write_csv, write_txt
 
 FT = 0.3048
 RID = "us-101_20050615_0750"
@@ -342,3 +342,14 @@ def test_marking_at_the_median_switch_position_with_enough_switches(tmp_path):
     events = detect_lane_changes(TrackIndex(rec))
     assert len(events) == 12 and set(events.intention) == {LEFT}
     assert events.t_ins == pytest.approx([1.25] * 12)  # 13.2 -> 12.8 ft at frames 22 -> 23: halfway
+
+
+def test_csv_carriage_return_inside_a_line_is_named(tmp_path):
+    """Found by tests/fuzz: a CR in the middle of a CSV line was a csv.Error, not a SourceError."""
+    path = write_csv(tmp_path / "export.csv", traffic_rows(frames=40, per_lane=2))
+    lines = path.read_bytes().split(b"\n")
+    lines[5] = lines[5].replace(b",", b",\r", 1)
+    path.write_bytes(b"\n".join(lines))
+    with pytest.raises(SourceError, match="line is not CSV") as exc:
+        list(NGSIMSource().read(path))
+    assert exc.value.line == 6

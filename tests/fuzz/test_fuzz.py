@@ -1,4 +1,5 @@
-"""Property-based fuzzing of every reader (issue 24): highD CSV (tracks, tracksMeta, recordingMeta), MCAP
+"""Property-based fuzzing of every reader (issue 24): highD CSV (tracks, tracksMeta, recordingMeta), NGSIM
+(both kinds), MCAP
 bytes and JSON payloads, converted Parquet folders (recording.json and table cells), LC-LLM text and adapter
 cards. Each reader either returns or raises a SamllmError; anything else is a finding (Hypothesis prints
 the smallest input it found).
@@ -129,6 +130,39 @@ def test_fuzz_highd_csv(seeds, tmp_path):
             f = d / f"07_{table}.csv"
             f.write_bytes(T.apply_csv_edit(f.read_bytes(), e))
         holds(T.read_highd, d / "07")
+
+    run_budgeted(fuzz)
+
+
+# --- NGSIM (issue 25) ---
+
+
+@pytest.mark.parametrize("kind", ["csv", "txt"])
+def test_fuzz_ngsim(kind, tmp_path):
+    """Edits of an NGSIM file of either kind (the CSV export with header, the whitespace .txt): cells
+    replaced (the .txt's cells are spliced as bytes), lines dropped, duplicated or cut, bytes spliced."""
+    from samllm.sources import open_recordings
+    from tests.ngsim_fixture import traffic_rows, write_csv, write_txt
+
+    seed_dir = _fresh(tmp_path, "seed")
+    name = "export.csv" if kind == "csv" else "trajectories-0750am.txt"
+    write = write_csv if kind == "csv" else write_txt
+    good = write(seed_dir / name, traffic_rows(frames=40, per_lane=2)).read_bytes()
+    shape = (good.count(b"\n") + 1, good.split(b"\n")[1].count(b",") + 1 if kind == "csv" else 1)
+
+    @given(st.lists(T.csv_edit(*shape), min_size=1, max_size=3))
+    def fuzz(edits):
+        d = _fresh(tmp_path, "us-101")
+        data = good
+        for e in edits:
+            data = T.apply_csv_edit(data, e)
+        (d / name).write_bytes(data)
+
+        def read(path: Path) -> None:
+            for _ in open_recordings(path):
+                pass
+
+        holds(read, d / name)
 
     run_budgeted(fuzz)
 
