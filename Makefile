@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 BIN := $(VENV)/bin
 DEMO_OUT ?= demo-out
 
-.PHONY: demo test test-fast test-portable fuzz lint venv js clean ci-eval
+.PHONY: demo test test-fast test-portable test-llamacpp fuzz lint venv js clean ci-eval
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -39,6 +39,15 @@ test: venv js
 # tested on AVX-512 machines too (CI runs it after `make test`).
 test-portable: venv
 	SAMLLM_CPU_BF16=emulated ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 $(BIN)/pytest -q tests/models
+
+# The llama.cpp backend's tests with llama-cpp-python installed (`make test` runs the rest of
+# tests/models/test_llamacpp.py and skips these with the reason). The extra builds llama.cpp from source (a C
+# compiler and CMake, 10-25 minutes on 2 cores the first time; pip keeps the wheel). CI runs it after
+# `make test-portable`; where the extra cannot be built it says so and the step is skipped.
+test-llamacpp: venv
+	@if $(PY) -m pip install -q -e '.[llamacpp]'; then rm -rf samllm.egg-info; \
+	$(BIN)/pytest -q tests/models/test_llamacpp.py; \
+	else rm -rf samllm.egg-info; echo "WARNING: llama-cpp-python could not be built here: the llama.cpp backend tests are skipped"; fi
 
 # Property-based fuzzing of every reader (tests/fuzz/), FUZZ_SECONDS per target (CI: 60). `make test` runs the
 # same targets with a few examples each.

@@ -9,14 +9,15 @@ import click
 
 from samllm.models.speedups import Speedups
 
-#: The speed options' keyword names (Speedups' fields), plus quantize (approximate, so not a Speedup).
+#: The speed options' keyword names (Speedups' fields), plus quantize (approximate, so not a Speedup) and
+#: the decoder backend with its GGUF weight type.
 SPEED_NAMES = Speedups.names()
-SPEED_KEYS = (*SPEED_NAMES, "quantize")
+SPEED_KEYS = (*SPEED_NAMES, "quantize", "backend", "gguf_type")
 
 
 def speed_options(fn: Callable) -> Callable:
-    """Add --<option>/--no-<option> for every field of Speedups (exact, on by default) and --quantize
-    (opt-in)."""
+    """Add --<option>/--no-<option> for every field of Speedups (exact, on by default), --quantize (opt-in)
+    and --backend / --gguf-type."""
     options = [
         click.option(
             f"--{name.replace('_', '-')}/--no-{name.replace('_', '-')}",
@@ -35,6 +36,27 @@ def speed_options(fn: Callable) -> Callable:
             show_default=True,
             help="llm: int8 dynamic quantisation of the Linear layers but the output head, per output "
             "channel (CPU, float32; approximate, accuracy in bench/RESULTS.md).",
+        )
+    )
+    options.append(
+        click.option(
+            "--backend",
+            type=click.Choice(["torch", "llamacpp"]),
+            default="torch",
+            show_default=True,
+            help="llm: decoder backend: samllm's torch decoder, or llama.cpp's CPU kernels on a GGUF export "
+            "of the merged model (same grammar, probes and retries; needs `pip install 'samllm[llamacpp]'`; "
+            "speed and agreement per CPU kind in bench/RESULTS.md).",
+        )
+    )
+    options.append(
+        click.option(
+            "--gguf-type",
+            type=click.Choice(["f32", "q8_0"]),
+            default="f32",
+            show_default=True,
+            help="llm, --backend llamacpp: weights of the GGUF export, f32 (the same weights) or q8_0 "
+            "(8-bit blocks of 32: approximate).",
         )
     )
     for opt in reversed(options):

@@ -16,6 +16,7 @@ EXTRAS: dict[str, tuple[tuple[str, ...], str]] = {
     "sim": (("libsumo", "sumolib"), "the SUMO simulator"),
     "plot": (("matplotlib",), "plots"),
     "ray": (("ray",), "the Ray engine"),
+    "llamacpp": (("llama_cpp",), "the llama.cpp backend (--backend llamacpp)"),
 }
 
 

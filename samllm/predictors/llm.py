@@ -77,6 +77,31 @@ def quantize_int8(model):
     return torch.ao.quantization.quantize_dynamic(model, spec, dtype=torch.qint8)
 
 
+#: Decoder backends: samllm's own torch decoder, or llama.cpp on a GGUF export (samllm.models.llamacpp).
+BACKENDS = ("torch", "llamacpp")
+
+
+def _backend_options(backend: str, gguf_type: str, dtype: str, device: str, quantize) -> tuple[str, str]:
+    """(dtype, device) once the backend is checked: llama.cpp runs on the CPU from float32 weights."""
+    from samllm.models.gguf_export import QTYPES
+
+    if backend not in BACKENDS:
+        raise SamllmError(f"unknown decoder backend {backend!r}: use {' or '.join(BACKENDS)}")
+    if gguf_type not in QTYPES:
+        raise SamllmError(f"unknown GGUF weight type {gguf_type!r}: use {' or '.join(QTYPES)}")
+    if backend == "torch":
+        return dtype, device
+    if device not in ("auto", "cpu"):
+        raise SamllmError(f"--backend llamacpp runs on the CPU only, not on device {device!r}")
+    if dtype not in ("auto", "float32"):
+        raise SamllmError(
+            f"--backend llamacpp exports float32 weights (--gguf-type sets its types), not dtype {dtype!r}"
+        )
+    if quantize:
+        raise SamllmError("--quantize is torch's int8; with --backend llamacpp use --gguf-type q8_0")
+    return "float32", "cpu"
+
+
 def _quantize_options(quantize: str | None, dtype: str, device: str) -> tuple[str | None, str, str]:
     """(quantize, dtype, device) once `quantize` is checked: "none" is None; int8 is float32 on the CPU."""
     if quantize not in (None, "none", "int8"):
@@ -117,6 +142,11 @@ class LLMPredictor(Predictor):
         quantize: None, or "int8": torch dynamic int8 quantisation of the Linear layers but the output head,
             one scale per output channel (CPU, float32 weights; approximate: answers can change, see
             bench/RESULTS.md).
+        backend: "torch" (samllm's decoder) or "llamacpp": the same decoding (grammar, probes, retries,
+            prefix cache, sorted batches; no drafts) with the forward passes run by llama.cpp on a GGUF
+            export of the merged model, cached under samllm's cache folder (samllm.models.llamacpp; needs
+            llama-cpp-python, CPU only).
+        gguf_type: weights of that export: "f32" (the same weights) or "q8_0" (8-bit blocks; approximate).
     """
 
     name = "llm"
@@ -137,6 +167,8 @@ class LLMPredictor(Predictor):
         constrain: bool = True,
         prompt_style: str | None = None,
         quantize: str | None = None,
+        backend: str = "torch",
+        gguf_type: str = "f32",
         speedups=None,
         **speed: bool,
     ):
@@ -146,6 +178,12 @@ class LLMPredictor(Predictor):
         from samllm.finetune.config import default_max_new_tokens
 
         quantize, dtype, device = _quantize_options(quantize, dtype, device)
+        dtype, device = _backend_options(backend, gguf_type, dtype, device, quantize)
+        if backend == "llamacpp":
+            from samllm.models.llamacpp import _lib
+
+            _lib()  # a missing llama-cpp-python is said before the model loads
+            merge = True  # llama.cpp runs the merged weights
         if threads:
             import torch
 
@@ -174,6 +212,11 @@ class LLMPredictor(Predictor):
                 + ", ".join(Speedups.names())
             )
         self._setup_speedups(dataclasses.replace(speedups or Speedups(), **speed), quantize)
+        self.backend, self.gguf_type = backend, gguf_type
+        self.gguf_path: Path | None = None
+        self.lcpp: Any = None  # samllm.models.llamacpp.LlamaCppModel with --backend llamacpp
+        if backend == "llamacpp":
+            self._setup_llamacpp(threads)
 
     def _load(self, adapter, model, format, dtype, device, merge) -> tuple[str | Path, str]:
         """Load the adapter (default: the shipped one for `format`) or, for "none", the bare base model into
@@ -243,6 +286,21 @@ class LLMPredictor(Predictor):
                 warnings.simplefilter("ignore")
                 self.loaded.model = quantize_int8(self.loaded.model)
 
+    def _setup_llamacpp(self, threads: int | None) -> None:
+        """Export the merged model to GGUF once (cached by base model, adapter and weight type) and load it
+        into a llama.cpp context for `batch_size` rows."""
+        import torch
+
+        from samllm.models.gguf_export import cached_export
+        from samllm.models.llamacpp import LlamaCppModel
+
+        path = cached_export(self.loaded, self.meta.get("adapter_sha256") or "none", self.gguf_type)
+        budget = 1536 + self.max_new_tokens  # prompt (about 700 tokens on SAM prompts) and answer
+        self.lcpp = LlamaCppModel(
+            path, self.batch_size, budget, threads or torch.get_num_threads(), kv_f32=self.gguf_type == "f32"
+        )
+        self.gguf_path = path
+
     def describe(self) -> dict:
         return {
             "predictor": self.name,
@@ -267,6 +325,8 @@ class LLMPredictor(Predictor):
                 "answer_grammar": self.constraint is not None,
                 **self.speedups.describe(),
                 "quantize": self.quantize,
+                "backend": self.backend,
+                **({"gguf_type": self.gguf_type} if self.backend == "llamacpp" else {}),
             },
         }
 
@@ -290,26 +350,43 @@ class LLMPredictor(Predictor):
         ]
         return np.argsort(lengths, kind="stable").tolist()
 
-    def predict(self, samples: list[dict]) -> list[Prediction]:
+    def _generate(self, *args, **kwargs):
+        """The decoder of this predictor's backend, with its speed options."""
+        if self.lcpp is not None:
+            from samllm.models.llamacpp import generate_llamacpp
+
+            return generate_llamacpp(
+                self.lcpp,
+                *args,
+                prefix_cache=self.prefix_cache,
+                use_prefix=self.speedups.prefix_cache,
+                sort_by_length=self.speedups.sort_by_length,
+                drafts=self.drafts if self.speedups.drafts else None,
+                **kwargs,
+            )
         from samllm.models.generate import generate
+
+        return generate(
+            self.loaded.model,
+            *args,
+            speedups=self.speedups,
+            prefix_cache=self.prefix_cache,
+            drafts=self.drafts,
+            **kwargs,
+        )
+
+    def predict(self, samples: list[dict]) -> list[Prediction]:
         from samllm.prompts import build_prompt_messages, parse_answer
 
         tok = self.loaded.tokenizer
         prompts = [build_prompt_messages(r, self.format, self.prompt_style, self.grid) for r in samples]
-        fast: dict[str, Any] = {
-            "speedups": self.speedups,
-            "prefix_cache": self.prefix_cache,
-            "drafts": self.drafts,
-        }
-        gens = generate(
-            self.loaded.model,
+        gens = self._generate(
             tok,
             prompts,
             max_new_tokens=self.max_new_tokens,
             batch_size=self.batch_size,
             probe_ids=self.digit_ids,
             constraint=self.constraint,
-            **fast,
         )
         parsed = [parse_answer(g.text, self.format, grid=self.grid) for g in gens]
         latency = [g.latency_s for g in gens]
@@ -318,8 +395,7 @@ class LLMPredictor(Predictor):
             bad = [i for i, p in enumerate(parsed) if not p.ok]
             if not bad:
                 break
-            again = generate(
-                self.loaded.model,
+            again = self._generate(
                 tok,
                 [prompts[i] for i in bad],
                 max_new_tokens=self.max_new_tokens,
@@ -328,7 +404,6 @@ class LLMPredictor(Predictor):
                 do_sample=True,
                 constraint=self.constraint,
                 seed=self.seed + 1000 * (k + 1),
-                **fast,
             )
             for i, g in zip(bad, again, strict=True):
                 latency[i] += g.latency_s
