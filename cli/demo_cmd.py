@@ -38,7 +38,7 @@ Examples:
 
 \b
 Time on 2 CPU cores (the LLM's 200 samples dominate; bench/RESULTS.md):
-  native bf16 (AVX-512 BF16 / AMX): about 2 minutes (0.45 s per LLM sample, bfloat16)
+  native bf16 (AVX-512 BF16 / AMX): about 2-3.5 minutes (0.45-0.85 s per LLM sample, bfloat16)
   AVX2 only (e.g. AMD EPYC):        about 6 minutes (1.6 s per LLM sample, float32)
   `samllm demo --limit 20` predicts a fifth of that.
 """,
