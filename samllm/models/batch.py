@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from samllm.models.chat import left_padded
+from samllm.models.drafts import allowed_draft
 from samllm.models.kv_cache import buffer_layer_class, cache_kwarg, device_of, new_cache
 from samllm.models.sampling import sample_token
 
@@ -148,20 +149,9 @@ class _Batch:
     def _draft(self, j: int) -> tuple[list[int], list]:
         """Row j's draft tokens that the constraint allows, each with the constraint's action before it."""
         room = self.max_new_tokens - len(self.tokens[j])
-        proposal = self.drafts.propose(self.tokens[j], room)
-        text, toks, actions = self.texts[j], [], []
-        for t in proposal:
-            kind, arg = act = self.action(text)
-            if kind == "force":
-                t = int(arg)
-            elif kind == "ban" and bool((arg == t).any()):
-                break
-            toks.append(t)
-            actions.append(act)
-            if t == self.eos:
-                break
-            text += self.pieces[t]
-        return toks, actions
+        return allowed_draft(
+            self.drafts, self.tokens[j], self.texts[j], room, self.action, self.pieces, self.eos
+        )
 
     def run_chunks(self, chunks: list[list[int]], width: int, pad) -> list:
         """Run one step's chunks (left-padded to `width`) through the model. Per row, the logits its

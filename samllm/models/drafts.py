@@ -101,3 +101,26 @@ class NgramDrafts:
             out.append(t)
             ctx = ctx[1:] + [t] if len(ctx) >= max(self.orders) else ctx + [t]
         return out
+
+
+def allowed_draft(drafts: NgramDrafts, tokens: list[int], text: str, room: int, action, pieces, eos):
+    """The draft `drafts` proposes after a row's `tokens` (at most `room`), cut to what the constraint
+    allows: (draft tokens, the constraint's action before each). `action(text)` is the constraint's answer
+    for a text ("force" replaces the proposed token, a "ban" of it ends the draft); `text` is the row's text
+    so far, `pieces` each token's text. Shared by both decoders (samllm.models.batch, samllm.models.llamacpp).
+    """
+    import numpy as np
+
+    text, toks, actions = text, [], []
+    for t in drafts.propose(tokens, room):
+        kind, arg = act = action(text)
+        if kind == "force":
+            t = int(arg)
+        elif kind == "ban" and bool((np.asarray(arg) == t).any()):
+            break
+        toks.append(t)
+        actions.append(act)
+        if t == eos:
+            break
+        text += pieces[t]
+    return toks, actions

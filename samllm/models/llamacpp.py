@@ -208,22 +208,11 @@ class _Rows:
         return self.constraint.action(text) if self.constraint is not None else ("free", None)
 
     def draft(self, j: int, drafts) -> tuple[list[int], list]:
-        """Row j's draft tokens that the constraint allows, each with the constraint's action before it
-        (as samllm.models.batch._Batch._draft)."""
-        proposal = drafts.propose(self.tokens[j], self.max_new_tokens - len(self.tokens[j]))
-        text, toks, actions = self.texts[j], [], []
-        for t in proposal:
-            kind, arg = act = self.action(text)
-            if kind == "force":
-                t = int(arg)
-            elif kind == "ban" and bool((np.asarray(arg) == t).any()):
-                break
-            toks.append(t)
-            actions.append(act)
-            if t == self.eos:
-                break
-            text += self.pieces[t]
-        return toks, actions
+        """Row j's draft tokens that the constraint allows, each with the constraint's action before it."""
+        from samllm.models.drafts import allowed_draft
+
+        room = self.max_new_tokens - len(self.tokens[j])
+        return allowed_draft(drafts, self.tokens[j], self.texts[j], room, self.action, self.pieces, self.eos)
 
 
 def decode_batch_llamacpp(
