@@ -111,7 +111,8 @@ def allowed_draft(drafts: NgramDrafts, tokens: list[int], text: str, room: int, 
     """
     import numpy as np
 
-    text, toks, actions = text, [], []
+    toks: list[int] = []
+    actions: list = []
     for t in drafts.propose(tokens, room):
         kind, arg = act = action(text)
         if kind == "force":
