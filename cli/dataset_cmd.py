@@ -129,7 +129,7 @@ def dataset(
     """Build prediction samples from INPUT (highD, ROS bag, converted recordings, any installed source) into
     OUTDIR; the input's source options (as for samllm convert) choose what is read.
 
-    Writes OUTDIR/samples.parquet (one row per sample), OUTDIR/jsonl/<sam|sam_cv|lc4|lc20>/<split>.jsonl (chat
+    Writes OUTDIR/samples.parquet (one row per sample), OUTDIR/jsonl/<format>/<split>.jsonl (chat
     messages for training) and OUTDIR/stats.json (counts, drop reasons, output sizes, fit report).
     """
     from samllm.dataset import write_dataset

@@ -24,8 +24,8 @@ if TYPE_CHECKING:
     type=click.Choice(list(format_names())),
     default="sam",
     show_default=True,
-    help="Answer format learned: sam (intention + 4 SAM parameters), sam_cv, lc4 / lc20 (4 or 20 "
-    "trajectory points).",
+    help="Answer format learned: sam (intention + 4 SAM parameters), sam_cv / sam_ca (keep-lane x as the "
+    "offset from constant velocity / acceleration), lc4 / lc20 (4 or 20 trajectory points).",
 )
 @click.option(
     "--train-splits",

@@ -13,6 +13,7 @@ import numpy as np
 
 from samllm.predictors.base import Prediction, Predictor
 from samllm.predictors.features import current_state
+from samllm.prompts.formats import CA_MAX_ABS_ACCEL
 
 
 def intention_from_lateral(y_end: float, threshold: float) -> int:
@@ -28,7 +29,11 @@ class KinematicPredictor(Predictor):
     """x(t) = vx·t + ½·ax·t², y(t) = vy·t + ½·ay·t² (ax = ay = 0 for constant velocity)."""
 
     def __init__(
-        self, name: str, use_acceleration: bool, lc_threshold_m: float = 1.75, max_abs_accel: float = 4.0
+        self,
+        name: str,
+        use_acceleration: bool,
+        lc_threshold_m: float = 1.75,
+        max_abs_accel: float = CA_MAX_ABS_ACCEL,
     ):
         self.name = name
         self.use_acceleration = use_acceleration

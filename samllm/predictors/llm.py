@@ -420,7 +420,7 @@ class LLMPredictor(Predictor):
         from samllm.prompts import trajectory_at
         from samllm.prompts.parse import absolute_points
 
-        vx, vy, _, _ = current_state(row)
+        vx, vy, ax, _ = current_state(row)
         sid = str(row.get("sample_id"))
         common = dict(
             sample_id=sid,
@@ -444,9 +444,9 @@ class LLMPredictor(Predictor):
                 parse_reason=parsed.reason,
                 **common,
             )
-        xy = np.asarray(trajectory_at(parsed, self.t, vx, model=self.sam_model), float).reshape(-1, 2)
+        xy = np.asarray(trajectory_at(parsed, self.t, vx, model=self.sam_model, ax0=ax), float).reshape(-1, 2)
         rep = "sam" if parsed.sam_params is not None else "points"
-        points = absolute_points(parsed, vx)
+        points = absolute_points(parsed, vx, ax)
         return Prediction(
             intention=parsed.intention,
             representation=rep,

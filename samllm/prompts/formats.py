@@ -11,9 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from samllm import schema
 from samllm.errors import SamllmError
 
+#: m/s^2. The constant-acceleration baseline's clip of the measured acceleration (a single spike would
+#: otherwise throw a 4 s extrapolation off by tens of metres); `ca` and the `sam_ca` format share it.
+CA_MAX_ABS_ACCEL = 4.0
 #: Answer-point columns of the sample row per point count (the truth a point answer is written from).
 POINT_COLUMNS = {4: ("ans4_x", "ans4_y"), 20: ("ans20_x", "ans20_y")}
 
@@ -28,6 +33,8 @@ class AnswerFormat:
         n_points: trajectory points of a point answer (4 or 20: the sample's answer columns).
         sam: lane changes are answered with the 4 SAM parameters instead of points.
         cv_offset: point answers give x as the offset from constant velocity (x - vx * t), y as is.
+        ca_offset: point answers give x as the offset from constant acceleration
+            (x - vx * t - ax * t^2 / 2, ax clipped to +-CA_MAX_ABS_ACCEL as the `ca` baseline does), y as is.
         max_new_tokens: generation budget of one answer.
         description: one line for the schema and `--help`.
     """
@@ -37,6 +44,7 @@ class AnswerFormat:
     n_points: int
     sam: bool
     cv_offset: bool = False
+    ca_offset: bool = False
     max_new_tokens: int = 256
     description: str = ""
 
@@ -46,8 +54,26 @@ class AnswerFormat:
                 f"answer format {self.name!r}: n_points must be one of {sorted(POINT_COLUMNS)} "
                 "(the sample's answer columns)"
             )
+        if self.cv_offset and self.ca_offset:
+            raise SamllmError(f"answer format {self.name!r}: cv_offset and ca_offset exclude each other")
         if not self.name.isidentifier():
             raise SamllmError(f"answer format name {self.name!r} must be an identifier (it names a column)")
+
+    @property
+    def x_offset(self) -> str | None:
+        """The kinematic baseline point answers' x is written against: "cv", "ca" or None (absolute)."""
+        return "cv" if self.cv_offset else "ca" if self.ca_offset else None
+
+    def baseline_x(self, vx: float, ax: float, t: np.ndarray) -> np.ndarray:
+        """x (m, target frame) of this format's baseline at times `t` (s): what the written x is an offset
+        from (zeros for absolute formats). vx in m/s, ax in m/s^2 (clipped like the `ca` baseline)."""
+        t = np.asarray(t, dtype=np.float64)
+        if self.cv_offset:
+            return float(vx) * t
+        if self.ca_offset:
+            a = float(np.clip(ax, -CA_MAX_ABS_ACCEL, CA_MAX_ABS_ACCEL))
+            return float(vx) * t + 0.5 * a * t**2
+        return np.zeros_like(t)
 
 
 _FORMATS: dict[str, AnswerFormat] = {}
@@ -96,6 +122,14 @@ for _f in (
         sam=True,
         cv_offset=True,
         description="SAM-LLM hybrid, keep-lane x as the offset from constant velocity",
+    ),
+    AnswerFormat(
+        "sam_ca",
+        1,
+        4,
+        sam=True,
+        ca_offset=True,
+        description="SAM-LLM hybrid, keep-lane x as the offset from constant acceleration",
     ),
 ):
     register_format(_f)

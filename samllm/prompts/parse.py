@@ -183,25 +183,31 @@ def _points(body: str, line_no: int, fmt: str, want: int) -> np.ndarray:
     return pts
 
 
-def absolute_points(parsed: ParsedAnswer, vx0: float) -> np.ndarray | None:
-    """The answer points in the target frame (m): as written, or for constant-velocity-offset formats
-    (CV_OFFSET_FORMATS) with vx0 * t added back to x."""
+def absolute_points(parsed: ParsedAnswer, vx0: float, ax0: float = 0.0) -> np.ndarray | None:
+    """The answer points in the target frame (m): as written, or for offset formats with their baseline
+    added back to x: vx0 * t (CV_OFFSET_FORMATS), vx0 * t + ax0 * t^2 / 2 (CA_OFFSET_FORMATS, ax0 clipped as
+    the `ca` baseline does). vx0 in m/s, ax0 in m/s^2, both along the target frame's x at t = 0."""
     if parsed.points is None:
         return None
     pts = np.array(parsed.points, dtype=np.float64)
-    if parsed.format is not None and get_format(parsed.format).cv_offset and parsed.point_times is not None:
-        pts[:, 0] += float(vx0) * parsed.point_times
+    if parsed.format is not None and parsed.point_times is not None:
+        pts[:, 0] += get_format(parsed.format).baseline_x(vx0, ax0, parsed.point_times)
     return pts
 
 
 def trajectory_at(
-    parsed: ParsedAnswer, times: np.ndarray, vx0: float, model: str = sam.DEFAULT_MODEL
+    parsed: ParsedAnswer,
+    times: np.ndarray,
+    vx0: float,
+    model: str = sam.DEFAULT_MODEL,
+    ax0: float = 0.0,
 ) -> np.ndarray:
     """(n, 2) target-frame (x, y) in m at `times` (s after the reference time).
 
     SAM answers are evaluated with `samllm.sam` (model `model`, speed vx0 m/s along x at t = 0). Point
-    answers are interpolated linearly from (0, 0) at t = 0 through the points and extrapolated beyond the
-    last one with the last segment's velocity.
+    answers (made absolute by `absolute_points` with vx0 and ax0, m/s^2) are interpolated linearly from
+    (0, 0) at t = 0 through the points and extrapolated beyond the last one with the last segment's
+    velocity.
 
     Raises:
         ValueError: the answer did not parse.
@@ -213,7 +219,7 @@ def trajectory_at(
         p = np.array([[parsed.sam_params[k] for k in SAM_PARAMS]])
         x, y = sam.evaluate(model, p, times, vx0)
         return np.column_stack([x[0], y[0]])
-    points = absolute_points(parsed, vx0)
+    points = absolute_points(parsed, vx0, ax0)
     if points is None or parsed.point_times is None:
         raise ValueError("a parsed answer without SAM parameters holds points")
     tk = np.r_[0.0, parsed.point_times]

@@ -29,6 +29,10 @@ SAM_FORMATS: tuple[str, ...] = tuple(f for f in BUILTIN if get_format(f).sam)
 #: Formats whose point answers give x as the offset from constant velocity (x - vx * t), y as is: the model
 #: then needs no multiplication of a speed it has never seen (keep-lane x at 4 s is ~100 m at 25 m/s).
 CV_OFFSET_FORMATS: tuple[str, ...] = tuple(f for f in BUILTIN if get_format(f).cv_offset)
+#: Formats whose point answers give x as the offset from constant acceleration (x - vx*t - ax*t^2/2): a
+#: keep-lane vehicle that brakes or speeds up is then answered near 0 too (constant velocity misses it by
+#: ax*8 m at 4 s).
+CA_OFFSET_FORMATS: tuple[str, ...] = tuple(f for f in BUILTIN if get_format(f).ca_offset)
 INTENTION_LABELS: dict[int, str] = LABELS
 DECIMALS = 2
 #: Number of answer points per format when the answer is a point list.
@@ -109,6 +113,11 @@ def system_text(fmt: str, grid: TimeGrid | None = None) -> str:
                 ", x as the offset from constant velocity: dx = x - vx*t (m), y as is",
                 example.replace("x", "dx"),
             )
+        elif spec.ca_offset:
+            offsets, shown = (
+                ", x as the offset from constant acceleration: dx = x - vx*t - ax*t^2/2 (m), y as is",
+                example.replace("x", "dx"),
+            )
         lines += [
             f'- Trajectory: "{shown}" (keep lane: {n} points, {when}{offsets})',
             '- SAM: "W=<m>, D=<s>, v0=<m/s>, dvx=<m/s>" (lane change, instead of the trajectory: the '
@@ -181,8 +190,9 @@ def _answer_body(row: dict[str, Any], fmt: str, intention: int, grid: TimeGrid |
     if row.get(cx) is None:
         raise SamllmError(f"sample {row.get('sample_id')}: no ground-truth answer points ({cx})")
     xs = np.asarray(row[cx], dtype=float)
-    if spec.cv_offset:
-        xs = xs - float(row["vx"]) * answer_point_times(row, len(xs), grid)
+    if spec.x_offset is not None:
+        ax = float(row["ax"]) if spec.ca_offset else 0.0
+        xs = xs - spec.baseline_x(float(row["vx"]), ax, answer_point_times(row, len(xs), grid))
     return f'- Trajectory: "{points_text(xs, row[cy])}"'
 
 

@@ -81,8 +81,11 @@ def test_the_other_layers_accept_it(sam20):
 def test_formats_are_validated_and_unknown_ones_named():
     with pytest.raises(SamllmError, match="n_points must be one of"):
         AnswerFormat("lc8", 1, 8, sam=False)
+    with pytest.raises(SamllmError, match="cv_offset and ca_offset exclude each other"):
+        AnswerFormat("both", 1, 4, sam=True, cv_offset=True, ca_offset=True)
     with pytest.raises(SamllmError, match="registered already"):
         register_format(AnswerFormat("sam", 1, 4, sam=True))
-    with pytest.raises(SamllmError, match="unknown answer format 'nope'; formats are sam, lc4, lc20, sam_cv"):
+    known = "sam, lc4, lc20, sam_cv, sam_ca"
+    with pytest.raises(SamllmError, match=f"unknown answer format 'nope'; formats are {known}"):
         get_format("nope")
     assert not parse_answer("x", "nope").ok

@@ -8,6 +8,7 @@ import pytest
 from samllm import sam
 from samllm.converters import highd
 from samllm.dataset import add_texts
+from samllm.predictors.kinematic import KinematicPredictor
 from samllm.prompts import (
     FORMATS,
     answer_text,
@@ -74,19 +75,21 @@ def test_render_parse_is_the_identity_on_every_generated_sample(rows):
             assert p.intention == row["intention"]
             rebuilt = dict(row)
             if p.sam_params is not None:
-                assert fmt in ("sam", "sam_cv") and row["intention"] > 0
+                assert fmt in ("sam", "sam_cv", "sam_ca") and row["intention"] > 0
                 for k, v in p.sam_params.items():
                     assert v == float(num(row[f"sam_{k}"]))
                     rebuilt[f"sam_{k}"] = v
             else:
                 cx, cy = ("ans20_x", "ans20_y") if fmt == "lc20" else ("ans4_x", "ans4_y")
-                pts = absolute_points(p, row["vx"])
-                if (
-                    fmt == "sam_cv"
-                ):  # x printed as the offset from constant velocity, so rounded after subtracting
+                pts = absolute_points(p, row["vx"], row["ax"])
+                if fmt in ("sam_cv", "sam_ca"):  # x printed as an offset from a baseline: rounded after it
+                    a = np.clip(row["ax"], -4.0, 4.0) if fmt == "sam_ca" else 0.0
                     np.testing.assert_allclose(
                         p.points[:, 0],
-                        [float(num(x - row["vx"] * t)) for x, t in zip(row[cx], (1, 2, 3, 4), strict=True)],
+                        [
+                            float(num(x - row["vx"] * t - 0.5 * a * t * t))
+                            for x, t in zip(row[cx], (1, 2, 3, 4), strict=True)
+                        ],
                         atol=1e-9,
                     )
                     np.testing.assert_allclose(pts[:, 0], row[cx], atol=0.005 + 1e-9)
@@ -200,6 +203,32 @@ def test_sam_cv_keep_lane_points_are_offsets_from_constant_velocity():
         trajectory_at(p, np.array([1.0, 2.0, 3.0, 4.0]), 27.5)[:, 0], row["ans4_x"], atol=1e-9
     )
     assert "dx = x - vx*t" in system_text("sam_cv") and "dx" not in system_text("sam")
+
+
+def test_sam_ca_keep_lane_points_are_offsets_from_constant_acceleration():
+    # Braking at 1.5 m/s^2 from 27.5 m/s: x(t) = 27.5 t - 0.75 t^2 = 26.75, 52.0, 75.75, 98.0 m; the truth
+    # lies 0.1 m ahead of that at 1 and 2 s and 0.1 m behind at 3 and 4 s.
+    row = _row(vx=27.5, ax=-1.5, ans4_x=[26.85, 52.1, 75.65, 97.9], ans4_y=[0.01, 0.02, -0.01, 0.0])
+    text = answer_text(row, "sam_ca")
+    assert text.endswith('- Trajectory: "[(0.10,0.01), (0.10,0.02), (-0.10,-0.01), (-0.10,0.00)]"')
+    p = parse_answer(text, "sam_ca")
+    t = np.array([1.0, 2.0, 3.0, 4.0])
+    np.testing.assert_allclose(trajectory_at(p, t, 27.5, ax0=-1.5)[:, 0], row["ans4_x"], atol=1e-9)
+    np.testing.assert_allclose(absolute_points(p, 27.5, -1.5)[:, 0], row["ans4_x"], atol=1e-9)
+    # sam_cv writes the braking itself, 12.1 m at 4 s, which the model would have to work out from ax.
+    assert answer_text(row, "sam_cv").endswith('(-6.85,-0.01), (-12.10,0.00)]"')
+    assert "dx = x - vx*t - ax*t^2/2" in system_text("sam_ca") and "ax*t^2" not in system_text("sam_cv")
+
+
+def test_sam_ca_clips_the_acceleration_like_the_ca_baseline():
+    # A 9 m/s^2 spike is read as 4 m/s^2 (CA_MAX_ABS_ACCEL), as the ca predictor extrapolates it.
+    row = _row(vx=20.0, ax=9.0, ans4_x=[22.0, 48.0, 78.0, 112.0], ans4_y=[0.0, 0.0, 0.0, 0.0])
+    text = answer_text(row, "sam_ca")
+    assert text.endswith('- Trajectory: "[(0.00,0.00), (0.00,0.00), (0.00,0.00), (0.00,0.00)]"')
+    p = parse_answer(text, "sam_ca")
+    np.testing.assert_allclose(absolute_points(p, 20.0, 9.0)[:, 0], row["ans4_x"], atol=1e-9)
+    ca = KinematicPredictor("ca", use_acceleration=True).predict([row])[0]
+    np.testing.assert_allclose(ca.points[:, 0], row["ans4_x"], atol=1e-9)
 
 
 def test_trajectory_at_rebuilds_points_and_sam_curves():

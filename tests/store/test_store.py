@@ -58,13 +58,13 @@ def test_recordings_of_schema_v1_are_still_read_and_unknown_versions_refused(wri
 def test_parquet_files_carry_units_and_zstd(written):
     f = pq.ParquetFile(written / "01" / "tracks.parquet")
     meta = f.schema_arrow.metadata
-    assert meta[b"samllm.schema_version"] == str(schema.version()).encode() == b"4"
+    assert meta[b"samllm.schema_version"] == str(schema.version()).encode() == b"5"
     units = json.loads(meta[b"samllm.units"])
     assert units["x"] == "m" and units["vx"] == "m/s" and units["heading"] == "rad" and units["t"] == "s"
     assert f.schema_arrow.field("ax").metadata[b"unit"] == b"m/s^2"
     assert f.metadata.row_group(0).column(0).compression == "ZSTD"
     rec = json.loads((written / "01" / "recording.json").read_text())
-    assert rec["schema_version"] == 4 and rec["frame_rate"] == 25.0
+    assert rec["schema_version"] == 5 and rec["frame_rate"] == 25.0
 
 
 def test_mcap_corruption_is_detected(written, tmp_path):
