@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -12,6 +13,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+#: What a wheel build must not see: the checkout's git data, environments and outputs (.gitignore).
+_NOT_SOURCE = (".git", ".venv", "data", "build", "dist", "out", "*-out", "*.egg-info", "__pycache__")
+_NOT_SOURCE += ("node_modules", ".mypy_cache", ".typecheck", ".hypothesis", ".pytest_cache", ".ruff_cache")
 
 
 def run(*args, cwd=None, env=None, timeout=900, exe=None):
@@ -116,8 +120,13 @@ def test_demo_forwards_llm_options_and_refuses_them_without_the_llm(tmp_path, mo
 @pytest.mark.slow
 def test_demo_from_an_installed_wheel(tmp_path):
     """Build the wheel, install it (no deps) into a fresh venv that borrows this venv's dependencies, run
-    `samllm demo --limit 2` outside the source tree: the sample and the adapter must come from the wheel."""
+    `samllm demo --limit 2` outside the source tree: the sample and the adapter must come from the wheel.
+
+    Built from a copy of the tree without its ignored outputs: setuptools works in the source's build/,
+    which a killed earlier run leaves half-written (pip then fails with 'File exists')."""
     wheels = tmp_path / "wheels"
+    src = tmp_path / "src"
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(*_NOT_SOURCE))
     build = subprocess.run(
         [
             sys.executable,
@@ -129,7 +138,7 @@ def test_demo_from_an_installed_wheel(tmp_path):
             "-q",
             "-w",
             str(wheels),
-            str(ROOT),
+            str(src),
         ],
         capture_output=True,
         text=True,
