@@ -59,11 +59,6 @@ class AnswerFormat:
         if not self.name.isidentifier():
             raise SamllmError(f"answer format name {self.name!r} must be an identifier (it names a column)")
 
-    @property
-    def x_offset(self) -> str | None:
-        """The kinematic baseline point answers' x is written against: "cv", "ca" or None (absolute)."""
-        return "cv" if self.cv_offset else "ca" if self.ca_offset else None
-
     def baseline_x(self, vx: float, ax: float, t: np.ndarray) -> np.ndarray:
         """x (m, target frame) of this format's baseline at times `t` (s): what the written x is an offset
         from (zeros for absolute formats). vx in m/s, ax in m/s^2 (clipped like the `ca` baseline)."""

@@ -190,7 +190,7 @@ def _answer_body(row: dict[str, Any], fmt: str, intention: int, grid: TimeGrid |
     if row.get(cx) is None:
         raise SamllmError(f"sample {row.get('sample_id')}: no ground-truth answer points ({cx})")
     xs = np.asarray(row[cx], dtype=float)
-    if spec.x_offset is not None:
+    if spec.cv_offset or spec.ca_offset:
         ax = float(row["ax"]) if spec.ca_offset else 0.0
         xs = xs - spec.baseline_x(float(row["vx"]), ax, answer_point_times(row, len(xs), grid))
     return f'- Trajectory: "{points_text(xs, row[cy])}"'
