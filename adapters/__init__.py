@@ -3,4 +3,4 @@
 
 #: The adapter `samllm predict --predictor llm` and `samllm replay` use when given neither --adapter nor
 #: --format (chosen on held-out simulated recordings; its TRAINING.md says how).
-DEFAULT = "smollm2-135m-sam_cv"
+DEFAULT = "smollm2-135m-sam_ca"

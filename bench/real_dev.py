@@ -15,7 +15,7 @@ Steps, each reusing its output when it is already there (delete --out to redo):
 Printed: Table 1 per predictor, the breakdowns, the profile table.
 
     python bench/real_dev.py [--scenes ../shared/real-dev/scenes-dev.json] [--out bench-out/real-dev]
-        [--adapter adapters/smollm2-135m-sam_cv ...] [--no-llm] [--corpus data/varied/ds-heldout ...]
+        [--adapter adapters/smollm2-135m-sam_ca ...] [--no-llm] [--corpus data/varied/ds-heldout ...]
 """
 
 from __future__ import annotations

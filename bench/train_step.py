@@ -16,7 +16,7 @@ Variants:
   the backward pass stops half-way.
 
     python bench/train_step.py --dataset data/v2/ds-train --format sam_cv \
-        --init-adapter adapters/smollm2-135m-sam_cv [--batch-size 4] [--rounds 3] [--threads 2]
+        --init-adapter adapters/smollm2-135m-sam_ca [--batch-size 4] [--rounds 3] [--threads 2]
 """
 
 from __future__ import annotations

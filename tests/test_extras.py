@@ -35,7 +35,7 @@ def test_replay_without_the_llm_extra_blames_the_extra(monkeypatch, tmp_path):
     from samllm.finetune.adapter import read_meta, verify_adapter
     from samllm.predictors.llm import default_adapter
 
-    folder = default_adapter("sam_cv")
+    folder = default_adapter(None)
     meta = read_meta(folder)
     _hide(monkeypatch, "safetensors")
     with pytest.raises(extras.MissingExtra, match="loading an adapter needs samllm's 'llm' extra"):

@@ -12,16 +12,16 @@ from samllm.errors import SamllmError
 from samllm.finetune.card import AdapterCard
 from samllm.timegrid import TimeGrid
 
-SHIPPED = Path(__file__).resolve().parents[2] / "adapters" / "smollm2-135m-sam_cv"
+SHIPPED = Path(__file__).resolve().parents[2] / "adapters" / "smollm2-135m-sam_ca"
 
 
 def test_the_shipped_card_loads_typed_with_its_grid_and_sam_variant():
     card = AdapterCard.load(SHIPPED)
-    assert card.format == "sam_cv" and card.prompt_style == "samllm" and card.version == 1
+    assert card.format == "sam_ca" and card.prompt_style == "samllm" and card.version == 1
     assert card.time_grid == TimeGrid() and card.sam_model == "consistent"  # from its dataset's sample config
     assert card.config["rank"] == 64 and card.adapter_sha256.startswith("sha256:")
     text = card.model_card()
-    assert "sam_cv v1" in text and "horizon 4 s" in text and "rank 64" in text
+    assert "sam_ca v1" in text and "horizon 4 s" in text and "rank 64" in text
     card.check(SHIPPED)
 
 

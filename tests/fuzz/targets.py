@@ -265,7 +265,7 @@ def adapter_copy(dest: Path) -> Path:
     """A copy of the shipped default adapter (card, peft config, weights)."""
     from samllm.predictors.llm import default_adapter
 
-    src = default_adapter("sam_cv")
+    src = default_adapter(None)
     if dest.exists():
         shutil.rmtree(dest)
     shutil.copytree(src, dest)
