@@ -250,9 +250,7 @@ def test_shipped_adapter_predicts_a_lane_change():
     if default_adapter("sam") is None:
         pytest.skip("no shipped adapter in this checkout")
     p = get_predictor("llm", retries=1)
-    assert p.describe()["format"] == "sam_ca" and p.describe()["adapter_sha256"].startswith(
-        "sha256:"
-    )
+    assert p.describe()["format"] == "sam_ca" and p.describe()["adapter_sha256"].startswith("sha256:")
     (pred,) = p.predict([sample_row(3, 1)])
     assert pred.parse_ok, pred.parse_reason
     assert pred.tokens > 20 and pred.thought.startswith("Thought:")
