@@ -151,14 +151,18 @@ if TYPE_CHECKING:
     "--eval-every", type=count(1), default=None, help="Steps between validations (default: each epoch)."
 )
 @click.option(
-    "--eval-samples", type=count(0), default=64, show_default=True, help="Val samples scored for the loss."
+    "--eval-samples",
+    type=count(0),
+    default=64,
+    show_default=True,
+    help="Val samples scored for the loss (evenly spaced over the val split).",
 )
 @click.option(
     "--eval-generate",
     type=count(0),
     default=8,
     show_default=True,
-    help="Val samples generated for the parse rate.",
+    help="Val samples generated for the parse rate and intention accuracy (evenly spaced).",
 )
 @click.option(
     "--checkpoint-every",

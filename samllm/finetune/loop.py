@@ -108,7 +108,7 @@ class Run:
     device: Any
     train: list[fdata.Example]
     val: list[fdata.Example]
-    val_rows: list[dict]
+    val_rows: list[dict]  # the validation rows answered by generation (eval_generate, evenly spaced)
     plan: Plan
     log: TrainLog
     clock: Clock
@@ -132,7 +132,7 @@ def run_eval(r: Run, step: int) -> dict:
             evaluate_parse(
                 r.model,
                 r.tokenizer,
-                r.val_rows[: cfg.eval_generate],
+                r.val_rows,
                 cfg.format,
                 r.max_new_tokens,
                 cfg.batch_size,

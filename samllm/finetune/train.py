@@ -153,6 +153,15 @@ class _Setup:
     start_step: int
 
 
+def _spread(rows: list[dict], n: int) -> list[dict]:
+    """At most `n` of `rows`, evenly spaced over them: the validation split is in table order (recording by
+    recording, vehicle by vehicle), so its first rows are a few vehicles' keep-lane samples of one
+    recording."""
+    from samllm.samples.subset import evenly_spaced
+
+    return [rows[int(i)] for i in evenly_spaced(len(rows), n)] if n > 0 else []
+
+
 def _setup(
     cfg: FinetuneConfig, outdir: Path, files: DatasetFiles, ckpt: Path | None, state: dict
 ) -> tuple[Run, _Setup]:
@@ -165,7 +174,7 @@ def _setup(
     base = load_base(ModelConfig(model=cfg.model, dtype=cfg.dtype, device=cfg.device))
     tok = base.tokenizer
     train, dropped = fdata.encode_all(tok, train_rows, cfg.max_length)
-    val, val_dropped = fdata.encode_all(tok, val_rows[: cfg.eval_samples], cfg.max_length)
+    val, val_dropped = fdata.encode_all(tok, _spread(val_rows, cfg.eval_samples), cfg.max_length)
     if not train:
         raise SamllmError(f"{files.train[0]}: every sample is longer than max_length={cfg.max_length} tokens")
     model, init_meta = _lora_model(base, cfg, warm_start=ckpt is None)
@@ -189,7 +198,7 @@ def _setup(
         device=base.device,
         train=train,
         val=val,
-        val_rows=val_rows,
+        val_rows=_spread(val_rows, cfg.eval_generate),
         plan=plan,
         log=TrainLog(outdir),
         clock=Clock(wall_before, cpu_before),

@@ -9,19 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import numpy as np
-
 from samllm.errors import SamllmError
 from samllm.predictors.base import Prediction
-
-
-def evenly_spaced(n: int, limit: int | None) -> np.ndarray:
-    """Indices of at most `limit` of `n` items, evenly spaced from the first to the last (all of them without
-    a limit): the one meaning of `--limit` in predict, replay and demo, so the same limit picks the same
-    samples for every predictor."""
-    if limit is None or limit >= n:
-        return np.arange(n, dtype=np.int64)
-    return np.unique(np.linspace(0, n - 1, max(int(limit), 1)).round().astype(np.int64))
 
 
 def predict_in_order(

@@ -64,7 +64,7 @@ def dataset_grid(dataset: str | Path) -> TimeGrid:
 
 def load_samples(dataset: str | Path, split: str | None = "test", limit: int | None = None) -> list[dict]:
     """Rows of the samples table (dicts), optionally of one split; with `limit`, at most that many, evenly
-    spaced over the split (`samllm.predictors.ordering.evenly_spaced`, as replay's `--limit`).
+    spaced over the split (`samllm.samples.subset.evenly_spaced`, as replay's `--limit`).
 
     Raises:
         SourceError: no table, or no row in that split.
@@ -78,7 +78,7 @@ def load_samples(dataset: str | Path, split: str | None = "test", limit: int | N
 
         table = table.filter(pc.equal(table["split"], split))
     if limit is not None:
-        from samllm.predictors.ordering import evenly_spaced
+        from samllm.samples.subset import evenly_spaced
 
         table = table.take(pa.array(evenly_spaced(table.num_rows, limit)))
     if table.num_rows == 0:

@@ -15,12 +15,12 @@ import pyarrow as pa
 from samllm import foxglove, schema
 from samllm.errors import SamllmError, SourceError
 from samllm.predictors.base import Prediction, Predictor
-from samllm.predictors.ordering import evenly_spaced
 from samllm.recording import Recording
 from samllm.replay import channels as ch
 from samllm.replay.aligned import Aligned, align
 from samllm.replay.queries import event_queries, stream_queries
 from samllm.samples.config import SampleConfig
+from samllm.samples.subset import evenly_spaced
 from samllm.source_api import SourceTask
 from samllm.store import channels
 from samllm.store.atomic import atomic_file

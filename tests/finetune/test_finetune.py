@@ -17,7 +17,7 @@ from llm_fixtures import write_dataset  # noqa: E402
 from samllm.errors import SamllmError, SourceError  # noqa: E402
 from samllm.finetune import FinetuneConfig, finetune, load_adapter, read_meta  # noqa: E402
 from samllm.finetune.data import IGNORE, batch_order, encode, read_jsonl  # noqa: E402
-from samllm.finetune.train import lr_at  # noqa: E402
+from samllm.finetune.train import _spread, lr_at  # noqa: E402
 from samllm.models import TINY_MODEL, ModelConfig, load_base  # noqa: E402
 
 CFG = dict(
@@ -359,3 +359,11 @@ def test_frozen_layers_keep_their_warm_start_weights_and_the_rest_train(dataset,
     assert not (tmp_path / "g").exists() or not any((tmp_path / "g").iterdir())
     with pytest.raises(SamllmError, match="frozen_layers must be >= 0"):
         FinetuneConfig(frozen_layers=-1)
+
+
+def test_validation_rows_are_spread_over_the_split_not_its_first_rows():
+    """The val split is in table order (one recording's vehicles first): the rows a run generates for and
+    the rows it scores are taken evenly from first to last, so a card's val accuracy is not one vehicle's."""
+    rows = [{"sample_id": str(i)} for i in range(100)]
+    assert [r["sample_id"] for r in _spread(rows, 8)] == ["0", "14", "28", "42", "57", "71", "85", "99"]
+    assert _spread(rows, 0) == [] and _spread(rows, 500) == rows and _spread([], 8) == []
