@@ -6,10 +6,13 @@ sampled at the boundary crossing (the paper's protocol) and up to 2 s before it 
 are). Every predictor sees the same samples (at most --per-class of each true intention per phase, first in
 table order); baselines and adapters are measured in this run. Printed per predictor, for both protocols
 (crossing only: phase 0 + keep; all phases): intention accuracy overall and per class, lane-change lateral
-RMSE at 1-4 s, keep-lane longitudinal RMSE at 4 s; then lane-change accuracy per phase.
+RMSE at 1-4 s, keep-lane longitudinal RMSE at 4 s; then lane-change accuracy per phase; then (--natural N)
+the same predictors on N samples evenly spaced over the whole dataset in its natural class mix (mostly
+keep-lane, as traffic is), where keep-lane false alarms show: the per-phase set holds only --per-class keep
+samples.
 
     python bench/phases.py --dataset data/varied/ds-heldout --adapter adapters/smollm2-135m-sam \
-        [--adapter NEW_ADAPTER ...] [--per-class 24] [--out bench-out/phases]
+        [--adapter NEW_ADAPTER ...] [--per-class 24] [--natural 300] [--out bench-out/phases]
 """
 
 from __future__ import annotations
@@ -42,6 +45,17 @@ def pick(dataset: Path, per_class: int, dest: Path) -> Path:
             rows.append(i)
     dest.mkdir(parents=True, exist_ok=True)
     pq.write_table(table.take(pa.array(rows)), dest / "samples.parquet")
+    return dest
+
+
+def pick_natural(dataset: Path, n: int, dest: Path) -> Path:
+    """A dataset folder with `n` samples evenly spaced over the whole table (its natural class mix), the
+    samples `samllm predict --split all --limit n` takes."""
+    from samllm.samples.subset import evenly_spaced
+
+    table = pq.read_table(dataset / "samples.parquet" if dataset.is_dir() else dataset)
+    dest.mkdir(parents=True, exist_ok=True)
+    pq.write_table(table.take(pa.array(evenly_spaced(table.num_rows, n))), dest / "samples.parquet")
     return dest
 
 
@@ -81,6 +95,7 @@ def main() -> None:
     ap.add_argument("--dataset", type=Path, required=True, help="held-out dataset built with --lc-offsets")
     ap.add_argument("--adapter", type=Path, action="append", default=[], help="adapter(s) to compare")
     ap.add_argument("--per-class", type=int, default=24, help="samples per (intention, phase)")
+    ap.add_argument("--natural", type=int, default=300, help="samples in the natural mix (0: none)")
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--out", type=Path, default=Path("bench-out/phases"))
@@ -90,6 +105,8 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     ds = pick(args.dataset, args.per_class, args.out / "testset")
     samples = pq.read_table(ds / "samples.parquet")
+    nat = pick_natural(args.dataset, args.natural, args.out / "natural") if args.natural > 0 else None
+    nat_samples = pq.read_table(nat / "samples.parquet") if nat else None
     runs = [("cv", "cv", {}), ("ca", "ca", {})]
     runs += [
         (f"llm:{a.name}", "llm", {"adapter": a, "batch_size": args.batch_size, "threads": args.threads})
@@ -111,6 +128,10 @@ def main() -> None:
             "crossing": figures(path, samples, True),
             "all": figures(path, samples, False),
         }
+        if nat is not None:
+            npath = args.out / f"{name.replace(':', '_')}.natural.parquet"
+            run_predict(nat, pred, npath, split="all", **opts)
+            res["runs"][name]["natural"] = figures(npath, nat_samples, False)
         report_one(name, res["runs"][name])
     (args.out / "results.json").write_text(json.dumps(res, indent=2, default=float))
 
@@ -130,6 +151,16 @@ def report_one(name: str, r: dict) -> None:
             f"{name:<28} {proto:<8} n={ev['samples']:<4} acc {_f(ev['overall_accuracy'])} "
             + " ".join(f"{k} {_f(c[k]['accuracy'])}" for k in CLASSES)
             + f" | LC lat@4 {_f(ev['lc_lat_rmse_last'])} (left/right @1-4 s: {lc_lat})"
+            + f" | keep lon@4 {_f(c['keep']['lon_rmse_at'][-1])}"
+        )
+    if "natural" in r:
+        ev = r["natural"]
+        c = ev["classes"]
+        per = [c[k]["accuracy"] for k in CLASSES if c[k]["accuracy"] is not None]
+        print(
+            f"{name:<28} {'natural':<8} n={ev['samples']:<4} acc {_f(ev['overall_accuracy'])} "
+            + " ".join(f"{k} {_f(c[k]['accuracy'])} (n={c[k]['n']})" for k in CLASSES)
+            + f" | mean per class {_f(float(np.mean(per)) if per else None)}"
             + f" | keep lon@4 {_f(c['keep']['lon_rmse_at'][-1])}"
         )
     print(
