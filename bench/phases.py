@@ -32,9 +32,15 @@ from samllm.vocab import INTENTION_NAMES
 CLASSES = INTENTION_NAMES
 
 
-def pick(dataset: Path, per_class: int, dest: Path) -> Path:
+def _write(table: pa.Table, dest: Path) -> tuple[Path, pa.Table]:
+    """`table` as the samples of a dataset folder `dest`: (the folder, the table)."""
+    dest.mkdir(parents=True, exist_ok=True)
+    pq.write_table(table, dest / "samples.parquet")
+    return dest, table
+
+
+def pick(table: pa.Table, per_class: int, dest: Path) -> tuple[Path, pa.Table]:
     """A dataset folder with at most `per_class` samples of each (intention, phase), first in table order."""
-    table = pq.read_table(dataset / "samples.parquet" if dataset.is_dir() else dataset)
     intent = table.column("intention").to_pylist()
     phase = table.column("lc_offset_s").to_pylist()
     seen: dict = {}
@@ -43,20 +49,15 @@ def pick(dataset: Path, per_class: int, dest: Path) -> Path:
         if seen.get(key, 0) < per_class:
             seen[key] = seen.get(key, 0) + 1
             rows.append(i)
-    dest.mkdir(parents=True, exist_ok=True)
-    pq.write_table(table.take(pa.array(rows)), dest / "samples.parquet")
-    return dest
+    return _write(table.take(pa.array(rows)), dest)
 
 
-def pick_natural(dataset: Path, n: int, dest: Path) -> Path:
+def pick_natural(table: pa.Table, n: int, dest: Path) -> tuple[Path, pa.Table]:
     """A dataset folder with `n` samples evenly spaced over the whole table (its natural class mix), the
     samples `samllm predict --split all --limit n` takes."""
     from samllm.samples.subset import evenly_spaced
 
-    table = pq.read_table(dataset / "samples.parquet" if dataset.is_dir() else dataset)
-    dest.mkdir(parents=True, exist_ok=True)
-    pq.write_table(table.take(pa.array(evenly_spaced(table.num_rows, n))), dest / "samples.parquet")
-    return dest
+    return _write(table.take(pa.array(evenly_spaced(table.num_rows, n))), dest)
 
 
 def figures(pred_path: Path, samples: pa.Table, crossing_only: bool) -> dict:
@@ -103,10 +104,11 @@ def main() -> None:
     from samllm.predictors.run import run_predict
 
     args.out.mkdir(parents=True, exist_ok=True)
-    ds = pick(args.dataset, args.per_class, args.out / "testset")
-    samples = pq.read_table(ds / "samples.parquet")
-    nat = pick_natural(args.dataset, args.natural, args.out / "natural") if args.natural > 0 else None
-    nat_samples = pq.read_table(nat / "samples.parquet") if nat else None
+    table = pq.read_table(args.dataset / "samples.parquet" if args.dataset.is_dir() else args.dataset)
+    ds, samples = pick(table, args.per_class, args.out / "testset")
+    nat, nat_samples = (None, None)
+    if args.natural > 0:
+        nat, nat_samples = pick_natural(table, args.natural, args.out / "natural")
     runs = [("cv", "cv", {}), ("ca", "ca", {})]
     runs += [
         (f"llm:{a.name}", "llm", {"adapter": a, "batch_size": args.batch_size, "threads": args.threads})
