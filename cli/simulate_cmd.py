@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -23,6 +24,8 @@ _WITH_VARIED = {
     "compress",
     "keep_workdir",
     "varied",
+    "right_speed_lat_factor",
+    "right_accel_lat_factor",
 }
 _RANGE = click.Tuple([float, float])
 
@@ -203,6 +206,24 @@ _RANGE = click.Tuple([float, float])
     help="Correlation time of the tracking noise (s): its autocorrelation is 1/e at this lag.",
 )
 @click.option(
+    "--right-speed-lat-factor",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="While a vehicle moves right, its maxSpeedLat is its type's times this (0.2-5; 1 = the same "
+    "as to the left). Real right changes start later and then move faster than left ones. Applies "
+    "with --varied too.",
+)
+@click.option(
+    "--right-accel-lat-factor",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="While a vehicle moves right, its lcAccelLat is its type's times this (0.2-10; 1 = off): a "
+    "right change then barely moves for its first ~0.1 m/s of lateral speed and builds up fast. "
+    "Applies with --varied too.",
+)
+@click.option(
     "--window", type=float, default=420.0, show_default=True, help="Visible stretch (m), centred on the road."
 )
 @click.option(
@@ -254,6 +275,8 @@ def simulate(
     car_lc_speed_gain: tuple[float, float] | None,
     truck_lc_speed_gain: tuple[float, float] | None,
     bottleneck_speed: float,
+    right_speed_lat_factor: float,
+    right_accel_lat_factor: float,
     position_noise: float,
     noise_corr_s: float,
     window: float,
@@ -301,6 +324,11 @@ def _varied_config(ctx: click.Context) -> SimConfig:
         road_length=p["road_length"],
         warmup=p["warmup"],
     )
+    cfg = replace(
+        cfg,
+        right_speed_lat_factor=p["right_speed_lat_factor"],
+        right_accel_lat_factor=p["right_accel_lat_factor"],
+    )
     click.echo(f"varied settings (seed {p['seed']}): {describe(cfg)}")
     return cfg
 
@@ -341,4 +369,6 @@ def _config(p: dict[str, Any]) -> SimConfig:
         position_noise=p["position_noise"],
         noise_corr_s=p["noise_corr_s"],
         bottleneck_speed=p["bottleneck_speed"],
+        right_speed_lat_factor=p["right_speed_lat_factor"],
+        right_accel_lat_factor=p["right_accel_lat_factor"],
     )

@@ -59,13 +59,14 @@ def simulate(
         work.mkdir(parents=True, exist_ok=True)
         net = network.write_network(cfg, work)
         routes, types = demand.write_routes(cfg, work)
-        raw = sumo_run.run(cfg, net, routes, work)
+        raw = sumo_run.run(cfg, net, routes, work, types)
     tables = to_highd.build(raw, types, network.geometry(cfg), cfg)
     settings = {
         "generator": "samllm simulate",
         "sumo": sumo_run.sumo_version(),
         "config": cfg.as_dict(),
         "collisions": raw.collisions,
+        **({"right_moves_boosted": raw.right_changes} if cfg.right_boost else {}),
         "shared_lane_cuts": tables.shared_lane_cuts,
     }
     rid = f"{cfg.recording_id:02d}"

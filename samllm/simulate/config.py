@@ -66,6 +66,12 @@ class SimConfig:
             (0 = none); noise_corr_s: its correlation time (s), see `samllm.simulate.noise`.
         bottleneck_speed: speed limit (m/s) of the road from `BOTTLENECK_OFFSET` m after the window to the
             end (0 = none): above its capacity a queue forms and backs up into the window (congestion).
+        right_speed_lat_factor, right_accel_lat_factor: while a vehicle moves to the right (its lateral
+            speed toward the right above `sumo_run.RIGHT_ONSET` m/s), its maxSpeedLat and lcAccelLat are
+            its type's times these factors (set through TraCI, restored when the motion stops; 1 = off,
+            the type's values in both directions). SL2015 has one lateral speed per type for both
+            directions, but real right changes start later and then move faster than left ones (real
+            dev scenes: vy 0.14 m/s at the scene time, 2.77 m across the next 4 s).
     """
 
     recording_id: int = 1
@@ -101,6 +107,8 @@ class SimConfig:
     position_noise: float = 0.0
     noise_corr_s: float = 0.5
     bottleneck_speed: float = 0.0
+    right_speed_lat_factor: float = 1.0
+    right_accel_lat_factor: float = 1.0
 
     def __post_init__(self) -> None:
         # Over 60 lines on purpose: a flat table of one check per field, read top to bottom like the field
@@ -184,6 +192,8 @@ class SimConfig:
                 f"bottleneck_speed needs at least {BOTTLENECK_OFFSET + BOTTLENECK_MIN_LENGTH:g} m of road "
                 "after the window",
             ),
+            (0.2 <= self.right_speed_lat_factor <= 5, "right_speed_lat_factor must be 0.2-5"),
+            (0.2 <= self.right_accel_lat_factor <= 10, "right_accel_lat_factor must be 0.2-10"),
         ]
         for ok, message in checks:
             if not ok:
@@ -203,6 +213,11 @@ class SimConfig:
     def window_start(self) -> float:
         """x (m, SUMO frame) where the visible window starts; it ends at window_start + window."""
         return (self.road_length - self.window) / 2.0
+
+    @property
+    def right_boost(self) -> bool:
+        """True when right lane changes get their own lateral speed or acceleration (`sumo_run`)."""
+        return self.right_speed_lat_factor != 1.0 or self.right_accel_lat_factor != 1.0
 
     @property
     def bottleneck_start(self) -> float | None:

@@ -13,11 +13,18 @@ import numpy as np
 from samllm.errors import SamllmError
 from samllm.extras import install_hint
 from samllm.simulate.config import SimConfig
+from samllm.simulate.demand import VehicleType
 from samllm.simulate.network import EDGE_WEST
 
 # Vehicles whose front is within this distance (m) of the window are kept: enough for the longest truck
 # plus the smoothing margin on both sides of the visible span.
 COLLECT_MARGIN = 40.0
+# m/s toward the right: a lateral speed above it starts a right change's own lateral dynamics
+# (`SimConfig.right_speed_lat_factor`); SL2015's in-lane wander (lcSigma 0.2) stays below it.
+RIGHT_ONSET = 0.1
+# m/s: the right change's dynamics end (the type's values come back) once the lateral speed toward the
+# right falls below this.
+RIGHT_END = 0.02
 
 
 @dataclass
@@ -32,6 +39,7 @@ class RawStates:
         speed: speed along the heading (m/s); accel: its rate (m/s^2).
         vehicle_ids: SUMO ids in order of first appearance.
         collisions: number of collisions SUMO reported during the recording.
+        right_changes: right moves given their own lateral dynamics (warm-up included; 0 when off).
     """
 
     frame: np.ndarray
@@ -43,6 +51,7 @@ class RawStates:
     accel: np.ndarray
     vehicle_ids: list[str]
     collisions: int
+    right_changes: int = 0
 
 
 def _import_libsumo():
@@ -57,15 +66,58 @@ def _import_libsumo():
     return libsumo
 
 
-def run(cfg: SimConfig, net: Path, routes: Path, workdir: Path) -> RawStates:
+class _RightChanges:
+    """Per-direction lateral dynamics: a vehicle moving right gets its type's maxSpeedLat and
+    lcAccelLat times `cfg.right_*_factor` until the motion stops (TraCI per-vehicle settings).
+
+    SUMO's lateral speed is positive to the driver's left, on either carriageway. Deterministic: it
+    reacts only to SUMO's (seeded) states, in the order SUMO reports them.
+    """
+
+    def __init__(self, libsumo, cfg: SimConfig, types: dict[str, VehicleType]):
+        self.vehicle = libsumo.vehicle
+        self.types = types
+        self.speed = cfg.right_speed_lat_factor
+        self.accel = cfg.right_accel_lat_factor
+        self.active: set[str] = set()
+        self.started = 0
+
+    def update(self, vid: str, speed_lat: float) -> None:
+        """Switch `vid`'s right-change dynamics on or off from its lateral speed (m/s, + left)."""
+        if vid in self.active:
+            if -speed_lat < RIGHT_END:
+                self._set(vid, 1.0, 1.0)
+                self.active.discard(vid)
+        elif -speed_lat > RIGHT_ONSET and vid in self.types:
+            self._set(vid, self.speed, self.accel)
+            self.active.add(vid)
+            self.started += 1
+
+    def forget(self, vid: str) -> None:
+        """`vid` left the simulation."""
+        self.active.discard(vid)
+
+    def _set(self, vid: str, speed: float, accel: float) -> None:
+        t = self.types[vid]
+        self.vehicle.setMaxSpeedLat(vid, t.max_speed_lat * speed)
+        self.vehicle.setParameter(vid, "laneChangeModel.lcAccelLat", f"{t.accel_lat * accel:.4f}")
+
+
+def run(
+    cfg: SimConfig, net: Path, routes: Path, workdir: Path, types: dict[str, VehicleType] | None = None
+) -> RawStates:
     """Simulate warm-up plus recording and return the states of vehicles near the window.
 
     SUMO runs single-threaded with `--seed cfg.seed`, the sublane model at 0.5 m resolution and one step
-    per frame, so the same config gives the same states.
+    per frame, so the same config gives the same states. With `cfg.right_boost`, `types` (vehicle id ->
+    its vType) gives each right change its own lateral dynamics (`_RightChanges`).
     """
     libsumo = _import_libsumo()
     tc = libsumo.constants
     variables = (tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ACCELERATION)
+    right = _RightChanges(libsumo, cfg, types or {}) if cfg.right_boost else None
+    if right is not None:
+        variables += (tc.VAR_SPEED_LAT,)
     lo = cfg.window_start - COLLECT_MARGIN
     hi = cfg.window_start + cfg.window + COLLECT_MARGIN
     warmup_steps = int(round(cfg.warmup / cfg.step_length))
@@ -80,6 +132,11 @@ def run(cfg: SimConfig, net: Path, routes: Path, workdir: Path) -> RawStates:
             libsumo.simulationStep()
             for vid in libsumo.simulation.getDepartedIDList():
                 libsumo.vehicle.subscribe(vid, variables)
+            if right is not None:
+                for vid in libsumo.simulation.getArrivedIDList():
+                    right.forget(vid)
+                for vid, res in libsumo.vehicle.getAllSubscriptionResults().items():
+                    right.update(vid, res[tc.VAR_SPEED_LAT])
             if step < warmup_steps:
                 continue
             frame = step - warmup_steps + 1
@@ -113,6 +170,7 @@ def run(cfg: SimConfig, net: Path, routes: Path, workdir: Path) -> RawStates:
         accel=np.asarray(cols["accel"]),
         vehicle_ids=list(index),
         collisions=int(collisions),
+        right_changes=right.started if right is not None else 0,
     )
 
 

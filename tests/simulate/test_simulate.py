@@ -273,6 +273,8 @@ def test_geometry_of_four_lanes():
         ({"noise_corr_s": 0.0}, "noise_corr_s"),
         ({"bottleneck_speed": 40.0}, "bottleneck_speed"),
         ({"bottleneck_speed": 8.0, "window": 2500.0}, "bottleneck_speed needs"),
+        ({"right_speed_lat_factor": 0.1}, "right_speed_lat_factor"),
+        ({"right_accel_lat_factor": 11.0}, "right_accel_lat_factor"),
     ],
 )
 def test_variety_settings_are_validated(kwargs, message):
@@ -601,3 +603,69 @@ def test_noise_adds_no_lane_change_and_no_box_intersection():
     )
     lat_gap = (y2[n:] + sy2[n:] - 1.0) - (y2[:n] + sy2[:n] + 0.9)
     assert lat_gap.min() >= 0.02 and np.abs(sy2).max() > 0.05
+
+
+def _peak_lateral_speeds(rec) -> dict[str, list[float]]:
+    """Per lane change: the peak lateral speed (m/s) within 3 s of its crossing, by direction."""
+    t = rec.tracks.sort_by([("agent_id", "ascending"), ("frame", "ascending")])
+    agent = np.asarray(t.column("agent_id"))
+    lane = np.array([-1 if v is None else v for v in t.column("lane_id").to_pylist()])
+    vx = np.asarray(t.column("vx"))
+    vy = np.asarray(t.column("vy"))
+    time = np.asarray(t.column("t"))
+    out: dict[str, list[float]] = {"left": [], "right": []}
+    for i in np.flatnonzero((agent[1:] == agent[:-1]) & (lane[1:] != lane[:-1]) & (lane[:-1] > 0)):
+        if lane[i + 1] <= 0:
+            continue
+        near = (agent == agent[i]) & (np.abs(time - time[i]) <= 3.0)
+        toward_left = vy[near] * np.sign(vx[near])
+        if lane[i + 1] > lane[i]:
+            out["left"].append(float(toward_left.max()))
+        else:
+            out["right"].append(float(-toward_left.min()))
+    return out
+
+
+@pytest.mark.slow
+def test_right_changes_get_their_own_lateral_dynamics(tmp_path):
+    pytest.importorskip("libsumo")
+    from samllm.simulate import simulate
+
+    # Every type moves sideways at 0.5 m/s; right moves at 1.6 times that: ~0.8 m/s at their peak.
+    common = dict(
+        minutes=1.5,
+        warmup=40.0,
+        seed=5,
+        flow=3200.0,
+        car_max_speed_lat=(0.5, 0.5),
+        truck_max_speed_lat=(0.5, 0.5),
+        right_speed_lat_factor=1.6,
+        right_accel_lat_factor=2.0,
+    )
+    res = simulate(tmp_path, SimConfig(**common))
+    peaks = _peak_lateral_speeds(read_recording(find_recordings(res.prefix)[0]))
+    assert len(peaks["left"]) >= 5 and len(peaks["right"]) >= 5, peaks
+    # Measured: every left peak 0.50, every right peak 0.80 m/s (10th-90th percentile).
+    assert np.percentile(peaks["left"], 90) <= 0.52 and np.percentile(peaks["left"], 10) >= 0.45
+    assert 0.77 <= np.percentile(peaks["right"], 10) and np.percentile(peaks["right"], 90) <= 0.83
+    settings = (tmp_path / "01_simulation.json").read_text()
+    assert '"right_speed_lat_factor": 1.6' in settings and '"right_moves_boosted": ' in settings
+    assert check_highd(res.prefix) == []
+    # Off (both factors 1): right changes move as fast as left ones, and the settings record nothing new.
+    plain = simulate(
+        tmp_path / "plain",
+        SimConfig(**{**common, "right_speed_lat_factor": 1.0, "right_accel_lat_factor": 1.0}),
+    )
+    peaks = _peak_lateral_speeds(read_recording(find_recordings(plain.prefix)[0]))
+    assert np.percentile(peaks["right"], 90) <= 0.52
+    assert "right_" not in (tmp_path / "plain" / "01_simulation.json").read_text()
+
+
+def test_varied_cli_takes_the_right_change_factors_on_top_and_validates_them():
+    from samllm.cli.main import cli
+
+    res = CliRunner().invoke(
+        cli, ["simulate", "/tmp/never-written", "--varied", "--right-speed-lat-factor", "0.1"]
+    )
+    assert res.exit_code != 0 and "right_speed_lat_factor must be 0.2-5" in res.output + str(res.exception)
+    assert not Path("/tmp/never-written").exists()
