@@ -114,8 +114,8 @@ def run(
     """
     libsumo = _import_libsumo()
     tc = libsumo.constants
-    variables = (tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ACCELERATION)
     right = _RightChanges(libsumo, cfg, types or {}) if cfg.right_boost else None
+    variables: tuple[int, ...] = (tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ACCELERATION)
     if right is not None:
         variables += (tc.VAR_SPEED_LAT,)
     lo = cfg.window_start - COLLECT_MARGIN
