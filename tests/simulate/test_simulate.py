@@ -669,3 +669,34 @@ def test_varied_cli_takes_the_right_change_factors_on_top_and_validates_them():
     )
     assert res.exit_code != 0 and "right_speed_lat_factor must be 0.2-5" in res.output + str(res.exception)
     assert not Path("/tmp/never-written").exists()
+
+
+def test_right_change_dynamics_switch_on_at_onset_and_back_when_the_move_stops():
+    """`_RightChanges` without SUMO: the per-vehicle settings it sends for a lateral-speed sequence."""
+    from types import SimpleNamespace
+
+    from samllm.simulate.sumo_run import _RightChanges
+
+    calls: list[tuple] = []
+    fake = SimpleNamespace(
+        vehicle=SimpleNamespace(
+            setMaxSpeedLat=lambda vid, v: calls.append(("speed", vid, round(v, 4))),
+            setParameter=lambda vid, key, value: calls.append((key, vid, value)),
+        )
+    )
+    t = VehicleType("car00", False, 4.5, 1.8, 70.0, 2.0, 4.0, 1.0, 2.5, 0.5, 0.3, 0.7)
+    right = _RightChanges(fake, SimConfig(right_speed_lat_factor=1.6, right_accel_lat_factor=3.0), {"E1": t})
+    # SUMO's lateral speed is + to the left: a left move and in-lane wander (< 0.1 m/s right) change nothing.
+    for v in (0.4, -0.05, -0.09):
+        right.update("E1", v)
+    assert calls == [] and right.started == 0
+    right.update("E1", -0.15)  # a right move starts
+    assert calls == [("speed", "E1", 0.8), ("laneChangeModel.lcAccelLat", "E1", "0.9000")]
+    right.update("E1", -0.6)  # still moving right: nothing new
+    right.update("unknown", -0.5)  # not in the routes' types: left alone
+    assert len(calls) == 2 and right.started == 1
+    right.update("E1", -0.01)  # stopped: the type's own values come back
+    assert calls[2:] == [("speed", "E1", 0.5), ("laneChangeModel.lcAccelLat", "E1", "0.3000")]
+    right.update("E1", -0.2)
+    right.forget("E1")  # left the road mid-move: nothing is sent to a vehicle that is gone
+    assert right.started == 2 and len(calls) == 6 and not right.active
