@@ -66,7 +66,7 @@ def simulate(
         "sumo": sumo_run.sumo_version(),
         "config": cfg.as_dict(),
         "collisions": raw.collisions,
-        **({"right_moves_boosted": raw.right_changes} if cfg.right_boost else {}),
+        **({"right_moves_boosted": raw.right_moves_boosted} if cfg.right_boost else {}),
         "shared_lane_cuts": tables.shared_lane_cuts,
     }
     rid = f"{cfg.recording_id:02d}"

@@ -39,7 +39,8 @@ class RawStates:
         speed: speed along the heading (m/s); accel: its rate (m/s^2).
         vehicle_ids: SUMO ids in order of first appearance.
         collisions: number of collisions SUMO reported during the recording.
-        right_changes: right moves given their own lateral dynamics (warm-up included; 0 when off).
+        right_moves_boosted: right moves given their own lateral dynamics (in-lane moves and the warm-up
+            included; 0 when off).
     """
 
     frame: np.ndarray
@@ -51,7 +52,7 @@ class RawStates:
     accel: np.ndarray
     vehicle_ids: list[str]
     collisions: int
-    right_changes: int = 0
+    right_moves_boosted: int = 0
 
 
 def _import_libsumo():
@@ -103,18 +104,16 @@ class _RightChanges:
         self.vehicle.setParameter(vid, "laneChangeModel.lcAccelLat", f"{t.accel_lat * accel:.4f}")
 
 
-def run(
-    cfg: SimConfig, net: Path, routes: Path, workdir: Path, types: dict[str, VehicleType] | None = None
-) -> RawStates:
+def run(cfg: SimConfig, net: Path, routes: Path, workdir: Path, types: dict[str, VehicleType]) -> RawStates:
     """Simulate warm-up plus recording and return the states of vehicles near the window.
 
     SUMO runs single-threaded with `--seed cfg.seed`, the sublane model at 0.5 m resolution and one step
-    per frame, so the same config gives the same states. With `cfg.right_boost`, `types` (vehicle id ->
-    its vType) gives each right change its own lateral dynamics (`_RightChanges`).
+    per frame, so the same config gives the same states. `types` is the routes' vehicle id -> vType; with
+    `cfg.right_boost` each right move gets its own lateral dynamics from it (`_RightChanges`).
     """
     libsumo = _import_libsumo()
     tc = libsumo.constants
-    right = _RightChanges(libsumo, cfg, types or {}) if cfg.right_boost else None
+    right = _RightChanges(libsumo, cfg, types) if cfg.right_boost else None
     variables: tuple[int, ...] = (tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ACCELERATION)
     if right is not None:
         variables += (tc.VAR_SPEED_LAT,)
@@ -132,16 +131,17 @@ def run(
             libsumo.simulationStep()
             for vid in libsumo.simulation.getDepartedIDList():
                 libsumo.vehicle.subscribe(vid, variables)
+            states = libsumo.vehicle.getAllSubscriptionResults()
             if right is not None:
                 for vid in libsumo.simulation.getArrivedIDList():
                     right.forget(vid)
-                for vid, res in libsumo.vehicle.getAllSubscriptionResults().items():
+                for vid, res in states.items():
                     right.update(vid, res[tc.VAR_SPEED_LAT])
             if step < warmup_steps:
                 continue
             frame = step - warmup_steps + 1
             collisions += libsumo.simulation.getCollidingVehiclesNumber()
-            for vid, res in libsumo.vehicle.getAllSubscriptionResults().items():
+            for vid, res in states.items():
                 x, y = res[tc.VAR_POSITION]
                 if not lo <= x <= hi:
                     continue
@@ -170,7 +170,7 @@ def run(
         accel=np.asarray(cols["accel"]),
         vehicle_ids=list(index),
         collisions=int(collisions),
-        right_changes=right.started if right is not None else 0,
+        right_moves_boosted=right.started if right is not None else 0,
     )
 
 
