@@ -247,7 +247,8 @@ def finetune(
     from samllm.finetune import finetune as run
 
     cfg = _config(ctx.params)
-    command = "samllm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    # The card's "reproduce with" line: a resumed run is reproduced by the command without --resume.
+    command = "samllm " + " ".join(shlex.quote(a) for a in sys.argv[1:] if a != "--resume")
     meta = run(dataset, outdir, cfg, resume=resume, progress=progress, command=command)
     t = meta["training"]
     click.echo(

@@ -117,6 +117,7 @@ class Run:
     peak_before: float = 0.0
     max_new_tokens: int = 0
     last_eval: dict = field(default_factory=dict)
+    init_sha256: str | None = None  # the warm-start adapter's, kept in checkpoints to check it on a resume
 
 
 def run_eval(r: Run, step: int) -> dict:
@@ -176,6 +177,7 @@ def _checkpoint(r: Run, step: int) -> None:
         "wall_s": w,
         "cpu_s": c,
         "peak_rss_mb": max(r.peak_before, rss_mb()),
+        "init_adapter_sha256": r.init_sha256,
     }
     save_checkpoint(r.outdir, step, r.model, r.opt, state, r.cfg.keep_checkpoints)
 

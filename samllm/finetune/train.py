@@ -178,6 +178,13 @@ def _setup(
     if not train:
         raise SamllmError(f"{files.train[0]}: every sample is longer than max_length={cfg.max_length} tokens")
     model, init_meta = _lora_model(base, cfg, warm_start=ckpt is None)
+    init_sha = None if init_meta is None else init_meta.get("adapter_sha256")
+    started_from = state.get("init_adapter_sha256")
+    if ckpt is not None and started_from and init_sha != started_from:
+        raise SamllmError(
+            f"{cfg.init_adapter}: this warm-start adapter is not the one the run in {outdir} started from "
+            f"(adapter_sha256 {init_sha}, the checkpoint's {started_from}); the card's lineage would be wrong"
+        )
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     prefix = (
@@ -205,6 +212,7 @@ def _setup(
         prefix_t=None if prefix is None else torch.tensor([prefix], device=base.device),
         val_prefix=prefix if prefix is not None and shared_prefix(tok, train_rows, val) == prefix else None,
         peak_before=state.get("peak_rss_mb", 0.0),
+        init_sha256=init_sha,
         max_new_tokens=cfg.eval_max_new_tokens or default_max_new_tokens(cfg.format),
     )
     return run, _Setup(base, prompt_style, dropped, val_dropped, init_meta, prefix, start_step)
@@ -244,9 +252,9 @@ def _read_rows(files: DatasetFiles, cfg: FinetuneConfig) -> tuple[list[dict], li
 def _lora_model(base, cfg: FinetuneConfig, warm_start: bool) -> tuple:
     """(the peft model over `base.model`, the warm-start adapter's metadata or None).
 
-    With `init_adapter` (and `warm_start`: not on a resume, whose checkpoint holds the weights) the LoRA
-    weights start from that adapter's; it must share the base model (another answer format is allowed:
-    it shares the prompt-reading skills).
+    With `init_adapter` the LoRA weights start from that adapter's (with `warm_start`: not on a resume,
+    whose checkpoint holds the weights); it must share the base model (another answer format is allowed:
+    it shares the prompt-reading skills). Its metadata is read on a resume too: the card's lineage needs it.
     """
     import torch
     from peft import LoraConfig, get_peft_model, set_peft_model_state_dict
@@ -267,13 +275,14 @@ def _lora_model(base, cfg: FinetuneConfig, warm_start: bool) -> tuple:
     except ValueError as exc:  # peft: "Target modules ... not found in the base model"
         raise SamllmError(f"LoRA targets {list(cfg.targets)}: {exc}") from exc
     init_meta = None
-    if cfg.init_adapter and warm_start:
+    if cfg.init_adapter:
         from samllm.finetune.adapter import check_compatible, read_meta
 
         init_meta = read_meta(Path(cfg.init_adapter))
         check_compatible(init_meta, Path(cfg.init_adapter), base, None)
-        state_init = load_file(str(Path(cfg.init_adapter) / WEIGHTS_NAME))
-        set_peft_model_state_dict(model, {k: v.float() for k, v in state_init.items()})
+        if warm_start:
+            state_init = load_file(str(Path(cfg.init_adapter) / WEIGHTS_NAME))
+            set_peft_model_state_dict(model, {k: v.float() for k, v in state_init.items()})
     _freeze_lower_layers(model, cfg.frozen_layers)
     if cfg.gradient_checkpointing:
         model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -367,3 +368,51 @@ def test_validation_rows_are_spread_over_the_split_not_its_first_rows():
     rows = [{"sample_id": str(i)} for i in range(100)]
     assert [r["sample_id"] for r in _spread(rows, 8)] == ["0", "14", "28", "42", "57", "71", "85", "99"]
     assert _spread(rows, 0) == [] and _spread(rows, 500) == rows and _spread([], 8) == []
+
+
+def test_a_resumed_warm_started_run_keeps_its_lineage_and_checks_its_start(
+    dataset, trained, tmp_path, monkeypatch
+):
+    """Resuming a stage-2 run from its checkpoint gives the same weights and the same lineage as the
+    uninterrupted run (before the fix a resume wrote init_adapter null and the card lost stage 1); a
+    warm-start folder that changed since the run started is refused by name."""
+    from safetensors.torch import load_file
+
+    from samllm.cli.main import main
+    from samllm.finetune.adapter import training_total
+
+    s1 = tmp_path / "s1"
+    shutil.copytree(trained[0], s1, ignore=shutil.ignore_patterns("checkpoints"))
+    meta1 = read_meta(s1)
+    s2 = finetune(
+        dataset, tmp_path / "s2", FinetuneConfig(**{**CFG, "init_adapter": str(s1)}), progress=False
+    )
+    step10 = tmp_path / "s2" / "checkpoints" / "step-000010"
+    resumed = tmp_path / "resumed"
+    shutil.copytree(step10, resumed / "checkpoints" / step10.name)
+    argv = ["finetune", str(dataset), str(resumed), "--resume", "--no-progress"]
+    monkeypatch.setattr(sys, "argv", ["samllm", *argv])
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 0
+    meta = read_meta(resumed)
+    # The card's "reproduce with" line is the run's command, which --resume is not part of.
+    assert meta["training"]["command"] == f"samllm finetune {dataset} {resumed} --no-progress"
+    assert meta["adapter_sha256"] == s2["adapter_sha256"]
+    assert meta["init_adapter"]["path"] == str(s1)
+    assert meta["init_adapter"]["adapter_sha256"] == meta1["adapter_sha256"]
+    assert meta["init_adapter"]["training"] == meta1["training"]
+    assert training_total(meta)["stages"] == 2
+    assert "stage 2:" in (resumed / "README.md").read_text()
+    a = load_file(str(tmp_path / "s2" / "adapter_model.safetensors"))
+    b = load_file(str(resumed / "adapter_model.safetensors"))
+    assert max(float((a[k].float() - b[k].float()).abs().max()) for k in a) == 0.0
+
+    # The warm-start folder now holds another adapter (stage 2 itself): the resume stops, naming it.
+    again = tmp_path / "again"
+    shutil.copytree(step10, again / "checkpoints" / step10.name)
+    for f in ("adapter_model.safetensors", "samllm_adapter.json"):
+        shutil.copy(tmp_path / "s2" / f, s1 / f)
+    with pytest.raises(SamllmError, match=f"{s1}: this warm-start adapter is not the one the run in"):
+        finetune(dataset, again, FinetuneConfig(), resume=True, progress=False)
+    assert not (again / "adapter_model.safetensors").exists()
