@@ -12,7 +12,8 @@ keep-lane, as traffic is), where keep-lane false alarms show: the per-phase set 
 samples.
 
     python bench/phases.py --dataset data/varied/ds-heldout --adapter adapters/smollm2-135m-sam \
-        [--adapter NEW_ADAPTER ...] [--per-class 24] [--natural 300] [--out bench-out/phases]
+        [--adapter NEW_ADAPTER ...] [--per-class 24] [--natural 300] [--keep-bias B ...] \
+        [--out bench-out/phases]
 """
 
 from __future__ import annotations
@@ -100,6 +101,13 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--out", type=Path, default=Path("bench-out/phases"))
+    ap.add_argument(
+        "--keep-bias",
+        type=float,
+        action="append",
+        default=None,
+        help="the llm predictor's keep_bias (repeat to compare several; default 0)",
+    )
     args = ap.parse_args()
     from samllm.predictors.run import run_predict
 
@@ -111,8 +119,13 @@ def main() -> None:
         nat, nat_samples = pick_natural(table, args.natural, args.out / "natural")
     runs = [("cv", "cv", {}), ("ca", "ca", {})]
     runs += [
-        (f"llm:{a.name}", "llm", {"adapter": a, "batch_size": args.batch_size, "threads": args.threads})
+        (
+            f"llm:{a.name}" + (f"@keep{b:+g}" if b else ""),
+            "llm",
+            {"adapter": a, "batch_size": args.batch_size, "threads": args.threads, "keep_bias": b},
+        )
         for a in args.adapter
+        for b in args.keep_bias or [0.0]
     ]
     res: dict = {
         "date": time.strftime("%Y-%m-%d"),

@@ -25,6 +25,7 @@ LLM_KEYS = {
     "threads": "threads",
     "prompt_style": "prompt_style",
     "seed": "seed",
+    "keep_bias": "keep_bias",
 }
 
 
@@ -81,6 +82,15 @@ LLM_OPTIONS = (
         show_default=True,
         help="llm: force exactly the format's number of trajectory points while decoding.",
     ),
+    click.option(
+        "--keep-bias",
+        type=click.FloatRange(-20, 20),
+        default=0.0,
+        show_default=True,
+        help="llm: logits added to keeping the lane where the answer's thought decides (its 'Potential "
+        "behavior' line): positive predicts fewer lane changes (a prior shift from the training mix toward "
+        "the traffic's); 0 = the adapter's own answers.",
+    ),
     click.option("--threads", type=THREADS, default=None, help="torch CPU threads."),
     click.option(
         "--prompt-style",
@@ -124,6 +134,7 @@ LLM_ONLY = (
     "retries",
     "constrain",
     "prompt_style",
+    "keep_bias",
 )
 
 

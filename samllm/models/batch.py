@@ -116,6 +116,9 @@ class _Batch:
         if kind == "ban":
             scores = scores.clone()
             scores[arg] = -torch.inf
+        elif kind == "bias":
+            scores = scores.clone()
+            scores[arg[0]] += arg[1]
         if self.do_sample:
             return sample_token(scores, self.temperature, self.top_p, self.keys[j], len(self.tokens[j]))
         return int(torch.argmax(scores))

@@ -84,6 +84,8 @@ class PointCount:
                     kind, arg = act(text)
                     if kind == "ban":
                         scores[j, arg.to(scores.device)] = -torch.inf
+                    elif kind == "bias":
+                        scores[j, arg[0].to(scores.device)] += arg[1]
                     elif kind == "force":
                         forced = scores[j, arg].clone()
                         scores[j, :] = -torch.inf

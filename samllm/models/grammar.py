@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import re
 
+from samllm.errors import SamllmError
 from samllm.models.constraints import PointCount
 from samllm.prompts.formats import get_format
 from samllm.prompts.render import INTENTION_LABELS
@@ -36,6 +37,12 @@ FOLLOW = {
 _NUMBER_DONE = re.compile(r"-?\d+\.\d\d")
 _NUMBER_PART = re.compile(r"-?\d*(?:\.\d?)?")
 _TAIL = 16  # characters of preceding text that decide the first forced token's boundary
+# The thought's "Potential behavior" line decides the intention (the digit that follows repeats it): keep-lane
+# behaviours and lane-change behaviours (samllm.prompts.cot.potential_behavior) by their first word.
+_BEHAVIOR = "\n- Potential behavior:"
+KEEP_WORDS = ("Normal", "Following")
+CHANGE_WORDS = ("Change", "Irregular")
+MAX_KEEP_BIAS = 20.0
 
 
 class _Reader:
@@ -76,11 +83,22 @@ class _Reader:
 class AnswerGrammar:
     """Forces the fixed text of answers in format `fmt` (and exactly N_POINTS[fmt] trajectory points).
 
-    `action(text)` has the interface of `PointCount.action`: ("free", None), ("ban", index tensor) or
-    ("force", token id) for the next token of a row whose generated text is `text`.
+    `action(text)` has the interface of `PointCount.action`: ("free", None), ("ban", index tensor),
+    ("force", token id) or ("bias", (index tensor, value)) for the next token of a row whose generated text
+    is `text`.
+
+    `keep_bias` (logits, default 0: off) is added to the first tokens of the keep-lane behaviours where the
+    thought's "Potential behavior" line begins, the one place an answer decides between keeping the lane and
+    changing it: a prior shift from the training mix's class balance toward the traffic's (positive: fewer
+    lane changes predicted). Greedy answers with 0 are exactly those without it.
     """
 
-    def __init__(self, tokenizer, fmt: str):
+    def __init__(self, tokenizer, fmt: str, keep_bias: float = 0.0):
+        keep_bias = float(keep_bias)
+        if not -MAX_KEEP_BIAS <= keep_bias <= MAX_KEEP_BIAS:  # also refuses nan
+            raise SamllmError(f"keep_bias must be within +-{MAX_KEEP_BIAS:g} logits, got {keep_bias}")
+        self.keep_bias = keep_bias
+        self._decision: dict[bool, object] = {}
         self.fmt = fmt
         self.k = get_format(fmt).n_points
         self.points = PointCount(tokenizer, self.k)
@@ -154,12 +172,44 @@ class AnswerGrammar:
     def _encode(self, s: str) -> list[int]:
         return self.tokenizer(s, add_special_tokens=False).input_ids if s else []
 
+    def decision_tokens(self, spaced: bool):
+        """The token ids that begin a keep-lane behaviour right after "- Potential behavior:" (`spaced`: the
+        space still to write, which BPE writes with the word; else the space already written), as a long
+        tensor. The lane-change behaviours must begin with other tokens."""
+        if spaced not in self._decision:
+            import torch
+
+            head = self._encode(_BEHAVIOR) if spaced else []
+
+            def first(word: str) -> int:
+                ids = self._encode(_BEHAVIOR + " " + word) if spaced else self._encode(word)
+                if ids[: len(head)] != head or len(ids) == len(head):
+                    raise SamllmError(f"keep_bias: the tokenizer merges {word!r} into the text before it")
+                return ids[len(head)]
+
+            keep = sorted({first(w) for w in KEEP_WORDS})
+            if {first(w) for w in CHANGE_WORDS} & set(keep):
+                raise SamllmError("keep_bias: this tokenizer starts keep and lane-change behaviours alike")
+            self._decision[spaced] = torch.tensor(keep, dtype=torch.long)
+        return self._decision[spaced]
+
+    def _space_id(self) -> int | None:
+        ids = self._encode(" ")
+        return ids[0] if len(ids) == 1 else None
+
     # -- the constraint --------------------------------------------------------------------------------------
     def action(self, text: str) -> tuple[str, object]:
         """What to do at the next step of a row whose generated text is `text` (see PointCount.action)."""
         kind, arg = self.points.action(text)
         if kind == "force":
             return kind, arg
+        if self.keep_bias and kind == "free" and text.count("\n") == 2 and text.startswith("Thought:\n"):
+            if text.endswith(_BEHAVIOR):
+                return "bias", (self.decision_tokens(True), self.keep_bias)
+            # SmolLM2 writes " Normal" as " " + "Normal": its lone space already took the bias (once per
+            # answer, as a prior shift); only a space outside the canonical paths leaves the words to bias.
+            if text.endswith(_BEHAVIOR + " ") and self._space_id() not in self.decision_tokens(True).tolist():
+                return "bias", (self.decision_tokens(False), self.keep_bias)
         exp = self.expected(text)
         if exp is not None:
             literal, follow = exp

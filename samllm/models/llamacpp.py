@@ -179,6 +179,9 @@ def _choose(action, logits: np.ndarray, do_sample, temperature, top_p, key, step
     if kind == "ban":
         logits = logits.copy()
         logits[np.asarray(arg)] = -np.inf
+    elif kind == "bias":
+        logits = logits.copy()
+        logits[np.asarray(arg[0])] += arg[1]
     if do_sample:
         import torch
 

@@ -132,6 +132,8 @@ class LLMPredictor(Predictor):
         threads: torch CPU threads (None: torch's default).
         constrain: force the answer grammar's fixed text and exactly the format's number of trajectory points
             (samllm.models.grammar).
+        keep_bias: logits added to keeping the lane where the answer's thought decides between keeping and
+            changing (AnswerGrammar's keep_bias; needs `constrain`); 0: the adapter's own answers.
         prompt_style: wording of the scene (default: the adapter's, samllm for adapters that record none);
             one other than the adapter's is refused.
         speedups, **speed: the exact decoding optimisations (samllm.models.generate.Speedups: a whole
@@ -165,6 +167,7 @@ class LLMPredictor(Predictor):
         threads: int | None = None,
         seed: int = 0,
         constrain: bool = True,
+        keep_bias: float = 0.0,
         prompt_style: str | None = None,
         quantize: str | None = None,
         backend: str = "torch",
@@ -200,6 +203,9 @@ class LLMPredictor(Predictor):
         self.retries = retries
         self.seed = seed
         self.merge = merge
+        if keep_bias and not constrain:
+            raise SamllmError("keep_bias is applied by the answer grammar: it needs constrain (--constrain)")
+        self.keep_bias = float(keep_bias)
         self._setup_decoding(format, constrain)
         import dataclasses
 
@@ -265,7 +271,7 @@ class LLMPredictor(Predictor):
         self.grid = self.trained_grid or self.grid
         self.sam_model = card_sam_model(self.meta) if self.meta else sam.DEFAULT_MODEL
         self.t = self.grid.traj_times()
-        self.constraint = AnswerGrammar(tok, format) if constrain else None
+        self.constraint = AnswerGrammar(tok, format, self.keep_bias) if constrain else None
 
     def _setup_speedups(self, speedups, quantize) -> None:
         """The exact decoding optimisations, the prefix cache and drafts table, and int8 quantisation of the
@@ -323,6 +329,7 @@ class LLMPredictor(Predictor):
                 "decoding": "greedy, sampled retries (T=0.7, top-p 0.95)",
                 "point_count_constraint": self.constraint is not None,
                 "answer_grammar": self.constraint is not None,
+                "keep_bias": self.keep_bias,
                 **self.speedups.describe(),
                 "quantize": self.quantize,
                 "backend": self.backend,
