@@ -15,7 +15,8 @@ Steps, each reusing its output when it is already there (delete --out to redo):
 Printed: Table 1 per predictor, the breakdowns, the profile table.
 
     python bench/real_dev.py [--scenes ../shared/real-dev/scenes-dev.json] [--out bench-out/real-dev]
-        [--adapter adapters/smollm2-135m-sam_ca ...] [--no-llm] [--corpus data/varied/ds-heldout ...]
+        [--adapter adapters/smollm2-135m-sam_ca ...] [--keep-bias B] [--no-llm]
+        [--corpus data/varied/ds-heldout ...]
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ def main() -> None:
     ap.add_argument("--no-llm", action="store_true", help="baselines only")
     ap.add_argument("--corpus", action="append", default=[], type=Path, help="simulated dataset to compare")
     ap.add_argument("--limit", type=int, default=None, help="first N scenes only (a quick look)")
+    ap.add_argument("--keep-bias", type=float, default=0.0, help="the llm predictor's --keep-bias")
     args = ap.parse_args()
     if not args.scenes.is_file():
         sys.exit(f"{args.scenes}: not found (the real dev scenes live in ../shared/real-dev/)")
@@ -67,6 +69,9 @@ def main() -> None:
         for adapter in args.adapter or [None]:
             tag = "llm" if adapter is None else "llm-" + Path(adapter).name
             extra = [] if adapter is None else ["--adapter", adapter]
+            if args.keep_bias:
+                tag += f"-keep{args.keep_bias:+g}"
+                extra += ["--keep-bias", str(args.keep_bias)]
             llms.append((tag, _predict(ds, out / f"{tag}.parquet", ["-p", "llm", *extra, *limit], timing)))
     by = [a for b in BY for a in ("--by", b)]
     # evaluate names a predictor by its kind, so each adapter is evaluated beside the baselines on its own
