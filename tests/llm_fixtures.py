@@ -98,3 +98,24 @@ def sample_row(i: int, intention: int, vx: float = 30.0, seed: int = 0) -> dict:
 
 def sample_rows(n: int, seed: int = 0) -> list[dict]:
     return [sample_row(i, i % 3, seed=seed) for i in range(n)]
+
+
+#: An answer's text up to where its thought decides between keeping and changing the lane (keep_bias tests).
+HEAD = "Thought:\n- Notable features: Ahead is free; Driving on the rightmost lane\n- Potential behavior:"
+
+
+class FromHead:
+    """Forces HEAD (the random tiny model writes no grammar of its own), then the grammar under test."""
+
+    def __init__(self, tok, grammar):
+        self.ids = tok(HEAD, add_special_tokens=False).input_ids
+        self.pieces = grammar.pieces
+        self.g = grammar
+
+    def action(self, text: str):
+        n = 0
+        for i in self.ids:
+            if len(text) <= sum(len(self.pieces[j]) for j in self.ids[:n]):
+                return "force", i
+            n += 1
+        return self.g.action(text)

@@ -12,15 +12,13 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("transformers")
 
-from llm_fixtures import sample_row  # noqa: E402
+from llm_fixtures import HEAD, FromHead, sample_row  # noqa: E402
 
 from samllm.errors import SamllmError  # noqa: E402
 from samllm.models import TINY_MODEL, ModelConfig, load_base  # noqa: E402
 from samllm.models.generate import PLAIN, Speedups, generate  # noqa: E402
 from samllm.models.grammar import AnswerGrammar  # noqa: E402
 from samllm.prompts import build_prompt_messages  # noqa: E402
-
-HEAD = "Thought:\n- Notable features: Ahead is free; Driving on the rightmost lane\n- Potential behavior:"
 
 
 @pytest.fixture(scope="module")
@@ -60,23 +58,6 @@ def test_the_bias_lands_on_the_keep_behaviours_first_tokens_only(tiny):
 def test_a_bias_out_of_range_is_refused(tiny, bad):
     with pytest.raises(SamllmError, match="keep_bias must be within"):
         AnswerGrammar(tiny.tokenizer, "sam_ca", keep_bias=bad)
-
-
-class FromHead:
-    """Forces HEAD (the random tiny model writes no grammar of its own), then the grammar under test."""
-
-    def __init__(self, tok, grammar: AnswerGrammar):
-        self.ids = tok(HEAD, add_special_tokens=False).input_ids
-        self.pieces = grammar.pieces
-        self.g = grammar
-
-    def action(self, text: str):
-        n = 0
-        for i in self.ids:
-            if len(text) <= sum(len(self.pieces[j]) for j in self.ids[:n]):
-                return "force", i
-            n += 1
-        return self.g.action(text)
 
 
 def _answers(tiny, bias: float, speed=PLAIN, n: int = 6):

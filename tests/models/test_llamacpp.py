@@ -236,3 +236,20 @@ def test_missing_llama_cpp_names_the_extra(monkeypatch):
     monkeypatch.setattr(extras, "find_spec", lambda m: None if m == "llama_cpp" else real(m))
     with pytest.raises(extras.MissingExtra, match=r"llama.cpp backend.*'llamacpp' extra.*\.\[llamacpp\]"):
         LLMPredictor(adapter="none", model=TINY_MODEL, format="sam", backend="llamacpp")
+
+
+@needs_llamacpp
+def test_backend_applies_the_keep_bias_as_the_torch_decoder(tiny, tiny_gguf):
+    """--keep-bias through llama.cpp: the same answers as the torch decoder, and +20 / -20 do flip the first
+    word of the behaviour line (the random tiny model picks no keep word on its own)."""
+    from llm_fixtures import HEAD, FromHead
+
+    prompts = [build_prompt_messages(r, "sam_ca") for r in mixed_rows(5)]
+    words = {}
+    for bias in (20.0, -20.0):
+        con = FromHead(tiny.tokenizer, AnswerGrammar(tiny.tokenizer, "sam_ca", keep_bias=bias))
+        ref, got = _both(tiny, tiny_gguf, prompts, con)
+        _same(got, ref)
+        words[bias] = {g.text[len(HEAD) :].split()[0] for g in got}
+    assert words[20.0] <= {"Normal", "Following"}
+    assert not words[-20.0] & {"Normal", "Following"}
