@@ -61,7 +61,12 @@ def _slot_columns() -> list[str]:
 
 
 def select_features(rows: list[dict]) -> list[str]:
-    """Numeric scalar columns present in the rows, in a stable order (sorted), plus neighbour slots."""
+    """Numeric scalar columns present in the rows, in a stable order (sorted), plus neighbour slots; never a
+    column the schema marks `"future"` (ground truth and what is made from it: `lc_offset_s`, null exactly
+    for keep samples, was read as a feature and gave the label away)."""
+    from samllm.schema import future_fields
+
+    future = future_fields("samples")
 
     def numeric(v) -> bool:
         return v is None or (
@@ -72,6 +77,7 @@ def select_features(rows: list[dict]) -> list[str]:
         k
         for k in rows[0]
         if not k.startswith(_EXCLUDE_PREFIXES)
+        and k not in future
         and all(numeric(r.get(k)) for r in rows)
         and any(r.get(k) is not None for r in rows)
     }

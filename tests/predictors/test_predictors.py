@@ -47,6 +47,24 @@ def test_unknown_predictor_and_missing_state_error():
         get_predictor("cv").predict([row])
 
 
+def test_mlp_never_reads_a_future_column():
+    """lc_offset_s is null exactly for keep samples: read as a feature it gave the intention away (an MLP fitted
+    on corpus v3 scored 98.5 % on the phases benchmark and 100 % in the natural mix). No column the schema
+    marks "future" is a feature, whatever its name."""
+    pytest.importorskip("torch")
+    from samllm.predictors.mlp import select_features
+    from samllm.schema import future_fields
+
+    rows = sample_rows(12, seed=3)
+    for r in rows:
+        r["lc_offset_s"] = None if r["intention"] == 0 else 1.5
+        r["sam_rmse"] = 0.1
+    names = select_features(rows)
+    assert "vy" in names and "num_lanes" in names
+    assert "lc_offset_s" not in names and "sam_rmse" not in names
+    assert not set(names) & future_fields("samples")
+
+
 @pytest.mark.slow  # > 5 s (the durations list of a full run)
 def test_mlp_learns_intention_and_trajectory(tmp_path):
     pytest.importorskip("torch")
