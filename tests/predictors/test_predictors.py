@@ -48,9 +48,9 @@ def test_unknown_predictor_and_missing_state_error():
 
 
 def test_mlp_never_reads_a_future_column():
-    """lc_offset_s is null exactly for keep samples: read as a feature it gave the intention away (an MLP fitted
-    on corpus v3 scored 98.5 % on the phases benchmark and 100 % in the natural mix). No column the schema
-    marks "future" is a feature, whatever its name."""
+    """lc_offset_s is null exactly for keep samples: read as a feature it gave the intention away (an MLP
+    fitted on corpus v3 scored 98.5 % on the phases benchmark and 100 % in the natural mix). No column the
+    schema marks "future" is a feature, whatever its name."""
     pytest.importorskip("torch")
     from samllm.predictors.mlp import select_features
     from samllm.schema import future_fields
