@@ -118,6 +118,7 @@ class Run:
     max_new_tokens: int = 0
     last_eval: dict = field(default_factory=dict)
     init_sha256: str | None = None  # the warm-start adapter's, kept in checkpoints to check it on a resume
+    command: str | None = None  # the command that started the run, kept in checkpoints for the card
 
 
 def run_eval(r: Run, step: int) -> dict:
@@ -178,6 +179,7 @@ def _checkpoint(r: Run, step: int) -> None:
         "cpu_s": c,
         "peak_rss_mb": max(r.peak_before, rss_mb()),
         "init_adapter_sha256": r.init_sha256,
+        "command": r.command,
     }
     save_checkpoint(r.outdir, step, r.model, r.opt, state, r.cfg.keep_checkpoints)
 

@@ -116,7 +116,10 @@ def finetune(
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     files = find_dataset(dataset, cfg.format, cfg.train_splits)
+    # A resumed run is reproduced by the command that started it (kept in its checkpoints), not the resume's.
+    command = state.get("command") or command
     r, setup = _setup(cfg, outdir, files, ckpt, state)
+    r.command = command
     try:
         if ckpt is None:
             r.log.write(

@@ -380,12 +380,18 @@ def test_a_resumed_warm_started_run_keeps_its_lineage_and_checks_its_start(
 
     from samllm.cli.main import main
     from samllm.finetune.adapter import training_total
+    from samllm.finetune.checkpoint import STATE_NAME
 
     s1 = tmp_path / "s1"
     shutil.copytree(trained[0], s1, ignore=shutil.ignore_patterns("checkpoints"))
     meta1 = read_meta(s1)
+    started = f"samllm finetune {dataset} s2 --rank 8 --init-adapter {s1}"
     s2 = finetune(
-        dataset, tmp_path / "s2", FinetuneConfig(**{**CFG, "init_adapter": str(s1)}), progress=False
+        dataset,
+        tmp_path / "s2",
+        FinetuneConfig(**{**CFG, "init_adapter": str(s1)}),
+        progress=False,
+        command=started,
     )
     step10 = tmp_path / "s2" / "checkpoints" / "step-000010"
     resumed = tmp_path / "resumed"
@@ -396,8 +402,9 @@ def test_a_resumed_warm_started_run_keeps_its_lineage_and_checks_its_start(
         main(argv)
     assert exc.value.code == 0
     meta = read_meta(resumed)
-    # The card's "reproduce with" line is the run's command, which --resume is not part of.
-    assert meta["training"]["command"] == f"samllm finetune {dataset} {resumed} --no-progress"
+    # The card's "reproduce with" line is the command that started the run (kept in its checkpoints), not the
+    # resume's, whose options come from the checkpoint.
+    assert meta["training"]["command"] == started
     assert meta["adapter_sha256"] == s2["adapter_sha256"]
     assert meta["init_adapter"]["path"] == str(s1)
     assert meta["init_adapter"]["adapter_sha256"] == meta1["adapter_sha256"]
@@ -407,6 +414,19 @@ def test_a_resumed_warm_started_run_keeps_its_lineage_and_checks_its_start(
     a = load_file(str(tmp_path / "s2" / "adapter_model.safetensors"))
     b = load_file(str(resumed / "adapter_model.safetensors"))
     assert max(float((a[k].float() - b[k].float()).abs().max()) for k in a) == 0.0
+
+    # A checkpoint from before the command was kept: the resume's own command, without --resume.
+    old = tmp_path / "old"
+    shutil.copytree(step10, old / "checkpoints" / step10.name)
+    state_path = old / "checkpoints" / step10.name / STATE_NAME
+    state = json.loads(state_path.read_text())
+    del state["command"]
+    state_path.write_text(json.dumps(state))
+    argv = ["finetune", str(dataset), str(old), "--resume", "--no-progress"]
+    monkeypatch.setattr(sys, "argv", ["samllm", *argv])
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert read_meta(old)["training"]["command"] == f"samllm finetune {dataset} {old} --no-progress"
 
     # The warm-start folder now holds another adapter (stage 2 itself): the resume stops, naming it.
     again = tmp_path / "again"
