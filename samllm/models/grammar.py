@@ -21,6 +21,7 @@ answers are the same.
 from __future__ import annotations
 
 import re
+from functools import cached_property
 
 from samllm.errors import SamllmError
 from samllm.models.constraints import PointCount
@@ -193,9 +194,11 @@ class AnswerGrammar:
             self._decision[spaced] = torch.tensor(keep, dtype=torch.long)
         return self._decision[spaced]
 
-    def _space_id(self) -> int | None:
+    @cached_property
+    def _space_took_bias(self) -> bool:
+        """Whether a lone space token begins a canonical keep path (SmolLM2: " Normal" = " " + "Normal")."""
         ids = self._encode(" ")
-        return ids[0] if len(ids) == 1 else None
+        return len(ids) == 1 and ids[0] in self.decision_tokens(True).tolist()
 
     # -- the constraint --------------------------------------------------------------------------------------
     def action(self, text: str) -> tuple[str, object]:
@@ -208,7 +211,7 @@ class AnswerGrammar:
                 return "bias", (self.decision_tokens(True), self.keep_bias)
             # SmolLM2 writes " Normal" as " " + "Normal": its lone space already took the bias (once per
             # answer, as a prior shift); only a space outside the canonical paths leaves the words to bias.
-            if text.endswith(_BEHAVIOR + " ") and self._space_id() not in self.decision_tokens(True).tolist():
+            if text.endswith(_BEHAVIOR + " ") and not self._space_took_bias:
                 return "bias", (self.decision_tokens(False), self.keep_bias)
         exp = self.expected(text)
         if exp is not None:
